@@ -1,0 +1,172 @@
+"""E-PoseNet: equivariant ResNet18 features, a lifting MLP and separate position/orientation heads.
+
+``EPoseNet`` is the trainable escnn model; ``EPoseNet.export()`` returns an
+``ExportedEPoseNet`` made of plain torch layers only, which TorchScript can
+save and which runs without escnn installed.
+"""
+from __future__ import annotations
+
+import copy
+from dataclasses import asdict, dataclass
+from typing import Dict, Sequence, Tuple
+
+import torch
+from escnn import nn as enn
+
+from .backbone import build_backbone
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Architecture hyper-parameters; stored with checkpoints so a model can be rebuilt."""
+
+    group_order: int = 8
+    width: float = 1.0
+    # Two-layer lifting MLP, PoseNet lineage: 512 backbone features -> 1024 -> 2048.
+    mlp_dims: Tuple[int, int] = (1024, 2048)
+    image_mean: Tuple[float, float, float] = IMAGENET_MEAN
+    image_std: Tuple[float, float, float] = IMAGENET_STD
+
+    def to_dict(self) -> Dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: Dict) -> "ModelConfig":
+        known = {f: values[f] for f in cls.__dataclass_fields__ if f in values}
+        for key in ("mlp_dims", "image_mean", "image_std"):
+            if key in known:
+                known[key] = tuple(known[key])
+        return cls(**known)
+
+
+class ImageNormalizer(torch.nn.Module):
+    """Per-channel normalisation of RGB images in [0, 1]; the statistics travel with the model."""
+
+    def __init__(self, mean: Sequence[float], std: Sequence[float]):
+        super().__init__()
+        self.register_buffer("mean", torch.tensor(mean, dtype=torch.float32).view(1, 3, 1, 1))
+        self.register_buffer("std", torch.tensor(std, dtype=torch.float32).view(1, 3, 1, 1))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return (x - self.mean) / self.std
+
+
+class PoseHead(torch.nn.Module):
+    """Lifting MLP plus linear position and orientation regressors.
+
+    Positions are de-standardised with stored statistics so the model always
+    outputs world units; quaternions are unit (w, x, y, z) with w >= 0.
+    """
+
+    def __init__(self, in_features: int, mlp_dims: Sequence[int]):
+        super().__init__()
+        layers = []
+        width = in_features
+        for dim in mlp_dims:
+            layers += [torch.nn.Linear(width, dim), torch.nn.ReLU(inplace=True)]
+            width = dim
+        self.embedding = torch.nn.Sequential(*layers)
+        self.position = torch.nn.Linear(width, 3)
+        self.orientation = torch.nn.Linear(width, 4)
+        self.register_buffer("position_mean", torch.zeros(3))
+        self.register_buffer("position_scale", torch.ones(3))
+        with torch.no_grad():
+            # Start near the identity rotation so early training is well conditioned.
+            self.orientation.bias.copy_(torch.tensor([1.0, 0.0, 0.0, 0.0]))
+
+    def forward(self, features: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
+        z = self.embedding(features)
+        position = self.position(z) * self.position_scale + self.position_mean
+        q = torch.nn.functional.normalize(self.orientation(z), dim=1, eps=1e-8)
+        q = torch.where(q[:, :1] < 0, -q, q)
+        return position, q
+
+
+class ExportedEPoseNet(torch.nn.Module):
+    """Dense, escnn-free E-PoseNet for inference: images [B,3,H,W] in [0,1] -> (positions, quaternions)."""
+
+    def __init__(self, normalizer: ImageNormalizer, backbone: torch.nn.Module, head: PoseHead):
+        super().__init__()
+        self.normalizer = normalizer
+        self.backbone = backbone
+        self.head = head
+
+    def forward(self, x: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
+        features = self.backbone(self.normalizer(x))
+        return self.head(features.mean(dim=(2, 3)))
+
+
+class EPoseNet(torch.nn.Module):
+    """The trainable E-PoseNet: C_N-equivariant ResNet18, spatial average pooling, MLP, pose heads."""
+
+    def __init__(self, config: ModelConfig = ModelConfig()):
+        super().__init__()
+        self.config = config
+        self.normalizer = ImageNormalizer(config.image_mean, config.image_std)
+        self.backbone = build_backbone(config.group_order, config.width)
+        # Average over space only: every field keeps its N orientation channels,
+        # which carry the camera roll the orientation head needs.
+        self.head = PoseHead(self.backbone.out_type.size, config.mlp_dims)
+
+    @property
+    def input_type(self) -> enn.FieldType:
+        return self.backbone.in_type
+
+    def features(self, x: torch.Tensor) -> enn.GeometricTensor:
+        """Backbone feature map of RGB images in [0, 1], as an escnn GeometricTensor."""
+        return self.backbone(enn.GeometricTensor(self.normalizer(x), self.backbone.in_type))
+
+    def forward(self, x: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
+        return self.head(self.features(x).tensor.mean(dim=(2, 3)))
+
+    def set_position_statistics(self, mean: Sequence[float], scale: Sequence[float]) -> None:
+        """Store the training set's position mean/scale; the head regresses standardised positions."""
+        with torch.no_grad():
+            self.head.position_mean.copy_(torch.as_tensor(mean, dtype=torch.float32))
+            self.head.position_scale.copy_(torch.as_tensor(scale, dtype=torch.float32))
+
+    def export(self) -> ExportedEPoseNet:
+        """Plain-torch copy of the model in eval mode; this model's own mode is left unchanged."""
+        was_training = self.training
+        self.eval()
+        try:
+            dense = ExportedEPoseNet(
+                copy.deepcopy(self.normalizer), self.backbone.export(), copy.deepcopy(self.head)
+            )
+        finally:
+            self.train(was_training)
+        return dense.eval()
+
+
+def count_parameters(module: torch.nn.Module, trainable_only: bool = True) -> int:
+    """Number of (trainable) parameters of ``module``."""
+    return sum(p.numel() for p in module.parameters() if p.requires_grad or not trainable_only)
+
+
+@dataclass
+class ParameterReport:
+    """Trainable parameters of the escnn model and dense parameters of its export."""
+
+    group_order: int
+    width: float
+    backbone_trainable: int
+    model_trainable: int
+    backbone_exported: int
+    model_exported: int
+
+
+def parameter_report(config: ModelConfig) -> ParameterReport:
+    """Count parameters of a freshly built model and of its dense export."""
+    model = EPoseNet(config)
+    dense = model.export()
+    return ParameterReport(
+        group_order=config.group_order,
+        width=config.width,
+        backbone_trainable=count_parameters(model.backbone),
+        model_trainable=count_parameters(model),
+        backbone_exported=count_parameters(dense.backbone, trainable_only=False),
+        model_exported=count_parameters(dense, trainable_only=False),
+    )

@@ -1,0 +1,45 @@
+"""Packaging for eposenet: one ament_python package holding the ROS-free core and the ROS layer."""
+from setuptools import find_packages, setup
+
+PACKAGE = "eposenet_ros"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    description="E-PoseNet camera relocalization: equivariant pose regression, trainer and ROS 2 node",
+    license="Apache-2.0",
+    python_requires=">=3.10",
+    packages=find_packages(exclude=["test", "test.*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+    ],
+    install_requires=[
+        "torch>=2.1",
+        "numpy>=1.23,<2",
+        "escnn>=1.0.10",
+        "opencv-python-headless>=4.5",
+        "mcap>=1.1",
+        "mcap-ros2-support>=0.5",
+        "matplotlib>=3.5",
+        "tqdm>=4.60",
+        "safetensors>=0.4",
+        "PyYAML>=5.4",
+    ],
+    extras_require={
+        # A system ROS 2 Jazzy install provides these through apt; the PyPI wheels
+        # give the same rclpy + Fast DDS inside a plain virtual environment.
+        "ros": [
+            "ros-jazzy-rclpy>=7.1",
+            "ros-jazzy-common-interfaces>=5.3",
+            "ros-jazzy-rmw-fastrtps-cpp>=8.4",
+        ],
+        "test": ["pytest>=7", "hypothesis>=6.80", "rosbags>=0.9"],
+    },
+    zip_safe=True,
+    entry_points={
+        "console_scripts": [
+            "eposenet-model-info = eposenet_core.model_info:main",
+        ],
+    },
+)

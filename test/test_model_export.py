@@ -1,0 +1,93 @@
+"""Parameter counts, output contract and the dense/TorchScript export of E-PoseNet."""
+import subprocess
+import sys
+
+import torch
+
+from eposenet_core.model import EPoseNet, ModelConfig, count_parameters, parameter_report
+
+SMALL = dict(width=0.25, mlp_dims=(64, 64))
+
+
+def test_c8_backbone_has_at_most_a_sixth_of_the_baseline_parameters():
+    c8 = parameter_report(ModelConfig(group_order=8, width=0.5, mlp_dims=(16, 16)))
+    n1 = parameter_report(ModelConfig(group_order=1, width=0.5, mlp_dims=(16, 16)))
+    print(f"backbone trainable: C8 {c8.backbone_trainable:,} vs N=1 {n1.backbone_trainable:,}; "
+          f"exported: C8 {c8.backbone_exported:,} vs N=1 {n1.backbone_exported:,}")
+    assert c8.backbone_trainable * 6 <= n1.backbone_trainable
+    # Channel matching: both export to the same dense ResNet18 shape.
+    assert c8.backbone_exported == n1.backbone_exported
+
+
+def test_outputs_are_positions_and_canonical_unit_quaternions():
+    torch.manual_seed(0)
+    model = EPoseNet(ModelConfig(group_order=4, **SMALL)).eval()
+    with torch.no_grad():
+        t, q = model(torch.rand(3, 3, 48, 64))
+    assert t.shape == (3, 3) and q.shape == (3, 4)
+    assert torch.allclose(q.norm(dim=1), torch.ones(3), atol=1e-6)
+    assert bool((q[:, 0] >= 0).all())
+
+
+def test_position_statistics_give_world_units():
+    torch.manual_seed(0)
+    model = EPoseNet(ModelConfig(group_order=4, **SMALL)).eval()
+    x = torch.rand(2, 3, 33, 33)
+    with torch.no_grad():
+        t0, _ = model(x)
+        model.set_position_statistics([10.0, -5.0, 2.0], [2.0, 2.0, 2.0])
+        t1, _ = model(x)
+    assert torch.allclose(t1, t0 * 2.0 + torch.tensor([10.0, -5.0, 2.0]), atol=1e-5)
+
+
+def test_export_matches_escnn_model_and_survives_torchscript(tmp_path):
+    torch.manual_seed(0)
+    model = EPoseNet(ModelConfig(group_order=8, **SMALL))
+    # Non-trivial BatchNorm statistics, so the export of running stats is exercised.
+    model.train()
+    with torch.no_grad():
+        for _ in range(3):
+            model(torch.rand(4, 3, 65, 65))
+    model.eval()
+    dense = model.export()
+    assert model.training is False
+    assert count_parameters(dense) > count_parameters(model.backbone)
+
+    x = torch.rand(2, 3, 65, 81)
+    with torch.no_grad():
+        t_ref, q_ref = model(x)
+        t_dense, q_dense = dense(x)
+    assert (t_ref - t_dense).abs().max() < 1e-4
+    assert (q_ref - q_dense).abs().max() < 1e-4
+
+    scripted = torch.jit.script(dense)
+    path = tmp_path / "model.pt"
+    scripted.save(str(path))
+    reloaded = torch.jit.load(str(path))
+    with torch.no_grad():
+        t_jit, q_jit = reloaded(x)
+    assert (t_jit - t_dense).abs().max() < 1e-6
+    assert (q_jit - q_dense).abs().max() < 1e-6
+
+
+def test_export_leaves_training_mode_alone():
+    model = EPoseNet(ModelConfig(group_order=4, **SMALL)).train()
+    model.export()
+    assert model.training
+
+
+def test_exported_model_runs_without_escnn(tmp_path):
+    """A fresh interpreter that cannot import escnn still loads and runs the TorchScript file."""
+    torch.manual_seed(0)
+    dense = EPoseNet(ModelConfig(group_order=8, **SMALL)).export()
+    path = tmp_path / "model.pt"
+    torch.jit.script(dense).save(str(path))
+    code = (
+        "import sys; sys.modules['escnn'] = None\n"
+        "import torch\n"
+        f"m = torch.jit.load({str(path)!r})\n"
+        "t, q = m(torch.rand(1, 3, 65, 65))\n"
+        "print(tuple(t.shape), tuple(q.shape))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "(1, 3) (1, 4)"

@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# Create .venv with the pinned dependencies and the project installed editable.
+# Re-running with nothing changed returns in about a second: the install is
+# skipped when the stamp matches the hash of the files that define it.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+VENV=${VENV:-.venv}
+PYTHON=${PYTHON:-python3}
+STAMP="$VENV/.eposenet-install-stamp"
+want=$(cat requirements/lock.txt setup.py setup.cfg package.xml tools/bootstrap.sh | sha256sum | cut -d' ' -f1)
+
+if [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$want" ] && [ -x "$VENV/bin/python" ]; then
+  exit 0
+fi
+
+# escnn needs py3nj, which compiles Fortran when no wheel is cached.
+if ! command -v gfortran >/dev/null 2>&1; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+    echo "bootstrap: installing gfortran (needed to build py3nj for escnn)"
+    apt-get install -y -q gfortran >/dev/null 2>&1 || { apt-get update -q >/dev/null && apt-get install -y -q gfortran >/dev/null; }
+  else
+    echo "bootstrap: gfortran is missing; install it (Debian/Ubuntu: sudo apt-get install gfortran) and rerun" >&2
+    exit 1
+  fi
+fi
+
+if [ ! -x "$VENV/bin/python" ]; then
+  echo "bootstrap: creating $VENV"
+  "$PYTHON" -m venv "$VENV"
+fi
+PIP=("$VENV/bin/python" -m pip --disable-pip-version-check -q)
+echo "bootstrap: installing pinned dependencies (requirements/lock.txt); the first run takes a few minutes"
+"${PIP[@]}" install -c requirements/lock.txt pip setuptools wheel
+"${PIP[@]}" install -c requirements/lock.txt -r requirements/lock.txt
+echo "bootstrap: installing eposenet_ros (editable)"
+"${PIP[@]}" install -c requirements/lock.txt --no-build-isolation --no-deps -e '.[ros,test]'
+"$VENV/bin/python" tools/ament_layout.py "$VENV"
+echo "$want" > "$STAMP"
+echo "bootstrap: ready ($VENV)"
