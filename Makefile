@@ -4,13 +4,16 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 PYTEST_ARGS ?=
 
-.PHONY: setup test clean
+.PHONY: setup test lock clean
 
 setup:
 	@bash tools/bootstrap.sh
 
 test: setup
 	$(PY) -m pytest $(PYTEST_ARGS)
+
+lock: setup
+	@bash tools/freeze_lock.sh
 
 clean:
 	rm -rf $(VENV) build install log .pytest_cache
