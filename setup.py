@@ -40,6 +40,10 @@ setup(
     entry_points={
         "console_scripts": [
             "eposenet-model-info = eposenet_core.model_info:main",
+            "eposenet-synth = eposenet_core.synth:cli",
+            "eposenet-train = eposenet_core.train:cli",
+            "eposenet-eval = eposenet_core.evaluate:cli",
+            "eposenet-export = eposenet_core.export:cli",
         ],
     },
 )

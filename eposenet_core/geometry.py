@@ -140,3 +140,20 @@ def pose_to_matrix(t: np.ndarray, q: np.ndarray) -> np.ndarray:
     m[:3, :3] = quaternion_to_matrix(q)
     m[:3, 3] = t
     return m
+
+
+def slerp(q0: np.ndarray, q1: np.ndarray, fraction: np.ndarray) -> np.ndarray:
+    """Spherical linear interpolation from ``q0`` (fraction 0) to ``q1`` (fraction 1), shortest arc."""
+    q0 = canonical_quaternion(q0)
+    q1 = canonical_quaternion(q1)
+    f = np.asarray(fraction, dtype=np.float64)[..., None]
+    dot = np.sum(q0 * q1, axis=-1, keepdims=True)
+    q1 = np.where(dot < 0, -q1, q1)
+    dot = np.abs(dot)
+    theta = np.arccos(np.clip(dot, -1.0, 1.0))
+    sin_theta = np.sin(theta)
+    near = sin_theta < 1e-9  # (almost) the same rotation: linear interpolation is exact enough
+    safe = np.where(near, 1.0, sin_theta)
+    w0 = np.where(near, 1.0 - f, np.sin((1.0 - f) * theta) / safe)
+    w1 = np.where(near, f, np.sin(f * theta) / safe)
+    return canonical_quaternion(w0 * q0 + w1 * q1)

@@ -1,0 +1,60 @@
+"""Pieces every eposenet command shares: dataset options and one-line errors for bad input."""
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from typing import Callable, List, Optional
+
+from .bag_io import BagError
+from .checkpoint import CheckpointError
+from .datasets import DatasetOptions
+from .image_codec import ImageDecodeError
+from .synthetic_scene import SyntheticSpec
+
+USER_ERRORS = (BagError, CheckpointError, ImageDecodeError, FileNotFoundError, NotADirectoryError,
+               ValueError, FloatingPointError)
+
+
+def add_dataset_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options for bags (topics, pairing gap) and for the synthetic scene."""
+    bags = parser.add_argument_group("rosbag2 MCAP bags")
+    bags.add_argument("--image-topic", help="image topic (sensor_msgs/Image or CompressedImage); "
+                      "default: the bag's only image topic")
+    bags.add_argument("--pose-topic", help="ground-truth topic (PoseStamped, PoseWithCovarianceStamped or "
+                      "Odometry); default: the bag's only pose topic")
+    bags.add_argument("--max-gap", type=float, default=0.1, metavar="SECONDS",
+                      help="drop images farther than this from any ground-truth pose (default 0.1 s)")
+    synth = parser.add_argument_group("synthetic scene (used when no DATA is given)")
+    synth.add_argument("--scene-seed", type=int, default=0, help="seed of the room and its textures")
+    synth.add_argument("--synthetic-size", type=int, nargs=2, default=[128, 96], metavar=("W", "H"),
+                       help="rendered image size in pixels (default 128 96)")
+    synth.add_argument("--train-frames", type=int, default=800, help="synthetic training frames (default 800)")
+    synth.add_argument("--test-frames", type=int, default=200, help="synthetic test frames (default 200)")
+    synth.add_argument("--train-roll", type=float, default=10.0, metavar="DEG",
+                       help="camera roll range of the training trajectories, +/- degrees (default 10)")
+    synth.add_argument("--test-roll", type=float, default=10.0, metavar="DEG",
+                       help="camera roll range of the test trajectories, +/- degrees (default 10)")
+
+
+def dataset_options(args: argparse.Namespace) -> DatasetOptions:
+    """DatasetOptions from the parsed options of :func:`add_dataset_arguments`."""
+    if args.max_gap < 0:
+        raise ValueError("--max-gap must be >= 0")
+    spec = SyntheticSpec(seed=args.scene_seed, width=args.synthetic_size[0], height=args.synthetic_size[1],
+                         train_frames=args.train_frames, test_frames=args.test_frames,
+                         train_roll_deg=args.train_roll, test_roll_deg=args.test_roll)
+    return DatasetOptions(args.image_topic, args.pose_topic, args.max_gap, spec)
+
+
+def run_cli(name: str, main: Callable[[Optional[List[str]]], int], argv: Optional[List[str]] = None) -> int:
+    """Run ``main``; bad input ends with one readable line on stderr and exit code 2, not a traceback."""
+    logging.basicConfig(level=logging.INFO, format=f"{name}: %(message)s")
+    try:
+        return main(argv)
+    except USER_ERRORS as exc:
+        print(f"{name}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{name}: interrupted", file=sys.stderr)
+        return 130

@@ -1,0 +1,90 @@
+"""Image preprocessing as in the paper: shorter side resized to 256, random 224 crop for training,
+centre crop for evaluation (both sizes configurable and stored with the model)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Dict, Optional, Tuple
+
+import cv2
+import numpy as np
+import torch
+
+from .datasets.base import PoseDataset
+
+
+@dataclass(frozen=True)
+class Preprocessing:
+    """Resize the shorter side to ``image_size`` then crop a ``crop_size`` square."""
+
+    image_size: int = 256
+    crop_size: int = 224
+
+    def __post_init__(self) -> None:
+        if self.crop_size > self.image_size:
+            raise ValueError(f"crop size {self.crop_size} exceeds image size {self.image_size}")
+        if self.crop_size < 1:
+            raise ValueError("crop size must be positive")
+
+    def resize(self, rgb: np.ndarray) -> np.ndarray:
+        """Resize so the shorter side is ``image_size`` pixels (area filter when shrinking)."""
+        h, w = rgb.shape[:2]
+        scale = self.image_size / min(h, w)
+        size = (max(self.crop_size, int(round(w * scale))), max(self.crop_size, int(round(h * scale))))
+        if size == (w, h):
+            return rgb
+        interpolation = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
+        return cv2.resize(rgb, size, interpolation=interpolation)
+
+    def crop_offsets(self, shape: Tuple[int, int], generator: Optional[torch.Generator]) -> Tuple[int, int]:
+        """Top-left corner of the crop: random with ``generator``, centred without."""
+        h, w = shape
+        if generator is None:
+            return (h - self.crop_size) // 2, (w - self.crop_size) // 2
+        top = int(torch.randint(0, h - self.crop_size + 1, (1,), generator=generator))
+        left = int(torch.randint(0, w - self.crop_size + 1, (1,), generator=generator))
+        return top, left
+
+    def crop(self, resized: np.ndarray, generator: Optional[torch.Generator] = None) -> np.ndarray:
+        top, left = self.crop_offsets(resized.shape[:2], generator)
+        return resized[top:top + self.crop_size, left:left + self.crop_size]
+
+    def to_tensor(self, rgb: np.ndarray, generator: Optional[torch.Generator] = None) -> torch.Tensor:
+        """Float tensor [3, crop, crop] in [0, 1] of an already resized image."""
+        return torch.from_numpy(np.ascontiguousarray(self.crop(rgb, generator))).permute(2, 0, 1).float() / 255.0
+
+    def for_inference(self, rgb: np.ndarray) -> torch.Tensor:
+        """Batch [1, 3, crop, crop] of one RGB uint8 image: resize, centre crop, scale to [0, 1]."""
+        return self.to_tensor(self.resize(rgb)).unsqueeze(0)
+
+    def to_dict(self) -> Dict[str, int]:
+        return {"image_size": self.image_size, "crop_size": self.crop_size}
+
+
+class TrainingFrames(torch.utils.data.Dataset):
+    """Tensors (image, position, quaternion) of a PoseDataset; resized images are cached in memory.
+
+    With ``random_crop`` the crop offsets come from ``generator`` (reseeded each
+    epoch by the trainer, which makes a resumed epoch identical to the original).
+    """
+
+    def __init__(self, base: PoseDataset, preprocessing: Preprocessing, random_crop: bool):
+        self.base = base
+        self.preprocessing = preprocessing
+        self.random_crop = random_crop
+        self.generator = torch.Generator()
+        self._resized: Dict[int, np.ndarray] = {}
+        self._positions = torch.as_tensor(base.positions, dtype=torch.float32)
+        self._quaternions = torch.as_tensor(base.quaternions, dtype=torch.float32)
+
+    def __len__(self) -> int:
+        return len(self.base)
+
+    def resized(self, index: int) -> np.ndarray:
+        if index not in self._resized:
+            self._resized[index] = self.preprocessing.resize(self.base.load_image(index))
+        return self._resized[index]
+
+    def __getitem__(self, index: int):
+        generator = self.generator if self.random_crop else None
+        image = self.preprocessing.to_tensor(self.resized(index), generator)
+        return image, self._positions[index], self._quaternions[index]

@@ -1,0 +1,331 @@
+"""``eposenet-train [DATA] --out RUN_DIR``: train E-PoseNet on posed images.
+
+DATA is a 7-Scenes scene, a Cambridge Landmarks scene or a rosbag2 MCAP bag,
+detected from what is there; without DATA the built-in synthetic scene is
+used. Each epoch ends with validation, an atomic ``last.ckpt`` (and
+``best.ckpt`` when the validation median position error improves), and the
+log files. ``--resume RUN_DIR`` continues a killed run where it stopped: every
+epoch's shuffle and crops are seeded from (seed, epoch), so a resumed run
+repeats exactly what the uninterrupted one would have done.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import logging
+import math
+import random
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Dict, List, Optional
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from .checkpoint import BEST_NAME, LAST_NAME, load_checkpoint, save_checkpoint
+from .cli_common import add_dataset_arguments, dataset_options, run_cli
+from .datasets import PoseDataset, detect_format, open_dataset
+from .datasets.base import SubsetDataset
+from .inference import predict_dataset
+from .loss import LearnedWeightsLoss
+from .metrics import PoseErrors
+from .model import EPoseNet, ModelConfig
+from .model_io import load_model_state, model_state
+from .preprocessing import Preprocessing, TrainingFrames
+from .reports import plot_training_curves
+
+LOG = logging.getLogger("eposenet.train")
+BAG_VALIDATION_FRACTION = 0.1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="eposenet-train", description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("data", nargs="?", type=Path, help="dataset path; omit for the synthetic scene")
+    parser.add_argument("--out", type=Path, help="run folder for checkpoints and logs")
+    parser.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue the run in RUN_DIR")
+    parser.add_argument("--val-data", type=Path, help="validation data (default: the test split; for a "
+                        "bag, its last 10%% of frames)")
+    parser.add_argument("--epochs", type=int, default=30)
+    parser.add_argument("--batch-size", type=int, default=32)
+    parser.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate")
+    parser.add_argument("--lr-schedule", choices=["constant", "cosine"], default="constant")
+    parser.add_argument("--weight-decay", type=float, default=0.0)
+    parser.add_argument("--image-size", type=int, default=256, help="shorter image side after resizing")
+    parser.add_argument("--crop-size", type=int, default=224, help="square crop fed to the network")
+    parser.add_argument("--group-order", type=int, default=8, help="rotation group order N; 1 = classical PoseNet")
+    parser.add_argument("--width", type=float, default=1.0, help="channel width multiplier of the ResNet18")
+    parser.add_argument("--mlp-dims", type=int, nargs=2, default=[1024, 2048], metavar=("D1", "D2"))
+    parser.add_argument("--s-t", type=float, default=0.0, help="initial learned position weight st")
+    parser.add_argument("--s-q", type=float, default=-3.0, help="initial learned orientation weight sq")
+    parser.add_argument("--no-standardize-positions", dest="standardize_positions", action="store_false",
+                        help="regress raw world positions instead of positions standardised by the training set")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--device", default="auto", help="cpu, cuda, cuda:K or auto")
+    parser.add_argument("--num-threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    parser.add_argument("--time-budget", type=float, default=0.0, metavar="SECONDS",
+                        help="stop after the epoch during which this much training time has passed (0: no limit)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_dataset_arguments(parser)
+    return parser
+
+
+def resolve_device(name: str) -> torch.device:
+    """'auto' means CUDA when available; an unavailable CUDA request is a clear error."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    device = torch.device(name)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"--device {name}: CUDA is not available on this machine")
+    return device
+
+
+@dataclass
+class Splits:
+    """Training and validation datasets and a description of both."""
+
+    train: PoseDataset
+    val: PoseDataset
+
+
+def load_splits(args: argparse.Namespace) -> Splits:
+    options = dataset_options(args)
+    kind = detect_format(args.data)
+    train = open_dataset(args.data, "train", options)
+    if args.val_data is not None:
+        val = open_dataset(args.val_data, "test", options)
+    elif kind == "bag":
+        n_val = max(1, int(round(len(train) * BAG_VALIDATION_FRACTION)))
+        if len(train) <= n_val:
+            raise ValueError(f"{args.data}: too few frames ({len(train)}) to hold out validation frames")
+        val = SubsetDataset(train, np.arange(len(train) - n_val, len(train)))
+        train = SubsetDataset(train, np.arange(len(train) - n_val))
+    else:
+        val = open_dataset(args.data, "test", options)
+    if len(train) == 0 or len(val) == 0:
+        raise ValueError("training and validation data must each hold at least one frame")
+    return Splits(train, val)
+
+
+def validate_args(args: argparse.Namespace) -> None:
+    for name in ("epochs", "batch_size", "image_size", "crop_size", "group_order"):
+        if getattr(args, name) < 1:
+            raise ValueError(f"--{name.replace('_', '-')} must be >= 1")
+    if args.lr <= 0 or args.width <= 0:
+        raise ValueError("--lr and --width must be > 0")
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+def epoch_generator(seed: int, epoch: int, stream: int) -> torch.Generator:
+    """A generator determined by (seed, epoch, stream): the same epoch always shuffles and crops alike."""
+    return torch.Generator().manual_seed(int(seed) * 1_000_003 + int(epoch) * 101 + stream)
+
+
+class Trainer:
+    """One training run: model, loss, optimiser, scheduler, data and the run folder."""
+
+    def __init__(self, args: argparse.Namespace, run_dir: Path, splits: Splits):
+        self.args = args
+        self.run_dir = run_dir
+        self.splits = splits
+        self.device = resolve_device(args.device)
+        self.preprocessing = Preprocessing(args.image_size, args.crop_size)
+        seed_everything(args.seed)
+        self.config = ModelConfig(group_order=args.group_order, width=args.width, mlp_dims=tuple(args.mlp_dims))
+        self.model = EPoseNet(self.config)
+        positions = splits.train.positions
+        if args.standardize_positions:
+            self.position_mean = positions.mean(axis=0)
+            self.position_scale = np.maximum(positions.std(axis=0), 1e-2)
+        else:
+            self.position_mean, self.position_scale = np.zeros(3), np.ones(3)
+        self.model.set_position_statistics(self.position_mean, self.position_scale)
+        self.model.to(self.device)
+        self.criterion = LearnedWeightsLoss(args.s_t, args.s_q).to(self.device)
+        self.optimizer = torch.optim.Adam([*self.model.parameters(), *self.criterion.parameters()], lr=args.lr,
+                                          betas=(0.9, 0.999), eps=1e-5, weight_decay=args.weight_decay)
+        if args.lr_schedule == "cosine":
+            self.scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(self.optimizer, T_max=args.epochs)
+        else:
+            self.scheduler = torch.optim.lr_scheduler.LambdaLR(self.optimizer, lambda _: 1.0)
+        self.train_frames = TrainingFrames(splits.train, self.preprocessing, random_crop=True)
+        self.val_frames = TrainingFrames(splits.val, self.preprocessing, random_crop=False)
+        self.epoch = 0
+        self.log: List[Dict[str, Any]] = []
+        self.best = math.inf
+        self.elapsed = 0.0
+
+    # -- state ------------------------------------------------------------------------------------
+    def payload(self) -> Dict[str, Any]:
+        return {
+            "model_config": self.config.to_dict(),
+            "model": model_state(self.model),
+            "loss": {k: v.detach().cpu() for k, v in self.criterion.state_dict().items()},
+            "optimizer": self.optimizer.state_dict(),
+            "scheduler": self.scheduler.state_dict(),
+            "epoch": self.epoch,
+            "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(self.args).items()},
+            "preprocessing": self.preprocessing.to_dict(),
+            "data_summary": {"train": self.splits.train.summary(), "val": self.splits.val.summary()},
+            "position_mean": [float(v) for v in self.position_mean],
+            "position_scale": [float(v) for v in self.position_scale],
+            "log": self.log,
+            "best": self.best,
+            "elapsed": self.elapsed,
+            "rng": {"torch": torch.get_rng_state()},
+        }
+
+    def restore(self, payload: Dict[str, Any]) -> None:
+        load_model_state(self.model, payload["model"])
+        self.criterion.load_state_dict(payload["loss"])
+        self.optimizer.load_state_dict(payload["optimizer"])
+        self.scheduler.load_state_dict(payload["scheduler"])
+        self.epoch = int(payload["epoch"])
+        self.log = list(payload["log"])
+        self.best = float(payload["best"])
+        self.elapsed = float(payload["elapsed"])
+        torch.set_rng_state(payload["rng"]["torch"])
+
+    # -- loop -------------------------------------------------------------------------------------
+    def train_epoch(self) -> Dict[str, float]:
+        args = self.args
+        self.model.train()
+        order = torch.randperm(len(self.train_frames), generator=epoch_generator(args.seed, self.epoch, 0))
+        self.train_frames.generator = epoch_generator(args.seed, self.epoch, 1)
+        batches = [order[i:i + args.batch_size] for i in range(0, len(order), args.batch_size)]
+        bar = tqdm(batches, desc=f"epoch {self.epoch + 1}/{args.epochs}", unit="batch", leave=False,
+                   disable=args.quiet, file=sys.stderr, dynamic_ncols=True)
+        totals = {"loss": 0.0, "position": 0.0, "orientation": 0.0}
+        seen, start = 0, time.perf_counter()
+        for batch in bar:
+            items = [self.train_frames[int(i)] for i in batch]
+            images = torch.stack([x[0] for x in items]).to(self.device)
+            positions = torch.stack([x[1] for x in items]).to(self.device)
+            quats = torch.stack([x[2] for x in items]).to(self.device)
+            t, q = self.model(images)
+            loss, loss_t, loss_q = self.criterion(t, q, positions, quats)
+            if not torch.isfinite(loss):
+                raise FloatingPointError(f"loss became {loss.item()} in epoch {self.epoch + 1}; "
+                                         f"the last good checkpoint is {self.run_dir / LAST_NAME}")
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            self.optimizer.step()
+            n = len(batch)
+            seen += n
+            totals["loss"] += loss.item() * n
+            totals["position"] += loss_t.item() * n
+            totals["orientation"] += loss_q.item() * n
+            rate = seen / max(time.perf_counter() - start, 1e-9)
+            bar.set_postfix(loss=f"{loss.item():.3f}", img_s=f"{rate:.1f}")
+        bar.close()
+        self.scheduler.step()
+        duration = time.perf_counter() - start
+        return {"train_loss": totals["loss"] / seen, "train_position_loss": totals["position"] / seen,
+                "train_orientation_loss": totals["orientation"] / seen,
+                "images_per_s": seen / max(duration, 1e-9), "epoch_seconds": duration}
+
+    def validate(self) -> Dict[str, float]:
+        dense = self.model.export().to(self.device)
+        positions, quats = predict_dataset(dense, self.splits.val, self.preprocessing,
+                                           batch_size=max(self.args.batch_size, 32),
+                                           device=str(self.device), frames=self.val_frames)
+        summary = PoseErrors.between(positions, quats, self.splits.val.positions,
+                                     self.splits.val.quaternions).summary()
+        return {"val_" + k: v for k, v in summary.items() if k != "n_frames"}
+
+    def write_logs(self) -> None:
+        (self.run_dir / "log.json").write_text(json.dumps(self.log, indent=1) + "\n")
+        with open(self.run_dir / "log.csv", "w", newline="") as stream:
+            writer = csv.DictWriter(stream, fieldnames=list(self.log[0]))
+            writer.writeheader()
+            writer.writerows(self.log)
+        plot_training_curves(self.run_dir / "curves.png", self.log)
+
+    def run(self) -> Dict[str, Any]:
+        args = self.args
+        while self.epoch < args.epochs:
+            if args.time_budget and self.elapsed >= args.time_budget:
+                LOG.info("time budget of %.0f s reached after %d epochs", args.time_budget, self.epoch)
+                break
+            stats = self.train_epoch()
+            stats.update(self.validate())
+            self.epoch += 1
+            self.elapsed += stats["epoch_seconds"]
+            row = {"epoch": self.epoch, "lr": self.optimizer.param_groups[0]["lr"],
+                   "s_t": float(self.criterion.s_t.detach()), "s_q": float(self.criterion.s_q.detach()), **stats}
+            self.log.append(row)
+            improved = row["val_median_position_m"] < self.best
+            if improved:
+                self.best = row["val_median_position_m"]
+            payload = self.payload()
+            save_checkpoint(self.run_dir / LAST_NAME, payload)
+            if improved:
+                save_checkpoint(self.run_dir / BEST_NAME, payload)
+            self.write_logs()
+            LOG.info("epoch %d/%d  loss %.3f  val median %.3f m %.2f deg  %.1f img/s%s", self.epoch, args.epochs,
+                     row["train_loss"], row["val_median_position_m"], row["val_median_orientation_deg"],
+                     row["images_per_s"], "  (best)" if improved else "")
+        return self.log[-1] if self.log else {}
+
+
+def parse_run_args(argv: Optional[List[str]]) -> argparse.Namespace:
+    """Parsed options; with --resume, the run's stored options with any --epochs given now."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.resume is None:
+        if args.out is None:
+            parser.error("--out RUN_DIR is required (or --resume RUN_DIR)")
+        return args
+    payload = load_checkpoint(Path(args.resume) / LAST_NAME)
+    stored = dict(payload["args"])
+    explicit = {a for a in (argv or sys.argv[1:]) if a.startswith("--")}
+    for key in ("data", "val_data", "out"):
+        stored[key] = Path(stored[key]) if stored.get(key) else None
+    if "--epochs" in explicit:
+        stored["epochs"] = args.epochs
+    if "--quiet" in explicit:
+        stored["quiet"] = True
+    stored["out"] = Path(args.resume)
+    stored["resume"] = Path(args.resume)
+    return argparse.Namespace(**stored)
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    args = parse_run_args(argv)
+    validate_args(args)
+    if args.num_threads:
+        torch.set_num_threads(args.num_threads)
+    run_dir = Path(args.out)
+    if args.resume is None and (run_dir / LAST_NAME).exists():
+        raise ValueError(f"{run_dir} already holds a run; use --resume {run_dir} or another --out")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    splits = load_splits(args)
+    LOG.info("training on %s (%d frames), validating on %d frames, N=%d, width %g, %s",
+             splits.train.summary().get("format"), len(splits.train), len(splits.val), args.group_order,
+             args.width, args.device)
+    trainer = Trainer(args, run_dir, splits)
+    if args.resume is not None:
+        trainer.restore(load_checkpoint(run_dir / LAST_NAME))
+        LOG.info("resuming %s after epoch %d", run_dir, trainer.epoch)
+    final = trainer.run()
+    if final:
+        LOG.info("done: %d epochs, best validation median position error %.3f m; checkpoints in %s",
+                 trainer.epoch, trainer.best, run_dir)
+    return 0
+
+
+def cli(argv: Optional[List[str]] = None) -> int:
+    return run_cli("eposenet-train", main, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(cli())

@@ -1,0 +1,161 @@
+"""Every loader on fixtures written in its format, with the pose conventions checked."""
+import logging
+
+import cv2
+import numpy as np
+import pytest
+
+from eposenet_core import geometry
+from eposenet_core.bag_io import BagError, BagWriter, header, pose_stamped, read_messages
+from eposenet_core.datasets import DatasetOptions, detect_format, open_dataset
+from eposenet_core.datasets.synthetic import SyntheticDataset
+from eposenet_core.image_codec import encode_compressed, encode_image
+
+MS = 1_000_000
+
+
+def assert_same_poses(a, b):
+    assert np.allclose(a.positions, b.positions, atol=1e-6)
+    assert np.allclose(geometry.orientation_error_deg(a.quaternions, b.quaternions), 0, atol=1e-4)
+
+
+def test_synthetic_train_and_test_come_from_different_trajectories(tiny_spec):
+    train, test = SyntheticDataset(tiny_spec, "train"), SyntheticDataset(tiny_spec, "test")
+    distances = np.linalg.norm(test.positions[:, None] - train.positions[None], axis=2)
+    assert distances.min() > 0.01  # no test frame is a copy of a training frame
+    frame = train[0]
+    assert frame.image.shape == (24, 32, 3) and frame.image.dtype == np.uint8
+    assert frame.image.std() > 10  # textured, not blank
+    again = SyntheticDataset(tiny_spec, "train")[0]
+    assert np.array_equal(frame.image, again.image)  # seed-determined
+
+
+def test_seven_scenes_folder_round_trips_the_synthetic_scene(synth_7scenes, tiny_spec):
+    assert detect_format(synth_7scenes) == "7scenes"
+    for split in ("train", "test"):
+        loaded = open_dataset(synth_7scenes, split)
+        reference = SyntheticDataset(tiny_spec, split)
+        assert len(loaded) == len(reference)
+        assert_same_poses(loaded, reference)
+        assert np.array_equal(loaded[2].image, reference[2].image)
+
+
+def write_cambridge(folder, rows):
+    folder.mkdir()
+    lines = ["Visual Landmark Dataset V1", "ImageFile, Camera Position [X Y Z W P Q R]", ""]
+    image = np.full((8, 8, 3), 90, np.uint8)
+    for name, values in rows:
+        (folder / name).parent.mkdir(parents=True, exist_ok=True)
+        cv2.imwrite(str(folder / name), image)
+        lines.append(name + " " + " ".join(f"{v:.10g}" for v in values))
+    (folder / "dataset_train.txt").write_text("\n".join(lines) + "\n")
+    (folder / "dataset_test.txt").write_text("\n".join(lines) + "\n")
+
+
+def test_cambridge_rotation_comes_out_camera_to_world(tmp_path, caplog):
+    # world-to-camera rotation: 30 degrees about z, then 20 about x
+    r_wc = geometry.quaternion_to_matrix(geometry.quaternion_from_axis_angle([1, 0, 0], np.radians(20))) @ \
+        geometry.quaternion_to_matrix(geometry.quaternion_from_axis_angle([0, 0, 1], np.radians(30)))
+    q_wc = geometry.matrix_to_quaternion(r_wc)
+    rows = [("seq1/frame00001.png", [1.0, 2.0, 3.0, *q_wc]),
+            ("seq1/frame00002.png", [2e4, 0.0, 0.0, 1, 0, 0, 0]),
+            ("seq1/frame00003.png", [float("nan"), 0.0, 0.0, 1, 0, 0, 0])]
+    write_cambridge(tmp_path / "Scene", rows)
+    assert detect_format(tmp_path / "Scene") == "cambridge"
+    with caplog.at_level(logging.WARNING):
+        data = open_dataset(tmp_path / "Scene", "train")
+    assert len(data) == 1 and data.skipped == 2
+    assert "skipped 2 rows" in caplog.text
+    assert np.allclose(data.positions[0], [1, 2, 3])
+    assert np.allclose(geometry.quaternion_to_matrix(data.quaternions[0]), r_wc.T)
+    assert data[0].image.shape == (8, 8, 3)
+
+
+def test_synthetic_bag_loads_with_ground_truth(synth_bags, tiny_spec):
+    assert detect_format(synth_bags / "train") == "bag"
+    loaded = open_dataset(synth_bags / "train")
+    reference = SyntheticDataset(tiny_spec, "train")
+    assert loaded.image_topic == "/camera/image_raw" and loaded.pose_topic == "/ground_truth/pose"
+    assert_same_poses(loaded, reference)
+    assert np.array_equal(loaded[5].image, reference[5].image)
+    assert loaded.dropped_no_pose == 0
+
+
+def test_synthetic_bag_is_readable_by_rosbags(synth_bags):
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    with AnyReader([synth_bags / "test"], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        assert counts == {"/camera/image_raw": 6, "/camera/camera_info": 6, "/ground_truth/pose": 6}
+        connection = [c for c in reader.connections if c.topic == "/camera/camera_info"][0]
+        _, _, raw = next(iter(reader.messages(connections=[connection])))
+        info = reader.deserialize(raw, connection.msgtype)
+        assert info.width == 32 and info.k[8] == 1.0
+
+
+def write_pairing_bag(path, compressed=False, pose_type="geometry_msgs/PoseStamped"):
+    """Images at 0, 50, 100, 300 ms; poses at 0 and 100 ms moving 1 m along x."""
+    image = np.full((4, 6, 3), 128, np.uint8)
+    with BagWriter(path) as writer:
+        for t in (0, 50, 100, 300):
+            if compressed:
+                msg = {"header": header(t * MS, "cam"), "format": "png", "data": encode_compressed(image, "png")}
+                writer.write("/cam/compressed", "sensor_msgs/CompressedImage", msg, t * MS)
+            else:
+                msg = {"header": header(t * MS, "cam"), "height": 4, "width": 6, "encoding": "rgb8",
+                       "is_bigendian": 0, "step": 18, "data": encode_image(image)}
+                writer.write("/cam", "sensor_msgs/Image", msg, t * MS)
+        for t, x in ((0, 0.0), (100, 1.0)):
+            pose = pose_stamped(t * MS, "map", [x, 0, 0], [1, 0, 0, 0])
+            if pose_type != "geometry_msgs/PoseStamped":
+                pose["pose"] = {"pose": pose["pose"], "covariance": [0.0] * 36}
+            if pose_type == "nav_msgs/Odometry":
+                pose["child_frame_id"] = "base"
+                pose["twist"] = {"twist": {"linear": {"x": 0.0, "y": 0.0, "z": 0.0},
+                                           "angular": {"x": 0.0, "y": 0.0, "z": 0.0}}, "covariance": [0.0] * 36}
+            writer.write("/gt", pose_type, pose, t * MS + 1)
+
+
+@pytest.mark.parametrize("compressed,pose_type", [
+    (False, "geometry_msgs/PoseStamped"),
+    (True, "geometry_msgs/PoseWithCovarianceStamped"),
+    (False, "nav_msgs/Odometry"),
+])
+def test_bag_pairing_interpolates_and_drops(tmp_path, compressed, pose_type):
+    write_pairing_bag(tmp_path / "bag", compressed, pose_type)
+    data = open_dataset(tmp_path / "bag", options=DatasetOptions(max_gap_s=0.1))
+    assert len(data) == 3 and data.dropped_no_pose == 1
+    assert np.allclose(data.positions[:, 0], [0.0, 0.5, 1.0])
+    assert data.stamps_ns.tolist() == [0, 50 * MS, 100 * MS]
+
+
+def test_bag_topic_errors_name_the_choices(tmp_path):
+    write_pairing_bag(tmp_path / "bag")
+    with pytest.raises(BagError, match="not in the bag"):
+        open_dataset(tmp_path / "bag", options=DatasetOptions(image_topic="/nope"))
+    with pytest.raises(BagError, match="expected one of"):
+        open_dataset(tmp_path / "bag", options=DatasetOptions(image_topic="/gt"))
+
+
+def test_bare_mcap_file_is_a_bag(tmp_path, synth_bags):
+    mcap = next((synth_bags / "test").glob("*.mcap"))
+    assert detect_format(mcap) == "bag"
+    assert len(open_dataset(mcap)) == 6
+
+
+def test_truncated_bag_reports_file_and_progress(tmp_path, synth_bags):
+    source = next((synth_bags / "train").glob("*.mcap")).read_bytes()
+    broken = tmp_path / "broken.mcap"
+    broken.write_bytes(source[: len(source) // 2])
+    read = []
+    with pytest.raises(BagError) as info:
+        for message in read_messages(broken):
+            read.append(message)
+    assert "broken.mcap" in str(info.value)
+    assert info.value.messages_read == len(read)
+
+
+def test_unknown_folder_is_rejected(tmp_path):
+    with pytest.raises(ValueError, match="not a 7-Scenes scene"):
+        detect_format(tmp_path)
