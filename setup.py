@@ -13,6 +13,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", ["config/localizer.yaml"]),
     ],
     install_requires=[
         "torch>=2.1",
@@ -44,6 +45,7 @@ setup(
             "eposenet-train = eposenet_core.train:cli",
             "eposenet-eval = eposenet_core.evaluate:cli",
             "eposenet-export = eposenet_core.export:cli",
+            "localizer = eposenet_ros.localizer:main",
         ],
     },
 )

@@ -26,15 +26,15 @@ def add_dataset_arguments(parser: argparse.ArgumentParser) -> None:
     bags.add_argument("--max-gap", type=float, default=0.1, metavar="SECONDS",
                       help="drop images farther than this from any ground-truth pose (default 0.1 s)")
     synth = parser.add_argument_group("synthetic scene (used when no DATA is given)")
-    synth.add_argument("--scene-seed", type=int, default=0, help="seed of the room and its textures")
-    synth.add_argument("--synthetic-size", type=int, nargs=2, default=[128, 96], metavar=("W", "H"),
-                       help="rendered image size in pixels (default 128 96)")
-    synth.add_argument("--train-frames", type=int, default=800, help="synthetic training frames (default 800)")
-    synth.add_argument("--test-frames", type=int, default=200, help="synthetic test frames (default 200)")
-    synth.add_argument("--train-roll", type=float, default=10.0, metavar="DEG",
-                       help="camera roll range of the training trajectories, +/- degrees (default 10)")
-    synth.add_argument("--test-roll", type=float, default=10.0, metavar="DEG",
-                       help="camera roll range of the test trajectories, +/- degrees (default 10)")
+    synth.add_argument("--scene-seed", type=int, default=SyntheticSpec.seed, help="seed of the room and its textures")
+    synth.add_argument("--synthetic-size", type=int, nargs=2, default=[SyntheticSpec.width, SyntheticSpec.height],
+                       metavar=("W", "H"), help="rendered image size in pixels")
+    synth.add_argument("--train-frames", type=int, default=SyntheticSpec.train_frames, help="synthetic training frames")
+    synth.add_argument("--test-frames", type=int, default=SyntheticSpec.test_frames, help="synthetic test frames")
+    synth.add_argument("--train-roll", type=float, default=SyntheticSpec.train_roll_deg, metavar="DEG",
+                       help="camera roll range of the training trajectories, +/- degrees")
+    synth.add_argument("--test-roll", type=float, default=SyntheticSpec.test_roll_deg, metavar="DEG",
+                       help="camera roll range of the test trajectories, +/- degrees")
 
 
 def dataset_options(args: argparse.Namespace) -> DatasetOptions:

@@ -122,6 +122,14 @@ def decode_compressed(format_name: str, data, max_pixels: Optional[int] = None) 
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
 
+def decode_message(message, compressed: bool, max_pixels: Optional[int] = None) -> np.ndarray:
+    """RGB array of an Image or CompressedImage message: an rclpy message or a decoded bag record."""
+    if compressed:
+        return decode_compressed(message.format, message.data, max_pixels)
+    return decode_image(message.encoding, message.width, message.height, message.step,
+                        bool(message.is_bigendian), message.data, max_pixels)
+
+
 def _compressed_size(buf: np.ndarray):
     """(ok, (width, height)) read from a PNG header; JPEG sizes are checked after decoding."""
     if buf[:8].tobytes() == b"\x89PNG\r\n\x1a\n" and buf.size >= 24:

@@ -160,15 +160,20 @@ class TrajectorySpec:
     phase: float
 
 
-TRAIN_LOOPS = (
-    TrajectorySpec(0.85, 1.25, 50.0, 0.0),
-    TrajectorySpec(1.00, 1.60, 60.0, 1.3),
-    TrajectorySpec(1.15, 1.40, 45.0, 2.6),
-    TrajectorySpec(0.95, 1.90, 55.0, 4.0),
+# Eight training loops spread over radius, height and gaze phase, so every part of the room is
+# seen from many directions; the two test loops lie between them with gaze patterns of their own.
+TRAIN_LOOPS = tuple(
+    TrajectorySpec(scale, height, amplitude, phase)
+    for scale, height, amplitude, phase in zip(
+        (0.80, 1.20, 0.90, 1.10, 0.85, 1.15, 0.95, 1.05),
+        (1.20, 1.85, 1.50, 1.30, 1.75, 1.55, 1.95, 1.25),
+        (50.0, 60.0, 45.0, 70.0, 55.0, 40.0, 65.0, 50.0),
+        (0.0, 0.8, 1.6, 2.4, 3.2, 4.0, 4.8, 5.6),
+    )
 )
 TEST_LOOPS = (
-    TrajectorySpec(0.92, 1.45, 55.0, 0.7),
-    TrajectorySpec(1.08, 1.70, 50.0, 3.3),
+    TrajectorySpec(0.92, 1.45, 55.0, 0.4),
+    TrajectorySpec(1.08, 1.70, 50.0, 3.6),
 )
 ELLIPSE_RADII = (2.0, 1.3)
 
@@ -206,7 +211,7 @@ class SyntheticSpec:
     width: int = 128
     height: int = 96
     hfov_deg: float = 70.0
-    train_frames: int = 800
+    train_frames: int = 1600
     test_frames: int = 200
     train_roll_deg: float = 10.0
     test_roll_deg: float = 10.0

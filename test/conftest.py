@@ -30,3 +30,32 @@ def synth_7scenes(tmp_path_factory):
     assert cli([str(out), "--format", "7scenes", "--quiet", "--scene-seed", "3", "--synthetic-size", "32", "24",
                 "--train-frames", "12", "--test-frames", "6"]) == 0
     return out
+
+
+def write_tiny_model(path, nan_position: bool = False):
+    """An untrained tiny E-PoseNet exported to TorchScript (deterministic, image-dependent output)."""
+    import torch
+
+    from eposenet_core.model import EPoseNet, ModelConfig
+    from eposenet_core.model_io import model_state, save_torchscript
+
+    torch.manual_seed(0)
+    config = ModelConfig(group_order=8, width=0.125, mlp_dims=(16, 16))
+    model = EPoseNet(config)
+    if nan_position:
+        with torch.no_grad():
+            model.head.position.bias.fill_(float("nan"))
+    payload = {"model_config": config.to_dict(), "model": model_state(model),
+               "preprocessing": {"image_size": 36, "crop_size": 33}, "data_summary": {"note": "untrained"}}
+    save_torchscript(payload, path)
+    return path
+
+
+@pytest.fixture(scope="session")
+def tiny_model(tmp_path_factory):
+    return write_tiny_model(tmp_path_factory.mktemp("model") / "tiny.pt")
+
+
+@pytest.fixture(scope="session")
+def nan_model(tmp_path_factory):
+    return write_tiny_model(tmp_path_factory.mktemp("model") / "nan.pt", nan_position=True)

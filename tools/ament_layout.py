@@ -21,6 +21,7 @@ def main(venv: str) -> None:
     share = prefix / "share" / PACKAGE
     share.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(root / "package.xml", share / "package.xml")
+    shutil.copytree(root / "config", share / "config", dirs_exist_ok=True)
 
     lib = prefix / "lib" / PACKAGE
     lib.mkdir(parents=True, exist_ok=True)

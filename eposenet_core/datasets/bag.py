@@ -8,7 +8,7 @@ from typing import Dict, List, Optional
 import numpy as np
 
 from ..bag_io import BagError, pose_of_message, read_messages, stamp_to_ns, topic_types
-from ..image_codec import ImageDecodeError, decode_compressed, decode_image
+from ..image_codec import ImageDecodeError, decode_message
 from ..pose_matching import match_poses
 from .base import PoseDataset
 
@@ -31,14 +31,6 @@ def pick_topic(types: Dict[str, str], wanted: Optional[str], accepted, what: str
         found = ", ".join(candidates) if candidates else "none"
         raise BagError(f"cannot choose the {what} topic ({found} found); pass {option}")
     return candidates[0]
-
-
-def decode_image_message(message, datatype: str, max_pixels: Optional[int] = None) -> np.ndarray:
-    """RGB array of a decoded Image or CompressedImage message (raises ImageDecodeError)."""
-    if datatype.endswith("CompressedImage"):
-        return decode_compressed(message.format, message.data, max_pixels)
-    return decode_image(message.encoding, message.width, message.height, message.step,
-                        bool(message.is_bigendian), message.data, max_pixels)
 
 
 def message_stamp_ns(message, log_time_ns: int) -> int:
@@ -67,7 +59,7 @@ class BagDataset(PoseDataset):
             stamp = message_stamp_ns(item.message, item.log_time_ns)
             if item.topic == self.image_topic:
                 try:
-                    images.append(decode_image_message(item.message, item.datatype))
+                    images.append(decode_message(item.message, item.datatype.endswith("CompressedImage")))
                 except ImageDecodeError as exc:
                     self.dropped_undecodable += 1
                     LOG.debug("skipping frame at %d: %s", stamp, exc)

@@ -1,0 +1,61 @@
+"""Counters and timing windows behind the localizer's /diagnostics (no ROS imports)."""
+from __future__ import annotations
+
+import collections
+import threading
+import time
+from typing import Deque, Dict, List, Tuple
+
+import numpy as np
+
+WINDOW = 200
+
+
+class LocalizerStats:
+    """Thread-safe counts of received, localized, dropped and rejected frames, plus timing windows."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self.received = 0
+        self.processed = 0
+        self.rejected: Dict[str, int] = collections.Counter()
+        self.inference_s: Deque[float] = collections.deque(maxlen=WINDOW)
+        self.latency_s: Deque[float] = collections.deque(maxlen=WINDOW)
+        self._last_report = (time.monotonic(), 0, 0)
+
+    def frame_received(self) -> None:
+        with self._lock:
+            self.received += 1
+
+    def frame_rejected(self, reason: str) -> None:
+        with self._lock:
+            self.rejected[reason] += 1
+
+    def frame_processed(self, inference_s: float, latency_s: float) -> None:
+        with self._lock:
+            self.processed += 1
+            self.inference_s.append(inference_s)
+            self.latency_s.append(latency_s)
+
+    def report(self, dropped: int) -> List[Tuple[str, str]]:
+        """Key/value pairs for a DiagnosticStatus; rates cover the time since the previous report."""
+        now = time.monotonic()
+        with self._lock:
+            then, received_then, processed_then = self._last_report
+            dt = max(now - then, 1e-9)
+            self._last_report = (now, self.received, self.processed)
+            inference = np.array(self.inference_s) * 1e3
+            latency = np.array(self.latency_s) * 1e3
+            values = [
+                ("input_rate_hz", f"{(self.received - received_then) / dt:.2f}"),
+                ("processed_rate_hz", f"{(self.processed - processed_then) / dt:.2f}"),
+                ("frames_received", str(self.received)),
+                ("frames_localized", str(self.processed)),
+                ("frames_dropped", str(dropped)),
+                ("frames_rejected", str(sum(self.rejected.values()))),
+            ]
+            values += [(f"rejected_{reason}", str(count)) for reason, count in sorted(self.rejected.items())]
+        for name, window in (("inference_ms", inference), ("latency_ms", latency)):
+            if window.size:
+                values += [(f"{name}_mean", f"{window.mean():.2f}"), (f"{name}_p95", f"{np.percentile(window, 95):.2f}")]
+        return values

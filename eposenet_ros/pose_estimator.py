@@ -1,0 +1,63 @@
+"""Frame -> pose, the inference path the localizer node and offline replay share (no ROS imports)."""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+import torch
+
+from eposenet_core.image_codec import ImageDecodeError, decode_message
+from eposenet_core.model_io import load_inference_model
+
+
+class RejectedFrame(ValueError):
+    """A frame that yields no pose; ``reason`` is the diagnostics key (a decode failure or 'nan_pose')."""
+
+    def __init__(self, reason: str, message: str):
+        super().__init__(message)
+        self.reason = reason
+
+
+@dataclass
+class PoseEstimate:
+    """Camera-to-world position and (w, x, y, z) quaternion of one frame, with the inference time."""
+
+    position: np.ndarray
+    quaternion: np.ndarray
+    inference_s: float
+
+
+class PoseEstimator:
+    """Decodes a camera message, preprocesses it as the model was trained and regresses its pose."""
+
+    def __init__(self, model_path: Path, device: str = "cpu", max_image_pixels: Optional[int] = None):
+        if device == "auto":
+            device = "cuda" if torch.cuda.is_available() else "cpu"
+        if device.startswith("cuda") and not torch.cuda.is_available():
+            raise ValueError(f"device '{device}' requested but CUDA is not available")
+        self.device = device
+        self.model = load_inference_model(Path(model_path), device)
+        self.max_image_pixels = max_image_pixels
+
+    def estimate_message(self, message: Any, compressed: bool) -> PoseEstimate:
+        """Pose of an Image / CompressedImage message; RejectedFrame says why a frame gives none."""
+        try:
+            rgb = decode_message(message, compressed, self.max_image_pixels)
+        except ImageDecodeError as exc:
+            raise RejectedFrame(exc.reason, str(exc)) from exc
+        return self.estimate_rgb(rgb)
+
+    @torch.no_grad()
+    def estimate_rgb(self, rgb: np.ndarray) -> PoseEstimate:
+        start = time.perf_counter()
+        batch = self.model.preprocessing.for_inference(rgb).to(self.device)
+        position, quaternion = self.model(batch)
+        position = position[0].double().cpu().numpy()
+        quaternion = quaternion[0].double().cpu().numpy()
+        elapsed = time.perf_counter() - start
+        if not (np.all(np.isfinite(position)) and np.all(np.isfinite(quaternion))):
+            raise RejectedFrame("nan_pose", "the model returned a non-finite pose")
+        return PoseEstimate(position, quaternion, elapsed)

@@ -1,0 +1,203 @@
+"""The localizer node on real rclpy over Fast DDS, in-process: encodings, bad input, never behind."""
+import time
+
+import cv2
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import CompressedImage
+
+from eposenet_core.image_codec import encode_compressed
+from eposenet_ros.localizer import Localizer
+from ros_harness import Graph, image_message, wait_until
+
+RNG = np.random.default_rng(7)
+PICTURE = RNG.integers(0, 256, size=(40, 48, 3), dtype=np.uint8)
+
+
+def start(model, **params):
+    graph = Graph()
+    overrides = [Parameter("model_path", value=str(model)), Parameter("frame_id", value="test_map"),
+                 Parameter("diagnostics_period", value=0.2)]
+    overrides += [Parameter(k, value=v) for k, v in params.items()]
+    node = graph.add(Localizer(context=graph.context, parameter_overrides=overrides))
+    graph.wait_for_subscriber()
+    return graph, node
+
+
+@pytest.fixture
+def localizer(tiny_model):
+    graph, node = start(tiny_model, max_image_pixels=100_000)
+    yield graph, node
+    node.close()
+    graph.close()
+
+
+def pose_vector(p):
+    o = p.pose.orientation
+    return np.array([p.pose.position.x, p.pose.position.y, p.pose.position.z, o.w, o.x, o.y, o.z])
+
+
+def yuv(rgb, uyvy):
+    r, g, b = (rgb[..., i].astype(float) for i in range(3))
+    y = 16 + 0.257 * r + 0.504 * g + 0.098 * b
+    u = (128 - 0.148 * r - 0.291 * g + 0.439 * b)
+    v = (128 + 0.439 * r - 0.368 * g - 0.071 * b)
+    out = np.zeros(rgb.shape[:2] + (2,))
+    chroma = np.where(np.arange(rgb.shape[1]) % 2 == 0, u, v)
+    out[..., 0 if uyvy else 1] = chroma
+    out[..., 1 if uyvy else 0] = y
+    return np.clip(np.round(out), 0, 255).astype(np.uint8).tobytes()
+
+
+def raw(encoding, width, height, step, data, stamp_ns, bigendian=0):
+    msg = image_message(PICTURE[:1, :2], stamp_ns)
+    msg.encoding, msg.width, msg.height, msg.step, msg.is_bigendian = encoding, width, height, step, bigendian
+    msg.data = bytes(data)
+    return msg
+
+
+def every_encoding(stamp0):
+    h, w = PICTURE.shape[:2]
+    gray = cv2.cvtColor(PICTURE, cv2.COLOR_RGB2GRAY)  # what encode_image uses for mono8
+    mono16 = gray.astype(np.uint16) * 257
+    msgs = [image_message(PICTURE, stamp0 + i, enc) for i, enc in enumerate(["rgb8", "bgr8", "rgba8", "bgra8", "mono8"])]
+    msgs.append(raw("mono16", w, h, 2 * w, mono16.astype("<u2").tobytes(), stamp0 + 5, 0))
+    msgs.append(raw("mono16", w, h, 2 * w, mono16.astype(">u2").tobytes(), stamp0 + 6, 1))
+    msgs.append(raw("yuv422", w, h, 2 * w, yuv(PICTURE, True), stamp0 + 7))
+    msgs.append(raw("yuv422_yuy2", w, h, 2 * w, yuv(PICTURE, False), stamp0 + 8))
+    return msgs
+
+
+def test_every_encoding_gives_a_pose_with_the_input_stamp(localizer):
+    graph, node = localizer
+    for msg in every_encoding(1_000_000_000):
+        pose = graph.send_and_wait(msg)
+        assert pose.header.frame_id == "test_map"
+        assert (pose.header.stamp.sec, pose.header.stamp.nanosec) == (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        q = pose_vector(pose)[3:]
+        assert abs(np.linalg.norm(q) - 1) < 1e-6 and q[0] >= 0
+    for i, fmt in enumerate(["jpeg", "png"]):
+        msg = CompressedImage()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 2, 1000 + i
+        msg.format = fmt
+        msg.data = encode_compressed(PICTURE, fmt)
+        assert graph.send_and_wait(msg, compressed=True).header.frame_id == "test_map"
+
+
+def test_same_picture_in_any_colour_encoding_gives_the_same_pose(localizer):
+    graph, _ = localizer
+    poses = [pose_vector(graph.send_and_wait(image_message(PICTURE, 3_000_000_000 + i, enc)))
+             for i, enc in enumerate(["rgb8", "bgr8", "rgba8", "bgra8"])]
+    for p in poses[1:]:
+        assert np.allclose(p, poses[0], atol=1e-6)
+    # and the model does look at the picture: another picture gives another pose
+    other = pose_vector(graph.send_and_wait(image_message(255 - PICTURE, 3_100_000_000)))
+    assert not np.allclose(other, poses[0], atol=1e-4)
+    # the mono variants give one pose among themselves
+    mono = every_encoding(3_200_000_000)
+    mono_poses = [pose_vector(graph.send_and_wait(m)) for m in (mono[4], mono[5], mono[6])]
+    assert np.allclose(mono_poses[1], mono_poses[0], atol=1e-5) and np.allclose(mono_poses[2], mono_poses[0], atol=1e-5)
+
+
+def test_padded_step_gives_the_same_pose(localizer):
+    graph, _ = localizer
+    plain = image_message(PICTURE, 4_000_000_000)
+    h, w = PICTURE.shape[:2]
+    padded_rows = np.zeros((h, 3 * w + 16), np.uint8)
+    padded_rows[:, : 3 * w] = PICTURE.reshape(h, 3 * w)
+    padded_rows[:, 3 * w:] = 200
+    padded = raw("rgb8", w, h, 3 * w + 16, padded_rows.tobytes(), 4_000_000_001)
+    assert np.allclose(pose_vector(graph.send_and_wait(plain)), pose_vector(graph.send_and_wait(padded)), atol=1e-6)
+
+
+def bad_frames(stamp):
+    h, w = PICTURE.shape[:2]
+    good = image_message(PICTURE, stamp).data
+    return [
+        ("unknown_encoding", raw("bayer_grbg8", w, h, w, good, stamp)),
+        ("short_data", raw("rgb8", w, h, 3 * w, bytes(good)[:-10], stamp)),
+        ("zero_size", raw("rgb8", 0, h, 0, b"", stamp)),
+        ("bad_step", raw("rgb8", w, h, w, good, stamp)),
+        ("too_large", image_message(np.zeros((400, 300, 3), np.uint8), stamp)),
+    ]
+
+
+def test_each_bad_frame_is_rejected_and_the_next_good_one_localized(localizer):
+    graph, node = localizer
+    for i, (reason, msg) in enumerate(bad_frames(5_000_000_000)):
+        graph.image_pub.publish(msg)
+        assert wait_until(lambda: node.stats.rejected.get(reason, 0) == 1), reason
+        good = image_message(PICTURE, 5_100_000_000 + i)
+        assert graph.send_and_wait(good).header.frame_id == "test_map"
+    broken = CompressedImage()
+    broken.header.stamp.sec = 6
+    broken.format, broken.data = "jpeg", b"\xff\xd8\xff garbage"
+    graph.compressed_pub.publish(broken)
+    assert wait_until(lambda: node.stats.rejected.get("bad_compressed", 0) == 1)
+    graph.send_and_wait(image_message(PICTURE, 6_100_000_000))
+    values = dict(node.stats.report(node.slot.dropped))
+    assert values["frames_rejected"] == "6" and values["rejected_bad_step"] == "1"
+
+
+def test_diagnostics_carry_rates_counts_and_timings(localizer):
+    from diagnostic_msgs.msg import DiagnosticArray
+    graph, node = localizer
+    received = []
+    graph.node.create_subscription(DiagnosticArray, "/diagnostics", received.append, 10)
+    for i in range(3):
+        graph.send_and_wait(image_message(PICTURE, 7_000_000_000 + i))
+    assert wait_until(lambda: any(dict((v.key, v.value) for v in a.status[0].values).get("frames_localized") == "3"
+                                  for a in received))
+    keys = {v.key for v in received[-1].status[0].values}
+    assert {"input_rate_hz", "processed_rate_hz", "frames_dropped", "frames_rejected", "inference_ms_mean",
+            "inference_ms_p95", "latency_ms_mean", "latency_ms_p95"} <= keys
+
+
+def test_pose_with_covariance_has_the_configured_diagonal(tiny_model):
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+    graph, node = start(tiny_model, position_variance=0.5, orientation_variance=0.02)
+    try:
+        got = []
+        graph.node.create_subscription(PoseWithCovarianceStamped, "pose_with_covariance", got.append, 10)
+        assert wait_until(lambda: graph.node.count_publishers("/pose_with_covariance") > 0)
+        time.sleep(0.5)
+        graph.send_and_wait(image_message(PICTURE, 8_000_000_000))
+        assert wait_until(lambda: bool(got))
+        cov = np.array(got[0].pose.covariance).reshape(6, 6)
+        assert np.allclose(np.diag(cov), [0.5, 0.5, 0.5, 0.02, 0.02, 0.02])
+        assert np.count_nonzero(cov - np.diag(np.diag(cov))) == 0
+    finally:
+        node.close()
+        graph.close()
+
+
+def test_nan_pose_is_rejected_and_the_node_keeps_running(nan_model):
+    graph, node = start(nan_model)
+    try:
+        graph.image_pub.publish(image_message(PICTURE, 9_000_000_000))
+        assert wait_until(lambda: node.stats.rejected.get("nan_pose", 0) == 1)
+        assert graph.poses == []
+        assert node.context.ok()
+    finally:
+        node.close()
+        graph.close()
+
+
+def test_a_flood_keeps_only_the_newest_frame(localizer):
+    graph, node = localizer
+    graph.send_and_wait(image_message(PICTURE, 10_000_000_000))  # warm up
+    n = 60
+    start_time = time.monotonic()
+    for i in range(n):
+        graph.image_pub.publish(image_message(PICTURE, 11_000_000_000 + i))
+    sent_at = time.monotonic()
+    last = (11, n - 1)
+    assert wait_until(lambda: any((p.header.stamp.sec, p.header.stamp.nanosec) == last for p in graph.poses))
+    answered_after = time.monotonic() - sent_at
+    flood = [p for p in graph.poses if p.header.stamp.sec == 11]
+    assert node.slot.dropped > 0
+    assert len(flood) < n
+    # the newest frame is always answered, and soon: no backlog of old frames ahead of it
+    mean_inference = float(np.mean(node.stats.inference_s))
+    assert answered_after < 3 * mean_inference + 1.0, (answered_after, mean_inference, time.monotonic() - start_time)

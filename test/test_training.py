@@ -1,0 +1,155 @@
+"""The trainer end to end: resume after SIGKILL, checkpoint safety, learning beyond the mean pose."""
+import json
+import os
+import pickle
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from eposenet_core.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+
+TINY_ARGS = ["--scene-seed", "3", "--synthetic-size", "40", "24", "--train-frames", "48", "--test-frames", "8",
+             "--image-size", "24", "--crop-size", "17", "--width", "0.125", "--mlp-dims", "16", "16",
+             "--batch-size", "4", "--lr", "1e-3", "--quiet", "--num-threads", "1"]
+
+
+def train(args, **kwargs):
+    return subprocess.run([sys.executable, "-m", "eposenet_core.train", *args], capture_output=True, text=True,
+                          timeout=600, **kwargs)
+
+
+def final_parameters(run_dir: Path):
+    return load_checkpoint(run_dir / "last.ckpt")["model"]
+
+
+def max_difference(a, b):
+    return max(float((a[k].double() - b[k].double()).abs().max()) for k in a)
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    run = tmp_path_factory.mktemp("runs") / "straight"
+    result = train([*TINY_ARGS, "--epochs", "4", "--out", str(run)])
+    assert result.returncode == 0, result.stderr
+    return run
+
+
+def test_run_writes_checkpoints_logs_and_curves(uninterrupted):
+    for name in ("last.ckpt", "best.ckpt", "log.csv", "log.json", "curves.png"):
+        assert (uninterrupted / name).is_file(), name
+    log = json.loads((uninterrupted / "log.json").read_text())
+    assert [row["epoch"] for row in log] == [1, 2, 3, 4]
+    assert {"train_loss", "val_median_position_m", "val_median_orientation_deg", "images_per_s"} <= set(log[0])
+    assert not list(uninterrupted.glob("*.tmp"))
+
+
+def test_resume_after_sigkill_equals_the_uninterrupted_run(tmp_path, uninterrupted):
+    run = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "eposenet_core.train", *TINY_ARGS, "--epochs", "4", "--out", str(run)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None:
+        if (run / "log.json").exists() and len(json.loads((run / "log.json").read_text() or "[]")) >= 1:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run ended before it could be killed"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    epochs_done = load_checkpoint(run / "last.ckpt")["epoch"]
+    assert 1 <= epochs_done < 4
+
+    result = train(["--resume", str(run)])
+    assert result.returncode == 0, result.stderr
+    log = json.loads((run / "log.json").read_text())
+    assert [row["epoch"] for row in log] == [1, 2, 3, 4]
+    assert load_checkpoint(run / "last.ckpt")["epoch"] == 4
+    assert max_difference(final_parameters(run), final_parameters(uninterrupted)) < 1e-6
+
+
+def test_equality_check_detects_a_different_run(tmp_path, uninterrupted):
+    """The comparison above can fail: another seed ends with different parameters."""
+    run = tmp_path / "other-seed"
+    assert train([*TINY_ARGS, "--epochs", "4", "--seed", "1", "--out", str(run)]).returncode == 0
+    assert max_difference(final_parameters(run), final_parameters(uninterrupted)) > 1e-3
+
+
+def test_resume_can_extend_the_epoch_count(tmp_path, uninterrupted):
+    import shutil
+    run = tmp_path / "extended"
+    shutil.copytree(uninterrupted, run)
+    assert train(["--resume", str(run), "--epochs", "5"]).returncode == 0
+    assert load_checkpoint(run / "last.ckpt")["epoch"] == 5
+
+
+def test_refuses_to_overwrite_a_run(uninterrupted):
+    result = train([*TINY_ARGS, "--epochs", "1", "--out", str(uninterrupted)])
+    assert result.returncode == 2
+    assert "already holds a run" in result.stderr and "Traceback" not in result.stderr
+
+
+class Exploit:
+    def __reduce__(self):
+        return (os.system, ("touch EXPLOITED",))
+
+
+def test_tampered_checkpoint_is_refused_without_running_its_code(tmp_path):
+    path = tmp_path / "evil.ckpt"
+    torch.save({"kind": "eposenet-checkpoint", "version": 1, "payload": Exploit()}, path)
+    os.chdir(tmp_path)
+    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+        load_checkpoint(path)
+    assert not (tmp_path / "EXPLOITED").exists()
+    # and pickle itself would have run it: the check guards a real hazard
+    pickle.loads(pickle.dumps(Exploit()))
+    assert (tmp_path / "EXPLOITED").exists()
+
+
+def test_truncated_checkpoint_gives_one_line_from_the_cli(tmp_path, uninterrupted):
+    broken = tmp_path / "broken.ckpt"
+    data = (uninterrupted / "last.ckpt").read_bytes()
+    broken.write_bytes(data[: len(data) // 3])
+    result = subprocess.run([sys.executable, "-m", "eposenet_core.evaluate", str(broken), "--out",
+                             str(tmp_path / "eval")], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 2
+    assert result.stderr.strip().count("\n") == 0 and "broken.ckpt" in result.stderr
+
+
+def test_atomic_save_keeps_the_previous_file_when_writing_fails(tmp_path):
+    path = tmp_path / "last.ckpt"
+    save_checkpoint(path, {"value": torch.tensor([1.0])})
+
+    class Unsaveable:
+        def __reduce__(self):
+            raise RuntimeError("disk full")
+
+    with pytest.raises(RuntimeError):
+        save_checkpoint(path, {"value": Unsaveable()})
+    assert float(load_checkpoint(path)["value"]) == 1.0
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_tiny_synthetic_run_beats_the_mean_pose(tmp_path):
+    run = tmp_path / "learn"
+    args = ["--scene-seed", "0", "--synthetic-size", "64", "48", "--train-frames", "240", "--test-frames", "40",
+            "--image-size", "36", "--crop-size", "33", "--width", "0.25", "--mlp-dims", "64", "128",
+            "--batch-size", "16", "--lr", "2e-3", "--lr-schedule", "cosine", "--epochs", "12", "--quiet"]
+    assert train([*args, "--out", str(run)]).returncode == 0
+    out = tmp_path / "eval"
+    result = subprocess.run([sys.executable, "-m", "eposenet_core.evaluate", str(run), "--out", str(out),
+                             *args[:9]], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    baseline = summary["mean_pose_baseline"]
+    print(result.stdout)
+    assert summary["n_frames"] == 40
+    assert summary["median_position_m"] < 0.7 * baseline["median_position_m"]
+    assert summary["median_orientation_deg"] < 0.7 * baseline["median_orientation_deg"]
+    for name in ("errors.csv", "trajectory.png", "error_cdf.png"):
+        assert (out / name).is_file()
+    assert np.isfinite(summary["mean_position_m"])
