@@ -35,7 +35,8 @@ setup(
             "ros-jazzy-common-interfaces>=5.3",
             "ros-jazzy-rmw-fastrtps-cpp>=8.4",
         ],
-        "test": ["pytest>=7", "hypothesis>=6.80", "rosbags>=0.9"],
+        "test": ["pytest>=7", "hypothesis>=6.80", "rosbags>=0.9", "colcon-core>=0.15", "colcon-ros>=0.4",
+                 "colcon-python-setup-py>=0.2"],
     },
     zip_safe=True,
     entry_points={

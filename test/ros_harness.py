@@ -88,9 +88,13 @@ class Graph:
         assert wait_until(lambda: self.image_pub.get_subscription_count() > 0, timeout), "no subscriber matched"
         assert wait_until(lambda: self.node.count_publishers(self.node.resolve_topic_name("pose")) > 0, timeout)
 
-    def send_and_wait(self, msg, compressed: bool = False, timeout: float = 20.0) -> PoseStamped:
-        """Publish one frame and return the pose that answers it (matched by stamp)."""
-        (self.compressed_pub if compressed else self.image_pub).publish(msg)
+    def send_and_wait(self, msg, compressed: bool = False, timeout: float = 20.0, resend: float = 2.0) -> PoseStamped:
+        """Publish one frame and return the pose that answers it (matched by stamp).
+
+        The frame is sent again every ``resend`` seconds until answered: right after
+        discovery a best-effort subscription may miss the first sample.
+        """
+        publisher = self.compressed_pub if compressed else self.image_pub
         stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
         found = []
 
@@ -99,8 +103,12 @@ class Graph:
                 found[:] = [p for p in self.poses if (p.header.stamp.sec, p.header.stamp.nanosec) == stamp]
             return bool(found)
 
-        assert wait_until(answered, timeout), f"no pose for the frame stamped {stamp}"
-        return found[0]
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            publisher.publish(msg)
+            if wait_until(answered, min(resend, max(deadline - time.monotonic(), 0.0))):
+                return found[0]
+        raise AssertionError(f"no pose for the frame stamped {stamp} within {timeout} s")
 
     def close(self) -> None:
         self.executor.shutdown(timeout_sec=2.0)
