@@ -1,13 +1,16 @@
-# The two commands: `make test` and (with the replay work) `make demo`.
+# The two commands: `make demo` (the whole product end to end) and `make test`.
 # Each sets up .venv itself; a second run with nothing changed skips the install.
 VENV ?= .venv
 PY := $(VENV)/bin/python
 PYTEST_ARGS ?=
 
-.PHONY: setup test lock clean
+.PHONY: setup demo test lock clean
 
 setup:
 	@bash tools/bootstrap.sh
+
+demo: setup
+	$(PY) tools/demo.py
 
 test: setup
 	$(PY) -m pytest $(PYTEST_ARGS)
@@ -16,4 +19,4 @@ lock: setup
 	@bash tools/freeze_lock.sh
 
 clean:
-	rm -rf $(VENV) build install log .pytest_cache
+	rm -rf $(VENV) build install log .pytest_cache demo_out

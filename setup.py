@@ -47,6 +47,7 @@ setup(
             "eposenet-eval = eposenet_core.evaluate:cli",
             "eposenet-export = eposenet_core.export:cli",
             "localizer = eposenet_ros.localizer:main",
+            "replay = eposenet_ros.replay:cli",
         ],
     },
 )

@@ -66,8 +66,8 @@ class BagMessage:
     message: Any
 
 
-def read_messages(bag: Path, topics: Optional[Sequence[str]] = None) -> Iterator[BagMessage]:
-    """Decoded messages of ``topics`` (all when None) in log-time order.
+def read_messages(bag: Path, topics: Optional[Sequence[str]] = None, decode: bool = True) -> Iterator[BagMessage]:
+    """Messages of ``topics`` (all when None) in file order, decoded or (``decode=False``) as CDR bytes.
 
     A truncated or corrupt file raises :class:`BagError` naming the file and
     the number of messages read before the damage; everything yielded before
@@ -75,12 +75,17 @@ def read_messages(bag: Path, topics: Optional[Sequence[str]] = None) -> Iterator
     """
     path = mcap_path(bag)
     count = 0
+    wanted = list(topics) if topics else None
     try:
         with open(path, "rb") as stream:
             reader = make_reader(stream, decoder_factories=[DecoderFactory()])
-            for schema, channel, msg, decoded in reader.iter_decoded_messages(
-                    topics=list(topics) if topics else None, log_time_order=False):
-                yield BagMessage(channel.topic, schema.name if schema else "", msg.log_time, decoded)
+            if decode:
+                records = ((s, c, m, d) for s, c, m, d in reader.iter_decoded_messages(
+                    topics=wanted, log_time_order=False))
+            else:
+                records = ((s, c, m, m.data) for s, c, m in reader.iter_messages(topics=wanted, log_time_order=False))
+            for schema, channel, msg, payload in records:
+                yield BagMessage(channel.topic, schema.name if schema else "", msg.log_time, payload)
                 count += 1
     except BagError:
         raise

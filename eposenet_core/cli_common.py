@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
-from typing import Callable, List, Optional
+from typing import Callable, List, Optional, Tuple
 
 from .bag_io import BagError
 from .checkpoint import CheckpointError
@@ -47,12 +47,13 @@ def dataset_options(args: argparse.Namespace) -> DatasetOptions:
     return DatasetOptions(args.image_topic, args.pose_topic, args.max_gap, spec)
 
 
-def run_cli(name: str, main: Callable[[Optional[List[str]]], int], argv: Optional[List[str]] = None) -> int:
+def run_cli(name: str, main: Callable[[Optional[List[str]]], int], argv: Optional[List[str]] = None,
+            extra_errors: Tuple[type, ...] = ()) -> int:
     """Run ``main``; bad input ends with one readable line on stderr and exit code 2, not a traceback."""
     logging.basicConfig(level=logging.INFO, format=f"{name}: %(message)s")
     try:
         return main(argv)
-    except USER_ERRORS as exc:
+    except USER_ERRORS + tuple(extra_errors) as exc:
         print(f"{name}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

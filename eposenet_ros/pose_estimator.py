@@ -41,6 +41,15 @@ class PoseEstimator:
         self.device = device
         self.model = load_inference_model(Path(model_path), device)
         self.max_image_pixels = max_image_pixels
+        self.warm_up()
+
+    @torch.no_grad()
+    def warm_up(self, runs: int = 3) -> None:
+        """Run the model a few times first: TorchScript optimises on its first calls, which would
+        otherwise make the first live frames slow (and drop the frames behind them)."""
+        size = self.model.preprocessing.crop_size
+        for _ in range(runs):
+            self.model(torch.zeros(1, 3, size, size, device=self.device))
 
     def estimate_message(self, message: Any, compressed: bool) -> PoseEstimate:
         """Pose of an Image / CompressedImage message; RejectedFrame says why a frame gives none."""

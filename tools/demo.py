@@ -1,0 +1,70 @@
+"""`make demo`: the whole product on a fresh machine, in one command.
+
+Generates the synthetic scene's training and test bags, trains E-PoseNet on
+the CPU, exports it, starts the localizer node, replays the test bag live
+through it and prints the error table beside the mean-pose baseline. Every
+artefact lands in one output folder, named at the end.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+BIN = Path(sys.executable).parent
+TRAIN_SETTINGS = ["--image-size", "68", "--crop-size", "65", "--width", "0.5", "--mlp-dims", "256", "512",
+                  "--batch-size", "32", "--lr", "1e-3", "--lr-schedule", "cosine"]
+
+
+def step(title: str, cmd, start: float, **kwargs) -> None:
+    print(f"\n[demo {time.perf_counter() - start:5.0f} s] {title}\n  $ {' '.join(map(str, cmd))}", flush=True)
+    subprocess.run([str(c) for c in cmd], check=True, **kwargs)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", type=Path, default=Path("demo_out"))
+    parser.add_argument("--epochs", type=int, default=30)
+    parser.add_argument("--time-budget", type=float, default=480.0, help="training-time cap in seconds")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    start = time.perf_counter()
+    if args.out.exists():
+        shutil.rmtree(args.out)
+    args.out.mkdir(parents=True)
+    bags, run, model, replay = args.out / "bags", args.out / "run", args.out / "model.pt", args.out / "replay"
+    step("1/5 rendering the synthetic scene into rosbag2 MCAP bags (train and test trajectories)",
+         [BIN / "eposenet-synth", bags, "--format", "mcap", "--scene-seed", str(args.seed)], start)
+    step(f"2/5 training E-PoseNet (N=8) on the CPU: {args.epochs} epochs, at most {args.time_budget:.0f} s",
+         [BIN / "eposenet-train", bags / "train", "--val-data", bags / "test", "--out", run,
+          "--epochs", str(args.epochs), "--time-budget", str(args.time_budget), "--seed", str(args.seed),
+          *TRAIN_SETTINGS], start)
+    step("3/5 exporting the escnn model to a plain TorchScript file", [BIN / "eposenet-export", run, "-o", model],
+         start, stdout=subprocess.DEVNULL)
+    env = dict(os.environ, ROS_DOMAIN_ID=os.environ.get("ROS_DOMAIN_ID", "42"),
+               ROS_AUTOMATIC_DISCOVERY_RANGE=os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"))
+    step("4/5 starting the localizer node and replaying the test bag live through it over DDS",
+         [BIN / "replay", bags / "test", "--image-topic", "/camera/image_raw", "--gt-topic", "/ground_truth/pose",
+          "--out", replay, "--live", "--model", model, "--rate", "2", "--mean-pose-from", bags / "train"],
+         start, env=env)
+    summary = json.loads((args.out / "summary.json").read_text())
+    baseline = summary["mean_pose_baseline"]
+    ratio = summary["median_position_m"] / baseline["median_position_m"]
+    print(f"\n[demo {time.perf_counter() - start:5.0f} s] 5/5 done")
+    print(f"  median position error {summary['median_position_m']:.3f} m = {ratio:.2f} x the mean-pose "
+          f"baseline's {baseline['median_position_m']:.3f} m; median orientation error "
+          f"{summary['median_orientation_deg']:.2f} deg (baseline {baseline['median_orientation_deg']:.2f} deg)")
+    print(f"  frames sent {summary['frames_sent']}, localized {summary['frames_localized']}, "
+          f"dropped {summary['frames_dropped']}")
+    print(f"  everything is in {args.out.resolve()}/: bags/ (train, test), run/ (checkpoints, log, curves.png), "
+          f"model.pt, replay/ (estimates bag), summary.json, errors.csv, trajectory.png, error_cdf.png")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
