@@ -8,12 +8,10 @@ split is available.
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 from pathlib import Path
 from typing import Dict, List, Optional, Tuple
 
-import numpy as np
 
 from .cli_common import add_dataset_arguments, dataset_options, run_cli
 from .datasets import PoseDataset, detect_format, open_dataset

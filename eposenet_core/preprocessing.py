@@ -63,15 +63,16 @@ class Preprocessing:
 class TrainingFrames(torch.utils.data.Dataset):
     """Tensors (image, position, quaternion) of a PoseDataset; resized images are cached in memory.
 
-    With ``random_crop`` the crop offsets come from ``generator`` (reseeded each
-    epoch by the trainer, which makes a resumed epoch identical to the original).
+    With ``random_crop`` each sample's crop comes from a generator seeded by
+    (``crop_seed``, sample index): the trainer sets ``crop_seed`` per epoch, so a
+    resumed epoch and any sharding over processes crop every image alike.
     """
 
     def __init__(self, base: PoseDataset, preprocessing: Preprocessing, random_crop: bool):
         self.base = base
         self.preprocessing = preprocessing
         self.random_crop = random_crop
-        self.generator = torch.Generator()
+        self.crop_seed = 0
         self._resized: Dict[int, np.ndarray] = {}
         self._positions = torch.as_tensor(base.positions, dtype=torch.float32)
         self._quaternions = torch.as_tensor(base.quaternions, dtype=torch.float32)
@@ -85,6 +86,6 @@ class TrainingFrames(torch.utils.data.Dataset):
         return self._resized[index]
 
     def __getitem__(self, index: int):
-        generator = self.generator if self.random_crop else None
+        generator = torch.Generator().manual_seed(self.crop_seed * 1_000_003 + index) if self.random_crop else None
         image = self.preprocessing.to_tensor(self.resized(index), generator)
         return image, self._positions[index], self._quaternions[index]

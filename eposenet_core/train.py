@@ -30,6 +30,7 @@ from .checkpoint import BEST_NAME, LAST_NAME, load_checkpoint, save_checkpoint
 from .cli_common import add_dataset_arguments, dataset_options, run_cli
 from .datasets import PoseDataset, detect_format, open_dataset
 from .datasets.base import SubsetDataset
+from .distributed import DistContext, shard_indices, synchronize_batch_norm
 from .inference import predict_dataset
 from .loss import LearnedWeightsLoss
 from .metrics import PoseErrors
@@ -70,6 +71,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--time-budget", type=float, default=0.0, metavar="SECONDS",
                         help="stop after the epoch during which this much training time has passed (0: no limit)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--no-sync-bn", dest="sync_bn", action="store_false",
+                        help="under torchrun: keep per-process BatchNorm statistics instead of global-batch ones")
+    parser.add_argument("--dist-timeout", type=float, default=600.0, metavar="SECONDS",
+                        help="under torchrun: give up on a collective that waits longer than this")
     add_dataset_arguments(parser)
     return parser
 
@@ -125,19 +130,43 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-def epoch_generator(seed: int, epoch: int, stream: int) -> torch.Generator:
-    """A generator determined by (seed, epoch, stream): the same epoch always shuffles and crops alike."""
-    return torch.Generator().manual_seed(int(seed) * 1_000_003 + int(epoch) * 101 + stream)
+def epoch_seed(seed: int, epoch: int) -> int:
+    """The seed of one epoch's shuffle and crops: the same epoch always shuffles and crops alike."""
+    return int(seed) * 100_003 + int(epoch)
+
+
+class PoseObjective(torch.nn.Module):
+    """Model and learned-weights loss as one module, so DistributedDataParallel averages both."""
+
+    def __init__(self, model: EPoseNet, criterion: LearnedWeightsLoss):
+        super().__init__()
+        self.model = model
+        self.criterion = criterion
+
+    def forward(self, images: torch.Tensor, positions: torch.Tensor, quaternions: torch.Tensor):
+        t, q = self.model(images)
+        return self.criterion(t, q, positions, quaternions)
 
 
 class Trainer:
-    """One training run: model, loss, optimiser, scheduler, data and the run folder."""
+    """One training run: model, loss, optimiser, scheduler, data and the run folder.
 
-    def __init__(self, args: argparse.Namespace, run_dir: Path, splits: Splits):
+    Under torchrun every process builds the same Trainer; ``--batch-size`` is
+    the global batch, split evenly over the processes, and only rank 0 writes.
+    """
+
+    def __init__(self, args: argparse.Namespace, run_dir: Path, splits: Splits, dist_ctx: DistContext):
         self.args = args
         self.run_dir = run_dir
         self.splits = splits
+        self.dist = dist_ctx
         self.device = resolve_device(args.device)
+        if self.device.type == "cuda" and dist_ctx.enabled:
+            self.device = torch.device("cuda", dist_ctx.local_rank)
+        if args.batch_size % dist_ctx.world_size:
+            raise ValueError(f"--batch-size {args.batch_size} (global) must be divisible by the "
+                             f"{dist_ctx.world_size} processes")
+        self.local_batch = args.batch_size // dist_ctx.world_size
         self.preprocessing = Preprocessing(args.image_size, args.crop_size)
         seed_everything(args.seed)
         self.config = ModelConfig(group_order=args.group_order, width=args.width, mlp_dims=tuple(args.mlp_dims))
@@ -149,8 +178,11 @@ class Trainer:
         else:
             self.position_mean, self.position_scale = np.zeros(3), np.ones(3)
         self.model.set_position_statistics(self.position_mean, self.position_scale)
+        if dist_ctx.enabled and args.sync_bn:
+            synchronize_batch_norm(self.model)
         self.model.to(self.device)
         self.criterion = LearnedWeightsLoss(args.s_t, args.s_q).to(self.device)
+        self.objective: torch.nn.Module = PoseObjective(self.model, self.criterion)
         self.optimizer = torch.optim.Adam([*self.model.parameters(), *self.criterion.parameters()], lr=args.lr,
                                           betas=(0.9, 0.999), eps=1e-5, weight_decay=args.weight_decay)
         if args.lr_schedule == "cosine":
@@ -158,7 +190,10 @@ class Trainer:
         else:
             self.scheduler = torch.optim.lr_scheduler.LambdaLR(self.optimizer, lambda _: 1.0)
         self.train_frames = TrainingFrames(splits.train, self.preprocessing, random_crop=True)
-        self.val_frames = TrainingFrames(splits.val, self.preprocessing, random_crop=False)
+        # each rank validates an interleaved share of the validation frames
+        self.val_indices = np.arange(dist_ctx.rank, len(splits.val), dist_ctx.world_size)
+        self.val_share = SubsetDataset(splits.val, self.val_indices)
+        self.val_frames = TrainingFrames(self.val_share, self.preprocessing, random_crop=False)
         self.epoch = 0
         self.log: List[Dict[str, Any]] = []
         self.best = math.inf
@@ -184,6 +219,13 @@ class Trainer:
             "rng": {"torch": torch.get_rng_state()},
         }
 
+    def wrap_for_processes(self) -> None:
+        """Wrap the objective in DistributedDataParallel (after any restore, which replaces parameters)."""
+        if self.dist.enabled:
+            ids = [self.device.index] if self.device.type == "cuda" else None
+            self.objective = torch.nn.parallel.DistributedDataParallel(PoseObjective(self.model, self.criterion),
+                                                                       device_ids=ids)
+
     def restore(self, payload: Dict[str, Any]) -> None:
         load_model_state(self.model, payload["model"])
         self.criterion.load_state_dict(payload["loss"])
@@ -196,14 +238,18 @@ class Trainer:
         torch.set_rng_state(payload["rng"]["torch"])
 
     # -- loop -------------------------------------------------------------------------------------
+    def shard(self, epoch: int) -> List[int]:
+        """This process's training indices for ``epoch``: a shuffle shared by all ranks, interleaved."""
+        return shard_indices(len(self.train_frames), self.dist.world_size, self.dist.rank, self.args.seed, epoch)
+
     def train_epoch(self) -> Dict[str, float]:
         args = self.args
         self.model.train()
-        order = torch.randperm(len(self.train_frames), generator=epoch_generator(args.seed, self.epoch, 0))
-        self.train_frames.generator = epoch_generator(args.seed, self.epoch, 1)
-        batches = [order[i:i + args.batch_size] for i in range(0, len(order), args.batch_size)]
+        order = self.shard(self.epoch)
+        self.train_frames.crop_seed = epoch_seed(args.seed, self.epoch)
+        batches = [order[i:i + self.local_batch] for i in range(0, len(order), self.local_batch)]
         bar = tqdm(batches, desc=f"epoch {self.epoch + 1}/{args.epochs}", unit="batch", leave=False,
-                   disable=args.quiet, file=sys.stderr, dynamic_ncols=True)
+                   disable=args.quiet or not self.dist.is_main, file=sys.stderr, dynamic_ncols=True)
         totals = {"loss": 0.0, "position": 0.0, "orientation": 0.0}
         seen, start = 0, time.perf_counter()
         for batch in bar:
@@ -211,8 +257,7 @@ class Trainer:
             images = torch.stack([x[0] for x in items]).to(self.device)
             positions = torch.stack([x[1] for x in items]).to(self.device)
             quats = torch.stack([x[2] for x in items]).to(self.device)
-            t, q = self.model(images)
-            loss, loss_t, loss_q = self.criterion(t, q, positions, quats)
+            loss, loss_t, loss_q = self.objective(images, positions, quats)
             if not torch.isfinite(loss):
                 raise FloatingPointError(f"loss became {loss.item()} in epoch {self.epoch + 1}; "
                                          f"the last good checkpoint is {self.run_dir / LAST_NAME}")
@@ -224,22 +269,27 @@ class Trainer:
             totals["loss"] += loss.item() * n
             totals["position"] += loss_t.item() * n
             totals["orientation"] += loss_q.item() * n
-            rate = seen / max(time.perf_counter() - start, 1e-9)
+            rate = seen * self.dist.world_size / max(time.perf_counter() - start, 1e-9)
             bar.set_postfix(loss=f"{loss.item():.3f}", img_s=f"{rate:.1f}")
         bar.close()
         self.scheduler.step()
         duration = time.perf_counter() - start
         return {"train_loss": totals["loss"] / seen, "train_position_loss": totals["position"] / seen,
                 "train_orientation_loss": totals["orientation"] / seen,
-                "images_per_s": seen / max(duration, 1e-9), "epoch_seconds": duration}
+                "images_per_s": seen * self.dist.world_size / max(duration, 1e-9), "epoch_seconds": duration}
 
     def validate(self) -> Dict[str, float]:
+        """Median errors over the whole validation set: each rank predicts its share, rank 0 gathers."""
+        val = self.splits.val
         dense = self.model.export().to(self.device)
-        positions, quats = predict_dataset(dense, self.splits.val, self.preprocessing,
-                                           batch_size=max(self.args.batch_size, 32),
-                                           device=str(self.device), frames=self.val_frames)
-        summary = PoseErrors.between(positions, quats, self.splits.val.positions,
-                                     self.splits.val.quaternions).summary()
+        positions, quats = predict_dataset(dense, self.val_share, self.preprocessing,
+                                           batch_size=max(self.local_batch, 32), device=str(self.device),
+                                           frames=self.val_frames)
+        parts = self.dist.gather((self.val_indices, positions, quats))
+        order = np.concatenate([p[0] for p in parts])
+        positions = np.concatenate([p[1] for p in parts])[np.argsort(order)]
+        quats = np.concatenate([p[2] for p in parts])[np.argsort(order)]
+        summary = PoseErrors.between(positions, quats, val.positions, val.quaternions).summary()
         return {"val_" + k: v for k, v in summary.items() if k != "n_frames"}
 
     def write_logs(self) -> None:
@@ -250,30 +300,37 @@ class Trainer:
             writer.writerows(self.log)
         plot_training_curves(self.run_dir / "curves.png", self.log)
 
+    def record_epoch(self, stats: Dict[str, float]) -> None:
+        """Log row, checkpoints (last, and best when the validation median position error improves), files."""
+        row = {"epoch": self.epoch, "lr": self.optimizer.param_groups[0]["lr"],
+               "s_t": float(self.criterion.s_t.detach()), "s_q": float(self.criterion.s_q.detach()), **stats}
+        self.log.append(row)
+        improved = row["val_median_position_m"] < self.best
+        if improved:
+            self.best = row["val_median_position_m"]
+        payload = self.payload()
+        save_checkpoint(self.run_dir / LAST_NAME, payload)
+        if improved:
+            save_checkpoint(self.run_dir / BEST_NAME, payload)
+        self.write_logs()
+        LOG.info("epoch %d/%d  loss %.3f  val median %.3f m %.2f deg  %.1f img/s%s", self.epoch, self.args.epochs,
+                 row["train_loss"], row["val_median_position_m"], row["val_median_orientation_deg"],
+                 row["images_per_s"], "  (best)" if improved else "")
+
     def run(self) -> Dict[str, Any]:
         args = self.args
         while self.epoch < args.epochs:
-            if args.time_budget and self.elapsed >= args.time_budget:
+            # rank 0 decides, so every process stops after the same epoch
+            if self.dist.broadcast(bool(args.time_budget and self.elapsed >= args.time_budget)):
                 LOG.info("time budget of %.0f s reached after %d epochs", args.time_budget, self.epoch)
                 break
             stats = self.train_epoch()
             stats.update(self.validate())
             self.epoch += 1
             self.elapsed += stats["epoch_seconds"]
-            row = {"epoch": self.epoch, "lr": self.optimizer.param_groups[0]["lr"],
-                   "s_t": float(self.criterion.s_t.detach()), "s_q": float(self.criterion.s_q.detach()), **stats}
-            self.log.append(row)
-            improved = row["val_median_position_m"] < self.best
-            if improved:
-                self.best = row["val_median_position_m"]
-            payload = self.payload()
-            save_checkpoint(self.run_dir / LAST_NAME, payload)
-            if improved:
-                save_checkpoint(self.run_dir / BEST_NAME, payload)
-            self.write_logs()
-            LOG.info("epoch %d/%d  loss %.3f  val median %.3f m %.2f deg  %.1f img/s%s", self.epoch, args.epochs,
-                     row["train_loss"], row["val_median_position_m"], row["val_median_orientation_deg"],
-                     row["images_per_s"], "  (best)" if improved else "")
+            if self.dist.is_main:
+                self.record_epoch(stats)
+            self.dist.barrier()
         return self.log[-1] if self.log else {}
 
 
@@ -302,21 +359,29 @@ def parse_run_args(argv: Optional[List[str]]) -> argparse.Namespace:
 def main(argv: Optional[List[str]] = None) -> int:
     args = parse_run_args(argv)
     validate_args(args)
+    dist_ctx = DistContext.from_environment()
+    if not dist_ctx.is_main:
+        logging.getLogger().setLevel(logging.WARNING)
     if args.num_threads:
         torch.set_num_threads(args.num_threads)
     run_dir = Path(args.out)
     if args.resume is None and (run_dir / LAST_NAME).exists():
         raise ValueError(f"{run_dir} already holds a run; use --resume {run_dir} or another --out")
     run_dir.mkdir(parents=True, exist_ok=True)
-    splits = load_splits(args)
-    LOG.info("training on %s (%d frames), validating on %d frames, N=%d, width %g, %s",
-             splits.train.summary().get("format"), len(splits.train), len(splits.val), args.group_order,
-             args.width, args.device)
-    trainer = Trainer(args, run_dir, splits)
-    if args.resume is not None:
-        trainer.restore(load_checkpoint(run_dir / LAST_NAME))
-        LOG.info("resuming %s after epoch %d", run_dir, trainer.epoch)
-    final = trainer.run()
+    dist_ctx.initialise(resolve_device(args.device), args.dist_timeout)
+    try:
+        splits = load_splits(args)
+        LOG.info("training on %s (%d frames), validating on %d frames, N=%d, width %g, %s, %d process(es)",
+                 splits.train.summary().get("format"), len(splits.train), len(splits.val), args.group_order,
+                 args.width, args.device, dist_ctx.world_size)
+        trainer = Trainer(args, run_dir, splits, dist_ctx)
+        if args.resume is not None:
+            trainer.restore(load_checkpoint(run_dir / LAST_NAME))
+            LOG.info("resuming %s after epoch %d", run_dir, trainer.epoch)
+        trainer.wrap_for_processes()
+        final = trainer.run()
+    finally:
+        dist_ctx.close()
     if final:
         LOG.info("done: %d epochs, best validation median position error %.3f m; checkpoints in %s",
                  trainer.epoch, trainer.best, run_dir)

@@ -5,7 +5,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
 
 from eposenet_core.bag_io import read_messages, stamp_to_ns
 from ros_harness import isolate, next_domain_id

@@ -1,0 +1,133 @@
+"""torchrun + DistributedDataParallel on CPU (gloo, 2 processes): sharding, first-step equality, failure."""
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from eposenet_core.checkpoint import load_checkpoint
+from eposenet_core.distributed import DistributedBatchNorm, shard_indices, synchronize_batch_norm
+from eposenet_core.model import EPoseNet, ModelConfig
+
+TORCHRUN = str(Path(sys.executable).parent / "torchrun")
+# 16 frames and a global batch of 8: the first epoch is two optimiser steps.
+TINY = ["--scene-seed", "3", "--synthetic-size", "40", "24", "--train-frames", "16", "--test-frames", "6",
+        "--image-size", "24", "--crop-size", "17", "--width", "0.125", "--mlp-dims", "16", "16",
+        "--batch-size", "8", "--lr", "1e-3", "--quiet", "--num-threads", "1"]
+
+
+def single(out, *extra):
+    return subprocess.run([sys.executable, "-m", "eposenet_core.train", *TINY, "--out", str(out), *extra],
+                          capture_output=True, text=True, timeout=300)
+
+
+def torchrun(out, *extra, nproc=2):
+    cmd = [TORCHRUN, "--standalone", f"--nproc_per_node={nproc}", "-m", "eposenet_core.train", *TINY,
+           "--out", str(out), *extra]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=600,
+                          env=dict(os.environ, OMP_NUM_THREADS="1"))
+
+
+def parameters(run):
+    return load_checkpoint(run / "last.ckpt")["model"]
+
+
+def max_difference(a, b):
+    return max(float((a[k].double() - b[k].double()).abs().max()) for k in a if a[k].is_floating_point())
+
+
+def first_global_batch(n, world, seed, local_batch, shard=shard_indices):
+    return sorted(i for rank in range(world) for i in shard(n, world, rank, seed, 0)[:local_batch])
+
+
+def test_global_batches_do_not_depend_on_the_process_count():
+    one = first_global_batch(40, 1, 0, 8)
+    assert first_global_batch(40, 2, 0, 4) == one
+    assert first_global_batch(40, 4, 0, 2) == one
+
+
+def test_the_batch_check_catches_a_wrong_sharding():
+    def contiguous(n, world, rank, seed, epoch):  # each rank shuffles its own contiguous block
+        block = shard_indices(n, 1, 0, seed, epoch)
+        return block[rank * n // world:(rank + 1) * n // world]
+
+    assert first_global_batch(40, 2, 0, 4, shard=contiguous) != first_global_batch(40, 1, 0, 8)
+
+
+def test_distributed_batch_norm_is_plain_batch_norm_in_one_process():
+    torch.manual_seed(0)
+    model = EPoseNet(ModelConfig(group_order=4, width=0.25, mlp_dims=(8, 8)))
+    reference = EPoseNet(ModelConfig(group_order=4, width=0.25, mlp_dims=(8, 8)))
+    reference.load_state_dict(model.state_dict())
+    assert synchronize_batch_norm(model) > 10
+    assert any(isinstance(m, DistributedBatchNorm) for m in model.modules())
+    x = torch.rand(3, 3, 33, 33)
+    assert torch.allclose(model(x)[0], reference(x)[0], atol=1e-6)
+    assert set(model.state_dict()) == set(reference.state_dict())
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    base = tmp_path_factory.mktemp("dist")
+    alone = single(base / "single", "--epochs", "1")
+    assert alone.returncode == 0, alone.stderr
+    pair = torchrun(base / "pair", "--epochs", "1")
+    assert pair.returncode == 0, pair.stderr[-3000:]
+    return base
+
+
+def test_two_processes_match_one_process_after_the_first_epoch(runs):
+    difference = max_difference(parameters(runs / "pair"), parameters(runs / "single"))
+    print(f"max |parameter difference| after 2 optimiser steps, 2 processes vs 1: {difference:.2e}")
+    assert difference < 1e-5
+
+
+def test_per_process_batch_norm_statistics_break_the_equality(runs, tmp_path):
+    """Proof that the comparison above can fail: without synchronised BatchNorm it does."""
+    result = torchrun(tmp_path / "unsynced", "--epochs", "1", "--no-sync-bn")
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert max_difference(parameters(tmp_path / "unsynced"), parameters(runs / "single")) > 1e-4
+
+
+def test_two_process_run_writes_one_checkpoint_that_eval_loads(runs, tmp_path):
+    run = runs / "pair"
+    assert sorted(p.name for p in run.glob("*.ckpt")) == ["best.ckpt", "last.ckpt"]
+    log = (run / "log.csv").read_text().splitlines()
+    assert len(log) == 2  # header + one epoch, written once (rank 0 only)
+    result = subprocess.run([sys.executable, "-m", "eposenet_core.evaluate", str(run), "--out", str(tmp_path / "e"),
+                             *TINY[:9]], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+
+
+def test_resume_a_two_process_run_with_one_process(runs, tmp_path):
+    import shutil
+    run = tmp_path / "resumed"
+    shutil.copytree(runs / "pair", run)
+    result = subprocess.run([sys.executable, "-m", "eposenet_core.train", "--resume", str(run), "--epochs", "2"],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert load_checkpoint(run / "last.ckpt")["epoch"] == 2
+
+
+def test_killing_one_rank_ends_the_whole_run_with_an_error(tmp_path):
+    out = tmp_path / "killed"
+    cmd = [TORCHRUN, "--standalone", "--nproc_per_node=2", "-m", "eposenet_core.train", *TINY,
+           "--out", str(out), "--epochs", "50", "--dist-timeout", "60"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=dict(os.environ, OMP_NUM_THREADS="1"))
+    deadline = time.time() + 240
+    while time.time() < deadline and not (out / "last.ckpt").exists():
+        time.sleep(0.2)
+    assert (out / "last.ckpt").exists(), "training never reached its first checkpoint"
+    workers = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()
+    assert len(workers) == 2
+    os.kill(int(workers[-1]), signal.SIGKILL)
+    started = time.time()
+    output, _ = proc.communicate(timeout=180)
+    assert proc.returncode != 0
+    assert time.time() - started < 120
+    assert "Signal 9 (SIGKILL)" in output or "exitcode" in output
