@@ -182,9 +182,22 @@ class Localizer(Node):
         self.destroy_node()
 
 
+USAGE = """usage: localizer [--help] --ros-args -p model_path:=MODEL [-p NAME:=VALUE ...] [--params-file FILE]
+                 [-r image:=TOPIC]
+
+E-PoseNet camera relocalization node: subscribes image (sensor_msgs/Image) and image/compressed,
+publishes pose (PoseStamped), pose_with_covariance and /diagnostics.
+Parameters (defaults in config/localizer.yaml): """ + ", ".join(DEFAULTS) + "\n"
+
+
 def main(args: Optional[List[str]] = None) -> int:
     """Entry point of ``ros2 run eposenet_ros localizer``; exits 0 on SIGINT/SIGTERM, 1 on start-up errors."""
-    rclpy.init(args=args if args is not None else sys.argv)
+    argv = list(args if args is not None else sys.argv)
+    own = argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
+    if "-h" in own or "--help" in own:
+        print(USAGE, end="")
+        return 0
+    rclpy.init(args=argv)
     node: Optional[Localizer] = None
     try:
         node = Localizer()
