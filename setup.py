@@ -46,6 +46,7 @@ setup(
             "eposenet-train = eposenet_core.train:cli",
             "eposenet-eval = eposenet_core.evaluate:cli",
             "eposenet-export = eposenet_core.export:cli",
+            "eposenet-features = eposenet_core.features:cli",
             "localizer = eposenet_ros.localizer:main",
             "replay = eposenet_ros.replay:cli",
         ],

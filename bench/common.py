@@ -1,0 +1,63 @@
+"""What the training benchmarks share: run the trainer, evaluate a run, format timing tables."""
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Dict, List, Sequence, Tuple
+
+import numpy as np
+
+from eposenet_core.datasets.base import PoseDataset
+from eposenet_core.inference import predict_dataset
+from eposenet_core.metrics import PoseErrors
+from eposenet_core.model_io import load_inference_model
+
+RESULTS_JSON = Path(__file__).resolve().parent / "results"
+
+
+def fresh(path: Path) -> Path:
+    if path.exists():
+        shutil.rmtree(path)
+    path.mkdir(parents=True)
+    return path
+
+
+def train(run: Path, settings: Sequence[str], *extra: str) -> Dict:
+    """Run eposenet-train into ``run``; return training statistics from its log."""
+    cmd = [sys.executable, "-m", "eposenet_core.train", "--out", str(run), "--quiet", *settings, *extra]
+    print("$", " ".join(["eposenet-train", *cmd[3:]]), flush=True)
+    start = time.perf_counter()
+    subprocess.run(cmd, check=True)
+    wall = time.perf_counter() - start
+    log = json.loads((run / "log.json").read_text())
+    rates = [row["images_per_s"] for row in log[1:]] or [log[0]["images_per_s"]]
+    return {"epochs": len(log), "images_per_s": float(np.median(rates)),
+            "train_s": float(sum(row["epoch_seconds"] for row in log)), "wall_s": wall}
+
+
+def predict(run: Path, dataset: PoseDataset) -> Tuple[np.ndarray, np.ndarray]:
+    model = load_inference_model(run)
+    return predict_dataset(model, dataset, model.preprocessing)
+
+
+def evaluate(run: Path, dataset: PoseDataset) -> Dict[str, float]:
+    """Summary of a run's best checkpoint on ``dataset``."""
+    positions, quats = predict(run, dataset)
+    return PoseErrors.between(positions, quats, dataset.positions, dataset.quaternions).summary()
+
+
+def timing_table(rows: List[Tuple[str, Dict]]) -> str:
+    lines = ["| model | epochs | training images/s | training s | wall s |", "|---|---|---|---|---|"]
+    lines += [f"| {name} | {t['epochs']} | {t['images_per_s']:.1f} | {t['train_s']:.0f} | {t['wall_s']:.0f} |"
+              for name, t in rows]
+    return "\n".join(lines)
+
+
+def save_json(name: str, data: Dict) -> None:
+    """Key figures for bench/summary.py, which writes the summary atop RESULTS.md."""
+    RESULTS_JSON.mkdir(exist_ok=True)
+    (RESULTS_JSON / f"{name}.json").write_text(json.dumps(data, indent=1) + "\n")
