@@ -61,3 +61,41 @@ def save_json(name: str, data: Dict) -> None:
     """Key figures for bench/summary.py, which writes the summary atop RESULTS.md."""
     RESULTS_JSON.mkdir(exist_ok=True)
     (RESULTS_JSON / f"{name}.json").write_text(json.dumps(data, indent=1) + "\n")
+
+
+# The sweeps' shared CPU budget: the trainer settings every model in a comparison gets.
+SWEEP_SETTINGS = ["--image-size", "68", "--crop-size", "65", "--width", "0.5", "--mlp-dims", "256", "512",
+                  "--batch-size", "32", "--lr", "1e-3", "--lr-schedule", "cosine", "--train-frames", "800"]
+SWEEP_FULL = ["--image-size", "256", "--crop-size", "224", "--width", "1.0", "--batch-size", "64", "--lr", "1e-4",
+              "--synthetic-size", "341", "256"]
+
+
+def sweep_arguments(parser, epochs: int) -> None:
+    parser.add_argument("--epochs", type=int, default=epochs)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--full", action="store_true", help="paper-scale settings (GPU machine)")
+
+
+def sweep_settings(args) -> List[str]:
+    return [*(SWEEP_FULL if args.full else SWEEP_SETTINGS), "--epochs", str(args.epochs), "--seed", str(args.seed)]
+
+
+def plot_lines(path: Path, x, series: Dict[str, Sequence[float]], xlabel: str, ylabel: str, title: str,
+               logx: bool = False) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.6, 3.8), dpi=100)
+    for name, ys in series.items():
+        ax.plot(x, ys, marker="o", label=name)
+    if logx:
+        ax.set_xscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

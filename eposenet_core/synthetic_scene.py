@@ -58,6 +58,13 @@ def camera_rotation(yaw: float, pitch: float, roll: float) -> np.ndarray:
     return base @ roll_about_z
 
 
+def camera_roll(rotation: np.ndarray) -> float:
+    """Roll (radians) of a camera-to-world rotation built by :func:`camera_rotation`: the angle of
+    the image x axis out of the horizontal plane, measured about the optical axis."""
+    x_axis, y_axis = rotation[:, 0], rotation[:, 1]
+    return float(np.arctan2(-x_axis[2], -y_axis[2]))
+
+
 def _texture(rng: np.random.Generator) -> np.ndarray:
     """A procedural RGB texture: a colour gradient, bars and many coloured discs."""
     size = TEXTURE_SIZE

@@ -51,6 +51,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue the run in RUN_DIR")
     parser.add_argument("--val-data", type=Path, help="validation data (default: the test split; for a "
                         "bag, its last 10%% of frames)")
+    parser.add_argument("--train-fraction", type=float, default=1.0,
+                        help="train on this fraction of the training frames, evenly spaced through the sequence")
     parser.add_argument("--epochs", type=int, default=30)
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate")
@@ -111,6 +113,9 @@ def load_splits(args: argparse.Namespace) -> Splits:
         train = SubsetDataset(train, np.arange(len(train) - n_val))
     else:
         val = open_dataset(args.data, "test", options)
+    if args.train_fraction < 1.0:
+        keep = max(1, int(round(len(train) * args.train_fraction)))
+        train = SubsetDataset(train, np.unique(np.linspace(0, len(train) - 1, keep).round().astype(np.int64)))
     if len(train) == 0 or len(val) == 0:
         raise ValueError("training and validation data must each hold at least one frame")
     return Splits(train, val)
@@ -122,6 +127,8 @@ def validate_args(args: argparse.Namespace) -> None:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 1")
     if args.lr <= 0 or args.width <= 0:
         raise ValueError("--lr and --width must be > 0")
+    if not 0 < args.train_fraction <= 1:
+        raise ValueError("--train-fraction must be in (0, 1]")
 
 
 def seed_everything(seed: int) -> None:
@@ -343,7 +350,8 @@ def parse_run_args(argv: Optional[List[str]]) -> argparse.Namespace:
             parser.error("--out RUN_DIR is required (or --resume RUN_DIR)")
         return args
     payload = load_checkpoint(Path(args.resume) / LAST_NAME)
-    stored = dict(payload["args"])
+    # options added after the run was made take their defaults
+    stored = {**vars(parser.parse_args([])), **payload["args"]}
     explicit = {a for a in (argv or sys.argv[1:]) if a.startswith("--")}
     for key in ("data", "val_data", "out"):
         stored[key] = Path(stored[key]) if stored.get(key) else None

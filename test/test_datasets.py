@@ -159,3 +159,12 @@ def test_truncated_bag_reports_file_and_progress(tmp_path, synth_bags):
 def test_unknown_folder_is_rejected(tmp_path):
     with pytest.raises(ValueError, match="not a 7-Scenes scene"):
         detect_format(tmp_path)
+
+
+@pytest.mark.parametrize("roll_deg", [0.0, 10.0, -45.0, 170.0])
+def test_camera_roll_is_recovered_from_the_rotation(roll_deg):
+    from eposenet_core.synthetic_scene import camera_roll, camera_rotation
+
+    rotation = camera_rotation(0.7, np.radians(12), np.radians(roll_deg))
+    assert np.degrees(camera_roll(rotation)) == pytest.approx(roll_deg, abs=1e-9)
+    assert np.allclose(rotation.T @ rotation, np.eye(3))

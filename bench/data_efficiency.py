@@ -1,0 +1,62 @@
+"""Benchmark: data efficiency. N=8 and N=1 train on 10, 25, 50 and 100% of the training frames
+(evenly spaced through the trajectories) with the same epochs and settings; errors against the
+fraction go to bench/data_efficiency.png."""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import evaluate, fresh, plot_lines, save_json, sweep_arguments, sweep_settings, timing_table, train  # noqa: E402,E501
+from results_md import command_line, machine, write_section  # noqa: E402
+
+from eposenet_core.baselines import baseline_rows  # noqa: E402
+from eposenet_core.datasets.synthetic import SyntheticDataset  # noqa: E402
+from eposenet_core.metrics import format_table  # noqa: E402
+from eposenet_core.synthetic_scene import SyntheticSpec  # noqa: E402
+
+FRACTIONS = (0.1, 0.25, 0.5, 1.0)
+BENCH = Path(__file__).resolve().parent
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sweep_arguments(parser, epochs=20)
+    parser.add_argument("--out", type=Path, default=Path("bench/runs/data_efficiency"))
+    args = parser.parse_args()
+    start = time.perf_counter()
+    out = fresh(args.out)
+    settings = sweep_settings(args)
+    spec = SyntheticSpec(train_frames=800) if not args.full else SyntheticSpec(width=341, height=256)
+    runs = {(n, f): out / f"n{n}_f{int(f * 100)}" for n in (8, 1) for f in FRACTIONS}
+    timings = {key: train(run, settings, "--group-order", str(key[0]), "--train-fraction", str(key[1]))
+               for key, run in runs.items()}
+    train_set, test = SyntheticDataset(spec, "train"), SyntheticDataset(spec, "test")
+    results = {key: evaluate(run, test) for key, run in runs.items()}
+    rows = [(f"N={n}, {int(f * 100)}% of frames", results[(n, f)]) for n in (8, 1) for f in FRACTIONS]
+    rows += baseline_rows(train_set, test)
+    table = format_table(rows)
+    plot_lines(BENCH / "data_efficiency.png", [100 * f for f in FRACTIONS],
+               {f"N={n}": [results[(n, f)]["median_position_m"] for f in FRACTIONS] for n in (8, 1)},
+               "training frames used [%]", "median position error [m]", "data efficiency (synthetic scene)", logx=True)
+    verdicts = [f"- {int(f * 100)}% ({round(len(train_set) * f)} frames): N=8 "
+                f"{results[(8, f)]['median_position_m']:.3f} m vs N=1 {results[(1, f)]['median_position_m']:.3f} m"
+                for f in FRACTIONS]
+    body = "\n".join([
+        "## Data efficiency (`bench/data_efficiency.py`)", "", f"Machine: {machine()}  ",
+        f"Command: `{command_line()}`  ",
+        f"Seed {args.seed}; fractions of {len(train_set)} training frames, {len(test)} test frames; trainer "
+        f"settings `{' '.join(settings)}`; wall time {time.perf_counter() - start:.0f} s.", "",
+        "```", table, "```", "", timing_table([(f"N={n} {int(f * 100)}%", timings[(n, f)]) for n, f in runs]), "",
+        *verdicts, "", "![data efficiency](data_efficiency.png)"])
+    print(table)
+    print("\n".join(verdicts))
+    write_section("data_efficiency", body)
+    save_json("data_efficiency", {f"n{n}_f{int(f * 100)}": results[(n, f)] for n, f in runs})
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,95 @@
+"""Benchmark: model size and speed. Trainable (escnn) and exported dense parameters; batch-1 CPU
+forward latency at 224 px of the exported N=8 model, the escnn N=8 model in eval mode and the
+exported N=1 model, as ratios measured in one interleaved run; training images/s of N=8 vs N=1."""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import save_json  # noqa: E402
+from results_md import command_line, machine, write_section  # noqa: E402
+
+from eposenet_core.loss import LearnedWeightsLoss  # noqa: E402
+from eposenet_core.model import EPoseNet, ModelConfig, parameter_report  # noqa: E402
+
+
+def latency_ms(models, size: int, repeats: int):
+    """Median batch-1 forward time of each model, measured round-robin so drift hits all alike."""
+    x = torch.rand(1, 3, size, size)
+    times = {name: [] for name in models}
+    with torch.no_grad():
+        for model in models.values():
+            for _ in range(3):
+                model(x)
+        for _ in range(repeats):
+            for name, model in models.items():
+                start = time.perf_counter()
+                model(x)
+                times[name].append(time.perf_counter() - start)
+    return {name: 1e3 * float(np.median(t)) for name, t in times.items()}
+
+
+def training_rate(group_order: int, width: float, size: int, batch: int, steps: int) -> float:
+    torch.manual_seed(0)
+    model = EPoseNet(ModelConfig(group_order=group_order, width=width)).train()
+    loss_fn = LearnedWeightsLoss()
+    optimizer = torch.optim.Adam([*model.parameters(), *loss_fn.parameters()], lr=1e-4, eps=1e-5)
+    x, t, q = torch.rand(batch, 3, size, size), torch.rand(batch, 3), torch.tensor([[1.0, 0, 0, 0]] * batch)
+    durations = []
+    for step in range(steps + 1):
+        start = time.perf_counter()
+        loss, _, _ = loss_fn(*model(x), t, q)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        if step:  # the first step pays one-off set-up
+            durations.append(time.perf_counter() - start)
+    return batch / float(np.median(durations))
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--size", type=int, default=224)
+    parser.add_argument("--repeats", type=int, default=30)
+    parser.add_argument("--train-steps", type=int, default=4)
+    parser.add_argument("--train-batch", type=int, default=8)
+    args = parser.parse_args()
+    start = time.perf_counter()
+    reports = {n: parameter_report(ModelConfig(group_order=n)) for n in (8, 1)}
+    torch.manual_seed(0)
+    c8, n1 = EPoseNet(ModelConfig(group_order=8)).eval(), EPoseNet(ModelConfig(group_order=1)).eval()
+    models = {"exported N=8": c8.export(), "escnn N=8 (eval mode)": c8, "exported N=1": n1.export()}
+    lat = latency_ms(models, args.size, args.repeats)
+    rates = {(n, w, s): training_rate(n, w, s, args.train_batch if s == args.size else 32, args.train_steps)
+             for n in (8, 1) for (w, s) in ((1.0, args.size), (0.5, 65))}
+    params = ["| | N=8 | N=1 | N=8 / N=1 |", "|---|---|---|---|"]
+    for key, label in (("backbone_trainable", "backbone, trainable (escnn)"),
+                       ("backbone_exported", "backbone, exported dense"),
+                       ("model_trainable", "whole model, trainable"), ("model_exported", "whole model, exported")):
+        a, b = getattr(reports[8], key), getattr(reports[1], key)
+        params.append(f"| {label} | {a:,} | {b:,} | {a / b:.3f} |")
+    base = lat["exported N=1"]
+    speed = ["| model (batch 1, %d px) | forward ms | / exported N=1 |" % args.size, "|---|---|---|"]
+    speed += [f"| {name} | {ms:.1f} | {ms / base:.2f} |" for name, ms in lat.items()]
+    train_rows = ["| training setting | N=8 images/s | N=1 images/s | N=8 / N=1 |", "|---|---|---|---|"]
+    for w, s in ((1.0, args.size), (0.5, 65)):
+        a, b = rates[(8, w, s)], rates[(1, w, s)]
+        train_rows.append(f"| width {w:g}, {s} px | {a:.1f} | {b:.1f} | {a / b:.2f} |")
+    body = "\n".join(["## Size and speed (`bench/size_speed.py`)", "", f"Machine: {machine()}  ",
+                      f"Command: `{command_line()}`  ", f"Width 1.0 models, untrained; wall time "
+                      f"{time.perf_counter() - start:.0f} s.", "", *params, "", *speed, "", *train_rows])
+    print(body)
+    write_section("size_speed", body)
+    save_json("size_speed", {"params": {str(n): vars(r) for n, r in reports.items()}, "latency_ms": lat,
+                             "train_images_per_s": {f"n{n}_w{w}_s{s}": r for (n, w, s), r in rates.items()}})
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
