@@ -153,3 +153,26 @@ def test_tiny_synthetic_run_beats_the_mean_pose(tmp_path):
     for name in ("errors.csv", "trajectory.png", "error_cdf.png"):
         assert (out / name).is_file()
     assert np.isfinite(summary["mean_position_m"])
+
+
+def test_export_cli_writes_a_torch_only_model_that_matches_the_checkpoint(tmp_path, uninterrupted):
+    from eposenet_core.model_io import model_from_checkpoint
+
+    model_file = tmp_path / "model.pt"
+    result = subprocess.run([sys.executable, "-m", "eposenet_core.export", str(uninterrupted), "-o", str(model_file)],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    torch.manual_seed(1)
+    x = torch.rand(3, 3, 17, 17)
+    torch.save(x, tmp_path / "x.pt")
+    code = ("import sys, json; sys.modules['escnn'] = None\nimport torch\n"
+            f"extra = {{'eposenet.json': ''}}\nm = torch.jit.load({str(model_file)!r}, _extra_files=extra)\n"
+            f"t, q = m(torch.load({str(tmp_path / 'x.pt')!r}))\n"
+            f"torch.save((t, q), {str(tmp_path / 'y.pt')!r})\nprint(json.loads(extra['eposenet.json'])['group_order'])\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.strip() == "8"
+    t_exp, q_exp = torch.load(tmp_path / "y.pt")
+    model, _ = model_from_checkpoint(load_checkpoint(uninterrupted))
+    with torch.no_grad():
+        t_ref, q_ref = model(x)
+    assert float((t_exp.detach() - t_ref).abs().max()) < 1e-4 and float((q_exp.detach() - q_ref).abs().max()) < 1e-4
