@@ -39,11 +39,11 @@ def main() -> int:
     results = {n: evaluate(out / f"n{n}", test) for n in ORDERS}
     rows = [(f"N={n}", results[n]) for n in ORDERS] + baseline_rows(train_set, test)
     table = format_table(rows)
-    plot_lines(BENCH / "group_order.png", list(ORDERS),
-               {"median position error [m]": [results[n]["median_position_m"] for n in ORDERS],
-                "median orientation error [deg] / 10": [results[n]["median_orientation_deg"] / 10 for n in ORDERS],
-                "fraction within 0.1 m, 10 deg": [results[n]["within_0.1m_10deg"] for n in ORDERS]},
-                "group order N", "error / fraction", "group order sweep (synthetic scene)", logx=True)
+    series = {"median position error [m]": [results[n]["median_position_m"] for n in ORDERS],
+              "median orientation error [deg] / 10": [results[n]["median_orientation_deg"] / 10 for n in ORDERS],
+              "fraction within 0.1 m, 10 deg": [results[n]["within_0.1m_10deg"] for n in ORDERS]}
+    plot_lines(BENCH / "group_order.png", list(ORDERS), series, "group order N", "error / fraction",
+               "group order sweep (synthetic scene)", logx=True)
     best = min(ORDERS, key=lambda n: results[n]["median_position_m"])
     verdict = (f"- Lowest median position error at N={best} ({results[best]['median_position_m']:.3f} m); "
                f"N=1 {results[1]['median_position_m']:.3f} m, N=8 {results[8]['median_position_m']:.3f} m.")

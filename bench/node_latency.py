@@ -60,7 +60,8 @@ def forward_ms(model_path: Path, runs: int = 40) -> float:
 class Client(Node):
     def __init__(self, context):
         super().__init__("latency_bench", context=context)
-        self.pub = self.create_publisher(Image, "/bench/image", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.pub = self.create_publisher(Image, "/bench/image", qos)
         self.latencies = {}
         self.create_subscription(PoseStamped, "/pose", self.on_pose, QoSProfile(depth=100))
 

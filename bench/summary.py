@@ -28,7 +28,8 @@ def main() -> int:
     t = load("train_synthetic")
     if t:
         a, b, m, nn = t["n8"], t["n1"], t["mean_pose"], t["nearest_neighbour"]
-        lines.append(f"- **Accuracy (N=8 vs N=1, same budget)** {held(a['median_position_m'] < b['median_position_m'])}: "
+        verdict = held(a['median_position_m'] < b['median_position_m'])
+        lines.append(f"- **Accuracy (N=8 vs N=1, same budget)** {verdict}: "
                      f"{a['median_position_m']:.3f} m / {a['median_orientation_deg']:.2f} deg vs "
                      f"{b['median_position_m']:.3f} m / {b['median_orientation_deg']:.2f} deg "
                      f"(mean pose {m['median_position_m']:.3f} m, nearest neighbour {nn['median_position_m']:.3f} m; "
@@ -47,7 +48,8 @@ def main() -> int:
     roll = load("roll_augmentation")
     if roll:
         a, b = roll["n8_roll180"], roll["n1_roll180"]
-        lines.append(f"- **Implicit roll augmentation** {held(a['median_orientation_deg'] < b['median_orientation_deg'])}"
+        verdict = held(a['median_orientation_deg'] < b['median_orientation_deg'])
+        lines.append(f"- **Implicit roll augmentation** {verdict}"
                      f" (test roll +/-180 deg after training within +/-10): N=8 {a['median_position_m']:.3f} m / "
                      f"{a['median_orientation_deg']:.1f} deg vs N=1 {b['median_position_m']:.3f} m / "
                      f"{b['median_orientation_deg']:.1f} deg.")

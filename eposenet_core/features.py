@@ -104,8 +104,9 @@ def plot_orientation_field(path: Path, model: EPoseNet, x: torch.Tensor) -> None
     f, f_rot = rotated_features(model, x)
     fig, axes = plt.subplots(1, 2, figsize=(9, 4.6), dpi=100)
     side = x.shape[-1]
-    for ax, image, feats, title in ((axes[0], x[0], f, "image"), (axes[1], torch.rot90(x[0], 1, dims=(1, 2)),
-                                                                   f_rot, "rotated by 90 degrees")):
+    views = ((axes[0], x[0], f, "image"),
+             (axes[1], torch.rot90(x[0], 1, dims=(1, 2)), f_rot, "rotated by 90 degrees"))
+    for ax, image, feats, title in views:
         angle, strength = dominant_orientation(feats, n)
         h, w = angle.shape
         ys, xs = (np.mgrid[0:h, 0:w] + 0.5) * side / np.array([h, w])[:, None, None]

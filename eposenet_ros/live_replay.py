@@ -79,10 +79,10 @@ def replay_live(frames: Sequence[BagMessage], image_topic: str, compressed: bool
         while recorder.publisher.get_subscription_count() == 0 or recorder.count_publishers(pose_topic) == 0:
             if node_proc is not None and node_proc.poll() is not None:
                 raise ReplayError(f"the localizer exited with code {node_proc.returncode}: "
-                                      f"{node_proc.stderr.read().strip()[-500:]}")
+                                  f"{node_proc.stderr.read().strip()[-500:]}")
             if time.monotonic() > deadline:
                 raise ReplayError(f"no localizer subscribed to {image_topic} and published {pose_topic} "
-                                      f"within {MATCH_TIMEOUT_S:.0f} s (start one, or pass --model)")
+                                  f"within {MATCH_TIMEOUT_S:.0f} s (start one, or pass --model)")
             time.sleep(0.05)
         time.sleep(0.5)  # let both directions of discovery settle before the first frame
         log(f"localizer found; sending {len(frames)} frames at {rate:g}x")

@@ -57,5 +57,6 @@ class LocalizerStats:
             values += [(f"rejected_{reason}", str(count)) for reason, count in sorted(self.rejected.items())]
         for name, window in (("inference_ms", inference), ("latency_ms", latency)):
             if window.size:
-                values += [(f"{name}_mean", f"{window.mean():.2f}"), (f"{name}_p95", f"{np.percentile(window, 95):.2f}")]
+                values += [(f"{name}_mean", f"{window.mean():.2f}"),
+                           (f"{name}_p95", f"{np.percentile(window, 95):.2f}")]
         return values

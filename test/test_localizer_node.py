@@ -61,7 +61,8 @@ def every_encoding(stamp0):
     h, w = PICTURE.shape[:2]
     gray = cv2.cvtColor(PICTURE, cv2.COLOR_RGB2GRAY)  # what encode_image uses for mono8
     mono16 = gray.astype(np.uint16) * 257
-    msgs = [image_message(PICTURE, stamp0 + i, enc) for i, enc in enumerate(["rgb8", "bgr8", "rgba8", "bgra8", "mono8"])]
+    colour = ["rgb8", "bgr8", "rgba8", "bgra8", "mono8"]
+    msgs = [image_message(PICTURE, stamp0 + i, enc) for i, enc in enumerate(colour)]
     msgs.append(raw("mono16", w, h, 2 * w, mono16.astype("<u2").tobytes(), stamp0 + 5, 0))
     msgs.append(raw("mono16", w, h, 2 * w, mono16.astype(">u2").tobytes(), stamp0 + 6, 1))
     msgs.append(raw("yuv422", w, h, 2 * w, yuv(PICTURE, True), stamp0 + 7))

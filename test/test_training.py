@@ -168,7 +168,8 @@ def test_export_cli_writes_a_torch_only_model_that_matches_the_checkpoint(tmp_pa
     code = ("import sys, json; sys.modules['escnn'] = None\nimport torch\n"
             f"extra = {{'eposenet.json': ''}}\nm = torch.jit.load({str(model_file)!r}, _extra_files=extra)\n"
             f"t, q = m(torch.load({str(tmp_path / 'x.pt')!r}))\n"
-            f"torch.save((t, q), {str(tmp_path / 'y.pt')!r})\nprint(json.loads(extra['eposenet.json'])['group_order'])\n")
+            f"torch.save((t, q), {str(tmp_path / 'y.pt')!r})\n"
+            "print(json.loads(extra['eposenet.json'])['group_order'])\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
     assert out.stdout.strip() == "8"
     t_exp, q_exp = torch.load(tmp_path / "y.pt")
