@@ -2,6 +2,8 @@
 
 escnn adds expanded ``filter`` buffers when a module switches to eval mode, so
 state dicts are always taken and loaded in train mode, then the mode is restored.
+escnn is imported only to rebuild a checkpoint: loading an exported file needs
+torch alone (the ROS node on a robot runs without escnn).
 """
 from __future__ import annotations
 
@@ -9,18 +11,20 @@ import json
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Dict, Tuple
+from typing import TYPE_CHECKING, Any, Dict, Tuple
 
 import torch
 
 from .checkpoint import CheckpointError, load_checkpoint
-from .model import EPoseNet, ModelConfig
 from .preprocessing import Preprocessing
+
+if TYPE_CHECKING:
+    from .model import EPoseNet
 
 METADATA_FILE = "eposenet.json"
 
 
-def model_state(model: EPoseNet) -> Dict[str, torch.Tensor]:
+def model_state(model: "EPoseNet") -> Dict[str, torch.Tensor]:
     """State dict in train mode (no escnn eval-only buffers), on the CPU."""
     was_training = model.training
     model.train()
@@ -29,7 +33,7 @@ def model_state(model: EPoseNet) -> Dict[str, torch.Tensor]:
     return state
 
 
-def load_model_state(model: EPoseNet, state: Dict[str, torch.Tensor]) -> None:
+def load_model_state(model: "EPoseNet", state: Dict[str, torch.Tensor]) -> None:
     """Load a train-mode state dict, keeping the model's current mode."""
     was_training = model.training
     model.train()
@@ -37,8 +41,10 @@ def load_model_state(model: EPoseNet, state: Dict[str, torch.Tensor]) -> None:
     model.train(was_training)
 
 
-def model_from_checkpoint(payload: Dict[str, Any]) -> Tuple[EPoseNet, Preprocessing]:
+def model_from_checkpoint(payload: Dict[str, Any]) -> Tuple["EPoseNet", Preprocessing]:
     """Rebuild the EPoseNet (in eval mode) and its preprocessing from a checkpoint payload."""
+    from .model import EPoseNet, ModelConfig
+
     try:
         config = ModelConfig.from_dict(payload["model_config"])
         model = EPoseNet(config)

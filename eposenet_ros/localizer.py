@@ -46,9 +46,10 @@ class StartupError(RuntimeError):
     """A problem that stops the node before it runs: a bad parameter or an unusable model."""
 
 
-def _descriptor(description: str, integer: Optional[tuple] = None, floating: Optional[tuple] = None,
-                read_only: bool = True) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=description, read_only=read_only)
+def _descriptor(description: str, integer: Optional[tuple] = None,
+                floating: Optional[tuple] = None) -> ParameterDescriptor:
+    """A read-only parameter: every setting is taken once, at start-up."""
+    d = ParameterDescriptor(description=description, read_only=True)
     if integer:
         d.integer_range = [IntegerRange(from_value=integer[0], to_value=integer[1], step=1)]
     if floating:
@@ -105,7 +106,7 @@ class Localizer(Node):
         descriptions = {
             "model_path": _descriptor("exported TorchScript model (eposenet-export) or training checkpoint"),
             "device": _descriptor("inference device: cpu, cuda, cuda:K or auto"),
-            "frame_id": _descriptor("frame_id of the published poses (the map frame)", read_only=False),
+            "frame_id": _descriptor("frame_id of the published poses (the map frame)"),
             "image_qos": _descriptor("camera subscription QoS: sensor_data (best effort) or reliable"),
             "max_image_pixels": _descriptor("frames with more pixels are rejected", integer=(1, 2**31 - 1)),
             "num_threads": _descriptor("torch CPU threads (0: torch's default)", integer=(0, 256)),

@@ -202,3 +202,16 @@ def test_a_flood_keeps_only_the_newest_frame(localizer):
     # the newest frame is always answered, and soon: no backlog of old frames ahead of it
     mean_inference = float(np.mean(node.stats.inference_s))
     assert answered_after < 3 * mean_inference + 1.0, (answered_after, mean_inference, time.monotonic() - start_time)
+
+
+def test_the_node_inference_path_runs_without_escnn(tiny_model):
+    """On a robot only torch is needed for an exported model: escnn is never imported."""
+    import subprocess
+    import sys
+    code = ("import sys; sys.modules['escnn'] = None\n"
+            "import numpy as np\nfrom eposenet_ros.pose_estimator import PoseEstimator\n"
+            f"e = PoseEstimator({str(tiny_model)!r})\n"
+            "print(e.estimate_rgb(np.zeros((40, 48, 3), np.uint8)).quaternion.shape)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "(4,)"

@@ -177,3 +177,14 @@ def test_export_cli_writes_a_torch_only_model_that_matches_the_checkpoint(tmp_pa
     with torch.no_grad():
         t_ref, q_ref = model(x)
     assert float((t_exp.detach() - t_ref).abs().max()) < 1e-4 and float((q_exp.detach() - q_ref).abs().max()) < 1e-4
+
+
+def test_train_fraction_keeps_evenly_spaced_frames():
+    from eposenet_core.train import build_parser, load_splits
+
+    args = build_parser().parse_args([*TINY_ARGS, "--out", "unused", "--train-fraction", "0.25"])
+    splits = load_splits(args)
+    assert len(splits.train) == 12 and len(splits.val) == 8
+    full = load_splits(build_parser().parse_args([*TINY_ARGS, "--out", "unused"]))
+    assert np.allclose(splits.train.positions[0], full.train.positions[0])
+    assert np.allclose(splits.train.positions[-1], full.train.positions[-1])
