@@ -40,12 +40,14 @@ def train(run: Path, settings: Sequence[str], *extra: str) -> Dict:
 
 
 def predict(run: Path, dataset: PoseDataset) -> Tuple[np.ndarray, np.ndarray]:
-    model = load_inference_model(run)
+    """Predictions of the run's final checkpoint: best.ckpt is chosen on the validation split, which
+    for the synthetic scene is the test split, so benchmarks never use it."""
+    model = load_inference_model(run / "last.ckpt")
     return predict_dataset(model, dataset, model.preprocessing)
 
 
 def evaluate(run: Path, dataset: PoseDataset) -> Dict[str, float]:
-    """Summary of a run's best checkpoint on ``dataset``."""
+    """Summary of a run's final checkpoint on ``dataset``."""
     positions, quats = predict(run, dataset)
     return PoseErrors.between(positions, quats, dataset.positions, dataset.quaternions).summary()
 

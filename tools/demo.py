@@ -44,8 +44,9 @@ def main() -> int:
          [BIN / "eposenet-train", bags / "train", "--val-data", bags / "test", "--out", run,
           "--epochs", str(args.epochs), "--time-budget", str(args.time_budget), "--seed", str(args.seed),
           *TRAIN_SETTINGS], start)
-    step("3/5 exporting the escnn model to a plain TorchScript file", [BIN / "eposenet-export", run, "-o", model],
-         start, stdout=subprocess.DEVNULL)
+    # the final checkpoint, not best.ckpt: that one is chosen on the test bag the demo reports on
+    step("3/5 exporting the escnn model to a plain TorchScript file",
+         [BIN / "eposenet-export", run / "last.ckpt", "-o", model], start, stdout=subprocess.DEVNULL)
     env = dict(os.environ, ROS_DOMAIN_ID=os.environ.get("ROS_DOMAIN_ID", "42"),
                ROS_AUTOMATIC_DISCOVERY_RANGE=os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"))
     step("4/5 starting the localizer node and replaying the test bag live through it over DDS",
