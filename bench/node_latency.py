@@ -98,6 +98,7 @@ def main() -> int:
     parser.add_argument("--crop", type=int, default=224)
     parser.add_argument("--seconds", type=float, default=15.0)
     parser.add_argument("--frame-size", type=int, nargs=2, default=[320, 240], metavar=("W", "H"))
+    parser.add_argument("--node-threads", type=int, default=0, help="the node's num_threads (0: torch's default)")
     args = parser.parse_args()
     start_all = time.perf_counter()
     tmp = Path(tempfile.mkdtemp())
@@ -107,7 +108,8 @@ def main() -> int:
     domain = 90
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     node = subprocess.Popen([str(Path(sys.executable).with_name("localizer")), "--ros-args", "-p",
-                             f"model_path:={model}", "-r", "image:=/bench/image"], env=env,
+                             f"model_path:={model}", "-p", f"num_threads:={args.node_threads}",
+                             "-r", "image:=/bench/image"], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     context = Context()
     rclpy.init(context=context, domain_id=domain)
@@ -147,7 +149,8 @@ def main() -> int:
     body = "\n".join(["## Localizer latency (`bench/node_latency.py`)", "", f"Machine: {machine()}  ",
                       f"Command: `{command_line()}`  ",
                       f"Model: {'untrained ' if args.model is None else ''}N=8 width {args.width} at {args.crop} px, "
-                      f"frames {w}x{h} rgb8, {args.seconds:.0f} s per rate; node and publisher share the CPU; "
+                      f"frames {w}x{h} rgb8, {args.seconds:.0f} s per rate, node torch threads "
+                      f"{args.node_threads or torch.get_num_threads()}; node and publisher share the CPU; "
                       f"wall time {time.perf_counter() - start_all:.0f} s.", "", *table, "", *verdicts])
     print("\n".join(table))
     print("\n".join(verdicts))

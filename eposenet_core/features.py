@@ -80,8 +80,8 @@ def plot_feature_maps(path: Path, models: List[Tuple[str, EPoseNet]], x: torch.T
         expected = expected_rotation(f, n)
         error = relative_error(f_rot, expected)
         errors.append(error)
-        labels = ["f(rot x)", "rot f(x), fields shifted", "difference"]
-        shown = [image, np.rot90(image, 1, axes=(0, 1)), np.zeros_like(image)]
+        labels = ["f(rot x)", "from f(x): rotated, fields shifted", "difference"]
+        shown = [np.rot90(image, 1, axes=(0, 1)), image, np.zeros_like(image)]
         for r, (maps, label) in enumerate(zip((f_rot, expected, np.abs(f_rot - expected)), labels)):
             row = 3 * m + r
             axes[row, 0].imshow(np.clip(shown[r], 0, 1))
