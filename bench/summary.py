@@ -37,8 +37,8 @@ def main() -> int:
     g = load("group_order")
     if g:
         r = g["results"]
-        lines.append(f"- **Group order**: lowest median position error at N={g['best']} "
-                     + ", ".join(f"N={n}: {r[n]['median_position_m']:.3f} m" for n in r) + ".")
+        lines.append(f"- **Group order**: lowest median position error at N={g['best']} ("
+                     + ", ".join(f"N={n}: {r[n]['median_position_m']:.3f} m" for n in r) + ").")
     d = load("data_efficiency")
     if d:
         wins = [f for f in (10, 25, 50, 100) if d[f"n8_f{f}"]["median_position_m"] < d[f"n1_f{f}"]["median_position_m"]]
