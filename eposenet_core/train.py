@@ -256,7 +256,8 @@ class Trainer:
         self.train_frames.crop_seed = epoch_seed(args.seed, self.epoch)
         batches = [order[i:i + self.local_batch] for i in range(0, len(order), self.local_batch)]
         bar = tqdm(batches, desc=f"epoch {self.epoch + 1}/{args.epochs}", unit="batch", leave=False,
-                   disable=args.quiet or not self.dist.is_main, file=sys.stderr, dynamic_ncols=True)
+                   disable=args.quiet or not self.dist.is_main, file=sys.stderr, dynamic_ncols=True,
+                   mininterval=0.1 if sys.stderr.isatty() else 5.0)  # logs get a line every 5 s, not every batch
         totals = {"loss": 0.0, "position": 0.0, "orientation": 0.0}
         seen, start = 0, time.perf_counter()
         for batch in bar:

@@ -29,8 +29,8 @@ def step(title: str, cmd, start: float, **kwargs) -> None:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=Path("demo_out"))
-    parser.add_argument("--epochs", type=int, default=30)
-    parser.add_argument("--time-budget", type=float, default=480.0, help="training-time cap in seconds")
+    parser.add_argument("--epochs", type=int, default=60)
+    parser.add_argument("--time-budget", type=float, default=540.0, help="training-time cap in seconds")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     start = time.perf_counter()
