@@ -278,7 +278,7 @@ class Trainer:
             totals["position"] += loss_t.item() * n
             totals["orientation"] += loss_q.item() * n
             rate = seen * self.dist.world_size / max(time.perf_counter() - start, 1e-9)
-            bar.set_postfix(loss=f"{loss.item():.3f}", img_s=f"{rate:.1f}")
+            bar.set_postfix(loss=f"{loss.item():.3f}", img_s=f"{rate:.1f}", refresh=False)
         bar.close()
         self.scheduler.step()
         duration = time.perf_counter() - start
