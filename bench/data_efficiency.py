@@ -1,5 +1,6 @@
 """Benchmark: data efficiency. N=8 and N=1 train on 10, 25, 50 and 100% of the training frames
-(evenly spaced through the trajectories) with the same epochs and settings; errors against the
+(evenly spaced through the trajectories) with the same settings and the same number of images seen
+(epochs scaled by 1/fraction; ``--same-epochs`` keeps the epochs instead); errors against the
 fraction go to bench/data_efficiency.png."""
 from __future__ import annotations
 
@@ -25,14 +26,21 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sweep_arguments(parser, epochs=20)
     parser.add_argument("--out", type=Path, default=Path("bench/runs/data_efficiency"))
+    parser.add_argument("--same-epochs", action="store_true",
+                        help="train every fraction for --epochs (fewer images seen for small fractions)")
     args = parser.parse_args()
     start = time.perf_counter()
     out = fresh(args.out)
     settings = sweep_settings(args)
     spec = SyntheticSpec(train_frames=800) if not args.full else SyntheticSpec(width=341, height=256)
     runs = {(n, f): out / f"n{n}_f{int(f * 100)}" for n in (8, 1) for f in FRACTIONS}
-    timings = {key: train(run, settings, "--group-order", str(key[0]), "--train-fraction", str(key[1]))
-               for key, run in runs.items()}
+
+    def epochs(fraction: float) -> str:
+        return str(args.epochs if args.same_epochs else int(round(args.epochs / fraction)))
+
+    # later options win: the per-fraction epoch count overrides the shared one
+    timings = {key: train(run, settings, "--group-order", str(key[0]), "--train-fraction", str(key[1]),
+                          "--epochs", epochs(key[1])) for key, run in runs.items()}
     train_set, test = SyntheticDataset(spec, "train"), SyntheticDataset(spec, "test")
     results = {key: evaluate(run, test) for key, run in runs.items()}
     rows = [(f"N={n}, {int(f * 100)}% of frames", results[(n, f)]) for n in (8, 1) for f in FRACTIONS]
@@ -48,7 +56,10 @@ def main() -> int:
         "## Data efficiency (`bench/data_efficiency.py`)", "", f"Machine: {machine()}  ",
         f"Command: `{command_line()}`  ",
         f"Seed {args.seed}; fractions of {len(train_set)} training frames, {len(test)} test frames; trainer "
-        f"settings `{' '.join(settings)}`; wall time {time.perf_counter() - start:.0f} s.", "",
+        f"settings `{' '.join(settings)}`, epochs per fraction "
+        f"{', '.join(f'{int(f * 100)}%: {epochs(f)}' for f in FRACTIONS)} "
+        f"({'same epochs' if args.same_epochs else 'same number of images seen'}); "
+        f"wall time {time.perf_counter() - start:.0f} s.", "",
         "```", table, "```", "", timing_table([(f"N={n} {int(f * 100)}%", timings[(n, f)]) for n, f in runs]), "",
         *verdicts, "", "![data efficiency](data_efficiency.png)"])
     print(table)
