@@ -111,10 +111,6 @@ class EPoseNet(torch.nn.Module):
         # which carry the camera roll the orientation head needs.
         self.head = PoseHead(self.backbone.out_type.size, config.mlp_dims)
 
-    @property
-    def input_type(self) -> enn.FieldType:
-        return self.backbone.in_type
-
     def features(self, x: torch.Tensor) -> enn.GeometricTensor:
         """Backbone feature map of RGB images in [0, 1], as an escnn GeometricTensor."""
         return self.backbone(enn.GeometricTensor(self.normalizer(x), self.backbone.in_type))

@@ -76,10 +76,6 @@ class InferenceModel:
     def __call__(self, batch: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
         return self.module(batch)
 
-    def to(self, device: str) -> "InferenceModel":
-        self.module.to(device)
-        return self
-
 
 def export_metadata(payload: Dict[str, Any]) -> Dict[str, Any]:
     """What an exported file records about its model: architecture, input, normalisation, data."""
