@@ -1,13 +1,14 @@
 """What the training benchmarks share: run the trainer, evaluate a run, format timing tables."""
 from __future__ import annotations
 
+import argparse
 import json
 import shutil
 import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Dict, List, Sequence, Tuple
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -15,6 +16,7 @@ from eposenet_core.datasets.base import PoseDataset
 from eposenet_core.inference import predict_dataset
 from eposenet_core.metrics import PoseErrors
 from eposenet_core.model_io import load_inference_model
+from eposenet_core.synthetic_scene import SyntheticSpec
 
 RESULTS_JSON = Path(__file__).resolve().parent / "results"
 
@@ -72,14 +74,19 @@ SWEEP_FULL = ["--image-size", "256", "--crop-size", "224", "--width", "1.0", "--
               "--synthetic-size", "341", "256"]
 
 
-def sweep_arguments(parser, epochs: int) -> None:
-    parser.add_argument("--epochs", type=int, default=epochs)
+def start_sweep(doc: str, name: str, add_options: Optional[Callable] = None):
+    """Parse a sweep's options; return (args, fresh run folder, trainer settings, spec, start time)."""
+    parser = argparse.ArgumentParser(description=doc.split("\n\n")[0])
+    parser.add_argument("--epochs", type=int, default=20)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--full", action="store_true", help="paper-scale settings (GPU machine)")
-
-
-def sweep_settings(args) -> List[str]:
-    return [*(SWEEP_FULL if args.full else SWEEP_SETTINGS), "--epochs", str(args.epochs), "--seed", str(args.seed)]
+    parser.add_argument("--out", type=Path, default=Path(f"bench/runs/{name}"))
+    if add_options is not None:
+        add_options(parser)
+    args = parser.parse_args()
+    settings = [*(SWEEP_FULL if args.full else SWEEP_SETTINGS), "--epochs", str(args.epochs), "--seed", str(args.seed)]
+    spec = SyntheticSpec(width=341, height=256) if args.full else SyntheticSpec(train_frames=800)
+    return args, fresh(args.out), settings, spec, time.perf_counter()
 
 
 def plot_lines(path: Path, x, series: Dict[str, Sequence[float]], xlabel: str, ylabel: str, title: str,

@@ -4,35 +4,28 @@
 fraction go to bench/data_efficiency.png."""
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import evaluate, fresh, plot_lines, save_json, sweep_arguments, sweep_settings, timing_table, train  # noqa: E402,E501
+from common import evaluate, plot_lines, save_json, start_sweep, timing_table, train  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
 
 from eposenet_core.baselines import baseline_rows  # noqa: E402
 from eposenet_core.datasets.synthetic import SyntheticDataset  # noqa: E402
 from eposenet_core.metrics import format_table  # noqa: E402
-from eposenet_core.synthetic_scene import SyntheticSpec  # noqa: E402
 
 FRACTIONS = (0.1, 0.25, 0.5, 1.0)
 BENCH = Path(__file__).resolve().parent
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    sweep_arguments(parser, epochs=20)
-    parser.add_argument("--out", type=Path, default=Path("bench/runs/data_efficiency"))
-    parser.add_argument("--same-epochs", action="store_true",
-                        help="train every fraction for --epochs (fewer images seen for small fractions)")
-    args = parser.parse_args()
-    start = time.perf_counter()
-    out = fresh(args.out)
-    settings = sweep_settings(args)
-    spec = SyntheticSpec(train_frames=800) if not args.full else SyntheticSpec(width=341, height=256)
+    def options(parser):
+        parser.add_argument("--same-epochs", action="store_true",
+                            help="train every fraction for --epochs (fewer images seen for small fractions)")
+
+    args, out, settings, spec, start = start_sweep(__doc__, "data_efficiency", options)
     runs = {(n, f): out / f"n{n}_f{int(f * 100)}" for n in (8, 1) for f in FRACTIONS}
 
     def epochs(fraction: float) -> str:

@@ -7,33 +7,24 @@ backbone (irrep fields, no regular-field ResNet) that this project does not buil
 """
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import evaluate, fresh, plot_lines, save_json, sweep_arguments, sweep_settings, timing_table, train  # noqa: E402,E501
+from common import evaluate, plot_lines, save_json, start_sweep, timing_table, train  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
 
 from eposenet_core.baselines import baseline_rows  # noqa: E402
 from eposenet_core.datasets.synthetic import SyntheticDataset  # noqa: E402
 from eposenet_core.metrics import format_table  # noqa: E402
-from eposenet_core.synthetic_scene import SyntheticSpec  # noqa: E402
 
 ORDERS = (1, 4, 8, 16)
 BENCH = Path(__file__).resolve().parent
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    sweep_arguments(parser, epochs=20)
-    parser.add_argument("--out", type=Path, default=Path("bench/runs/group_order"))
-    args = parser.parse_args()
-    start = time.perf_counter()
-    out = fresh(args.out)
-    settings = sweep_settings(args)
-    spec = SyntheticSpec(train_frames=800) if not args.full else SyntheticSpec(width=341, height=256)
+    args, out, settings, spec, start = start_sweep(__doc__, "group_order")
     timings = {n: train(out / f"n{n}", settings, "--group-order", str(n)) for n in ORDERS}
     train_set, test = SyntheticDataset(spec, "train"), SyntheticDataset(spec, "test")
     results = {n: evaluate(out / f"n{n}", test) for n in ORDERS}

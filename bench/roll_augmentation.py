@@ -8,7 +8,6 @@ fields (eposenet-features) to bench/features/.
 """
 from __future__ import annotations
 
-import argparse
 import subprocess
 import sys
 import time
@@ -18,7 +17,7 @@ import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import fresh, plot_lines, predict, save_json, sweep_arguments, sweep_settings, train  # noqa: E402
+from common import plot_lines, predict, save_json, start_sweep, train  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
 
 from eposenet_core import geometry  # noqa: E402
@@ -33,13 +32,7 @@ BENCH = Path(__file__).resolve().parent
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    sweep_arguments(parser, epochs=20)
-    parser.add_argument("--out", type=Path, default=Path("bench/runs/roll"))
-    args = parser.parse_args()
-    start = time.perf_counter()
-    out = fresh(args.out)
-    settings = sweep_settings(args)
+    args, out, settings, _, start = start_sweep(__doc__, "roll")
     base = SyntheticSpec(train_frames=800, train_roll_deg=10.0)
     timings = {n: train(out / f"n{n}", settings, "--group-order", str(n), "--train-roll", "10") for n in (8, 1)}
     train_set = SyntheticDataset(base, "train")
