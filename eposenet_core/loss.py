@@ -1,8 +1,11 @@
 """The learned-weights pose loss of Kendall & Cipolla (CVPR 2017), as used by E-PoseNet.
 
 L = Lt * exp(-st) + st + Lq * exp(-sq) + sq, where Lt = ||t_gt - t||_2,
-Lq = ||q_gt - q/||q|| ||_2 and st, sq are learned: the network balances the
-two terms itself instead of needing a hand-tuned beta per scene.
+Lq = min(||q_gt - q/||q|| ||_2, ||q_gt + q/||q|| ||_2) and st, sq are learned:
+the network balances the two terms itself instead of needing a hand-tuned
+beta per scene. q and -q are one rotation, so Lq takes the nearer sign: with
+both forced to w >= 0, two rotations a degree apart across w = 0 would
+otherwise be 1.4 apart in the loss.
 """
 from __future__ import annotations
 
@@ -24,6 +27,7 @@ class LearnedWeightsLoss(torch.nn.Module):
         """Return (total loss, mean position loss, mean orientation loss) of a batch."""
         loss_t = torch.linalg.vector_norm(position_gt - position, dim=1).mean()
         q = torch.nn.functional.normalize(quaternion, dim=1, eps=1e-8)
-        loss_q = torch.linalg.vector_norm(quaternion_gt - q, dim=1).mean()
+        loss_q = torch.minimum(torch.linalg.vector_norm(quaternion_gt - q, dim=1),
+                               torch.linalg.vector_norm(quaternion_gt + q, dim=1)).mean()
         total = loss_t * torch.exp(-self.s_t) + self.s_t + loss_q * torch.exp(-self.s_q) + self.s_q
         return total, loss_t.detach(), loss_q.detach()

@@ -1,4 +1,5 @@
-"""E-PoseNet: equivariant ResNet18 features, a lifting MLP and separate position/orientation heads.
+"""E-PoseNet: equivariant ResNet18 features, spatial pooling and a pose head (the paper's MLP or a
+roll-equivariant one, see :mod:`eposenet_core.heads`).
 
 ``EPoseNet`` is the trainable escnn model; ``EPoseNet.export()`` returns an
 ``ExportedEPoseNet`` made of plain torch layers only, which TorchScript can
@@ -14,6 +15,7 @@ import torch
 from escnn import nn as enn
 
 from .backbone import build_backbone
+from .heads import PoseOutput, build_head
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -27,6 +29,8 @@ class ModelConfig:
     width: float = 1.0
     # Two-layer lifting MLP, PoseNet lineage: 512 backbone features -> 1024 -> 2048.
     mlp_dims: Tuple[int, int] = (1024, 2048)
+    # 'mlp' (the paper's, mixes orientation channels) or 'equivariant' (roll-equivariant pose).
+    head: str = "mlp"
     image_mean: Tuple[float, float, float] = IMAGENET_MEAN
     image_std: Tuple[float, float, float] = IMAGENET_STD
 
@@ -36,6 +40,7 @@ class ModelConfig:
     @classmethod
     def from_dict(cls, values: Dict) -> "ModelConfig":
         known = {f: values[f] for f in cls.__dataclass_fields__ if f in values}
+        known.setdefault("head", "mlp")  # checkpoints from before the head option had the paper's MLP
         for key in ("mlp_dims", "image_mean", "image_std"):
             if key in known:
                 known[key] = tuple(known[key])
@@ -54,41 +59,10 @@ class ImageNormalizer(torch.nn.Module):
         return (x - self.mean) / self.std
 
 
-class PoseHead(torch.nn.Module):
-    """Lifting MLP plus linear position and orientation regressors.
-
-    Positions are de-standardised with stored statistics so the model always
-    outputs world units; quaternions are unit (w, x, y, z) with w >= 0.
-    """
-
-    def __init__(self, in_features: int, mlp_dims: Sequence[int]):
-        super().__init__()
-        layers = []
-        width = in_features
-        for dim in mlp_dims:
-            layers += [torch.nn.Linear(width, dim), torch.nn.ReLU(inplace=True)]
-            width = dim
-        self.embedding = torch.nn.Sequential(*layers)
-        self.position = torch.nn.Linear(width, 3)
-        self.orientation = torch.nn.Linear(width, 4)
-        self.register_buffer("position_mean", torch.zeros(3))
-        self.register_buffer("position_scale", torch.ones(3))
-        with torch.no_grad():
-            # Start near the identity rotation so early training is well conditioned.
-            self.orientation.bias.copy_(torch.tensor([1.0, 0.0, 0.0, 0.0]))
-
-    def forward(self, features: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
-        z = self.embedding(features)
-        position = self.position(z) * self.position_scale + self.position_mean
-        q = torch.nn.functional.normalize(self.orientation(z), dim=1, eps=1e-8)
-        q = torch.where(q[:, :1] < 0, -q, q)
-        return position, q
-
-
 class ExportedEPoseNet(torch.nn.Module):
     """Dense, escnn-free E-PoseNet for inference: images [B,3,H,W] in [0,1] -> (positions, quaternions)."""
 
-    def __init__(self, normalizer: ImageNormalizer, backbone: torch.nn.Module, head: PoseHead):
+    def __init__(self, normalizer: ImageNormalizer, backbone: torch.nn.Module, head: PoseOutput):
         super().__init__()
         self.normalizer = normalizer
         self.backbone = backbone
@@ -100,7 +74,7 @@ class ExportedEPoseNet(torch.nn.Module):
 
 
 class EPoseNet(torch.nn.Module):
-    """The trainable E-PoseNet: C_N-equivariant ResNet18, spatial average pooling, MLP, pose heads."""
+    """The trainable E-PoseNet: C_N-equivariant ResNet18, spatial average pooling, a pose head."""
 
     def __init__(self, config: ModelConfig = ModelConfig()):
         super().__init__()
@@ -109,7 +83,7 @@ class EPoseNet(torch.nn.Module):
         self.backbone = build_backbone(config.group_order, config.width)
         # Average over space only: every field keeps its N orientation channels,
         # which carry the camera roll the orientation head needs.
-        self.head = PoseHead(self.backbone.out_type.size, config.mlp_dims)
+        self.head = build_head(config.head, len(self.backbone.out_type), config.group_order, config.mlp_dims)
 
     def features(self, x: torch.Tensor) -> enn.GeometricTensor:
         """Backbone feature map of RGB images in [0, 1], as an escnn GeometricTensor."""

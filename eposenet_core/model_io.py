@@ -85,6 +85,7 @@ def export_metadata(payload: Dict[str, Any]) -> Dict[str, Any]:
         "group_order": config["group_order"],
         "width": config["width"],
         "mlp_dims": list(config["mlp_dims"]),
+        "head": config.get("head", "mlp"),
         "normalization": {"mean": list(config["image_mean"]), "std": list(config["image_std"])},
         "preprocessing": payload["preprocessing"],
         "input_size": [payload["preprocessing"]["crop_size"]] * 2,

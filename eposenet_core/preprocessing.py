@@ -1,5 +1,10 @@
-"""Image preprocessing as in the paper: shorter side resized to 256, random 224 crop for training,
-centre crop for evaluation (both sizes configurable and stored with the model)."""
+"""Image preprocessing: shorter side resized to 256, a random 225 crop for training (optionally
+rolled), the centre crop for evaluation; both sizes are configurable and stored with the model.
+
+The paper crops 224 px; we default to 225 because a C_N network is exactly
+equivariant to 90-degree rotations only on square inputs whose side is
+1 mod 32 (every stride-2 stage then keeps an odd size and a centre pixel).
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -10,6 +15,9 @@ import numpy as np
 import torch
 
 from .datasets.base import PoseDataset
+from .roll_augmentation import rolled_crop, rolled_quaternion
+
+EQUIVARIANT_MODULUS = 32
 
 
 @dataclass(frozen=True)
@@ -17,7 +25,7 @@ class Preprocessing:
     """Resize the shorter side to ``image_size`` then crop a ``crop_size`` square."""
 
     image_size: int = 256
-    crop_size: int = 224
+    crop_size: int = 225
 
     def __post_init__(self) -> None:
         if self.crop_size > self.image_size:
@@ -50,7 +58,7 @@ class Preprocessing:
 
     def to_tensor(self, rgb: np.ndarray, generator: Optional[torch.Generator] = None) -> torch.Tensor:
         """Float tensor [3, crop, crop] in [0, 1] of an already resized image."""
-        return torch.from_numpy(np.ascontiguousarray(self.crop(rgb, generator))).permute(2, 0, 1).float() / 255.0
+        return image_tensor(self.crop(rgb, generator))
 
     def for_inference(self, rgb: np.ndarray) -> torch.Tensor:
         """Batch [1, 3, crop, crop] of one RGB uint8 image: resize, centre crop, scale to [0, 1]."""
@@ -60,18 +68,39 @@ class Preprocessing:
         return {"image_size": self.image_size, "crop_size": self.crop_size}
 
 
+def image_tensor(rgb: np.ndarray) -> torch.Tensor:
+    """Float tensor [3, H, W] in [0, 1] of an RGB uint8 image (H, W, 3)."""
+    return torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1).float() / 255.0
+
+
+def is_exact_size(side: int) -> bool:
+    """Whether a square input of ``side`` pixels keeps 90-degree rotations exact through ResNet18's strides."""
+    return side % EQUIVARIANT_MODULUS == 1
+
+
+def nearest_exact_sizes(side: int) -> Tuple[int, int]:
+    """The exact sizes (1 mod 32) just below and just above ``side`` (the lower one at least 1)."""
+    below = max(1, (side - 1) // EQUIVARIANT_MODULUS * EQUIVARIANT_MODULUS + 1)
+    return below, below + EQUIVARIANT_MODULUS
+
+
 class TrainingFrames(torch.utils.data.Dataset):
     """Tensors (image, position, quaternion) of a PoseDataset; resized images are cached in memory.
 
     With ``random_crop`` each sample's crop comes from a generator seeded by
     (``crop_seed``, sample index): the trainer sets ``crop_seed`` per epoch, so a
     resumed epoch and any sharding over processes crop every image alike.
+    ``roll_deg`` > 0 (random crops only) also rolls each crop by an angle drawn
+    from the same generator within +/- ``roll_deg`` and rolls its label to match.
     """
 
-    def __init__(self, base: PoseDataset, preprocessing: Preprocessing, random_crop: bool):
+    def __init__(self, base: PoseDataset, preprocessing: Preprocessing, random_crop: bool, roll_deg: float = 0.0):
+        if roll_deg and not random_crop:
+            raise ValueError("roll augmentation applies to random training crops only")
         self.base = base
         self.preprocessing = preprocessing
         self.random_crop = random_crop
+        self.roll_deg = float(roll_deg)
         self.crop_seed = 0
         self._resized: Dict[int, np.ndarray] = {}
         self._positions = torch.as_tensor(base.positions, dtype=torch.float32)
@@ -87,5 +116,12 @@ class TrainingFrames(torch.utils.data.Dataset):
 
     def __getitem__(self, index: int):
         generator = torch.Generator().manual_seed(self.crop_seed * 1_000_003 + index) if self.random_crop else None
-        image = self.preprocessing.to_tensor(self.resized(index), generator)
-        return image, self._positions[index], self._quaternions[index]
+        if not self.roll_deg:
+            return self.preprocessing.to_tensor(self.resized(index), generator), self._positions[index], \
+                self._quaternions[index]
+        resized = self.resized(index)
+        top, left = self.preprocessing.crop_offsets(resized.shape[:2], generator)
+        angle = float(torch.empty(1).uniform_(-self.roll_deg, self.roll_deg, generator=generator))
+        image = rolled_crop(resized, top, left, self.preprocessing.crop_size, angle)
+        quaternion = rolled_quaternion(self.base.quaternions[index], angle)
+        return image_tensor(image), self._positions[index], torch.as_tensor(quaternion, dtype=torch.float32)

@@ -30,17 +30,19 @@ from .checkpoint import BEST_NAME, LAST_NAME, load_checkpoint, save_checkpoint
 from .cli_common import add_dataset_arguments, dataset_options, run_cli
 from .datasets import PoseDataset, detect_format, open_dataset
 from .datasets.base import SubsetDataset
+from .heads import HEADS
 from .distributed import DistContext, shard_indices, synchronize_batch_norm
 from .inference import predict_dataset
 from .loss import LearnedWeightsLoss
 from .metrics import PoseErrors
 from .model import EPoseNet, ModelConfig
 from .model_io import load_model_state, model_state
-from .preprocessing import Preprocessing, TrainingFrames
+from .preprocessing import Preprocessing, TrainingFrames, is_exact_size, nearest_exact_sizes
 from .reports import plot_training_curves
 
 LOG = logging.getLogger("eposenet.train")
 BAG_VALIDATION_FRACTION = 0.1
+DEFAULT_HEAD = "mlp"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -59,10 +61,18 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--lr-schedule", choices=["constant", "cosine"], default="constant")
     parser.add_argument("--weight-decay", type=float, default=0.0)
     parser.add_argument("--image-size", type=int, default=256, help="shorter image side after resizing")
-    parser.add_argument("--crop-size", type=int, default=224, help="square crop fed to the network")
+    parser.add_argument("--crop-size", type=int, default=225,
+                        help="square crop fed to the network; 1 mod 32 (33, 65, ..., 225) keeps the "
+                        "C_N model exactly equivariant to 90-degree rotations")
     parser.add_argument("--group-order", type=int, default=8, help="rotation group order N; 1 = classical PoseNet")
     parser.add_argument("--width", type=float, default=1.0, help="channel width multiplier of the ResNet18")
     parser.add_argument("--mlp-dims", type=int, nargs=2, default=[1024, 2048], metavar=("D1", "D2"))
+    parser.add_argument("--head", choices=HEADS, default=DEFAULT_HEAD,
+                        help="pose head: 'mlp' is the paper's (mixes orientation channels), 'equivariant' "
+                        "keeps the position invariant and the orientation rolling with the image (N >= 2)")
+    parser.add_argument("--roll-augment", type=float, default=0.0, metavar="DEG",
+                        help="rotate each training crop by a random angle within +/-DEG about its centre "
+                        "and roll its ground-truth orientation to match (0: off)")
     parser.add_argument("--s-t", type=float, default=0.0, help="initial learned position weight st")
     parser.add_argument("--s-q", type=float, default=-3.0, help="initial learned orientation weight sq")
     parser.add_argument("--no-standardize-positions", dest="standardize_positions", action="store_false",
@@ -129,6 +139,19 @@ def validate_args(args: argparse.Namespace) -> None:
         raise ValueError("--lr and --width must be > 0")
     if not 0 < args.train_fraction <= 1:
         raise ValueError("--train-fraction must be in (0, 1]")
+    if args.head == "equivariant" and args.group_order < 2:
+        raise ValueError("--head equivariant needs --group-order >= 2 (N=1 has no rotation for the pose to follow)")
+    if not 0 <= args.roll_augment <= 180:
+        raise ValueError("--roll-augment must be in [0, 180] degrees")
+
+
+def warn_if_not_exact(args: argparse.Namespace) -> None:
+    """One warning line when an equivariant model gets a crop that breaks its exact equivariance."""
+    if args.group_order > 1 and not is_exact_size(args.crop_size):
+        below, above = nearest_exact_sizes(args.crop_size)
+        LOG.warning("--crop-size %d is not 1 mod 32: the N=%d model will not be exactly equivariant to "
+                    "90-degree rotations; nearest exact sizes are %d and %d", args.crop_size, args.group_order,
+                    below, above)
 
 
 def seed_everything(seed: int) -> None:
@@ -176,7 +199,8 @@ class Trainer:
         self.local_batch = args.batch_size // dist_ctx.world_size
         self.preprocessing = Preprocessing(args.image_size, args.crop_size)
         seed_everything(args.seed)
-        self.config = ModelConfig(group_order=args.group_order, width=args.width, mlp_dims=tuple(args.mlp_dims))
+        self.config = ModelConfig(group_order=args.group_order, width=args.width, mlp_dims=tuple(args.mlp_dims),
+                                  head=args.head)
         self.model = EPoseNet(self.config)
         positions = splits.train.positions
         if args.standardize_positions:
@@ -196,7 +220,8 @@ class Trainer:
             self.scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(self.optimizer, T_max=args.epochs)
         else:
             self.scheduler = torch.optim.lr_scheduler.LambdaLR(self.optimizer, lambda _: 1.0)
-        self.train_frames = TrainingFrames(splits.train, self.preprocessing, random_crop=True)
+        self.train_frames = TrainingFrames(splits.train, self.preprocessing, random_crop=True,
+                                           roll_deg=args.roll_augment)
         # each rank validates an interleaved share of the validation frames
         self.val_indices = np.arange(dist_ctx.rank, len(splits.val), dist_ctx.world_size)
         self.val_share = SubsetDataset(splits.val, self.val_indices)
@@ -353,6 +378,7 @@ def parse_run_args(argv: Optional[List[str]]) -> argparse.Namespace:
     payload = load_checkpoint(Path(args.resume) / LAST_NAME)
     # options added after the run was made take their defaults
     stored = {**vars(parser.parse_args([])), **payload["args"]}
+    stored["head"] = payload["model_config"].get("head", "mlp")
     explicit = {a for a in (argv or sys.argv[1:]) if a.startswith("--")}
     for key in ("data", "val_data", "out"):
         stored[key] = Path(stored[key]) if stored.get(key) else None
@@ -368,6 +394,7 @@ def parse_run_args(argv: Optional[List[str]]) -> argparse.Namespace:
 def main(argv: Optional[List[str]] = None) -> int:
     args = parse_run_args(argv)
     validate_args(args)
+    warn_if_not_exact(args)
     dist_ctx = DistContext.from_environment()
     if not dist_ctx.is_main:
         logging.getLogger().setLevel(logging.WARNING)
@@ -380,9 +407,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     dist_ctx.initialise(resolve_device(args.device), args.dist_timeout)
     try:
         splits = load_splits(args)
-        LOG.info("training on %s (%d frames), validating on %d frames, N=%d, width %g, %s, %d process(es)",
+        LOG.info("training on %s (%d frames), validating on %d frames, N=%d, %s head, width %g, %s, %d process(es)",
                  splits.train.summary().get("format"), len(splits.train), len(splits.val), args.group_order,
-                 args.width, args.device, dist_ctx.world_size)
+                 args.head, args.width, args.device, dist_ctx.world_size)
         trainer = Trainer(args, run_dir, splits, dist_ctx)
         if args.resume is not None:
             trainer.restore(load_checkpoint(run_dir / LAST_NAME))
