@@ -29,7 +29,17 @@ def fresh(path: Path) -> Path:
 
 
 def train(run: Path, settings: Sequence[str], *extra: str) -> Dict:
-    """Run eposenet-train into ``run``; return training statistics from its log."""
+    """Run eposenet-train into ``run``; return training statistics from its log.
+
+    A run that finished before (its ``timing.json`` is there, as after ``--resume`` of a sweep) is not
+    trained again: its statistics are read back.
+    """
+    timing_file = run / "timing.json"
+    if timing_file.exists():
+        print(f"reusing the finished run {run}", flush=True)
+        return json.loads(timing_file.read_text())
+    if run.exists():
+        shutil.rmtree(run)  # an interrupted run: start it over so every run had the same budget
     cmd = [sys.executable, "-m", "eposenet_core.train", "--out", str(run), "--quiet", *settings, *extra]
     print("$", " ".join(["eposenet-train", *cmd[3:]]), flush=True)
     start = time.perf_counter()
@@ -37,8 +47,10 @@ def train(run: Path, settings: Sequence[str], *extra: str) -> Dict:
     wall = time.perf_counter() - start
     log = json.loads((run / "log.json").read_text())
     rates = [row["images_per_s"] for row in log[1:]] or [log[0]["images_per_s"]]
-    return {"epochs": len(log), "images_per_s": float(np.median(rates)),
-            "train_s": float(sum(row["epoch_seconds"] for row in log)), "wall_s": wall}
+    timing = {"epochs": len(log), "images_per_s": float(np.median(rates)),
+              "train_s": float(sum(row["epoch_seconds"] for row in log)), "wall_s": wall}
+    timing_file.write_text(json.dumps(timing) + "\n")
+    return timing
 
 
 def predict(run: Path, dataset: PoseDataset) -> Tuple[np.ndarray, np.ndarray]:
@@ -70,7 +82,7 @@ def save_json(name: str, data: Dict) -> None:
 # The sweeps' shared CPU budget: the trainer settings every model in a comparison gets.
 SWEEP_SETTINGS = ["--image-size", "68", "--crop-size", "65", "--width", "0.5", "--mlp-dims", "256", "512",
                   "--batch-size", "32", "--lr", "1e-3", "--lr-schedule", "cosine", "--train-frames", "800"]
-SWEEP_FULL = ["--image-size", "256", "--crop-size", "224", "--width", "1.0", "--batch-size", "64", "--lr", "1e-4",
+SWEEP_FULL = ["--image-size", "256", "--crop-size", "225", "--width", "1.0", "--batch-size", "64", "--lr", "1e-4",
               "--synthetic-size", "341", "256"]
 
 
@@ -81,12 +93,15 @@ def start_sweep(doc: str, name: str, add_options: Optional[Callable] = None):
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--full", action="store_true", help="paper-scale settings (GPU machine)")
     parser.add_argument("--out", type=Path, default=Path(f"bench/runs/{name}"))
+    parser.add_argument("--resume", action="store_true", help="keep the runs already finished in --out")
     if add_options is not None:
         add_options(parser)
     args = parser.parse_args()
     settings = [*(SWEEP_FULL if args.full else SWEEP_SETTINGS), "--epochs", str(args.epochs), "--seed", str(args.seed)]
     spec = SyntheticSpec(width=341, height=256) if args.full else SyntheticSpec(train_frames=800)
-    return args, fresh(args.out), settings, spec, time.perf_counter()
+    out = args.out if args.resume else fresh(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    return args, out, settings, spec, time.perf_counter()
 
 
 def plot_lines(path: Path, x, series: Dict[str, Sequence[float]], xlabel: str, ylabel: str, title: str,

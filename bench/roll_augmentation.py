@@ -1,8 +1,13 @@
-"""Benchmark: implicit augmentation under camera roll.
+"""Benchmark: camera roll the training data never showed.
 
-E-PoseNet (N=8) and the N=1 baseline train on trajectories with little roll
-(+/-10 deg) and are tested on trajectories rendered with roll up to +/-10,
-+/-45 and +/-180 deg. Errors as a function of the roll angle go to
+Every model trains on the synthetic room with roll within +/-10 deg and is
+tested on cameras rendered with roll within +/-10, 45, 90 and 180 deg:
+the paper's MLP head (N=1 and N=8), the classical N=1 taught roll by data
+(``--roll-augment 180``), and the roll-equivariant head (N=8 and N=4), beside
+the mean-pose and nearest-neighbour baselines. Each model trains once per
+seed with the same data and budget; figures are mean +/- std over seeds of
+the median errors, and comparisons carry 95% bootstrap intervals over seeds
+and test frames (bench/stats.py). Errors against the roll angle go to
 bench/roll_errors.png; the trained models' feature maps and orientation
 fields (eposenet-features) to bench/features/.
 """
@@ -19,72 +24,133 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import plot_lines, predict, save_json, start_sweep, train  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
+from stats import difference, interval_text, mean_std, ratio, verdict  # noqa: E402
 
 from eposenet_core import geometry  # noqa: E402
 from eposenet_core.baselines import baseline_rows  # noqa: E402
 from eposenet_core.datasets.synthetic import SyntheticDataset  # noqa: E402
-from eposenet_core.metrics import PoseErrors, format_table  # noqa: E402
+from eposenet_core.metrics import PoseErrors  # noqa: E402
 from eposenet_core.synthetic_scene import SyntheticScene, SyntheticSpec, camera_roll  # noqa: E402
 
-TEST_ROLLS = (10.0, 45.0, 180.0)
+TEST_ROLLS = (10.0, 45.0, 90.0, 180.0)
+TEST_FRAMES = 300
 BINS = np.arange(0, 181, 20)
 BENCH = Path(__file__).resolve().parent
+# (key, table name, trainer options); the image is resized to the crop height, so the centre crop's
+# centre is the principal point and rotating the crop is exactly a camera roll.
+MODELS = (
+    ("n1_mlp", "N=1 mlp", ["--group-order", "1", "--head", "mlp"]),
+    ("n1_mlp_aug", "N=1 mlp, --roll-augment 180", ["--group-order", "1", "--head", "mlp", "--roll-augment", "180"]),
+    ("n8_mlp", "N=8 mlp", ["--group-order", "8", "--head", "mlp"]),
+    ("n8_eq", "N=8 equivariant", ["--group-order", "8", "--head", "equivariant"]),
+    ("n4_eq", "N=4 equivariant", ["--group-order", "4", "--head", "equivariant"]),
+)
+
+
+def options(parser) -> None:
+    parser.add_argument("--seeds", type=int, default=3, help="training seeds per model (0, 1, ...)")
+
+
+def test_sets():
+    return {roll: SyntheticDataset(SyntheticSpec(train_frames=800, train_roll_deg=10.0, test_roll_deg=roll,
+                                                 test_frames=TEST_FRAMES), "test") for roll in TEST_ROLLS}
+
+
+def errors_table(errors, baselines, timings) -> str:
+    header = "| model | " + " | ".join(f"+/-{r:g} deg: m, deg" for r in TEST_ROLLS) + " | training s |"
+    lines = [header, "|---" * (len(TEST_ROLLS) + 2) + "|"]
+    for key, name, _ in MODELS:
+        cells = []
+        for roll in TEST_ROLLS:
+            (p, ps), (o, os_) = mean_std(errors[key][roll][0]), mean_std(errors[key][roll][1])
+            cells.append(f"{p:.3f} +/- {ps:.3f}, {o:.1f} +/- {os_:.1f}")
+        train_s = np.mean([t["train_s"] for t in timings[key]])
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {train_s:.0f} |")
+    for name in baselines[TEST_ROLLS[0]]:
+        cells = [f"{baselines[r][name]['median_position_m']:.3f}, {baselines[r][name]['median_orientation_deg']:.1f}"
+                 for r in TEST_ROLLS]
+        lines.append(f"| {name} | " + " | ".join(cells) + " | - |")
+    return "\n".join(lines)
 
 
 def main() -> int:
-    args, out, settings, _, start = start_sweep(__doc__, "roll")
-    base = SyntheticSpec(train_frames=800, train_roll_deg=10.0)
-    timings = {n: train(out / f"n{n}", settings, "--group-order", str(n), "--train-roll", "10") for n in (8, 1)}
-    train_set = SyntheticDataset(base, "train")
-    rows, by_roll, results = [], {}, {}
-    for roll in TEST_ROLLS:
-        spec = SyntheticSpec(train_frames=800, train_roll_deg=10.0, test_roll_deg=roll, test_frames=300)
-        test = SyntheticDataset(spec, "test")
-        rolls = np.abs(np.degrees([camera_roll(geometry.quaternion_to_matrix(q)) for q in test.quaternions]))
-        for n in (8, 1):
-            positions, quats = predict(out / f"n{n}", test)
-            errors = PoseErrors.between(positions, quats, test.positions, test.quaternions)
-            results[(n, roll)] = errors.summary()
-            rows.append((f"N={n}, test roll +/-{roll:g}", results[(n, roll)]))
-            if roll == 180.0:
-                bins = np.digitize(rolls, BINS[1:-1])
-                by_roll[n] = [(float(np.median(errors.position_m[bins == b])) if np.any(bins == b) else np.nan,
-                               float(np.median(errors.orientation_deg[bins == b])) if np.any(bins == b) else np.nan)
-                              for b in range(len(BINS) - 1)]
-        if roll == 180.0:
-            rows += [(f"{name}, test roll +/-180", s) for name, s in baseline_rows(train_set, test)]
+    args, out, settings, _, start = start_sweep(__doc__, "roll", options)
+    settings = [*settings, "--train-roll", "10", "--image-size", "65"]
+    seeds = list(range(args.seeds))
+    timings = {key: [train(out / f"{key}_s{s}", settings, *extra, "--seed", str(s)) for s in seeds]
+               for key, _, extra in MODELS}
+    train_set, tests = SyntheticDataset(SyntheticSpec(train_frames=800, train_roll_deg=10.0), "train"), test_sets()
+    errors = {}  # key -> roll -> (position [seeds, frames], orientation [seeds, frames])
+    for key, _, _ in MODELS:
+        errors[key] = {}
+        for roll, test in tests.items():
+            per_seed = [PoseErrors.between(*predict(out / f"{key}_s{s}", test), test.positions, test.quaternions)
+                        for s in seeds]
+            errors[key][roll] = (np.stack([e.position_m for e in per_seed]),
+                                 np.stack([e.orientation_deg for e in per_seed]))
+    baselines = {roll: dict(baseline_rows(train_set, test)) for roll, test in tests.items()}
+    table = errors_table(errors, baselines, timings)
+
+    eq, aug, mlp = errors["n8_eq"], errors["n1_mlp_aug"], errors["n8_mlp"]
+    findings, figures = [], {}
+    for axis, unit, what in ((0, " m", "position"), (1, " deg", "orientation")):
+        r = ratio(eq[180.0][axis], eq[10.0][axis])
+        figures[f"n8_eq_{what}_ratio_180_10"] = r
+        findings.append(f"- N=8 equivariant, {what} at +/-180 over its own +/-10: {r[0]:.2f}x "
+                        f"[95% {r[1]:.2f}, {r[2]:.2f}]; target <= 1.2x: {verdict(r[1], r[2], 1.2)}")
+    for axis, unit, what in ((0, " m", "position"), (1, " deg", "orientation")):
+        d = difference(eq[180.0][axis], aug[180.0][axis])
+        figures[f"n8_eq_minus_n1_aug_{what}_180"] = d
+        findings.append(f"- +/-180, N=8 equivariant minus N=1 with roll augmentation, {what}: "
+                        f"{interval_text(*d, unit)}; target below: {verdict(d[1], d[2])}")
+    for axis, unit, what in ((0, " m", "position"), (1, " deg", "orientation")):
+        d = difference(eq[10.0][axis], mlp[10.0][axis])
+        figures[f"n8_eq_minus_n8_mlp_{what}_10"] = d
+        findings.append(f"- +/-10 (the training range), N=8 equivariant minus N=8 mlp, {what}: "
+                        f"{interval_text(*d, unit)} ({verdict(d[1], d[2])} that the equivariant head is better; "
+                        f"'contradicted' would mean it costs accuracy)")
+
+    rolls = np.abs(np.degrees([camera_roll(geometry.quaternion_to_matrix(q)) for q in tests[180.0].quaternions]))
+    bins = np.digitize(rolls, BINS[1:-1])
     centres = (BINS[:-1] + BINS[1:]) / 2
-    plot_lines(BENCH / "roll_errors.png", centres,
-               {f"N={n} position [m]": [p for p, _ in by_roll[n]] for n in (8, 1)} |
-               {f"N={n} orientation [deg]/100": [o / 100 for _, o in by_roll[n]] for n in (8, 1)},
-               "|camera roll| of the test frame [deg]", "median error", "trained with roll within +/-10 deg")
-    # the paper's feature figures, from the trained models, on a larger rendering of a test view
-    view = SyntheticScene(base.seed).render(SyntheticSpec(width=256, height=192).intrinsics, test.positions[0],
-                                            geometry.quaternion_to_matrix(test.quaternions[0]))
+    for axis, path, label in ((0, "roll_errors.png", "median position error [m]"),
+                              (1, "roll_errors_deg.png", "median orientation error [deg]")):
+        series = {name: [float(np.median(errors[key][180.0][axis][:, bins == b])) if np.any(bins == b) else np.nan
+                         for b in range(len(BINS) - 1)] for key, name, _ in MODELS}
+        plot_lines(BENCH / path, centres, series, "|camera roll| of the test frame [deg]", label,
+                   f"trained with roll within +/-10 deg ({len(seeds)} seeds pooled)")
+
+    # the paper's feature figures, from seed 0's N=8 equivariant and N=1 models, on a larger test view
+    test = tests[180.0]
+    view = SyntheticScene(test.spec.seed).render(SyntheticSpec(width=256, height=192).intrinsics, test.positions[0],
+                                                 geometry.quaternion_to_matrix(test.quaternions[0]))
     features = BENCH / "features"
     features.mkdir(exist_ok=True)
     image = out / "view.png"
     cv2.imwrite(str(image), cv2.cvtColor(view, cv2.COLOR_RGB2BGR))
-    subprocess.run([sys.executable, "-m", "eposenet_core.features", str(out / "n8"), str(image), "--out",
-                    str(features), "--baseline", str(out / "n1"), "--size", "193"], check=True)
-    table = format_table(rows)
-    verdicts = [f"- test roll +/-{r:g}: N=8 {results[(8, r)]['median_position_m']:.3f} m / "
-                f"{results[(8, r)]['median_orientation_deg']:.1f} deg vs N=1 {results[(1, r)]['median_position_m']:.3f}"
-                f" m / {results[(1, r)]['median_orientation_deg']:.1f} deg" for r in TEST_ROLLS]
+    subprocess.run([sys.executable, "-m", "eposenet_core.features", str(out / "n8_eq_s0"), str(image), "--out",
+                    str(features), "--baseline", str(out / "n1_mlp_s0"), "--size", "193"], check=True)
+    total_train = sum(t["train_s"] for ts in timings.values() for t in ts)
     body = "\n".join([
-        "## Implicit augmentation under camera roll (`bench/roll_augmentation.py`)", "", f"Machine: {machine()}  ",
+        "## Camera roll beyond the training data (`bench/roll_augmentation.py`)", "", f"Machine: {machine()}  ",
         f"Command: `{command_line()}`  ",
-        f"Seed {args.seed}; {len(train_set)} training frames with roll within +/-10 deg, 300 test frames per roll "
-        f"range; trainer settings `{' '.join(settings)}`; wall time {time.perf_counter() - start:.0f} s.", "",
-        "```", table, "```", "", *verdicts, "", "![errors against roll](roll_errors.png)", "",
-        "Feature maps of a test view and of its 90-degree rotation (trained N=8 above, N=1 below), and the "
-        "N=8 model's dominant feature orientations (`eposenet-features`):", "",
+        f"Seeds {seeds} per model; {len(train_set)} training frames with roll within +/-10 deg, {TEST_FRAMES} test "
+        f"frames per roll range (rendered, roll uniform within the range); trainer settings `{' '.join(settings)}`; "
+        f"total training CPU time {total_train:.0f} s, wall time {time.perf_counter() - start:.0f} s.", "",
+        "Cells: mean +/- std over seeds of the median position [m] and orientation [deg] errors (last checkpoints).",
+        "", table, "", *findings, "",
+        "Intervals: 95% bootstrap over seeds and test frames (frames paired within a test set).", "",
+        "![position error against roll](roll_errors.png) ![orientation error against roll](roll_errors_deg.png)", "",
+        "Feature maps of a test view and of its 90-degree rotation (trained N=8 equivariant above, N=1 below), and "
+        "the N=8 model's dominant feature orientations (`eposenet-features`):", "",
         "![feature maps](features/feature_maps.png)", "", "![orientation field](features/orientation_field.png)"])
     print(table)
-    print("\n".join(verdicts))
+    print("\n".join(findings))
     write_section("roll_augmentation", body)
-    save_json("roll_augmentation", {f"n{n}_roll{int(r)}": results[(n, r)] for (n, r) in results} |
-              {"timings": timings})
+    summary = {f"{key}_roll{int(r)}": {"median_position_m": mean_std(errors[key][r][0])[0],
+                                       "median_orientation_deg": mean_std(errors[key][r][1])[0]}
+               for key, _, _ in MODELS for r in TEST_ROLLS}
+    save_json("roll_augmentation", summary | {"intervals": figures, "seeds": seeds, "timings": timings})
     return 0
 
 

@@ -23,7 +23,7 @@ from results_md import command_line, machine, write_section  # noqa: E402
 
 SETTINGS = ["--image-size", "68", "--crop-size", "65", "--width", "0.5", "--mlp-dims", "256", "512",
             "--batch-size", "32", "--lr", "1e-3", "--train-frames", "640", "--test-frames", "64", "--quiet"]
-FULL = ["--image-size", "256", "--crop-size", "224", "--width", "1.0", "--batch-size", "256", "--lr", "1e-4",
+FULL = ["--image-size", "256", "--crop-size", "225", "--width", "1.0", "--batch-size", "256", "--lr", "1e-4",
         "--synthetic-size", "341", "256", "--epochs", "1000", "--device", "cuda"]
 
 

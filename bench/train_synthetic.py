@@ -23,7 +23,7 @@ from eposenet_core.synthetic_scene import SyntheticSpec  # noqa: E402
 
 CPU_SETTINGS = ["--image-size", "68", "--crop-size", "65", "--width", "0.5", "--mlp-dims", "256", "512",
                 "--batch-size", "32", "--lr", "1e-3", "--lr-schedule", "cosine"]
-FULL_SETTINGS = ["--image-size", "256", "--crop-size", "224", "--width", "1.0", "--batch-size", "64",
+FULL_SETTINGS = ["--image-size", "256", "--crop-size", "225", "--width", "1.0", "--batch-size", "64",
                  "--lr", "1e-4", "--synthetic-size", "341", "256"]
 
 
