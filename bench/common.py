@@ -54,8 +54,7 @@ def train(run: Path, settings: Sequence[str], *extra: str) -> Dict:
 
 
 def predict(run: Path, dataset: PoseDataset) -> Tuple[np.ndarray, np.ndarray]:
-    """Predictions of the run's final checkpoint: best.ckpt is chosen on the validation split, which
-    for the synthetic scene is the test split, so benchmarks never use it."""
+    """Predictions of the run's final checkpoint: every model of a comparison gets the same budget."""
     model = load_inference_model(run / "last.ckpt")
     return predict_dataset(model, dataset, model.preprocessing)
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, Iterable, Iterator, Optional, Sequence, Tuple
+from typing import Any, Dict, Iterable, Iterator, List, Optional, Sequence, Tuple
 
 import yaml
 from mcap.reader import make_reader
@@ -27,11 +27,12 @@ class BagError(RuntimeError):
         self.messages_read = messages_read
 
 
-def mcap_path(bag: Path) -> Path:
-    """The MCAP file of a bag folder (from metadata.yaml when present) or a bare .mcap path."""
+def mcap_paths(bag: Path) -> List[Path]:
+    """Every MCAP file of a bag, in order: a bag folder's files (from metadata.yaml when present, as a
+    split bag lists them) or a bare .mcap path."""
     bag = Path(bag)
     if bag.is_file():
-        return bag
+        return [bag]
     if not bag.is_dir():
         raise BagError(f"{bag}: no such bag (expected a bag folder or a .mcap file)")
     metadata = bag / "metadata.yaml"
@@ -39,11 +40,14 @@ def mcap_path(bag: Path) -> Path:
         info = yaml.safe_load(metadata.read_text()).get("rosbag2_bagfile_information", {})
         files = info.get("relative_file_paths") or []
         if files:
-            return bag / files[0]
+            missing = [f for f in files if not (bag / f).is_file()]
+            if missing:
+                raise BagError(f"{bag}: metadata.yaml lists files that are not there: {', '.join(missing)}")
+            return [bag / f for f in files]
     found = sorted(bag.glob("*.mcap"))
     if not found:
         raise BagError(f"{bag}: folder holds no .mcap file")
-    return found[0]
+    return found
 
 
 def is_bag(path: Optional[Path]) -> bool:
@@ -73,38 +77,42 @@ def read_messages(bag: Path, topics: Optional[Sequence[str]] = None, decode: boo
     the number of messages read before the damage; everything yielded before
     it is valid.
     """
-    path = mcap_path(bag)
     count = 0
     wanted = list(topics) if topics else None
-    try:
-        with open(path, "rb") as stream:
-            reader = make_reader(stream, decoder_factories=[DecoderFactory()])
-            if decode:
-                records = ((s, c, m, d) for s, c, m, d in reader.iter_decoded_messages(
-                    topics=wanted, log_time_order=False))
-            else:
-                records = ((s, c, m, m.data) for s, c, m in reader.iter_messages(topics=wanted, log_time_order=False))
-            for schema, channel, msg, payload in records:
-                yield BagMessage(channel.topic, schema.name if schema else "", msg.log_time, payload)
-                count += 1
-    except BagError:
-        raise
-    except Exception as exc:  # the mcap readers raise many types for damaged files
-        raise BagError(f"{path}: bag is truncated or corrupt after {count} messages "
-                       f"({type(exc).__name__}: {exc})", count) from exc
+    for path in mcap_paths(bag):
+        read_here = 0
+        try:
+            with open(path, "rb") as stream:
+                reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+                if decode:
+                    records = ((s, c, m, d) for s, c, m, d in reader.iter_decoded_messages(
+                        topics=wanted, log_time_order=False))
+                else:
+                    records = ((s, c, m, m.data)
+                               for s, c, m in reader.iter_messages(topics=wanted, log_time_order=False))
+                for schema, channel, msg, payload in records:
+                    yield BagMessage(channel.topic, schema.name if schema else "", msg.log_time, payload)
+                    count += 1
+                    read_here += 1
+        except BagError:
+            raise
+        except Exception as exc:  # the mcap readers raise many types for damaged files
+            raise BagError(f"{path}: bag is truncated or corrupt after {read_here} messages of this file "
+                           f"({count} in all; {type(exc).__name__}: {exc})", count) from exc
 
 
 def topic_types(bag: Path) -> Dict[str, str]:
-    """Topic name -> ROS type of every channel in the bag."""
-    path = mcap_path(bag)
-    try:
-        with open(path, "rb") as stream:
-            summary = make_reader(stream).get_summary()
-    except Exception as exc:
-        raise BagError(f"{path}: cannot read the bag summary ({type(exc).__name__}: {exc})") from exc
-    if summary is None:
-        return {}
-    return {ch.topic: summary.schemas[ch.schema_id].name for ch in summary.channels.values()}
+    """Topic name -> ROS type of every channel in the bag (all files of a split bag)."""
+    types: Dict[str, str] = {}
+    for path in mcap_paths(bag):
+        try:
+            with open(path, "rb") as stream:
+                summary = make_reader(stream).get_summary()
+        except Exception as exc:
+            raise BagError(f"{path}: cannot read the bag summary ({type(exc).__name__}: {exc})") from exc
+        if summary is not None:
+            types.update({ch.topic: summary.schemas[ch.schema_id].name for ch in summary.channels.values()})
+    return types
 
 
 @dataclass

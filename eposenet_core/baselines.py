@@ -21,8 +21,8 @@ THUMBNAIL = (16, 12)
 def thumbnails(dataset: PoseDataset, size: Tuple[int, int] = THUMBNAIL) -> np.ndarray:
     """[N, w*h*3] zero-mean, unit-norm vectors of each image shrunk to ``size`` (area filter)."""
     rows = []
-    for i in range(len(dataset)):
-        small = cv2.resize(dataset.load_image(i), size, interpolation=cv2.INTER_AREA).astype(np.float32).ravel()
+    for image in dataset.iter_images():
+        small = cv2.resize(image, size, interpolation=cv2.INTER_AREA).astype(np.float32).ravel()
         small -= small.mean()
         rows.append(small / max(float(np.linalg.norm(small)), 1e-6))
     return np.stack(rows)

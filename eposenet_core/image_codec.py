@@ -130,12 +130,40 @@ def decode_message(message, compressed: bool, max_pixels: Optional[int] = None) 
                         bool(message.is_bigendian), message.data, max_pixels)
 
 
+# JPEG start-of-frame markers (baseline, progressive, lossless, ...): every SOFn but DHT, JPG and DAC.
+_JPEG_SOF = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
+
+
+def _jpeg_size(buf: np.ndarray):
+    """(ok, (width, height)) from the first start-of-frame segment of a JPEG, without decoding it."""
+    data = buf.tobytes()
+    i = 2
+    while i + 9 <= len(data):
+        if data[i] != 0xFF:
+            return False, (0, 0)
+        marker = data[i + 1]
+        if marker == 0xFF:  # fill byte
+            i += 1
+            continue
+        if 0xD0 <= marker <= 0xD9 or marker == 0x01:  # markers without a length
+            i += 2
+            continue
+        if marker in _JPEG_SOF:
+            height = int.from_bytes(data[i + 5:i + 7], "big")
+            width = int.from_bytes(data[i + 7:i + 9], "big")
+            return True, (width, height)
+        i += 2 + int.from_bytes(data[i + 2:i + 4], "big")
+    return False, (0, 0)
+
+
 def _compressed_size(buf: np.ndarray):
-    """(ok, (width, height)) read from a PNG header; JPEG sizes are checked after decoding."""
+    """(ok, (width, height)) read from a PNG or JPEG header."""
     if buf[:8].tobytes() == b"\x89PNG\r\n\x1a\n" and buf.size >= 24:
         width = int.from_bytes(buf[16:20].tobytes(), "big")
         height = int.from_bytes(buf[20:24].tobytes(), "big")
         return True, (width, height)
+    if buf[:2].tobytes() == b"\xff\xd8":
+        return _jpeg_size(buf)
     return False, (0, 0)
 
 

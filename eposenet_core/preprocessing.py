@@ -8,16 +8,24 @@ equivariant to 90-degree rotations only on square inputs whose side is
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Dict, Optional, Tuple
+from pathlib import Path
+from typing import Dict, Optional, Tuple, Union
 
 import cv2
 import numpy as np
 import torch
 
 from .datasets.base import PoseDataset
+from .frame_cache import FrameCache
 from .roll_augmentation import rolled_crop, rolled_quaternion
 
 EQUIVARIANT_MODULUS = 32
+# A resized frame may hold at most this many times image_size^2 pixels (a 32:1 panorama).
+MAX_RESIZED_AREA = 32
+
+
+class OversizedFrame(ValueError):
+    """A frame whose resized form would be too large (an extreme aspect ratio): refused before any allocation."""
 
 
 @dataclass(frozen=True)
@@ -33,11 +41,22 @@ class Preprocessing:
         if self.crop_size < 1:
             raise ValueError("crop size must be positive")
 
+    def resized_size(self, height: int, width: int) -> Tuple[int, int]:
+        """(width, height) after resizing; OversizedFrame when that exceeds MAX_RESIZED_AREA * image_size^2."""
+        if height < 1 or width < 1:
+            raise OversizedFrame(f"frame of {width}x{height} pixels has no area")
+        scale = self.image_size / min(height, width)
+        size = (max(self.crop_size, int(round(width * scale))), max(self.crop_size, int(round(height * scale))))
+        if size[0] * size[1] > MAX_RESIZED_AREA * self.image_size ** 2:
+            raise OversizedFrame(f"frame of {width}x{height} pixels would resize to {size[0]}x{size[1]}; aspect "
+                                 f"ratios beyond {MAX_RESIZED_AREA}:1 are refused")
+        return size
+
     def resize(self, rgb: np.ndarray) -> np.ndarray:
         """Resize so the shorter side is ``image_size`` pixels (area filter when shrinking)."""
         h, w = rgb.shape[:2]
+        size = self.resized_size(h, w)
         scale = self.image_size / min(h, w)
-        size = (max(self.crop_size, int(round(w * scale))), max(self.crop_size, int(round(h * scale))))
         if size == (w, h):
             return rgb
         interpolation = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
@@ -85,16 +104,22 @@ def nearest_exact_sizes(side: int) -> Tuple[int, int]:
 
 
 class TrainingFrames(torch.utils.data.Dataset):
-    """Tensors (image, position, quaternion) of a PoseDataset; resized images are cached in memory.
+    """Tensors (image, position, quaternion) of a PoseDataset, from a disk cache of the resized frames.
 
-    With ``random_crop`` each sample's crop comes from a generator seeded by
-    (``crop_seed``, sample index): the trainer sets ``crop_seed`` per epoch, so a
-    resumed epoch and any sharding over processes crop every image alike.
-    ``roll_deg`` > 0 (random crops only) also rolls each crop by an angle drawn
-    from the same generator within +/- ``roll_deg`` and rolls its label to match.
+    Each frame is decoded and resized once, in one pass, into a
+    :class:`~eposenet_core.frame_cache.FrameCache` (in ``cache_dir``, or a
+    temporary folder), so memory does not grow with the data. With
+    ``random_crop`` each sample's crop comes from a generator seeded by (crop
+    seed, sample index); the crop seed is ``crop_seed`` or, when the sample is
+    asked for as ``(crop_seed, index)`` as the trainer's DataLoader does, the
+    one given. A resumed epoch, any sharding over processes and any number of
+    loader workers therefore crop every image alike. ``roll_deg`` > 0 (random
+    crops only) also rolls each crop by an angle drawn from the same generator
+    within +/- ``roll_deg`` and rolls its label to match.
     """
 
-    def __init__(self, base: PoseDataset, preprocessing: Preprocessing, random_crop: bool, roll_deg: float = 0.0):
+    def __init__(self, base: PoseDataset, preprocessing: Preprocessing, random_crop: bool, roll_deg: float = 0.0,
+                 cache_dir: Optional[Path] = None, name: str = "frames"):
         if roll_deg and not random_crop:
             raise ValueError("roll augmentation applies to random training crops only")
         self.base = base
@@ -102,24 +127,19 @@ class TrainingFrames(torch.utils.data.Dataset):
         self.random_crop = random_crop
         self.roll_deg = float(roll_deg)
         self.crop_seed = 0
-        self._resized: Dict[int, np.ndarray] = {}
+        self.frames = FrameCache(base, preprocessing.resize, cache_dir, name)
         self._positions = torch.as_tensor(base.positions, dtype=torch.float32)
         self._quaternions = torch.as_tensor(base.quaternions, dtype=torch.float32)
 
     def __len__(self) -> int:
         return len(self.base)
 
-    def resized(self, index: int) -> np.ndarray:
-        if index not in self._resized:
-            self._resized[index] = self.preprocessing.resize(self.base.load_image(index))
-        return self._resized[index]
-
-    def __getitem__(self, index: int):
-        generator = torch.Generator().manual_seed(self.crop_seed * 1_000_003 + index) if self.random_crop else None
+    def __getitem__(self, key: Union[int, Tuple[int, int]]):
+        crop_seed, index = key if isinstance(key, tuple) else (self.crop_seed, key)
+        generator = torch.Generator().manual_seed(crop_seed * 1_000_003 + index) if self.random_crop else None
+        resized = self.frames[index]
         if not self.roll_deg:
-            return self.preprocessing.to_tensor(self.resized(index), generator), self._positions[index], \
-                self._quaternions[index]
-        resized = self.resized(index)
+            return self.preprocessing.to_tensor(resized, generator), self._positions[index], self._quaternions[index]
         top, left = self.preprocessing.crop_offsets(resized.shape[:2], generator)
         angle = float(torch.empty(1).uniform_(-self.roll_deg, self.roll_deg, generator=generator))
         image = rolled_crop(resized, top, left, self.preprocessing.crop_size, angle)

@@ -228,6 +228,14 @@ class SyntheticSpec:
         return Intrinsics.from_fov(self.width, self.height, self.hfov_deg)
 
 
+def split_loop_ids(spec: SyntheticSpec, split: str) -> np.ndarray:
+    """Index of the loop (the recording) each frame of a split comes from, as :func:`trajectory` deals them."""
+    loops = TRAIN_LOOPS if split == "train" else TEST_LOOPS
+    n = spec.train_frames if split == "train" else spec.test_frames
+    return np.concatenate([np.full(len(part), k, dtype=np.int64)
+                           for k, part in enumerate(np.array_split(np.arange(n), len(loops)))])
+
+
 def split_poses(spec: SyntheticSpec, split: str) -> Tuple[np.ndarray, np.ndarray]:
     """Positions [N,3] and (w,x,y,z) quaternions [N,4] of a split ('train' or 'test')."""
     if split not in ("train", "test"):

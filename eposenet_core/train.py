@@ -28,8 +28,8 @@ from tqdm import tqdm
 
 from .checkpoint import BEST_NAME, LAST_NAME, load_checkpoint, save_checkpoint
 from .cli_common import add_dataset_arguments, dataset_options, run_cli
-from .datasets import PoseDataset, detect_format, open_dataset
-from .datasets.base import SubsetDataset
+from .datasets import PoseDataset, open_dataset
+from .datasets.base import SubsetDataset, held_out_split
 from .heads import HEADS
 from .distributed import DistContext, shard_indices, synchronize_batch_norm
 from .inference import predict_dataset
@@ -41,8 +41,10 @@ from .preprocessing import Preprocessing, TrainingFrames, is_exact_size, nearest
 from .reports import plot_training_curves
 
 LOG = logging.getLogger("eposenet.train")
-BAG_VALIDATION_FRACTION = 0.1
+VALIDATION_FRACTION = 0.1
 DEFAULT_HEAD = "mlp"
+# Decoding happens once, into the frame cache; workers only crop and batch, so two keep a GPU fed.
+DEFAULT_WORKERS = 2
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -51,8 +53,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("data", nargs="?", type=Path, help="dataset path; omit for the synthetic scene")
     parser.add_argument("--out", type=Path, help="run folder for checkpoints and logs")
     parser.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue the run in RUN_DIR")
-    parser.add_argument("--val-data", type=Path, help="validation data (default: the test split; for a "
-                        "bag, its last 10%% of frames)")
+    parser.add_argument("--val-data", type=Path, help="validation data (default: the last --val-fraction of "
+                        "each training sequence, held out from training; the test split is never used)")
+    parser.add_argument("--val-fraction", type=float, default=VALIDATION_FRACTION,
+                        help="fraction of each training sequence held out for validation when no --val-data")
     parser.add_argument("--train-fraction", type=float, default=1.0,
                         help="train on this fraction of the training frames, evenly spaced through the sequence")
     parser.add_argument("--epochs", type=int, default=30)
@@ -83,6 +87,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--time-budget", type=float, default=0.0, metavar="SECONDS",
                         help="stop after the epoch during which this much training time has passed (0: no limit)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--workers", type=int, default=DEFAULT_WORKERS,
+                        help="DataLoader worker processes that crop and batch the cached frames (0: in the "
+                        "training process)")
+    parser.add_argument("--cache-dir", type=Path, help="folder for the decoded-frame cache (default: a "
+                        "temporary folder, removed at the end)")
     parser.add_argument("--no-sync-bn", dest="sync_bn", action="store_false",
                         help="under torchrun: keep per-process BatchNorm statistics instead of global-batch ones")
     parser.add_argument("--dist-timeout", type=float, default=600.0, metavar="SECONDS",
@@ -110,19 +119,13 @@ class Splits:
 
 
 def load_splits(args: argparse.Namespace) -> Splits:
+    """Training data and validation data: ``--val-data``, or frames held out of the training split."""
     options = dataset_options(args)
-    kind = detect_format(args.data)
     train = open_dataset(args.data, "train", options)
     if args.val_data is not None:
         val = open_dataset(args.val_data, "test", options)
-    elif kind == "bag":
-        n_val = max(1, int(round(len(train) * BAG_VALIDATION_FRACTION)))
-        if len(train) <= n_val:
-            raise ValueError(f"{args.data}: too few frames ({len(train)}) to hold out validation frames")
-        val = SubsetDataset(train, np.arange(len(train) - n_val, len(train)))
-        train = SubsetDataset(train, np.arange(len(train) - n_val))
     else:
-        val = open_dataset(args.data, "test", options)
+        train, val = held_out_split(train, args.val_fraction)
     if args.train_fraction < 1.0:
         keep = max(1, int(round(len(train) * args.train_fraction)))
         train = SubsetDataset(train, np.unique(np.linspace(0, len(train) - 1, keep).round().astype(np.int64)))
@@ -139,6 +142,10 @@ def validate_args(args: argparse.Namespace) -> None:
         raise ValueError("--lr and --width must be > 0")
     if not 0 < args.train_fraction <= 1:
         raise ValueError("--train-fraction must be in (0, 1]")
+    if not 0 < args.val_fraction < 1:
+        raise ValueError("--val-fraction must be in (0, 1)")
+    if args.workers < 0:
+        raise ValueError("--workers must be >= 0")
     if args.head == "equivariant" and args.group_order < 2:
         raise ValueError("--head equivariant needs --group-order >= 2 (N=1 has no rotation for the pose to follow)")
     if not 0 <= args.roll_augment <= 180:
@@ -216,20 +223,30 @@ class Trainer:
         self.objective: torch.nn.Module = PoseObjective(self.model, self.criterion)
         self.optimizer = torch.optim.Adam([*self.model.parameters(), *self.criterion.parameters()], lr=args.lr,
                                           betas=(0.9, 0.999), eps=1e-5, weight_decay=args.weight_decay)
-        if args.lr_schedule == "cosine":
-            self.scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(self.optimizer, T_max=args.epochs)
-        else:
-            self.scheduler = torch.optim.lr_scheduler.LambdaLR(self.optimizer, lambda _: 1.0)
+        # A closed form of the epoch, reading --epochs when called: a resumed run whose --epochs grew
+        # continues on the longer cosine from the epoch it reached instead of restarting.
+        self.scheduler = torch.optim.lr_scheduler.LambdaLR(self.optimizer, self.lr_factor)
+        cache = getattr(args, "cache_dir", None)
+        LOG.info("caching %d training and %d validation frames at %s", len(splits.train), len(splits.val),
+                 "the training resolution" if cache is None else cache)
         self.train_frames = TrainingFrames(splits.train, self.preprocessing, random_crop=True,
-                                           roll_deg=args.roll_augment)
+                                           roll_deg=args.roll_augment, cache_dir=cache, name=f"train-{dist_ctx.rank}")
         # each rank validates an interleaved share of the validation frames
         self.val_indices = np.arange(dist_ctx.rank, len(splits.val), dist_ctx.world_size)
         self.val_share = SubsetDataset(splits.val, self.val_indices)
-        self.val_frames = TrainingFrames(self.val_share, self.preprocessing, random_crop=False)
+        self.val_frames = TrainingFrames(self.val_share, self.preprocessing, random_crop=False, cache_dir=cache,
+                                         name=f"val-{dist_ctx.rank}")
         self.epoch = 0
         self.log: List[Dict[str, Any]] = []
         self.best = math.inf
         self.elapsed = 0.0
+        self.elapsed_at_start = 0.0
+
+    def lr_factor(self, epoch: int) -> float:
+        """Learning-rate multiplier of ``epoch``: 1, or the cosine from 1 at epoch 0 to 0 at --epochs."""
+        if self.args.lr_schedule == "cosine":
+            return 0.5 * (1.0 + math.cos(math.pi * min(epoch, self.args.epochs) / self.args.epochs))
+        return 1.0
 
     # -- state ------------------------------------------------------------------------------------
     def payload(self) -> Dict[str, Any]:
@@ -267,6 +284,10 @@ class Trainer:
         self.log = list(payload["log"])
         self.best = float(payload["best"])
         self.elapsed = float(payload["elapsed"])
+        self.elapsed_at_start = self.elapsed
+        # the schedule may have changed with --epochs: the next epoch trains at its rate under it
+        for group, base in zip(self.optimizer.param_groups, self.scheduler.base_lrs):
+            group["lr"] = base * self.lr_factor(self.epoch)
         torch.set_rng_state(payload["rng"]["torch"])
 
     # -- loop -------------------------------------------------------------------------------------
@@ -277,19 +298,22 @@ class Trainer:
     def train_epoch(self) -> Dict[str, float]:
         args = self.args
         self.model.train()
+        lr = self.optimizer.param_groups[0]["lr"]
         order = self.shard(self.epoch)
-        self.train_frames.crop_seed = epoch_seed(args.seed, self.epoch)
-        batches = [order[i:i + self.local_batch] for i in range(0, len(order), self.local_batch)]
-        bar = tqdm(batches, desc=f"epoch {self.epoch + 1}/{args.epochs}", unit="batch", leave=False,
+        crop_seed = epoch_seed(args.seed, self.epoch)
+        batches = [[(crop_seed, int(i)) for i in order[k:k + self.local_batch]]
+                   for k in range(0, len(order), self.local_batch)]
+        loader = torch.utils.data.DataLoader(self.train_frames, batch_sampler=batches, num_workers=args.workers,
+                                             pin_memory=self.device.type == "cuda")
+        bar = tqdm(loader, desc=f"epoch {self.epoch + 1}/{args.epochs}", unit="batch", leave=False,
                    disable=args.quiet or not self.dist.is_main, file=sys.stderr, dynamic_ncols=True,
                    mininterval=0.1 if sys.stderr.isatty() else 5.0)  # logs get a line every 5 s, not every batch
         totals = {"loss": 0.0, "position": 0.0, "orientation": 0.0}
         seen, start = 0, time.perf_counter()
-        for batch in bar:
-            items = [self.train_frames[int(i)] for i in batch]
-            images = torch.stack([x[0] for x in items]).to(self.device)
-            positions = torch.stack([x[1] for x in items]).to(self.device)
-            quats = torch.stack([x[2] for x in items]).to(self.device)
+        for images, positions, quats in bar:
+            images = images.to(self.device, non_blocking=True)
+            positions = positions.to(self.device, non_blocking=True)
+            quats = quats.to(self.device, non_blocking=True)
             loss, loss_t, loss_q = self.objective(images, positions, quats)
             if not torch.isfinite(loss):
                 raise FloatingPointError(f"loss became {loss.item()} in epoch {self.epoch + 1}; "
@@ -297,7 +321,7 @@ class Trainer:
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             self.optimizer.step()
-            n = len(batch)
+            n = len(images)
             seen += n
             totals["loss"] += loss.item() * n
             totals["position"] += loss_t.item() * n
@@ -307,7 +331,7 @@ class Trainer:
         bar.close()
         self.scheduler.step()
         duration = time.perf_counter() - start
-        return {"train_loss": totals["loss"] / seen, "train_position_loss": totals["position"] / seen,
+        return {"lr": lr, "train_loss": totals["loss"] / seen, "train_position_loss": totals["position"] / seen,
                 "train_orientation_loss": totals["orientation"] / seen,
                 "images_per_s": seen * self.dist.world_size / max(duration, 1e-9), "epoch_seconds": duration}
 
@@ -335,7 +359,7 @@ class Trainer:
 
     def record_epoch(self, stats: Dict[str, float]) -> None:
         """Log row, checkpoints (last, and best when the validation median position error improves), files."""
-        row = {"epoch": self.epoch, "lr": self.optimizer.param_groups[0]["lr"],
+        row = {"epoch": self.epoch,
                "s_t": float(self.criterion.s_t.detach()), "s_q": float(self.criterion.s_q.detach()), **stats}
         self.log.append(row)
         improved = row["val_median_position_m"] < self.best
@@ -354,7 +378,8 @@ class Trainer:
         args = self.args
         while self.epoch < args.epochs:
             # rank 0 decides, so every process stops after the same epoch
-            if self.dist.broadcast(bool(args.time_budget and self.elapsed >= args.time_budget)):
+            spent = self.elapsed - self.elapsed_at_start  # the budget is per invocation, so a resume continues
+            if self.dist.broadcast(bool(args.time_budget and spent >= args.time_budget)):
                 LOG.info("time budget of %.0f s reached after %d epochs", args.time_budget, self.epoch)
                 break
             stats = self.train_epoch()
@@ -367,28 +392,49 @@ class Trainer:
         return self.log[-1] if self.log else {}
 
 
+# What a resumed run may change: when and where it runs, never what it optimises.
+RESUME_OPTIONS = ("epochs", "time_budget", "device", "num_threads", "quiet", "dist_timeout", "workers",
+                  "cache_dir", "resume")
+
+
 def parse_run_args(argv: Optional[List[str]]) -> argparse.Namespace:
-    """Parsed options; with --resume, the run's stored options with any --epochs given now."""
+    """Parsed options; with --resume, the run's stored options with any of RESUME_OPTIONS given now.
+
+    Any other option given with --resume is refused: it would silently not apply.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.resume is None:
         if args.out is None:
             parser.error("--out RUN_DIR is required (or --resume RUN_DIR)")
         return args
+    given = explicit_options(parser, argv if argv is not None else sys.argv[1:])
+    refused = sorted(given - set(RESUME_OPTIONS))
+    if refused or args.data is not None:
+        names = ", ".join(["DATA"] * (args.data is not None) + [f"--{n.replace('_', '-')}" for n in refused])
+        allowed = ", ".join(f"--{n.replace('_', '-')}" for n in RESUME_OPTIONS if n != "resume")
+        raise ValueError(f"--resume continues the run as it was made, so {names} cannot change; "
+                         f"only {allowed} may be given with it")
     payload = load_checkpoint(Path(args.resume) / LAST_NAME)
     # options added after the run was made take their defaults
     stored = {**vars(parser.parse_args([])), **payload["args"]}
     stored["head"] = payload["model_config"].get("head", "mlp")
-    explicit = {a for a in (argv or sys.argv[1:]) if a.startswith("--")}
-    for key in ("data", "val_data", "out"):
+    for key in ("data", "val_data", "out", "cache_dir"):
         stored[key] = Path(stored[key]) if stored.get(key) else None
-    if "--epochs" in explicit:
-        stored["epochs"] = args.epochs
-    if "--quiet" in explicit:
-        stored["quiet"] = True
+    for key in given:
+        stored[key] = getattr(args, key)
     stored["out"] = Path(args.resume)
-    stored["resume"] = Path(args.resume)
     return argparse.Namespace(**stored)
+
+
+def explicit_options(parser: argparse.ArgumentParser, argv: List[str]) -> set:
+    """Destinations of the options spelled out in ``argv`` (``--lr 1e-3`` and ``--lr=1e-3`` alike)."""
+    given = set()
+    for token in argv:
+        action = parser._option_string_actions.get(token.split("=", 1)[0]) if token.startswith("-") else None
+        if action is not None and action.dest != "help":
+            given.add(action.dest)
+    return given
 
 
 def main(argv: Optional[List[str]] = None) -> int:

@@ -15,7 +15,7 @@ from typing import Any, Dict, List, Optional
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -28,6 +28,9 @@ from .localizer_stats import LocalizerStats
 from .pose_estimator import PoseEstimate, PoseEstimator, RejectedFrame
 
 NODE_NAME = "localizer"
+INTERNAL_ERROR = "internal_error"
+FLOAT_PARAMETERS = {"position_variance": (1e-9, 1e6), "orientation_variance": (1e-9, 1e3),
+                    "diagnostics_period": (0.05, 60.0)}
 WARN_THROTTLE_S = 5.0
 DEFAULTS: Dict[str, Any] = {
     "model_path": "",
@@ -46,15 +49,22 @@ class StartupError(RuntimeError):
     """A problem that stops the node before it runs: a bad parameter or an unusable model."""
 
 
-def _descriptor(description: str, integer: Optional[tuple] = None,
-                floating: Optional[tuple] = None) -> ParameterDescriptor:
-    """A read-only parameter: every setting is taken once, at start-up."""
-    d = ParameterDescriptor(description=description, read_only=True)
+def _descriptor(description: str, integer: Optional[tuple] = None, number: bool = False) -> ParameterDescriptor:
+    """A read-only parameter: every setting is taken once, at start-up. A ``number`` accepts integer
+    literals too (``-p diagnostics_period:=2``); its range is checked by :func:`_float_parameter`."""
+    d = ParameterDescriptor(description=description, read_only=True, dynamic_typing=number)
     if integer:
         d.integer_range = [IntegerRange(from_value=integer[0], to_value=integer[1], step=1)]
-    if floating:
-        d.floating_point_range = [FloatingPointRange(from_value=floating[0], to_value=floating[1], step=0.0)]
     return d
+
+
+def _float_parameter(name: str, value: Any, low: float, high: float) -> float:
+    """A numeric parameter as float within [low, high], or a StartupError naming it."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise StartupError(f"parameter {name} must be a number, not {value!r}")
+    if not low <= float(value) <= high:
+        raise StartupError(f"parameter {name} must be within [{low:g}, {high:g}], not {value}")
+    return float(value)
 
 
 class Localizer(Node):
@@ -64,6 +74,8 @@ class Localizer(Node):
         super().__init__(NODE_NAME, **kwargs)
         self._declare_parameters()
         p = {name: self.get_parameter(name).value for name in DEFAULTS}
+        for name, (low, high) in FLOAT_PARAMETERS.items():
+            p[name] = _float_parameter(name, p[name], low, high)
         if not p["model_path"]:
             raise StartupError("parameter model_path is required (an exported model.pt or a training checkpoint)")
         if p["device"] not in ("cpu", "cuda", "auto") and not str(p["device"]).startswith("cuda:"):
@@ -93,14 +105,18 @@ class Localizer(Node):
         self.slot = LatestFrameSlot()
         self._last_warning: Dict[str, float] = {}
         self.create_subscription(Image, "image", lambda m: self._on_frame(m, False), image_qos)
-        self.create_subscription(CompressedImage, "image/compressed", lambda m: self._on_frame(m, True), image_qos)
-        self.create_timer(p["diagnostics_period"], self._publish_diagnostics)
+        # image_transport's convention: the compressed stream is <image topic>/compressed, after remapping
+        self.compressed_topic = self.resolve_topic_name("image") + "/compressed"
+        self.create_subscription(CompressedImage, self.compressed_topic, lambda m: self._on_frame(m, True), image_qos)
+        self.diagnostics_period = p["diagnostics_period"]
+        self.create_timer(self.diagnostics_period, self._publish_diagnostics)
         self._worker = threading.Thread(target=self._work, name="eposenet-inference", daemon=True)
         self._worker.start()
         meta = self.estimator.model.metadata
         self.get_logger().info(
-            f"localizing with {p['model_path']} (N={meta.get('group_order')}, input {meta.get('input_size')}, "
-            f"device {self.estimator.device}); publishing in frame '{self.frame_id}'")
+            f"localizing with {p['model_path']} (N={meta.get('group_order')}, {meta.get('head', 'mlp')} head, "
+            f"input {meta.get('input_size')}, device {self.estimator.device}); images on "
+            f"{self.resolve_topic_name('image')} and {self.compressed_topic}; publishing in frame '{self.frame_id}'")
 
     def _declare_parameters(self) -> None:
         descriptions = {
@@ -111,10 +127,10 @@ class Localizer(Node):
             "max_image_pixels": _descriptor("frames with more pixels are rejected", integer=(1, 2**31 - 1)),
             "num_threads": _descriptor("torch CPU threads (0: torch's default)", integer=(0, 256)),
             "position_variance": _descriptor("diagonal position variance of pose_with_covariance [m^2]",
-                                             floating=(1e-9, 1e6)),
+                                             number=True),
             "orientation_variance": _descriptor("diagonal orientation variance of pose_with_covariance [rad^2]",
-                                                floating=(1e-9, 1e3)),
-            "diagnostics_period": _descriptor("seconds between /diagnostics messages", floating=(0.05, 60.0)),
+                                                number=True),
+            "diagnostics_period": _descriptor("seconds between /diagnostics messages", number=True),
         }
         for name, default in DEFAULTS.items():
             self.declare_parameter(name, default, descriptions[name])
@@ -133,11 +149,14 @@ class Localizer(Node):
             (message, compressed), _ = item
             try:
                 estimate = self.estimator.estimate_message(message, compressed)
+                self._publish(message.header, estimate)
             except RejectedFrame as exc:
                 self.stats.frame_rejected(exc.reason)
                 self._warn(exc.reason, f"frame rejected ({exc.reason}): {exc}")
-                continue
-            self._publish(message.header, estimate)
+            except Exception as exc:  # noqa: BLE001 - one frame, whatever went wrong, must not end the worker
+                self.stats.frame_rejected(INTERNAL_ERROR)
+                self._warn(INTERNAL_ERROR, f"frame rejected ({INTERNAL_ERROR}): {type(exc).__name__}: "
+                           f"{str(exc).splitlines()[0][:300] if str(exc) else ''}")
 
     def _publish(self, header: Any, estimate: PoseEstimate) -> None:
         pose = PoseStamped()
@@ -167,9 +186,10 @@ class Localizer(Node):
         values = self.stats.report(self.slot.dropped)
         status = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: localization",
                                   hardware_id="eposenet")
-        rejected = int(dict(values)["frames_rejected"])
-        status.level = DiagnosticStatus.WARN if rejected else DiagnosticStatus.OK
-        status.message = f"{rejected} frames rejected" if rejected else "localizing"
+        recent = self.stats.rejected_since_last_report()
+        status.level = DiagnosticStatus.WARN if recent else DiagnosticStatus.OK
+        status.message = f"{recent} frames rejected in the last {self.diagnostics_period:g} s" if recent \
+            else "localizing"
         status.values = [KeyValue(key=k, value=v) for k, v in values]
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()

@@ -22,6 +22,7 @@ class LocalizerStats:
         self.inference_s: Deque[float] = collections.deque(maxlen=WINDOW)
         self.latency_s: Deque[float] = collections.deque(maxlen=WINDOW)
         self._last_report = (time.monotonic(), 0, 0)
+        self._rejected_reported = 0
 
     def frame_received(self) -> None:
         with self._lock:
@@ -36,6 +37,13 @@ class LocalizerStats:
             self.processed += 1
             self.inference_s.append(inference_s)
             self.latency_s.append(latency_s)
+
+    def rejected_since_last_report(self) -> int:
+        """Frames rejected since the previous call: /diagnostics warns about recent trouble, not old."""
+        with self._lock:
+            total = sum(self.rejected.values())
+            recent, self._rejected_reported = total - self._rejected_reported, total
+        return recent
 
     def report(self, dropped: int) -> List[Tuple[str, str]]:
         """Key/value pairs for a DiagnosticStatus; rates cover the time since the previous report."""

@@ -11,6 +11,7 @@ import torch
 
 from eposenet_core.image_codec import ImageDecodeError, decode_message
 from eposenet_core.model_io import load_inference_model
+from eposenet_core.preprocessing import OversizedFrame
 
 
 class RejectedFrame(ValueError):
@@ -23,7 +24,8 @@ class RejectedFrame(ValueError):
 
 @dataclass
 class PoseEstimate:
-    """Camera-to-world position and (w, x, y, z) quaternion of one frame, with the inference time."""
+    """Camera-to-world position and (w, x, y, z) quaternion of one frame, with the time it took
+    (decoding, preprocessing and the network)."""
 
     position: np.ndarray
     quaternion: np.ndarray
@@ -53,16 +55,21 @@ class PoseEstimator:
 
     def estimate_message(self, message: Any, compressed: bool) -> PoseEstimate:
         """Pose of an Image / CompressedImage message; RejectedFrame says why a frame gives none."""
+        start = time.perf_counter()
         try:
             rgb = decode_message(message, compressed, self.max_image_pixels)
         except ImageDecodeError as exc:
             raise RejectedFrame(exc.reason, str(exc)) from exc
-        return self.estimate_rgb(rgb)
+        return self.estimate_rgb(rgb, start)
 
     @torch.no_grad()
-    def estimate_rgb(self, rgb: np.ndarray) -> PoseEstimate:
-        start = time.perf_counter()
-        batch = self.model.preprocessing.for_inference(rgb).to(self.device)
+    def estimate_rgb(self, rgb: np.ndarray, start: Optional[float] = None) -> PoseEstimate:
+        """Pose of an RGB uint8 image; ``start`` (a perf_counter time) is when its processing began."""
+        start = time.perf_counter() if start is None else start
+        try:
+            batch = self.model.preprocessing.for_inference(rgb).to(self.device)
+        except OversizedFrame as exc:
+            raise RejectedFrame("extreme_aspect_ratio", str(exc)) from exc
         position, quaternion = self.model(batch)
         position = position[0].double().cpu().numpy()
         quaternion = quaternion[0].double().cpu().numpy()

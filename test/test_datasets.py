@@ -94,6 +94,13 @@ def test_synthetic_bag_is_readable_by_rosbags(synth_bags):
         assert info.width == 32 and info.k[8] == 1.0
 
 
+def raw_image(t_ms, image):
+    """sensor_msgs/Image fields of an rgb8 image stamped ``t_ms``."""
+    h, w = image.shape[:2]
+    return {"header": header(t_ms * MS, "cam"), "height": h, "width": w, "encoding": "rgb8", "is_bigendian": 0,
+            "step": 3 * w, "data": encode_image(image)}
+
+
 def write_pairing_bag(path, compressed=False, pose_type="geometry_msgs/PoseStamped"):
     """Images at 0, 50, 100, 300 ms; poses at 0 and 100 ms moving 1 m along x."""
     image = np.full((4, 6, 3), 128, np.uint8)
@@ -103,9 +110,7 @@ def write_pairing_bag(path, compressed=False, pose_type="geometry_msgs/PoseStamp
                 msg = {"header": header(t * MS, "cam"), "format": "png", "data": encode_compressed(image, "png")}
                 writer.write("/cam/compressed", "sensor_msgs/CompressedImage", msg, t * MS)
             else:
-                msg = {"header": header(t * MS, "cam"), "height": 4, "width": 6, "encoding": "rgb8",
-                       "is_bigendian": 0, "step": 18, "data": encode_image(image)}
-                writer.write("/cam", "sensor_msgs/Image", msg, t * MS)
+                writer.write("/cam", "sensor_msgs/Image", raw_image(t, image), t * MS)
         for t, x in ((0, 0.0), (100, 1.0)):
             pose = pose_stamped(t * MS, "map", [x, 0, 0], [1, 0, 0, 0])
             if pose_type != "geometry_msgs/PoseStamped":
@@ -168,3 +173,52 @@ def test_camera_roll_is_recovered_from_the_rotation(roll_deg):
     rotation = camera_rotation(0.7, np.radians(12), np.radians(roll_deg))
     assert np.degrees(camera_roll(rotation)) == pytest.approx(roll_deg, abs=1e-9)
     assert np.allclose(rotation.T @ rotation, np.eye(3))
+
+
+def test_split_bag_is_read_whole(tmp_path):
+    """A bag recorded with --max-bag-size: metadata.yaml lists two files and every frame of both is used."""
+    import yaml
+
+    image = np.full((4, 6, 3), 128, np.uint8)
+
+    def frame(writer, t):
+        writer.write("/cam", "sensor_msgs/Image", raw_image(t, image), t * MS)
+
+    with BagWriter(tmp_path / "split") as writer:
+        for t in (0, 50):
+            frame(writer, t)
+        writer.write("/gt", "geometry_msgs/PoseStamped", pose_stamped(0, "map", [0, 0, 0], [1, 0, 0, 0]), 1)
+    with BagWriter(tmp_path / "second") as writer:
+        for t in (100, 150):
+            frame(writer, t)
+        writer.write("/gt", "geometry_msgs/PoseStamped", pose_stamped(150 * MS, "map", [3, 0, 0], [1, 0, 0, 0]),
+                     150 * MS + 1)
+    (tmp_path / "second" / "second_0.mcap").rename(tmp_path / "split" / "split_1.mcap")
+    metadata_file = tmp_path / "split" / "metadata.yaml"
+    metadata = yaml.safe_load(metadata_file.read_text())
+    metadata["rosbag2_bagfile_information"]["relative_file_paths"] = ["split_0.mcap", "split_1.mcap"]
+    metadata_file.write_text(yaml.safe_dump(metadata))
+    data = open_dataset(tmp_path / "split", options=DatasetOptions(max_gap_s=0.2))
+    assert data.stamps_ns.tolist() == [0, 50 * MS, 100 * MS, 150 * MS]
+    assert np.allclose(data.positions[:, 0], [0.0, 1.0, 2.0, 3.0])
+    assert len(list(data.iter_images())) == 4
+    (tmp_path / "split" / "split_1.mcap").unlink()
+    with pytest.raises(BagError, match="split_1.mcap"):
+        open_dataset(tmp_path / "split")
+
+
+def test_bad_pose_rows_are_skipped_and_counted(tmp_path, caplog):
+    image = np.full((4, 6, 3), 128, np.uint8)
+    with BagWriter(tmp_path / "bag") as writer:
+        for t in (0, 100, 200):
+            writer.write("/cam", "sensor_msgs/Image", raw_image(t, image), t * MS)
+        rows = [(0, [0, 0, 0], [1, 0, 0, 0]), (50, [float("nan"), 0, 0], [1, 0, 0, 0]),
+                (100, [1, 0, 0], [0, 0, 0, 0]), (150, [1.5, 0, 0], [2, 0, 0, 0]), (200, [2, 0, 0], [1, 0, 0, 0])]
+        for t, position, quaternion in rows:
+            writer.write("/gt", "geometry_msgs/PoseStamped", pose_stamped(t * MS, "map", position, quaternion),
+                         t * MS + 1)
+    with caplog.at_level(logging.WARNING):
+        data = open_dataset(tmp_path / "bag", options=DatasetOptions(max_gap_s=0.2))
+    assert data.skipped_bad_poses == 3 and data.summary()["skipped_bad_poses"] == 3
+    assert np.allclose(data.positions[:, 0], [0.0, 1.0, 2.0])  # interpolated over the good rows only
+    assert "skipped 3 pose messages" in caplog.text

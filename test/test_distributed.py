@@ -14,8 +14,8 @@ from eposenet_core.distributed import DistributedBatchNorm, shard_indices, synch
 from eposenet_core.model import EPoseNet, ModelConfig
 
 TORCHRUN = str(Path(sys.executable).parent / "torchrun")
-# 16 frames and a global batch of 8: the first epoch is two optimiser steps.
-TINY = ["--scene-seed", "3", "--synthetic-size", "40", "24", "--train-frames", "16", "--test-frames", "6",
+# 24 frames, 8 of them held out for validation, and a global batch of 8: the first epoch is two optimiser steps.
+TINY = ["--scene-seed", "3", "--synthetic-size", "40", "24", "--train-frames", "24", "--test-frames", "6",
         "--image-size", "24", "--crop-size", "17", "--width", "0.125", "--mlp-dims", "16", "16",
         "--batch-size", "8", "--lr", "1e-3", "--quiet", "--num-threads", "1"]
 

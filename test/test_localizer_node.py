@@ -15,12 +15,12 @@ RNG = np.random.default_rng(7)
 PICTURE = RNG.integers(0, 256, size=(40, 48, 3), dtype=np.uint8)
 
 
-def start(model, **params):
-    graph = Graph()
+def start(model, image_topic="image", cli_args=None, **params):
+    graph = Graph(image_topic=image_topic)
     overrides = [Parameter("model_path", value=str(model)), Parameter("frame_id", value="test_map"),
                  Parameter("diagnostics_period", value=0.2)]
     overrides += [Parameter(k, value=v) for k, v in params.items()]
-    node = graph.add(Localizer(context=graph.context, parameter_overrides=overrides))
+    node = graph.add(Localizer(context=graph.context, parameter_overrides=overrides, cli_args=cli_args))
     graph.wait_for_subscriber()
     return graph, node
 
@@ -215,3 +215,81 @@ def test_the_node_inference_path_runs_without_escnn(tiny_model):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "(4,)"
+
+
+class FailingOnce:
+    """The node's model, raising once as a CUDA or OpenCV fault inside inference would."""
+
+    def __init__(self, model):
+        self.model, self.failed = model, False
+        self.preprocessing, self.metadata = model.preprocessing, model.metadata
+
+    def __call__(self, batch):
+        if not self.failed:
+            self.failed = True
+            raise RuntimeError("injected fault in the forward pass")
+        return self.model(batch)
+
+
+def test_a_sliver_frame_and_a_fault_in_inference_do_not_silence_the_node(tiny_model):
+    """A 1 x 1,048,576 mono8 frame (within max_image_pixels) and an exception in the model: each is
+    counted under its own reason and the valid frames after it are still answered."""
+    graph, node = start(tiny_model)
+    try:
+        sliver = image_message(np.zeros((1, 1_048_576, 3), np.uint8), 12_000_000_000, "mono8")
+        graph.image_pub.publish(sliver)
+        assert wait_until(lambda: node.stats.rejected.get("extreme_aspect_ratio", 0) == 1)
+        graph.send_and_wait(image_message(PICTURE, 12_100_000_000))
+        node.estimator.model = FailingOnce(node.estimator.model)
+        graph.image_pub.publish(image_message(PICTURE, 12_200_000_000))
+        assert wait_until(lambda: node.stats.rejected.get("internal_error", 0) == 1)
+        for i in range(3):
+            graph.send_and_wait(image_message(PICTURE, 12_300_000_000 + i))
+    finally:
+        node.close()
+        graph.close()
+
+
+def test_compressed_subscription_follows_the_remapped_image_topic(tiny_model):
+    graph, node = start(tiny_model, image_topic="/camera/image_raw",
+                        cli_args=["--ros-args", "-r", "image:=/camera/image_raw"])
+    try:
+        assert node.compressed_topic == "/camera/image_raw/compressed"
+        assert wait_until(lambda: graph.compressed_pub.get_subscription_count() > 0)
+        msg = CompressedImage()
+        msg.header.stamp.sec = 13
+        msg.format, msg.data = "jpeg", encode_compressed(PICTURE, "jpeg")
+        assert graph.send_and_wait(msg, compressed=True).header.stamp.sec == 13
+    finally:
+        node.close()
+        graph.close()
+
+
+def test_diagnostics_warn_only_while_frames_are_being_rejected(localizer):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    graph, node = localizer
+    levels = []
+    graph.node.create_subscription(DiagnosticArray, "/diagnostics", lambda a: levels.append(a.status[0].level), 10)
+    assert wait_until(lambda: DiagnosticStatus.OK in levels)
+    graph.image_pub.publish(image_message(np.zeros((400, 300, 3), np.uint8), 14_000_000_000))
+    assert wait_until(lambda: DiagnosticStatus.WARN in levels)
+    graph.send_and_wait(image_message(PICTURE, 14_100_000_000))
+    warned_at = levels.index(DiagnosticStatus.WARN)
+    assert wait_until(lambda: DiagnosticStatus.OK in levels[warned_at + 1:])
+
+
+def test_numeric_parameters_take_integer_literals_and_refuse_other_types(tiny_model):
+    from eposenet_ros.localizer import StartupError
+    graph, node = start(tiny_model, diagnostics_period=2, position_variance=1)
+    try:
+        assert node.diagnostics_period == 2.0
+        assert node.covariance[0] == 1.0
+    finally:
+        node.close()
+    try:
+        for value in ("fast", 0.0):
+            with pytest.raises(StartupError, match="diagnostics_period"):
+                Localizer(context=graph.context, parameter_overrides=[
+                    Parameter("model_path", value=str(tiny_model)), Parameter("diagnostics_period", value=value)])
+    finally:
+        graph.close()

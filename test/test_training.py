@@ -184,7 +184,72 @@ def test_train_fraction_keeps_evenly_spaced_frames():
 
     args = build_parser().parse_args([*TINY_ARGS, "--out", "unused", "--train-fraction", "0.25"])
     splits = load_splits(args)
-    assert len(splits.train) == 12 and len(splits.val) == 8
+    assert len(splits.train) == 10 and len(splits.val) == 8
     full = load_splits(build_parser().parse_args([*TINY_ARGS, "--out", "unused"]))
     assert np.allclose(splits.train.positions[0], full.train.positions[0])
     assert np.allclose(splits.train.positions[-1], full.train.positions[-1])
+
+
+def test_resume_applies_run_time_flags_and_refuses_the_rest(tmp_path, uninterrupted):
+    import shutil
+
+    from eposenet_core.train import parse_run_args
+
+    args = parse_run_args(["--resume", str(uninterrupted), "--epochs", "6", "--time-budget", "30", "--device",
+                           "cpu", "--num-threads", "1", "--quiet"])
+    assert (args.epochs, args.time_budget, args.device, args.num_threads, args.quiet) == (6, 30.0, "cpu", 1, True)
+    assert args.lr == 1e-3 and args.width == 0.125  # as the run was made
+    run = tmp_path / "refused"
+    shutil.copytree(uninterrupted, run)
+    before = (run / "last.ckpt").read_bytes()
+    for flag in (["--lr", "5e-4"], ["--width=0.5"], ["--head", "equivariant"]):
+        result = train(["--resume", str(run), *flag])
+        assert result.returncode == 2, flag
+        assert "cannot change" in result.stderr and flag[0].split("=")[0] in result.stderr
+        assert result.stderr.strip().count("\n") == 0
+    assert (run / "last.ckpt").read_bytes() == before
+
+
+def test_a_run_stopped_by_its_time_budget_resumes(tmp_path):
+    run = tmp_path / "budget"
+    assert train([*TINY_ARGS, "--epochs", "3", "--time-budget", "0.001", "--out", str(run)]).returncode == 0
+    assert load_checkpoint(run / "last.ckpt")["epoch"] == 1
+    assert train(["--resume", str(run), "--time-budget", "0.001"]).returncode == 0
+    assert load_checkpoint(run / "last.ckpt")["epoch"] == 2
+
+
+def test_an_extended_cosine_schedule_continues_instead_of_restarting(tmp_path):
+    import math
+    run = tmp_path / "cosine"
+    assert train([*TINY_ARGS, "--epochs", "2", "--lr-schedule", "cosine", "--out", str(run)]).returncode == 0
+    assert train(["--resume", str(run), "--epochs", "4"]).returncode == 0
+    lrs = [row["lr"] for row in json.loads((run / "log.json").read_text())]
+    base = 1e-3
+    # the first two epochs ran on the 2-epoch cosine, the rest on the 4-epoch one from epoch 2 on
+    assert lrs[:2] == pytest.approx([base, base * 0.5])
+    assert lrs[2:] == pytest.approx([base * 0.5 * (1 + math.cos(math.pi * e / 4)) for e in (2, 3)])
+    assert min(lrs[2:]) > 0.1 * base
+
+
+def test_validation_is_held_out_of_the_training_data_and_never_the_test_split(uninterrupted):
+    """best.ckpt is chosen on the last 10% of each training sequence: no test frame takes part."""
+    from eposenet_core.datasets import open_dataset
+    from eposenet_core.cli_common import dataset_options
+    from eposenet_core.train import build_parser, load_splits
+
+    args = build_parser().parse_args([*TINY_ARGS, "--out", "unused"])
+    splits = load_splits(args)
+    options = dataset_options(args)
+    train, test = open_dataset(None, "train", options), open_dataset(None, "test", options)
+    assert len(splits.train) + len(splits.val) == len(train)
+
+    def rows_in(a, b):
+        return [bool(np.any(np.all(np.isclose(b, row), axis=1))) for row in a]
+
+    assert all(rows_in(splits.val.positions, train.positions))
+    assert not any(rows_in(splits.val.positions, test.positions))
+    assert not any(rows_in(splits.val.positions, splits.train.positions))
+    # eight training loops of 6 frames: the last frame of each is held out
+    assert len(splits.val) == 8
+    best = load_checkpoint(uninterrupted / "best.ckpt")
+    assert best["data_summary"]["val"]["frames"] == 8 and best["data_summary"]["train"]["frames"] == 40

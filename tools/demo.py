@@ -41,12 +41,12 @@ def main() -> int:
     step("1/5 rendering the synthetic scene into rosbag2 MCAP bags (train and test trajectories)",
          [BIN / "eposenet-synth", bags, "--format", "mcap", "--scene-seed", str(args.seed)], start)
     step(f"2/5 training E-PoseNet (N=8) on the CPU: {args.epochs} epochs, at most {args.time_budget:.0f} s",
-         [BIN / "eposenet-train", bags / "train", "--val-data", bags / "test", "--out", run,
+         [BIN / "eposenet-train", bags / "train", "--out", run,
           "--epochs", str(args.epochs), "--time-budget", str(args.time_budget), "--seed", str(args.seed),
           *TRAIN_SETTINGS], start)
-    # the final checkpoint, not best.ckpt: that one is chosen on the test bag the demo reports on
+    # the run folder means best.ckpt, chosen on frames held out of the training bag, never the test bag
     step("3/5 exporting the escnn model to a plain TorchScript file",
-         [BIN / "eposenet-export", run / "last.ckpt", "-o", model], start, stdout=subprocess.DEVNULL)
+         [BIN / "eposenet-export", run, "-o", model], start, stdout=subprocess.DEVNULL)
     env = dict(os.environ, ROS_DOMAIN_ID=os.environ.get("ROS_DOMAIN_ID", "42"),
                ROS_AUTOMATIC_DISCOVERY_RANGE=os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"))
     step("4/5 starting the localizer node and replaying the test bag live through it over DDS",

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
-from typing import Dict, List, Optional
+from typing import Dict, Iterator, Optional
 
 import numpy as np
 
@@ -39,11 +39,26 @@ def message_stamp_ns(message, log_time_ns: int) -> int:
     return stamp if stamp > 0 else int(log_time_ns)
 
 
+# How far a ground-truth quaternion's norm may be from 1 before the row counts as corrupt.
+UNIT_TOLERANCE = 1e-2
+
+
+def is_valid_pose(position, quaternion) -> bool:
+    """Finite position and a finite quaternion of unit norm (within UNIT_TOLERANCE)."""
+    p, q = np.asarray(position, dtype=np.float64), np.asarray(quaternion, dtype=np.float64)
+    return bool(np.all(np.isfinite(p)) and np.all(np.isfinite(q)) and abs(np.linalg.norm(q) - 1) <= UNIT_TOLERANCE)
+
+
 class BagDataset(PoseDataset):
     """Images of ``image_topic`` with ground truth interpolated from ``pose_topic``.
 
-    Images farther than ``max_gap_s`` from every pose, and images that fail to
-    decode, are dropped and counted (``dropped_no_pose``, ``dropped_undecodable``).
+    The bag is streamed, never held: opening it reads the poses and each
+    image's stamp (decoding every image once to drop the undecodable), and
+    :meth:`iter_images` decodes the kept images in a second pass. Every file of
+    a split bag is read. Images farther than ``max_gap_s`` from every pose and
+    images that fail to decode are dropped and counted (``dropped_no_pose``,
+    ``dropped_undecodable``); pose messages with a non-finite value or a
+    quaternion that is not unit are skipped and counted (``skipped_bad_poses``).
     """
 
     def __init__(self, bag: Path, image_topic: Optional[str] = None, pose_topic: Optional[str] = None,
@@ -52,42 +67,73 @@ class BagDataset(PoseDataset):
         types = topic_types(self.bag)
         self.image_topic = pick_topic(types, image_topic, IMAGE_TYPES, "image", "--image-topic")
         self.pose_topic = pick_topic(types, pose_topic, POSE_TYPES, "pose", "--pose-topic")
-        images: List[np.ndarray] = []
         image_stamps, pose_stamps, positions, quats = [], [], [], []
-        self.dropped_undecodable = 0
+        self.dropped_undecodable = self.skipped_bad_poses = 0
         for item in read_messages(self.bag, [self.image_topic, self.pose_topic]):
             stamp = message_stamp_ns(item.message, item.log_time_ns)
             if item.topic == self.image_topic:
-                try:
-                    images.append(decode_message(item.message, item.datatype.endswith("CompressedImage")))
-                except ImageDecodeError as exc:
-                    self.dropped_undecodable += 1
-                    LOG.debug("skipping frame at %d: %s", stamp, exc)
-                    continue
-                image_stamps.append(stamp)
-            else:
-                p, q = pose_of_message(item.message)
-                pose_stamps.append(stamp)
-                positions.append(p)
-                quats.append(q)
+                image_stamps.append(stamp if self._decode(item) is not None else -1)
+                continue
+            p, q = pose_of_message(item.message)
+            if not is_valid_pose(p, q):
+                self.skipped_bad_poses += 1
+                LOG.debug("skipping pose at %d: position %s, quaternion %s", stamp, p, q)
+                continue
+            pose_stamps.append(stamp)
+            positions.append(p)
+            quats.append(q)
         if not pose_stamps:
-            raise BagError(f"{self.bag}: no messages on pose topic {self.pose_topic}")
-        match = match_poses(np.array(pose_stamps), np.array(positions), np.array(quats),
-                            np.array(image_stamps, dtype=np.int64), int(max_gap_s * 1e9))
+            raise BagError(f"{self.bag}: no valid messages on pose topic {self.pose_topic} "
+                           f"({self.skipped_bad_poses} skipped as non-finite or not unit quaternions)")
+        stamps = np.array(image_stamps, dtype=np.int64)
+        decodable = stamps >= 0
+        self.dropped_undecodable = int((~decodable).sum())
+        match = match_poses(np.array(pose_stamps), np.array(positions), np.array(quats), stamps[decodable],
+                            int(max_gap_s * 1e9))
         self.dropped_no_pose = match.dropped
-        self._images = [im for im, keep in zip(images, match.matched) if keep]
+        # which messages on the image topic are frames of this dataset, in bag order
+        self._kept = np.flatnonzero(decodable)[match.matched]
         self.positions, self.quaternions = match.positions, match.quaternions
-        self.stamps_ns = np.array(image_stamps, dtype=np.int64)[match.matched]
-        if self.dropped_no_pose or self.dropped_undecodable:
-            LOG.warning("%s: dropped %d images farther than %.3f s from any pose and %d undecodable images",
-                        self.bag, self.dropped_no_pose, max_gap_s, self.dropped_undecodable)
+        self.stamps_ns = stamps[self._kept]
+        if self.dropped_no_pose or self.dropped_undecodable or self.skipped_bad_poses:
+            LOG.warning("%s: dropped %d images farther than %.3f s from any pose and %d undecodable images; "
+                        "skipped %d pose messages that were non-finite or not unit quaternions", self.bag,
+                        self.dropped_no_pose, max_gap_s, self.dropped_undecodable, self.skipped_bad_poses)
         if len(self) == 0:
             raise BagError(f"{self.bag}: no image on {self.image_topic} lies within {max_gap_s} s of a pose")
 
+    def _decode(self, item) -> Optional[np.ndarray]:
+        try:
+            return decode_message(item.message, item.datatype.endswith("CompressedImage"))
+        except ImageDecodeError as exc:
+            LOG.debug("skipping frame logged at %d: %s", item.log_time_ns, exc)
+            return None
+
+    def iter_images(self) -> Iterator[np.ndarray]:
+        """The dataset's images in order, decoded in one pass over the bag."""
+        wanted = iter(self._kept)
+        target = next(wanted, None)
+        for position, item in enumerate(read_messages(self.bag, [self.image_topic])):
+            if target is None:
+                return
+            if position == target:
+                image = self._decode(item)
+                if image is None:
+                    raise BagError(f"{self.bag}: an image that decoded before no longer does (was the bag changed?)")
+                yield image
+                target = next(wanted, None)
+
     def load_image(self, index: int) -> np.ndarray:
-        return self._images[index]
+        """One image by index: a scan of the bag up to it. Bulk readers use :meth:`iter_images`."""
+        if not 0 <= index < len(self):
+            raise IndexError(index)
+        for position, image in enumerate(self.iter_images()):
+            if position == index:
+                return image
+        raise BagError(f"{self.bag}: frame {index} not found on a second read")
 
     def summary(self) -> Dict:
         return {"format": "bag", "path": str(self.bag), "image_topic": self.image_topic,
                 "pose_topic": self.pose_topic, "frames": len(self),
-                "dropped_no_pose": self.dropped_no_pose, "dropped_undecodable": self.dropped_undecodable}
+                "dropped_no_pose": self.dropped_no_pose, "dropped_undecodable": self.dropped_undecodable,
+                "skipped_bad_poses": self.skipped_bad_poses}

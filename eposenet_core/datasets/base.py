@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Dict, Optional
+from typing import Dict, Iterator, Optional, Tuple
 
 import numpy as np
 
@@ -21,18 +21,26 @@ class PoseDataset:
     """A sequence of posed frames whose poses are known without loading the images.
 
     Subclasses fill ``positions`` [N,3] and ``quaternions`` [N,4] and implement
-    :meth:`load_image`. ``summary`` describes the data for model metadata.
+    :meth:`load_image`; ``sequence_ids`` [N] (when known) says which recording
+    each frame belongs to. Bulk readers use :meth:`iter_images`, which a
+    sequential source (a bag) implements as one pass. ``summary`` describes
+    the data for model metadata.
     """
 
     positions: np.ndarray
     quaternions: np.ndarray
     stamps_ns: Optional[np.ndarray] = None
+    sequence_ids: Optional[np.ndarray] = None
 
     def __len__(self) -> int:
         return len(self.positions)
 
     def load_image(self, index: int) -> np.ndarray:
         raise NotImplementedError
+
+    def iter_images(self) -> Iterator[np.ndarray]:
+        """Every image in index order; one image in memory at a time."""
+        return (self.load_image(i) for i in range(len(self)))
 
     def __getitem__(self, index: int) -> PosedFrame:
         if not 0 <= index < len(self):
@@ -53,12 +61,45 @@ class SubsetDataset(PoseDataset):
         self.positions = base.positions[self.indices]
         self.quaternions = base.quaternions[self.indices]
         self.stamps_ns = None if base.stamps_ns is None else base.stamps_ns[self.indices]
+        self.sequence_ids = None if base.sequence_ids is None else base.sequence_ids[self.indices]
 
     def load_image(self, index: int) -> np.ndarray:
         return self.base.load_image(int(self.indices[index]))
 
+    def iter_images(self) -> Iterator[np.ndarray]:
+        """One pass over the base when the indices ascend (a sequential source stays sequential)."""
+        if len(self.indices) and np.all(np.diff(self.indices) > 0):
+            wanted = iter(self.indices)
+            target = next(wanted)
+            for position, image in enumerate(self.base.iter_images()):
+                if position == target:
+                    yield image
+                    target = next(wanted, None)
+                    if target is None:
+                        return
+        else:
+            yield from super().iter_images()
+
     def summary(self) -> Dict:
         return {**self.base.summary(), "frames": len(self)}
+
+
+def held_out_split(dataset: PoseDataset, fraction: float) -> Tuple[SubsetDataset, SubsetDataset]:
+    """(training, validation): the last ``fraction`` of the frames of each sequence (at least one frame
+    of every sequence with two or more) is held out for validation, so model selection never sees the
+    test split; a dataset without sequence ids is one sequence."""
+    if not 0 < fraction < 1:
+        raise ValueError(f"validation fraction must be in (0, 1), got {fraction}")
+    ids = dataset.sequence_ids if dataset.sequence_ids is not None else np.zeros(len(dataset), dtype=np.int64)
+    held = np.zeros(len(dataset), dtype=bool)
+    for sequence in np.unique(ids):
+        members = np.flatnonzero(ids == sequence)
+        if len(members) >= 2:
+            count = min(len(members) - 1, max(1, int(round(len(members) * fraction))))
+            held[members[-count:]] = True
+    if not held.any():
+        raise ValueError(f"too few frames ({len(dataset)}) to hold out validation frames; pass --val-data")
+    return SubsetDataset(dataset, np.flatnonzero(~held)), SubsetDataset(dataset, np.flatnonzero(held))
 
 
 def read_rgb(path) -> np.ndarray:

@@ -52,6 +52,9 @@ class CambridgeDataset(PoseDataset):
             LOG.warning("%s: skipped %d rows with non-finite or out-of-range poses", listing, self.skipped)
         self.positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
         self.quaternions = np.asarray(quats, dtype=np.float64).reshape(-1, 4)
+        # frames live in one folder per recording (seq1/frame00001.png)
+        folders = [str(path.relative_to(self.scene).parent) for path in self.images]
+        self.sequence_ids = np.unique(folders, return_inverse=True)[1].astype(np.int64).reshape(-1)
 
     def load_image(self, index: int) -> np.ndarray:
         return read_rgb(self.images[index])

@@ -36,8 +36,8 @@ class SevenScenesDataset(PoseDataset):
         self.scene = Path(scene)
         self.split = split
         self.images = []
-        positions, quats = [], []
-        for folder in sequence_folders(self.scene, split):
+        positions, quats, sequences = [], [], []
+        for number, folder in enumerate(sequence_folders(self.scene, split)):
             poses = sorted(folder.glob("frame-*.pose.txt"))
             if not poses:
                 raise FileNotFoundError(f"{folder}: no frame-*.pose.txt files")
@@ -45,9 +45,11 @@ class SevenScenesDataset(PoseDataset):
                 t, q = geometry.pose_from_7scenes(np.loadtxt(pose_file))
                 positions.append(t)
                 quats.append(q)
+                sequences.append(number)
                 self.images.append(pose_file.with_name(pose_file.name.replace(".pose.txt", ".color.png")))
         self.positions = np.asarray(positions, dtype=np.float64)
         self.quaternions = np.asarray(quats, dtype=np.float64)
+        self.sequence_ids = np.asarray(sequences, dtype=np.int64)
 
     def load_image(self, index: int) -> np.ndarray:
         return read_rgb(self.images[index])
