@@ -16,7 +16,8 @@ setup(
         (f"share/{PACKAGE}/config", ["config/localizer.yaml"]),
     ],
     install_requires=[
-        "torch>=2.1",
+        # 2.6 is the first release whose torch.load(weights_only=True) cannot be bypassed (CVE-2025-32434)
+        "torch>=2.6",
         "numpy>=1.23,<2",
         "escnn>=1.0.10",
         "opencv-python-headless>=4.5",
@@ -26,6 +27,10 @@ setup(
         "tqdm>=4.60",
         "safetensors>=0.4",
         "PyYAML>=5.4",
+        # the node's runtime for exported models (no torch needed there) and the export itself
+        "onnxruntime>=1.17",
+        "onnx>=1.16",
+        "ml_dtypes<0.6",  # the last releases that build against numpy < 2, which escnn's lie_learn needs
     ],
     extras_require={
         # A system ROS 2 Jazzy install provides these through apt; the PyPI wheels

@@ -15,7 +15,7 @@ import numpy as np
 from eposenet_core.datasets.base import PoseDataset
 from eposenet_core.inference import predict_dataset
 from eposenet_core.metrics import PoseErrors
-from eposenet_core.model_io import load_inference_model
+from eposenet_core.pose_model import load_pose_model
 from eposenet_core.synthetic_scene import SyntheticSpec
 
 RESULTS_JSON = Path(__file__).resolve().parent / "results"
@@ -55,8 +55,7 @@ def train(run: Path, settings: Sequence[str], *extra: str) -> Dict:
 
 def predict(run: Path, dataset: PoseDataset) -> Tuple[np.ndarray, np.ndarray]:
     """Predictions of the run's final checkpoint: every model of a comparison gets the same budget."""
-    model = load_inference_model(run / "last.ckpt")
-    return predict_dataset(model, dataset, model.preprocessing)
+    return predict_dataset(load_pose_model(run / "last.ckpt"), dataset)
 
 
 def evaluate(run: Path, dataset: PoseDataset) -> Dict[str, float]:

@@ -1,9 +1,13 @@
 """Benchmark: end-to-end latency of the localizer node in its own process, against the bare model.
 
-Publishes rgb8 frames at a fixed rate to the node over Fast DDS and measures,
-per answered frame, receipt time minus the image stamp (set at publish time).
-Runs once below capacity and once at twice capacity, next to the exported
-model's own forward time at the same input size, all in one run.
+The same untrained N=8 model is exported to ONNX and to TorchScript. For each
+runtime the node starts in its own process (time to its first pose is
+measured), rgb8 frames are published at a fixed rate over Fast DDS, and per
+answered frame the receipt time minus the image stamp (set at publish time)
+is taken, below and at twice capacity, idle and beside a CPU-bound neighbour
+process. The bare forward time of the same file in the same runtime, with the
+node's thread count, is measured in the same run. The publisher is this
+process and shares the CPU with the node.
 """
 from __future__ import annotations
 
@@ -28,33 +32,49 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
 
 from eposenet_core.model import EPoseNet, ModelConfig
-from eposenet_core.model_io import load_inference_model, model_state, save_torchscript
+from eposenet_core.model_io import model_state, save_onnx, save_torchscript
+from eposenet_core.pose_model import load_pose_model
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from results_md import command_line, machine, write_section  # noqa: E402
+from runtimes import cpu_neighbour  # noqa: E402
+
+RUNTIMES = {"onnxruntime": ("model.onnx", save_onnx), "TorchScript": ("model.pt", save_torchscript)}
 
 
-def make_model(path: Path, width: float, crop: int) -> Path:
+def make_models(folder: Path, width: float, crop: int) -> dict:
+    """The same untrained N=8 model as an ONNX and a TorchScript file."""
     torch.manual_seed(0)
     config = ModelConfig(group_order=8, width=width)
     payload = {"model_config": config.to_dict(), "model": model_state(EPoseNet(config)),
                "preprocessing": {"image_size": crop + crop // 7, "crop_size": crop}}
-    save_torchscript(payload, path)
-    return path
+    paths = {}
+    for runtime, (name, save) in RUNTIMES.items():
+        save(payload, folder / name)
+        paths[runtime] = folder / name
+    return paths
 
 
-def forward_ms(model_path: Path, runs: int = 40) -> float:
-    model = load_inference_model(model_path)
+def forward_ms(model_path: Path, threads: int, runs: int = 40) -> float:
+    """Median batch-1 forward time of the file in its runtime, with ``threads`` CPU threads."""
+    model = load_pose_model(model_path, allow_torchscript=True, num_threads=threads)
     size = model.preprocessing.crop_size
-    x = torch.rand(1, 3, size, size)
+    x = np.random.default_rng(0).random((1, 3, size, size), dtype=np.float32)
     for _ in range(5):
-        model(x)
+        model.predict(x)
     times = []
     for _ in range(runs):
         start = time.perf_counter()
-        model(x)
+        model.predict(x)
         times.append(time.perf_counter() - start)
     return 1e3 * float(np.median(times))
+
+
+def package_mb(name: str) -> float:
+    """Installed size of a package folder in this environment."""
+    module = __import__(name)
+    folder = Path(module.__file__).parent
+    return sum(f.stat().st_size for f in folder.rglob("*") if f.is_file()) / 1e6
 
 
 class Client(Node):
@@ -91,69 +111,87 @@ def run_rate(client: Client, frame: Image, rate_hz: float, seconds: float):
             "p95": float(np.percentile(lat, 95)), "max": float(lat.max())}
 
 
-def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--model", type=Path, help="exported model (default: an untrained full-width N=8 at 224 px)")
-    parser.add_argument("--width", type=float, default=1.0)
-    parser.add_argument("--crop", type=int, default=224)
-    parser.add_argument("--seconds", type=float, default=15.0)
-    parser.add_argument("--frame-size", type=int, nargs=2, default=[320, 240], metavar=("W", "H"))
-    parser.add_argument("--node-threads", type=int, default=0, help="the node's num_threads (0: torch's default)")
-    args = parser.parse_args()
-    start_all = time.perf_counter()
-    tmp = Path(tempfile.mkdtemp())
-    model = args.model or make_model(tmp / "model.pt", args.width, args.crop)
-    bare = forward_ms(model)
+def measure(model: Path, threads: int, frame: Image, seconds: float, domain: int) -> dict:
+    """Start the node on ``model``; time to its first pose; latency below and at twice capacity."""
+    bare = forward_ms(model, threads)
     capacity = 1000.0 / bare
-    domain = 90
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    started = time.monotonic()
     node = subprocess.Popen([str(Path(sys.executable).with_name("localizer")), "--ros-args", "-p",
-                             f"model_path:={model}", "-p", f"num_threads:={args.node_threads}",
-                             "-r", "image:=/bench/image"], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                             f"model_path:={model}", "-p", f"num_threads:={threads}", "-p", "allow_torchscript:=true",
+                             "-r", "image:=/bench/image"], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
     context = Context()
     rclpy.init(context=context, domain_id=domain)
     client = Client(context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(client)
     threading.Thread(target=executor.spin, daemon=True).start()
-    w, h = args.frame_size
-    frame = Image(height=h, width=w, encoding="rgb8", step=3 * w)
-    frame.data = np.random.default_rng(0).integers(0, 256, size=h * w * 3, dtype=np.uint8).tobytes()
     try:
-        while client.pub.get_subscription_count() == 0 or client.count_publishers("/pose") == 0:
-            time.sleep(0.1)
+        first_pose_s = None
+        while first_pose_s is None:
+            stamp = time.time_ns()
+            frame.header.stamp.sec, frame.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+            client.pub.publish(frame)
+            time.sleep(0.05)
+            if client.latencies:
+                first_pose_s = time.monotonic() - started
         run_rate(client, frame, capacity * 0.3, 3.0)  # warm-up
-        below = run_rate(client, frame, capacity * 0.5, args.seconds)
-        above = run_rate(client, frame, capacity * 2.0, args.seconds)
+        below = run_rate(client, frame, capacity * 0.5, seconds)
+        above = run_rate(client, frame, capacity * 2.0, seconds)
     finally:
         node.send_signal(signal.SIGINT)
         node.wait(timeout=20)
         executor.shutdown()
         rclpy.shutdown(context=context)
-    rows = [("0.5x capacity", below), ("2x capacity", above)]
-    table = ["| input | rate Hz | sent | localized | dropped | processed Hz | p50 ms | p95 ms | max ms |",
-             "|---|---|---|---|---|---|---|---|---|"]
-    for name, r in rows:
-        table.append(f"| {name} | {r['rate']:.1f} | {r['sent']} | {r['received']} | {r['dropped']} | "
-                     f"{r['processed_hz']:.1f} | {r['p50']:.1f} | {r['p95']:.1f} | {r['max']:.1f} |")
-    p50_ratio = below["p50"] / bare
-    p95_ratio = above["p95"] / below["p95"]
-    verdicts = [
-        f"- bare exported forward at {args.crop} px (batch 1, median of 40): {bare:.1f} ms, capacity {capacity:.1f} Hz",
-        f"- p50 end-to-end latency below capacity / bare forward = {p50_ratio:.2f} (target <= 1.3): "
-        f"{'met' if p50_ratio <= 1.3 else 'not met'}",
-        f"- p95 at 2x capacity / p95 below capacity = {p95_ratio:.2f} (target <= 2, no queueing): "
-        f"{'met' if p95_ratio <= 2 else 'not met'}",
-    ]
+    return {"bare_ms": bare, "capacity_hz": capacity, "first_pose_s": first_pose_s, "below": below, "above": above}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--width", type=float, default=1.0)
+    parser.add_argument("--crop", type=int, default=225)
+    parser.add_argument("--seconds", type=float, default=10.0)
+    parser.add_argument("--frame-size", type=int, nargs=2, default=[320, 240], metavar=("W", "H"))
+    parser.add_argument("--node-threads", type=int, default=1,
+                        help="the node's num_threads, also used for the bare forward times")
+    args = parser.parse_args()
+    start_all = time.perf_counter()
+    models = make_models(Path(tempfile.mkdtemp()), args.width, args.crop)
+    w, h = args.frame_size
+    frame = Image(height=h, width=w, encoding="rgb8", step=3 * w)
+    frame.data = np.random.default_rng(0).integers(0, 256, size=h * w * 3, dtype=np.uint8).tobytes()
+    results = {}
+    for domain, (condition, neighbours) in enumerate((("idle", 0), ("beside a CPU-bound neighbour", 1)), 90):
+        for runtime, model in models.items():
+            with cpu_neighbour(neighbours):
+                results[(condition, runtime)] = measure(model, args.node_threads, frame, args.seconds, domain)
+            print(condition, runtime, results[(condition, runtime)], flush=True)
+    table = ["| condition | runtime | bare forward ms | first pose after start s | input Hz | localized / sent | "
+             "p50 ms | p95 ms | p50 / forward | p95 at 2x / p95 |", "|---|---|---|---|---|---|---|---|---|---|"]
+    verdicts = []
+    for (condition, runtime), r in results.items():
+        below, above = r["below"], r["above"]
+        p50_ratio, p95_ratio = below["p50"] / r["bare_ms"], above["p95"] / below["p95"]
+        table.append(f"| {condition} | {runtime} | {r['bare_ms']:.1f} | {r['first_pose_s']:.1f} | "
+                     f"{below['rate']:.1f} | {below['received']}/{below['sent']} | {below['p50']:.1f} | "
+                     f"{below['p95']:.1f} | {p50_ratio:.2f} | {p95_ratio:.2f} |")
+        verdicts.append(f"- {condition}, {runtime}: node p50 / bare forward of the same runtime = {p50_ratio:.2f} "
+                        f"(target <= 1.3: {'met' if p50_ratio <= 1.3 else 'NOT met'}); at 2x capacity "
+                        f"{above['received']}/{above['sent']} localized, p95 ratio {p95_ratio:.2f} (target <= 2: "
+                        f"{'met' if p95_ratio <= 2 else 'NOT met'})")
+    sizes = {name: package_mb(name) for name in ("onnxruntime", "torch")}
+    verdicts.append(f"- installed size of the runtime beside numpy/OpenCV/rclpy: onnxruntime "
+                    f"{sizes['onnxruntime']:.0f} MB, torch {sizes['torch']:.0f} MB (CPU build; a CUDA build adds "
+                    "several GB)")
     body = "\n".join(["## Localizer latency (`bench/node_latency.py`)", "", f"Machine: {machine()}  ",
                       f"Command: `{command_line()}`  ",
-                      f"Model: {'untrained ' if args.model is None else ''}N=8 width {args.width} at {args.crop} px, "
-                      f"frames {w}x{h} rgb8, {args.seconds:.0f} s per rate, node torch threads "
-                      f"{args.node_threads or torch.get_num_threads()}; node and publisher share the CPU; "
-                      f"wall time {time.perf_counter() - start_all:.0f} s.", "", *table, "", *verdicts])
-    print("\n".join(table))
-    print("\n".join(verdicts))
+                      f"Model: untrained N=8 width {args.width} at {args.crop} px, the same weights in both files; "
+                      f"frames {w}x{h} rgb8, {args.seconds:.0f} s per rate at 0.5x and 2x capacity; node threads "
+                      f"{args.node_threads} (bare forward measured with the same); the publisher is the benchmark "
+                      f"process and shares the 2 cores with the node (and the neighbour, when there is one); wall "
+                      f"time {time.perf_counter() - start_all:.0f} s.", "", *table, "", *verdicts])
+    print(body)
     write_section("node_latency", body)
     return 0
 

@@ -1,6 +1,8 @@
 """Benchmark: model size and speed. Trainable (escnn) and exported dense parameters; batch-1 CPU
-forward latency at 224 px of the exported N=8 model, the escnn N=8 model in eval mode and the
-exported N=1 model, as ratios measured in one interleaved run; training images/s of N=8 vs N=1."""
+forward latency at 225 px of the exported N=8 model, the escnn N=8 model in eval mode and the
+exported N=1 model, as ratios measured in one interleaved run; the exported N=8 model under
+onnxruntime, TorchScript and eager torch at the same thread count, idle and beside a CPU-bound
+neighbour process; training images/s of N=8 vs N=1."""
 from __future__ import annotations
 
 import argparse
@@ -14,14 +16,16 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import save_json  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
+from runtimes import cpu_neighbour, runtime_callables  # noqa: E402
 
 from eposenet_core.loss import LearnedWeightsLoss  # noqa: E402
 from eposenet_core.model import EPoseNet, ModelConfig, parameter_report  # noqa: E402
 
 
-def latency_ms(models, size: int, repeats: int):
+def latency_ms(models, size: int, repeats: int, numpy_input: bool = False):
     """Median batch-1 forward time of each model, measured round-robin so drift hits all alike."""
     x = torch.rand(1, 3, size, size)
+    x = x.numpy() if numpy_input else x
     times = {name: [] for name in models}
     with torch.no_grad():
         for model in models.values():
@@ -33,6 +37,25 @@ def latency_ms(models, size: int, repeats: int):
                 model(x)
                 times[name].append(time.perf_counter() - start)
     return {name: 1e3 * float(np.median(t)) for name, t in times.items()}
+
+
+def runtime_table(dense, size: int, repeats: int, threads: int):
+    """Rows and figures: each runtime's forward ms, idle and beside a CPU-bound neighbour."""
+    calls = runtime_callables(dense, size, threads)
+    idle = latency_ms(calls, size, repeats, numpy_input=True)
+    with cpu_neighbour():
+        time.sleep(1.0)
+        loaded = latency_ms(calls, size, repeats, numpy_input=True)
+    rows = [f"| runtime (exported N=8, batch 1, {size} px, {threads} threads) | idle ms | / TorchScript | "
+            "with a CPU-bound neighbour ms | / TorchScript |", "|---|---|---|---|---|"]
+    rows += [f"| {name} | {idle[name]:.1f} | {idle[name] / idle['TorchScript']:.2f} | {loaded[name]:.1f} | "
+             f"{loaded[name] / loaded['TorchScript']:.2f} |" for name in calls]
+    ort_idle = idle["onnxruntime"] / idle["TorchScript"]
+    ort_loaded = loaded["onnxruntime"] / loaded["TorchScript"]
+    rows += ["", f"- onnxruntime / TorchScript idle {ort_idle:.2f} (target <= 0.7: "
+             f"{'met' if ort_idle <= 0.7 else 'NOT met'}), beside a CPU-bound neighbour {ort_loaded:.2f} "
+             f"(target <= 0.5: {'met' if ort_loaded <= 0.5 else 'NOT met'})."]
+    return rows, {"idle_ms": idle, "loaded_ms": loaded}
 
 
 def training_rate(group_order: int, width: float, size: int, batch: int, steps: int) -> float:
@@ -55,17 +78,20 @@ def training_rate(group_order: int, width: float, size: int, batch: int, steps: 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--size", type=int, default=224)
+    parser.add_argument("--size", type=int, default=225)
+    parser.add_argument("--threads", type=int, default=2, help="CPU threads of every runtime")
     parser.add_argument("--repeats", type=int, default=30)
     parser.add_argument("--train-steps", type=int, default=4)
     parser.add_argument("--train-batch", type=int, default=8)
     args = parser.parse_args()
     start = time.perf_counter()
+    torch.set_num_threads(args.threads)
     reports = {n: parameter_report(ModelConfig(group_order=n)) for n in (8, 1)}
     torch.manual_seed(0)
     c8, n1 = EPoseNet(ModelConfig(group_order=8)).eval(), EPoseNet(ModelConfig(group_order=1)).eval()
     models = {"exported N=8": c8.export(), "escnn N=8 (eval mode)": c8, "exported N=1": n1.export()}
     lat = latency_ms(models, args.size, args.repeats)
+    runtime_rows, runtime_figures = runtime_table(models["exported N=8"], args.size, args.repeats, args.threads)
     rates = {(n, w, s): training_rate(n, w, s, args.train_batch if s == args.size else 32, args.train_steps)
              for n in (8, 1) for (w, s) in ((1.0, args.size), (0.5, 65))}
     params = ["| | N=8 | N=1 | N=8 / N=1 |", "|---|---|---|---|"]
@@ -83,10 +109,12 @@ def main() -> int:
         train_rows.append(f"| width {w:g}, {s} px | {a:.1f} | {b:.1f} | {a / b:.2f} |")
     body = "\n".join(["## Size and speed (`bench/size_speed.py`)", "", f"Machine: {machine()}  ",
                       f"Command: `{command_line()}`  ", f"Width 1.0 models, untrained; wall time "
-                      f"{time.perf_counter() - start:.0f} s.", "", *params, "", *speed, "", *train_rows])
+                      f"{time.perf_counter() - start:.0f} s.", "", *params, "", *speed, "", *runtime_rows, "",
+                      *train_rows])
     print(body)
     write_section("size_speed", body)
     save_json("size_speed", {"params": {str(n): vars(r) for n, r in reports.items()}, "latency_ms": lat,
+                             "runtimes": runtime_figures,
                              "train_images_per_s": {f"n{n}_w{w}_s{s}": r for (n, w, s), r in rates.items()}})
     return 0
 

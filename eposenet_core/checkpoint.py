@@ -14,14 +14,12 @@ from typing import Any, Dict
 
 import torch
 
+from .model_errors import CheckpointError
+
 CHECKPOINT_KIND = "eposenet-checkpoint"
 CHECKPOINT_VERSION = 1
 LAST_NAME = "last.ckpt"
 BEST_NAME = "best.ckpt"
-
-
-class CheckpointError(RuntimeError):
-    """A checkpoint that is missing, truncated, tampered with or of another kind."""
 
 
 def save_checkpoint(path: Path, payload: Dict[str, Any]) -> None:

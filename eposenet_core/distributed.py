@@ -15,7 +15,7 @@ from __future__ import annotations
 import datetime
 import os
 from dataclasses import dataclass
-from typing import Any, List
+from typing import Any, Dict, List
 
 import torch
 import torch.distributed as dist
@@ -45,11 +45,19 @@ class DistContext:
         return cls(int(os.environ.get("RANK", "0")), world, int(os.environ.get("LOCAL_RANK", "0")))
 
     def initialise(self, device: torch.device, timeout_s: float) -> None:
-        """Join the process group (nccl for CUDA devices, gloo otherwise)."""
+        """Join the process group (nccl for CUDA devices, gloo otherwise).
+
+        On CUDA each process first selects the GPU of its local rank and binds the group to it, so the
+        object collectives (broadcast, gather) do not all land on cuda:0.
+        """
         if not self.enabled or dist.is_initialized():
             return
+        options: Dict[str, Any] = {}
+        if device.type == "cuda":
+            torch.cuda.set_device(self.local_rank)
+            options["device_id"] = torch.device("cuda", self.local_rank)
         backend = "nccl" if device.type == "cuda" else "gloo"
-        dist.init_process_group(backend=backend, timeout=datetime.timedelta(seconds=timeout_s))
+        dist.init_process_group(backend=backend, timeout=datetime.timedelta(seconds=timeout_s), **options)
 
     def barrier(self) -> None:
         if self.enabled:
@@ -82,7 +90,9 @@ def shard_indices(n: int, world_size: int, rank: int, seed: int, epoch: int) -> 
     The first ``b`` indices of every rank together are the first ``world_size * b``
     of the shuffle, so a global batch holds the same frames whatever the process count.
     """
-    sampler = torch.utils.data.DistributedSampler(range(n), world_size, rank, shuffle=True, seed=seed)
+    # torch seeds the shuffle with seed + epoch; spreading the seeds apart keeps seed s + 1 at epoch e
+    # from shuffling exactly like seed s at epoch e + 1, so seed studies stay independent.
+    sampler = torch.utils.data.DistributedSampler(range(n), world_size, rank, shuffle=True, seed=seed * 1_000_003)
     sampler.set_epoch(epoch)
     return list(sampler)
 

@@ -17,7 +17,7 @@ from .cli_common import add_dataset_arguments, dataset_options, run_cli
 from .datasets import PoseDataset, detect_format, open_dataset
 from .inference import predict_dataset
 from .metrics import PoseErrors, format_table, mean_pose_errors
-from .model_io import load_inference_model
+from .pose_model import load_pose_model
 from .reports import write_report
 
 LOG = logging.getLogger("eposenet.eval")
@@ -35,20 +35,22 @@ def evaluation_rows(errors: PoseErrors, dataset: PoseDataset,
 
 def main(argv: Optional[List[str]] = None) -> int:
     parser = argparse.ArgumentParser(prog="eposenet-eval", description=__doc__.split("\n\n")[0])
-    parser.add_argument("model", type=Path, help="checkpoint, run folder or exported model")
+    parser.add_argument("model", type=Path, help="ONNX file (eposenet-export), checkpoint or run folder")
     parser.add_argument("data", nargs="?", type=Path, help="dataset path; omit for the synthetic scene")
     parser.add_argument("--split", choices=["train", "test"], default="test")
     parser.add_argument("--out", type=Path, required=True, help="folder for summary.json, errors.csv and plots")
     parser.add_argument("--batch-size", type=int, default=32)
-    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--device", default="cpu", help="cpu, cuda, cuda:K or auto")
+    parser.add_argument("--allow-torchscript", action="store_true",
+                        help="also load TorchScript files; they are code, so only for files you trust")
     add_dataset_arguments(parser)
     args = parser.parse_args(argv)
-    model = load_inference_model(args.model, args.device)
+    model = load_pose_model(args.model, args.device, args.allow_torchscript)
     options = dataset_options(args)
     dataset = open_dataset(args.data, args.split, options)
     train = open_dataset(args.data, "train", options) if detect_format(args.data) != "bag" else None
     LOG.info("evaluating %s on %d frames", args.model, len(dataset))
-    positions, quats = predict_dataset(model, dataset, model.preprocessing, args.batch_size, args.device)
+    positions, quats = predict_dataset(model, dataset, args.batch_size)
     errors = PoseErrors.between(positions, quats, dataset.positions, dataset.quaternions)
     rows = evaluation_rows(errors, dataset, train)
     summary = dict(rows[0][1])

@@ -1,8 +1,11 @@
-"""``eposenet-export CKPT -o model.pt``: a TorchScript file of the dense, escnn-free network.
+"""``eposenet-export CKPT -o model.onnx``: the dense, escnn-free network in a file a robot can run.
 
-The file carries its preprocessing and metadata (group order, input size,
-normalisation, training data) and loads with torch alone; the export is
-checked against the checkpoint's own predictions before it is written.
+The default is ONNX (graph and weights only, run by onnxruntime without torch;
+also what TensorRT and OpenVINO take); ``--format torchscript`` writes a
+TorchScript file instead, which is code and loads only where allowed. Either
+carries its preprocessing and metadata (group order, head, input size,
+normalisation, training data), and is checked against the checkpoint's own
+predictions before it is kept: the largest difference is printed.
 """
 from __future__ import annotations
 
@@ -12,37 +15,42 @@ import logging
 from pathlib import Path
 from typing import List, Optional
 
+import numpy as np
 import torch
 
 from .checkpoint import load_checkpoint
 from .cli_common import run_cli
-from .model_io import load_inference_model, model_from_checkpoint, save_torchscript
+from .model_io import model_from_checkpoint, save_onnx, save_torchscript
+from .pose_model import load_pose_model
 
 LOG = logging.getLogger("eposenet.export")
 TOLERANCE = 1e-4
+WRITERS = {"onnx": save_onnx, "torchscript": save_torchscript}
 
 
 def main(argv: Optional[List[str]] = None) -> int:
     parser = argparse.ArgumentParser(prog="eposenet-export", description=__doc__.split("\n\n")[0])
     parser.add_argument("checkpoint", type=Path, help="checkpoint file or run folder (its best checkpoint)")
-    parser.add_argument("-o", "--output", type=Path, required=True, help="TorchScript file to write")
+    parser.add_argument("-o", "--output", type=Path, required=True, help="file to write (model.onnx)")
+    parser.add_argument("--format", choices=sorted(WRITERS), default="onnx")
     args = parser.parse_args(argv)
     payload = load_checkpoint(args.checkpoint)
     model, preprocessing = model_from_checkpoint(payload)
-    save_torchscript(payload, args.output)
-    exported = load_inference_model(args.output)
-    torch.manual_seed(0)
-    probe = torch.rand(2, 3, preprocessing.crop_size, preprocessing.crop_size)
+    WRITERS[args.format](payload, args.output)
+    exported = load_pose_model(args.output, allow_torchscript=args.format == "torchscript")
+    probe = np.random.default_rng(0).random((2, 3, preprocessing.crop_size, preprocessing.crop_size),
+                                            dtype=np.float32)
     with torch.no_grad():
-        t_ref, q_ref = model(probe)
-    t_exp, q_exp = exported(probe)
-    diff = max(float((t_ref - t_exp).abs().max()), float((q_ref - q_exp).abs().max()))
+        t_ref, q_ref = (v.numpy() for v in model(torch.from_numpy(probe)))
+    t_exp, q_exp = exported.predict(probe)
+    diff = max(float(np.abs(t_ref - t_exp).max()), float(np.abs(q_ref - q_exp).max()))
     if diff > TOLERANCE:
         args.output.unlink(missing_ok=True)
         raise ValueError(f"exported model differs from the checkpoint by {diff:.2e} (> {TOLERANCE:g}); not written")
-    print(f"wrote {args.output} (N={exported.metadata['group_order']}, input {preprocessing.crop_size} px, "
-          f"max abs difference to the checkpoint {diff:.1e})")
-    print(json.dumps(exported.metadata, indent=1))
+    meta = exported.metadata
+    print(f"wrote {args.output} ({args.format}, N={meta['group_order']}, {meta['head']} head, input "
+          f"{preprocessing.crop_size} px, max abs difference to the checkpoint {diff:.1e})")
+    print(json.dumps(meta, indent=1))
     return 0
 
 

@@ -1,27 +1,32 @@
-"""Build, save and load models: training checkpoints and exported TorchScript files.
+"""Build, save and load torch models: training checkpoints, ONNX and TorchScript exports.
 
 escnn adds expanded ``filter`` buffers when a module switches to eval mode, so
 state dicts are always taken and loaded in train mode, then the mode is restored.
-escnn is imported only to rebuild a checkpoint: loading an exported file needs
-torch alone (the ROS node on a robot runs without escnn).
+escnn is imported only to rebuild a checkpoint. For inference, go through
+:func:`eposenet_core.pose_model.load_pose_model`, which runs ONNX files without torch.
 """
 from __future__ import annotations
 
 import json
+import warnings
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Dict, Tuple
 
+import numpy as np
 import torch
 
-from .checkpoint import CheckpointError, load_checkpoint
+from .checkpoint import load_checkpoint
+from .model_errors import CheckpointError
+from .onnx_model import METADATA_KEY, OUTPUTS
 from .preprocessing import Preprocessing
 
 if TYPE_CHECKING:
     from .model import EPoseNet
 
 METADATA_FILE = "eposenet.json"
+ONNX_OPSET = 17
 
 
 def model_state(model: "EPoseNet") -> Dict[str, torch.Tensor]:
@@ -65,23 +70,26 @@ def is_torchscript(path: Path) -> bool:
 
 
 @dataclass
-class InferenceModel:
-    """A callable pose regressor with the preprocessing and metadata it was trained with."""
+class TorchPoseModel:
+    """A dense torch pose regressor with the preprocessing and metadata it was trained with."""
 
     module: torch.nn.Module
     preprocessing: Preprocessing
     metadata: Dict[str, Any]
+    device: str = "cpu"
 
     @torch.no_grad()
-    def __call__(self, batch: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
-        return self.module(batch)
+    def predict(self, batch: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        position, quaternion = self.module(torch.as_tensor(batch, dtype=torch.float32, device=self.device))
+        return position.cpu().numpy(), quaternion.cpu().numpy()
 
 
-def export_metadata(payload: Dict[str, Any]) -> Dict[str, Any]:
+def export_metadata(payload: Dict[str, Any], file_format: str = "checkpoint") -> Dict[str, Any]:
     """What an exported file records about its model: architecture, input, normalisation, data."""
     config = payload["model_config"]
     return {
-        "format": "eposenet-torchscript",
+        "format": f"eposenet-{file_format}",
+        "outputs": list(OUTPUTS),
         "group_order": config["group_order"],
         "width": config["width"],
         "mlp_dims": list(config["mlp_dims"]),
@@ -102,24 +110,62 @@ def save_torchscript(payload: Dict[str, Any], path: Path) -> torch.jit.ScriptMod
     scripted = torch.jit.script(model.export())
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    torch.jit.save(scripted, str(path), _extra_files={METADATA_FILE: json.dumps(export_metadata(payload))})
+    metadata = json.dumps(export_metadata(payload, "torchscript"))
+    torch.jit.save(scripted, str(path), _extra_files={METADATA_FILE: metadata})
     return scripted
 
 
-def load_inference_model(path: Path, device: str = "cpu") -> InferenceModel:
-    """An exported TorchScript file, a checkpoint, or a run folder (its best checkpoint), ready to run.
+def save_onnx(payload: Dict[str, Any], path: Path) -> None:
+    """Export a checkpoint payload to an ONNX file (dense network, normalisation inside, dynamic batch,
+    opset 17) with its metadata as the model's ``eposenet`` metadata entry."""
+    import onnx
+
+    model, preprocessing = model_from_checkpoint(payload)
+    side = preprocessing.crop_size
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # TorchScript's deprecation notes: the export itself is checked
+        scripted = torch.jit.script(model.export())
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        torch.onnx.export(scripted, (torch.rand(1, 3, side, side),), str(path), dynamo=False,
+                          opset_version=ONNX_OPSET, input_names=["image"], output_names=list(OUTPUTS),
+                          dynamic_axes={name: {0: "batch"} for name in ("image", *OUTPUTS)})
+    graph = onnx.load(str(path))
+    entry = graph.metadata_props.add()
+    entry.key, entry.value = METADATA_KEY, json.dumps(export_metadata(payload, "onnx"))
+    onnx.save(graph, str(path))
+
+
+def load_torch_model(path: Path, device: str = "cpu", allow_torchscript: bool = False,
+                     num_threads: int = 0) -> TorchPoseModel:
+    """A checkpoint or run folder (its best checkpoint), or an allowed TorchScript file, ready to run.
 
     Checkpoints are exported on load, so inference always runs the dense network.
     """
+    if num_threads:
+        torch.set_num_threads(int(num_threads))
+    device = resolve_inference_device(device)
     path = Path(path)
     if path.is_file() and is_torchscript(path):
+        if not allow_torchscript:
+            raise CheckpointError(f"{path} is a TorchScript file, which is code that runs when loaded; "
+                                  "export an ONNX file instead, or allow TorchScript explicitly for a file you trust")
         extra = {METADATA_FILE: ""}
         try:
             module = torch.jit.load(str(path), map_location=device, _extra_files=extra)
             metadata = json.loads(extra[METADATA_FILE])
         except Exception as exc:
             raise CheckpointError(f"{path}: cannot load exported model: {str(exc).splitlines()[0][:200]}") from exc
-        return InferenceModel(module.eval(), Preprocessing(**metadata["preprocessing"]), metadata)
+        return TorchPoseModel(module.eval(), Preprocessing(**metadata["preprocessing"]), metadata, device)
     payload = load_checkpoint(path)
     model, preprocessing = model_from_checkpoint(payload)
-    return InferenceModel(model.export().to(device).eval(), preprocessing, export_metadata(payload))
+    return TorchPoseModel(model.export().to(device).eval(), preprocessing, export_metadata(payload), device)
+
+
+def resolve_inference_device(device: str) -> str:
+    """'auto' means CUDA when torch has it; a CUDA request without CUDA is a clear error."""
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"device '{device}' requested but CUDA is not available")
+    return device

@@ -36,8 +36,9 @@ from .inference import predict_dataset
 from .loss import LearnedWeightsLoss
 from .metrics import PoseErrors
 from .model import EPoseNet, ModelConfig
-from .model_io import load_model_state, model_state
-from .preprocessing import Preprocessing, TrainingFrames, is_exact_size, nearest_exact_sizes
+from .model_io import TorchPoseModel, load_model_state, model_state
+from .preprocessing import Preprocessing, is_exact_size, nearest_exact_sizes
+from .training_frames import TrainingFrames
 from .reports import plot_training_curves
 
 LOG = logging.getLogger("eposenet.train")
@@ -338,9 +339,8 @@ class Trainer:
     def validate(self) -> Dict[str, float]:
         """Median errors over the whole validation set: each rank predicts its share, rank 0 gathers."""
         val = self.splits.val
-        dense = self.model.export().to(self.device)
-        positions, quats = predict_dataset(dense, self.val_share, self.preprocessing,
-                                           batch_size=max(self.local_batch, 32), device=str(self.device),
+        dense = TorchPoseModel(self.model.export().to(self.device), self.preprocessing, {}, str(self.device))
+        positions, quats = predict_dataset(dense, self.val_share, batch_size=max(self.local_batch, 32),
                                            frames=self.val_frames)
         parts = self.dist.gather((self.val_indices, positions, quats))
         order = np.concatenate([p[0] for p in parts])

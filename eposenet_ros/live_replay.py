@@ -48,25 +48,27 @@ class _Recorder(Node):
 
 
 def start_localizer(model: Path, image_topic: str, compressed: bool, pose_topic: str,
-                    domain_id: int) -> subprocess.Popen:
+                    domain_id: int, allow_torchscript: bool = False) -> subprocess.Popen:
     """The localizer console script in its own process, remapped onto the bag's topics."""
     image_remap = image_topic[: -len("/compressed")] if compressed else image_topic
     executable = Path(sys.executable).with_name("localizer")
     cmd = [str(executable) if executable.exists() else "localizer", "--ros-args", "-p", f"model_path:={model}",
+           "-p", f"allow_torchscript:={str(allow_torchscript).lower()}",
            "-r", f"image:={image_remap}", "-r", f"pose:={pose_topic}"]
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
     return subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 
 def replay_live(frames: Sequence[BagMessage], image_topic: str, compressed: bool, pose_topic: str,
-                rate: float, model: Optional[Path] = None,
-                log=print) -> Tuple[List[Tuple[PoseStamped, int]], Set[int]]:
+                rate: float, model: Optional[Path] = None, log=print,
+                allow_torchscript: bool = False) -> Tuple[List[Tuple[PoseStamped, int]], Set[int]]:
     """Publish ``frames`` (raw CDR) paced by log time / ``rate``.
 
     Returns (pose, receipt ns) of every pose received and the stamps of the frames sent.
     """
     domain_id = int(os.environ.get("ROS_DOMAIN_ID", "0"))
-    node_proc = start_localizer(model, image_topic, compressed, pose_topic, domain_id) if model else None
+    node_proc = start_localizer(model, image_topic, compressed, pose_topic, domain_id,
+                                allow_torchscript) if model else None
     context = Context()
     rclpy.init(context=context, domain_id=domain_id)
     executor = SingleThreadedExecutor(context=context)

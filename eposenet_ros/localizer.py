@@ -21,7 +21,7 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CompressedImage, Image
 
-from eposenet_core.checkpoint import CheckpointError
+from eposenet_core.model_errors import CheckpointError
 
 from .frame_slot import LatestFrameSlot
 from .localizer_stats import LocalizerStats
@@ -34,6 +34,7 @@ FLOAT_PARAMETERS = {"position_variance": (1e-9, 1e6), "orientation_variance": (1
 WARN_THROTTLE_S = 5.0
 DEFAULTS: Dict[str, Any] = {
     "model_path": "",
+    "allow_torchscript": False,
     "device": "cpu",
     "frame_id": "map",
     "image_qos": "sensor_data",
@@ -77,16 +78,14 @@ class Localizer(Node):
         for name, (low, high) in FLOAT_PARAMETERS.items():
             p[name] = _float_parameter(name, p[name], low, high)
         if not p["model_path"]:
-            raise StartupError("parameter model_path is required (an exported model.pt or a training checkpoint)")
+            raise StartupError("parameter model_path is required (an exported model.onnx or a training checkpoint)")
         if p["device"] not in ("cpu", "cuda", "auto") and not str(p["device"]).startswith("cuda:"):
             raise StartupError(f"parameter device must be cpu, cuda or auto, not '{p['device']}'")
         if p["image_qos"] not in ("sensor_data", "reliable"):
             raise StartupError(f"parameter image_qos must be sensor_data or reliable, not '{p['image_qos']}'")
-        if p["num_threads"]:
-            import torch
-            torch.set_num_threads(p["num_threads"])
         try:
-            self.estimator = PoseEstimator(p["model_path"], p["device"], p["max_image_pixels"])
+            self.estimator = PoseEstimator(p["model_path"], p["device"], p["max_image_pixels"],
+                                           p["allow_torchscript"], p["num_threads"])
         except (CheckpointError, ValueError, OSError) as exc:
             raise StartupError(f"cannot load model_path '{p['model_path']}': {exc}") from exc
         self.frame_id = p["frame_id"]
@@ -120,12 +119,14 @@ class Localizer(Node):
 
     def _declare_parameters(self) -> None:
         descriptions = {
-            "model_path": _descriptor("exported TorchScript model (eposenet-export) or training checkpoint"),
+            "model_path": _descriptor("exported ONNX model (eposenet-export) or training checkpoint"),
+            "allow_torchscript": _descriptor("also load TorchScript files: they are code that runs when loaded, "
+                                             "so only for files you trust"),
             "device": _descriptor("inference device: cpu, cuda, cuda:K or auto"),
             "frame_id": _descriptor("frame_id of the published poses (the map frame)"),
             "image_qos": _descriptor("camera subscription QoS: sensor_data (best effort) or reliable"),
             "max_image_pixels": _descriptor("frames with more pixels are rejected", integer=(1, 2**31 - 1)),
-            "num_threads": _descriptor("torch CPU threads (0: torch's default)", integer=(0, 256)),
+            "num_threads": _descriptor("CPU threads of the inference runtime (0: its default)", integer=(0, 256)),
             "position_variance": _descriptor("diagonal position variance of pose_with_covariance [m^2]",
                                              number=True),
             "orientation_variance": _descriptor("diagonal orientation variance of pose_with_covariance [rad^2]",

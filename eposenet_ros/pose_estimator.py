@@ -1,4 +1,8 @@
-"""Frame -> pose, the inference path the localizer node and offline replay share (no ROS imports)."""
+"""Frame -> pose, the inference path the localizer node and offline replay share (no ROS imports).
+
+With an ONNX model this imports neither torch nor escnn: decoding and
+preprocessing are numpy/OpenCV and the network runs in onnxruntime.
+"""
 from __future__ import annotations
 
 import time
@@ -7,10 +11,9 @@ from pathlib import Path
 from typing import Any, Optional
 
 import numpy as np
-import torch
 
 from eposenet_core.image_codec import ImageDecodeError, decode_message
-from eposenet_core.model_io import load_inference_model
+from eposenet_core.pose_model import load_pose_model
 from eposenet_core.preprocessing import OversizedFrame
 
 
@@ -35,23 +38,19 @@ class PoseEstimate:
 class PoseEstimator:
     """Decodes a camera message, preprocesses it as the model was trained and regresses its pose."""
 
-    def __init__(self, model_path: Path, device: str = "cpu", max_image_pixels: Optional[int] = None):
-        if device == "auto":
-            device = "cuda" if torch.cuda.is_available() else "cpu"
-        if device.startswith("cuda") and not torch.cuda.is_available():
-            raise ValueError(f"device '{device}' requested but CUDA is not available")
-        self.device = device
-        self.model = load_inference_model(Path(model_path), device)
+    def __init__(self, model_path: Path, device: str = "cpu", max_image_pixels: Optional[int] = None,
+                 allow_torchscript: bool = False, num_threads: int = 0):
+        self.model = load_pose_model(Path(model_path), device, allow_torchscript, num_threads)
+        self.device = self.model.device
         self.max_image_pixels = max_image_pixels
         self.warm_up()
 
-    @torch.no_grad()
     def warm_up(self, runs: int = 3) -> None:
-        """Run the model a few times first: TorchScript optimises on its first calls, which would
+        """Run the model a few times first: runtimes optimise on their first calls, which would
         otherwise make the first live frames slow (and drop the frames behind them)."""
         size = self.model.preprocessing.crop_size
         for _ in range(runs):
-            self.model(torch.zeros(1, 3, size, size, device=self.device))
+            self.model.predict(np.zeros((1, 3, size, size), np.float32))
 
     def estimate_message(self, message: Any, compressed: bool) -> PoseEstimate:
         """Pose of an Image / CompressedImage message; RejectedFrame says why a frame gives none."""
@@ -62,17 +61,16 @@ class PoseEstimator:
             raise RejectedFrame(exc.reason, str(exc)) from exc
         return self.estimate_rgb(rgb, start)
 
-    @torch.no_grad()
     def estimate_rgb(self, rgb: np.ndarray, start: Optional[float] = None) -> PoseEstimate:
         """Pose of an RGB uint8 image; ``start`` (a perf_counter time) is when its processing began."""
         start = time.perf_counter() if start is None else start
         try:
-            batch = self.model.preprocessing.for_inference(rgb).to(self.device)
+            batch = self.model.preprocessing.for_inference(rgb)
         except OversizedFrame as exc:
             raise RejectedFrame("extreme_aspect_ratio", str(exc)) from exc
-        position, quaternion = self.model(batch)
-        position = position[0].double().cpu().numpy()
-        quaternion = quaternion[0].double().cpu().numpy()
+        position, quaternion = self.model.predict(batch)
+        position = np.asarray(position[0], dtype=np.float64)
+        quaternion = np.asarray(quaternion[0], dtype=np.float64)
         elapsed = time.perf_counter() - start
         if not (np.all(np.isfinite(position)) and np.all(np.isfinite(quaternion))):
             raise RejectedFrame("nan_pose", "the model returned a non-finite pose")

@@ -84,10 +84,11 @@ def read_bag(bag: Path, image_topic: str, gt_topic: Optional[str], raw_frames: b
     return contents
 
 
-def replay_offline(frames: List[BagMessage], model: Path, compressed: bool) -> Estimates:
+def replay_offline(frames: List[BagMessage], model: Path, compressed: bool,
+                   allow_torchscript: bool = False) -> Estimates:
     from .pose_estimator import PoseEstimator, RejectedFrame
 
-    estimator = PoseEstimator(model)
+    estimator = PoseEstimator(model, allow_torchscript=allow_torchscript)
     out = Estimates()
     for i, frame in enumerate(frames):
         out.sent += 1
@@ -111,7 +112,7 @@ def replay_live_mode(frames: List[BagMessage], args: argparse.Namespace, compres
     from .live_replay import replay_live
 
     answers, sent_stamps = replay_live(frames, args.image_topic, compressed, args.pose_topic, args.rate,
-                                       args.model, log=LOG.info)
+                                       args.model, log=LOG.info, allow_torchscript=args.allow_torchscript)
     out = Estimates(sent=len(frames))
     for pose, received_ns in sorted(answers, key=lambda a: stamp_to_ns(a[0].header.stamp)):
         stamp = stamp_to_ns(pose.header.stamp)
@@ -176,6 +177,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     mode.add_argument("--offline", action="store_true", help="in-process inference on every frame (default)")
     mode.add_argument("--live", action="store_true", help="publish to a localizer over DDS")
     parser.add_argument("--model", type=Path, help="model for --offline (required) or a localizer to start (--live)")
+    parser.add_argument("--allow-torchscript", action="store_true",
+                        help="also load TorchScript models; they are code, so only for files you trust")
     parser.add_argument("--rate", type=float, default=1.0, help="--live playback speed factor")
     parser.add_argument("--pose-topic", default="/pose", help="--live: the topic the localizer publishes")
     parser.add_argument("--max-gap", type=float, default=0.05, help="seconds allowed between an estimate and "
@@ -200,7 +203,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     if args.live:
         estimates = replay_live_mode(contents.frames, args, compressed)
     else:
-        estimates = replay_offline(contents.frames, args.model, compressed)
+        estimates = replay_offline(contents.frames, args.model, compressed, args.allow_torchscript)
     write_output_bag(args.out, estimates, contents.ground_truth)
     dropped = estimates.sent - len(estimates.stamps_ns) - estimates.rejected
     print(f"sent {estimates.sent} frames, localized {len(estimates.stamps_ns)}, dropped {dropped}, "

@@ -32,12 +32,12 @@ def synth_7scenes(tmp_path_factory):
     return out
 
 
-def write_tiny_model(path, nan_position: bool = False):
-    """An untrained tiny E-PoseNet exported to TorchScript (deterministic, image-dependent output)."""
+def tiny_payload(nan_position: bool = False):
+    """The checkpoint payload of an untrained tiny E-PoseNet (deterministic, image-dependent output)."""
     import torch
 
     from eposenet_core.model import EPoseNet, ModelConfig
-    from eposenet_core.model_io import model_state, save_torchscript
+    from eposenet_core.model_io import model_state
 
     torch.manual_seed(0)
     config = ModelConfig(group_order=8, width=0.125, mlp_dims=(16, 16))
@@ -45,17 +45,33 @@ def write_tiny_model(path, nan_position: bool = False):
     if nan_position:
         with torch.no_grad():
             model.head.position.bias.fill_(float("nan"))
-    payload = {"model_config": config.to_dict(), "model": model_state(model),
-               "preprocessing": {"image_size": 36, "crop_size": 33}, "data_summary": {"note": "untrained"}}
-    save_torchscript(payload, path)
-    return path
+    return {"model_config": config.to_dict(), "model": model_state(model),
+            "preprocessing": {"image_size": 36, "crop_size": 33}, "data_summary": {"note": "untrained"}}
 
 
 @pytest.fixture(scope="session")
 def tiny_model(tmp_path_factory):
-    return write_tiny_model(tmp_path_factory.mktemp("model") / "tiny.pt")
+    """The tiny model exported to ONNX, the default deployment format."""
+    from eposenet_core.model_io import save_onnx
+
+    path = tmp_path_factory.mktemp("model") / "tiny.onnx"
+    save_onnx(tiny_payload(), path)
+    return path
+
+
+@pytest.fixture(scope="session")
+def tiny_torchscript(tmp_path_factory):
+    from eposenet_core.model_io import save_torchscript
+
+    path = tmp_path_factory.mktemp("model") / "tiny.pt"
+    save_torchscript(tiny_payload(), path)
+    return path
 
 
 @pytest.fixture(scope="session")
 def nan_model(tmp_path_factory):
-    return write_tiny_model(tmp_path_factory.mktemp("model") / "nan.pt", nan_position=True)
+    from eposenet_core.model_io import save_onnx
+
+    path = tmp_path_factory.mktemp("model") / "nan.onnx"
+    save_onnx(tiny_payload(nan_position=True), path)
+    return path

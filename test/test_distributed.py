@@ -131,3 +131,28 @@ def test_killing_one_rank_ends_the_whole_run_with_an_error(tmp_path):
     assert proc.returncode != 0
     assert time.time() - started < 120
     assert "Signal 9 (SIGKILL)" in output or "exitcode" in output
+
+
+def test_seed_studies_do_not_share_shuffles():
+    """Seed s + 1 at epoch e must not shuffle like seed s at epoch e + 1 (torch seeds with seed + epoch)."""
+    assert shard_indices(200, 1, 0, seed=1, epoch=0) != shard_indices(200, 1, 0, seed=0, epoch=1)
+    raw = torch.utils.data.DistributedSampler(range(200), 1, 0, shuffle=True, seed=1)
+    later = torch.utils.data.DistributedSampler(range(200), 1, 0, shuffle=True, seed=0)
+    later.set_epoch(1)
+    assert list(raw) == list(later)  # what passing the seed straight through would have given
+
+
+def test_each_cuda_rank_selects_its_own_gpu_before_joining(monkeypatch):
+    """Under torchrun on GPUs: set_device(local_rank) first, and the group is bound to that device."""
+    from eposenet_core import distributed
+
+    calls = []
+    monkeypatch.setattr(distributed.torch.cuda, "set_device", lambda index: calls.append(("set_device", index)))
+    monkeypatch.setattr(distributed.dist, "init_process_group",
+                        lambda **kwargs: calls.append(("init", kwargs["backend"], kwargs.get("device_id"))))
+    monkeypatch.setattr(distributed.dist, "is_initialized", lambda: False)
+    distributed.DistContext(rank=3, world_size=4, local_rank=1).initialise(torch.device("cuda"), 60.0)
+    assert calls == [("set_device", 1), ("init", "nccl", torch.device("cuda", 1))]
+    calls.clear()
+    distributed.DistContext(rank=1, world_size=2, local_rank=1).initialise(torch.device("cpu"), 60.0)
+    assert calls == [("init", "gloo", None)]

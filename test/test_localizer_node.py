@@ -185,8 +185,37 @@ def test_nan_pose_is_rejected_and_the_node_keeps_running(nan_model):
         graph.close()
 
 
+class WrappedModel:
+    """The node's model behind a stand-in network call, to give inference a cost or a fault."""
+
+    def __init__(self, model):
+        self.model = model
+        self.preprocessing, self.metadata, self.device = model.preprocessing, model.metadata, model.device
+
+
+class FailingOnce(WrappedModel):
+    """Raises once, as a CUDA or OpenCV fault inside inference would."""
+
+    failed = False
+
+    def predict(self, batch):
+        if not self.failed:
+            self.failed = True
+            raise RuntimeError("injected fault in the forward pass")
+        return self.model.predict(batch)
+
+
+class Slow(WrappedModel):
+    """A network that takes 30 ms per frame, as a full-size one does on a robot's CPU."""
+
+    def predict(self, batch):
+        time.sleep(0.03)
+        return self.model.predict(batch)
+
+
 def test_a_flood_keeps_only_the_newest_frame(localizer):
     graph, node = localizer
+    node.estimator.model = Slow(node.estimator.model)
     graph.send_and_wait(image_message(PICTURE, 10_000_000_000))  # warm up
     n = 60
     start_time = time.monotonic()
@@ -204,11 +233,11 @@ def test_a_flood_keeps_only_the_newest_frame(localizer):
     assert answered_after < 3 * mean_inference + 1.0, (answered_after, mean_inference, time.monotonic() - start_time)
 
 
-def test_the_node_inference_path_runs_without_escnn(tiny_model):
-    """On a robot only torch is needed for an exported model: escnn is never imported."""
+def test_the_node_inference_path_runs_without_torch_or_escnn(tiny_model):
+    """On a robot an ONNX model needs onnxruntime, numpy and OpenCV: torch and escnn are never imported."""
     import subprocess
     import sys
-    code = ("import sys; sys.modules['escnn'] = None\n"
+    code = ("import sys; sys.modules['torch'] = None; sys.modules['escnn'] = None\n"
             "import numpy as np\nfrom eposenet_ros.pose_estimator import PoseEstimator\n"
             f"e = PoseEstimator({str(tiny_model)!r})\n"
             "print(e.estimate_rgb(np.zeros((40, 48, 3), np.uint8)).quaternion.shape)\n")
@@ -217,18 +246,20 @@ def test_the_node_inference_path_runs_without_escnn(tiny_model):
     assert out.stdout.strip() == "(4,)"
 
 
-class FailingOnce:
-    """The node's model, raising once as a CUDA or OpenCV fault inside inference would."""
-
-    def __init__(self, model):
-        self.model, self.failed = model, False
-        self.preprocessing, self.metadata = model.preprocessing, model.metadata
-
-    def __call__(self, batch):
-        if not self.failed:
-            self.failed = True
-            raise RuntimeError("injected fault in the forward pass")
-        return self.model(batch)
+def test_torchscript_model_is_refused_unless_allowed(tiny_torchscript):
+    from eposenet_ros.localizer import StartupError
+    graph = Graph()
+    try:
+        with pytest.raises(StartupError, match="TorchScript file, which is code"):
+            Localizer(context=graph.context, parameter_overrides=[Parameter("model_path", value=str(tiny_torchscript))])
+    finally:
+        graph.close()
+    graph, node = start(tiny_torchscript, allow_torchscript=True)
+    try:
+        assert graph.send_and_wait(image_message(PICTURE, 15_000_000_000)).header.frame_id == "test_map"
+    finally:
+        node.close()
+        graph.close()
 
 
 def test_a_sliver_frame_and_a_fault_in_inference_do_not_silence_the_node(tiny_model):

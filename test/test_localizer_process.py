@@ -58,6 +58,22 @@ def test_installed_command_answers_and_exits_cleanly(tiny_model, sig):
         graph.close()
 
 
+def test_node_answers_over_dds_with_torch_unimportable(tiny_model, tmp_path):
+    """The node's own process, started with torch and escnn blocked, localizes an ONNX model's frames."""
+    launcher = tmp_path / "localizer_without_torch.py"
+    launcher.write_text("import sys\nsys.modules['torch'] = None\nsys.modules['escnn'] = None\n"
+                        "from eposenet_ros.localizer import main\nraise SystemExit(main())\n")
+    graph = Graph(image_topic="/cam/image_raw", pose_topic="/pose")
+    try:
+        cmd = [sys.executable, str(launcher), "--ros-args", "-p", f"model_path:={tiny_model}", "-p",
+               "frame_id:=proc_map", "-r", "image:=/cam/image_raw"]
+        proc = subprocess.Popen(cmd, env=node_env(graph.domain_id), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True)
+        answers_then_stops(proc, graph, signal.SIGINT)
+    finally:
+        graph.close()
+
+
 @pytest.mark.parametrize("args,expected", [
     (["-p", "model_path:=/nonexistent/model.pt"], "cannot load model_path"),
     (["-p", "image_qos:=fast"], "image_qos must be"),

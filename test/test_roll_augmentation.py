@@ -5,7 +5,8 @@ import torch
 
 from eposenet_core import geometry
 from eposenet_core.datasets.synthetic import SyntheticDataset
-from eposenet_core.preprocessing import Preprocessing, TrainingFrames
+from eposenet_core.preprocessing import Preprocessing
+from eposenet_core.training_frames import TrainingFrames
 from eposenet_core.roll_augmentation import rolled_crop
 from eposenet_core.synthetic_scene import SyntheticSpec
 

@@ -9,7 +9,7 @@ import torch
 
 from eposenet_core import geometry
 from eposenet_core.model import EPoseNet, ModelConfig
-from eposenet_core.model_io import load_inference_model
+from eposenet_core.model_io import load_torch_model
 from eposenet_core.roll_augmentation import rolled_quaternion
 from eposenet_core.synthetic_scene import Intrinsics, SyntheticScene, camera_rotation
 
@@ -100,14 +100,14 @@ def test_trained_equivariant_model_rolls_its_pose_with_rendered_images(tmp_path)
          "8", "--lr", "1e-3", "--epochs", "3", "--quiet", "--num-threads", "1"],
         capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr
-    model = load_inference_model(run / "last.ckpt")
+    model = load_torch_model(run / "last.ckpt")
     assert model.metadata["head"] == "equivariant"
     scene = SyntheticScene(3)
     intrinsics = Intrinsics.from_fov(33, 33, 70.0)
     images = [scene.render(intrinsics, np.array([0.5 * k, 1.0, 1.4]), camera_rotation(0.7 * k, 0.1, 0.0))
               for k in range(3)]
     x = torch.stack([torch.from_numpy(i).permute(2, 0, 1).float() / 255 for i in images])
-    position, orientation = rolled_pose_errors(model, x, 1)
+    position, orientation = rolled_pose_errors(model.module, x, 1)
     assert position < 1e-4
     assert orientation < 0.01
 

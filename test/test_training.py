@@ -155,28 +155,59 @@ def test_tiny_synthetic_run_beats_the_mean_pose(tmp_path):
     assert np.isfinite(summary["mean_position_m"])
 
 
-def test_export_cli_writes_a_torch_only_model_that_matches_the_checkpoint(tmp_path, uninterrupted):
+def test_export_cli_writes_an_onnx_model_that_runs_without_torch_and_matches(tmp_path, uninterrupted):
     from eposenet_core.model_io import model_from_checkpoint
 
-    model_file = tmp_path / "model.pt"
+    model_file = tmp_path / "model.onnx"
     result = subprocess.run([sys.executable, "-m", "eposenet_core.export", str(uninterrupted), "-o", str(model_file)],
                             capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
-    torch.manual_seed(1)
-    x = torch.rand(3, 3, 17, 17)
-    torch.save(x, tmp_path / "x.pt")
-    code = ("import sys, json; sys.modules['escnn'] = None\nimport torch\n"
-            f"extra = {{'eposenet.json': ''}}\nm = torch.jit.load({str(model_file)!r}, _extra_files=extra)\n"
-            f"t, q = m(torch.load({str(tmp_path / 'x.pt')!r}))\n"
-            f"torch.save((t, q), {str(tmp_path / 'y.pt')!r})\n"
-            "print(json.loads(extra['eposenet.json'])['group_order'])\n")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
-    assert out.stdout.strip() == "8"
-    t_exp, q_exp = torch.load(tmp_path / "y.pt")
+    assert "max abs difference to the checkpoint" in result.stdout
+    x = np.random.default_rng(1).random((3, 3, 17, 17), dtype=np.float32)
+    np.save(tmp_path / "x.npy", x)
+    code = ("import sys, json; sys.modules['torch'] = None; sys.modules['escnn'] = None\n"
+            "import numpy as np\nfrom eposenet_core.pose_model import load_pose_model\n"
+            f"m = load_pose_model({str(model_file)!r})\n"
+            f"t, q = m.predict(np.load({str(tmp_path / 'x.npy')!r}))\n"
+            f"np.save({str(tmp_path / 't.npy')!r}, t); np.save({str(tmp_path / 'q.npy')!r}, q)\n"
+            "print(m.metadata['group_order'], m.metadata['format'])\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "8 eposenet-onnx"
     model, _ = model_from_checkpoint(load_checkpoint(uninterrupted))
     with torch.no_grad():
-        t_ref, q_ref = model(x)
-    assert float((t_exp.detach() - t_ref).abs().max()) < 1e-4 and float((q_exp.detach() - q_ref).abs().max()) < 1e-4
+        t_ref, q_ref = model(torch.from_numpy(x))
+    assert np.abs(np.load(tmp_path / "t.npy") - t_ref.numpy()).max() < 1e-4
+    assert np.abs(np.load(tmp_path / "q.npy") - q_ref.numpy()).max() < 1e-4
+
+
+def test_eval_gives_the_same_errors_on_the_onnx_file_and_the_checkpoint(tmp_path, uninterrupted):
+    model_file = tmp_path / "model.onnx"
+    assert subprocess.run([sys.executable, "-m", "eposenet_core.export", str(uninterrupted), "-o",
+                           str(model_file)], capture_output=True, timeout=300).returncode == 0
+    summaries = []
+    for model in (uninterrupted, model_file):
+        out = tmp_path / f"eval-{model.name}"
+        result = subprocess.run([sys.executable, "-m", "eposenet_core.evaluate", str(model), "--out", str(out),
+                                 *TINY_ARGS[:9]], capture_output=True, text=True, timeout=300)
+        assert result.returncode == 0, result.stderr
+        summaries.append(json.loads((out / "summary.json").read_text()))
+    for key in ("median_position_m", "median_orientation_deg", "mean_position_m"):
+        assert summaries[0][key] == pytest.approx(summaries[1][key], abs=1e-4)
+
+
+def test_torchscript_files_load_only_when_allowed(tmp_path, uninterrupted):
+    """TorchScript is code: eval refuses it unless --allow-torchscript is given."""
+    model_file = tmp_path / "model.pt"
+    assert subprocess.run([sys.executable, "-m", "eposenet_core.export", str(uninterrupted), "-o", str(model_file),
+                           "--format", "torchscript"], capture_output=True, timeout=300).returncode == 0
+    base = [sys.executable, "-m", "eposenet_core.evaluate", str(model_file), *TINY_ARGS[:9]]
+    refused = subprocess.run([*base, "--out", str(tmp_path / "a")], capture_output=True, text=True, timeout=300)
+    assert refused.returncode == 2 and "TorchScript file, which is code" in refused.stderr
+    assert refused.stderr.strip().count("\n") == 0
+    allowed = subprocess.run([*base, "--out", str(tmp_path / "b"), "--allow-torchscript"], capture_output=True,
+                             text=True, timeout=300)
+    assert allowed.returncode == 0, allowed.stderr
 
 
 def test_train_fraction_keeps_evenly_spaced_frames():

@@ -37,7 +37,7 @@ def main() -> int:
     if args.out.exists():
         shutil.rmtree(args.out)
     args.out.mkdir(parents=True)
-    bags, run, model, replay = args.out / "bags", args.out / "run", args.out / "model.pt", args.out / "replay"
+    bags, run, model, replay = args.out / "bags", args.out / "run", args.out / "model.onnx", args.out / "replay"
     step("1/5 rendering the synthetic scene into rosbag2 MCAP bags (train and test trajectories)",
          [BIN / "eposenet-synth", bags, "--format", "mcap", "--scene-seed", str(args.seed)], start)
     step(f"2/5 training E-PoseNet (N=8) on the CPU: {args.epochs} epochs, at most {args.time_budget:.0f} s",
@@ -45,7 +45,7 @@ def main() -> int:
           "--epochs", str(args.epochs), "--time-budget", str(args.time_budget), "--seed", str(args.seed),
           *TRAIN_SETTINGS], start)
     # the run folder means best.ckpt, chosen on frames held out of the training bag, never the test bag
-    step("3/5 exporting the escnn model to a plain TorchScript file",
+    step("3/5 exporting the escnn model to ONNX (the node runs it with onnxruntime, without torch)",
          [BIN / "eposenet-export", run, "-o", model], start, stdout=subprocess.DEVNULL)
     env = dict(os.environ, ROS_DOMAIN_ID=os.environ.get("ROS_DOMAIN_ID", "42"),
                ROS_AUTOMATIC_DISCOVERY_RANGE=os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"))
@@ -63,7 +63,7 @@ def main() -> int:
     print(f"  frames sent {summary['frames_sent']}, localized {summary['frames_localized']}, "
           f"dropped {summary['frames_dropped']}")
     print(f"  everything is in {args.out.resolve()}/: bags/ (train, test), run/ (checkpoints, log, curves.png), "
-          f"model.pt, replay/ (estimates bag), summary.json, errors.csv, trajectory.png, error_cdf.png")
+          f"model.onnx, replay/ (estimates bag), summary.json, errors.csv, trajectory.png, error_cdf.png")
     return 0
 
 

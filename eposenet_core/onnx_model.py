@@ -1,0 +1,54 @@
+"""Run an exported ONNX pose model with onnxruntime: numpy in, numpy out, no torch."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Dict, List, Tuple
+
+import numpy as np
+
+from .model_errors import CheckpointError
+from .preprocessing import Preprocessing
+
+METADATA_KEY = "eposenet"
+OUTPUTS = ("position", "quaternion")
+
+
+def providers_for(device: str, available: List[str]) -> Tuple[str, List[Any]]:
+    """(resolved device, onnxruntime providers) for 'cpu', 'cuda', 'cuda:K' or 'auto'."""
+    has_cuda = "CUDAExecutionProvider" in available
+    if device == "auto":
+        device = "cuda" if has_cuda else "cpu"
+    if device == "cpu":
+        return device, ["CPUExecutionProvider"]
+    if device.startswith("cuda"):
+        if not has_cuda:
+            raise ValueError(f"device '{device}' requested but this onnxruntime has no CUDA provider "
+                             f"(available: {', '.join(available)}); install onnxruntime-gpu")
+        index = int(device.split(":", 1)[1]) if ":" in device else 0
+        return device, [("CUDAExecutionProvider", {"device_id": index}), "CPUExecutionProvider"]
+    raise ValueError(f"device must be cpu, cuda, cuda:K or auto, not '{device}'")
+
+
+class OnnxPoseModel:
+    """An ``eposenet-export`` ONNX file in an onnxruntime session, with its preprocessing and metadata."""
+
+    def __init__(self, path: Path, device: str = "cpu", num_threads: int = 0):
+        import onnxruntime as ort
+
+        self.device, providers = providers_for(device, ort.get_available_providers())
+        options = ort.SessionOptions()
+        if num_threads:
+            options.intra_op_num_threads = int(num_threads)
+            options.inter_op_num_threads = 1
+        try:
+            self.session = ort.InferenceSession(str(path), options, providers=providers)
+            self.metadata: Dict[str, Any] = json.loads(self.session.get_modelmeta().custom_metadata_map[METADATA_KEY])
+            self.preprocessing = Preprocessing(**self.metadata["preprocessing"])
+        except Exception as exc:  # onnxruntime raises its own types for unreadable files
+            raise CheckpointError(f"{path}: cannot load ONNX model: {str(exc).splitlines()[0][:200]}") from exc
+        self.input_name = self.session.get_inputs()[0].name
+
+    def predict(self, batch: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        position, quaternion = self.session.run(list(OUTPUTS), {self.input_name: np.asarray(batch, np.float32)})
+        return position, quaternion

@@ -1,0 +1,59 @@
+"""Load a pose regressor for inference, whatever file it comes in, behind one numpy interface.
+
+- an ONNX file (``eposenet-export``'s default): graph and weights only, run by
+  onnxruntime; this path never imports torch or escnn;
+- a training checkpoint or run folder: rebuilt with escnn and exported to
+  dense torch on load (``weights_only`` loading: no code runs);
+- a TorchScript file: only with ``allow_torchscript``, because TorchScript is
+  code and loading one runs it.
+
+Every model answers ``predict(batch)`` for float32 images [B, 3, S, S] in
+[0, 1] with (positions [B, 3], unit (w, x, y, z) quaternions [B, 4]).
+"""
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+from typing import Any, Dict, Protocol, Tuple
+
+import numpy as np
+
+from .preprocessing import Preprocessing
+
+ONNX_FIRST_BYTE = 0x08  # protobuf field 1 (ir_version), varint: how every ONNX ModelProto begins
+
+
+class PoseModel(Protocol):
+    """What the node, replay and evaluation need of a model."""
+
+    preprocessing: Preprocessing
+    metadata: Dict[str, Any]
+    device: str
+
+    def predict(self, batch: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        ...
+
+
+def is_onnx(path: Path) -> bool:
+    """Whether ``path`` is an ONNX file rather than a torch file (torch files are zip archives)."""
+    path = Path(path)
+    if not path.is_file() or zipfile.is_zipfile(path):
+        return False
+    with open(path, "rb") as stream:
+        head = stream.read(1)
+    return bool(head) and head[0] == ONNX_FIRST_BYTE
+
+
+def load_pose_model(path: Path, device: str = "cpu", allow_torchscript: bool = False,
+                    num_threads: int = 0) -> PoseModel:
+    """The model at ``path`` (ONNX file, checkpoint, run folder, or allowed TorchScript file) on ``device``.
+
+    ``num_threads`` > 0 sets the CPU threads of the runtime that runs it (onnxruntime or torch).
+    """
+    if is_onnx(path):
+        from .onnx_model import OnnxPoseModel
+
+        return OnnxPoseModel(Path(path), device, num_threads)
+    from .model_io import load_torch_model
+
+    return load_torch_model(Path(path), device, allow_torchscript, num_threads)
