@@ -49,6 +49,8 @@ MODELS = (
 
 def options(parser) -> None:
     parser.add_argument("--seeds", type=int, default=3, help="training seeds per model (0, 1, ...)")
+    parser.add_argument("--timing-epochs", type=int, default=2,
+                        help="epochs of the back-to-back timing run of each model (seed 0) that gives images/s")
 
 
 def test_sets():
@@ -56,20 +58,21 @@ def test_sets():
                                                  test_frames=TEST_FRAMES), "test") for roll in TEST_ROLLS}
 
 
-def errors_table(errors, baselines, timings) -> str:
-    header = "| model | " + " | ".join(f"+/-{r:g} deg: m, deg" for r in TEST_ROLLS) + " | training s |"
-    lines = [header, "|---" * (len(TEST_ROLLS) + 2) + "|"]
+def errors_table(errors, baselines, timings, rates) -> str:
+    header = "| model | " + " | ".join(f"+/-{r:g} deg: m, deg" for r in TEST_ROLLS) + \
+        " | training s (mean of seeds) | training images/s (timing run) |"
+    lines = [header, "|---" * (len(TEST_ROLLS) + 3) + "|"]
     for key, name, _ in MODELS:
         cells = []
         for roll in TEST_ROLLS:
             (p, ps), (o, os_) = mean_std(errors[key][roll][0]), mean_std(errors[key][roll][1])
             cells.append(f"{p:.3f} +/- {ps:.3f}, {o:.1f} +/- {os_:.1f}")
         train_s = np.mean([t["train_s"] for t in timings[key]])
-        lines.append(f"| {name} | " + " | ".join(cells) + f" | {train_s:.0f} |")
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {train_s:.0f} | {rates[key]:.0f} |")
     for name in baselines[TEST_ROLLS[0]]:
         cells = [f"{baselines[r][name]['median_position_m']:.3f}, {baselines[r][name]['median_orientation_deg']:.1f}"
                  for r in TEST_ROLLS]
-        lines.append(f"| {name} | " + " | ".join(cells) + " | - |")
+        lines.append(f"| {name} | " + " | ".join(cells) + " | - | - |")
     return "\n".join(lines)
 
 
@@ -89,26 +92,33 @@ def main() -> int:
             errors[key][roll] = (np.stack([e.position_m for e in per_seed]),
                                  np.stack([e.orientation_deg for e in per_seed]))
     baselines = {roll: dict(baseline_rows(train_set, test)) for roll, test in tests.items()}
-    table = errors_table(errors, baselines, timings)
+    # the sweep's own wall times share the machine with whatever else ran; these short runs, back to back
+    # on their own, give the comparable training speed of each model
+    rates = {key: train(out / f"timing_{key}", [*settings, "--epochs", str(args.timing_epochs)], *extra,
+                        "--seed", "0")["images_per_s"] for key, _, extra in MODELS}
+    table = errors_table(errors, baselines, timings, rates)
 
-    eq, aug, mlp = errors["n8_eq"], errors["n1_mlp_aug"], errors["n8_mlp"]
-    findings, figures = [], {}
-    for axis, unit, what in ((0, " m", "position"), (1, " deg", "orientation")):
-        r = ratio(eq[180.0][axis], eq[10.0][axis])
-        figures[f"n8_eq_{what}_ratio_180_10"] = r
-        findings.append(f"- N=8 equivariant, {what} at +/-180 over its own +/-10: {r[0]:.2f}x "
-                        f"[95% {r[1]:.2f}, {r[2]:.2f}]; target <= 1.2x: {verdict(r[1], r[2], 1.2)}")
-    for axis, unit, what in ((0, " m", "position"), (1, " deg", "orientation")):
-        d = difference(eq[180.0][axis], aug[180.0][axis])
-        figures[f"n8_eq_minus_n1_aug_{what}_180"] = d
-        findings.append(f"- +/-180, N=8 equivariant minus N=1 with roll augmentation, {what}: "
-                        f"{interval_text(*d, unit)}; target below: {verdict(d[1], d[2])}")
-    for axis, unit, what in ((0, " m", "position"), (1, " deg", "orientation")):
-        d = difference(eq[10.0][axis], mlp[10.0][axis])
-        figures[f"n8_eq_minus_n8_mlp_{what}_10"] = d
-        findings.append(f"- +/-10 (the training range), N=8 equivariant minus N=8 mlp, {what}: "
-                        f"{interval_text(*d, unit)} ({verdict(d[1], d[2])} that the equivariant head is better; "
-                        f"'contradicted' would mean it costs accuracy)")
+    aug, findings, figures = errors["n1_mlp_aug"], [], {}
+    for key, name, mlp_key in (("n8_eq", "N=8 equivariant", "n8_mlp"), ("n4_eq", "N=4 equivariant", None)):
+        eq = errors[key]
+        for axis, unit, what in ((0, " m", "position"), (1, " deg", "orientation")):
+            r = ratio(eq[180.0][axis], eq[10.0][axis])
+            figures[f"{key}_{what}_ratio_180_10"] = r
+            findings.append(f"- {name}, {what} at +/-180 over its own +/-10: {r[0]:.2f}x [95% {r[1]:.2f}, "
+                            f"{r[2]:.2f}]; target <= 1.2x: {verdict(r[1], r[2], 1.2)}")
+        for axis, unit, what in ((0, " m", "position"), (1, " deg", "orientation")):
+            d = difference(eq[180.0][axis], aug[180.0][axis])
+            figures[f"{key}_minus_n1_aug_{what}_180"] = d
+            findings.append(f"- +/-180, {name} minus N=1 with roll augmentation, {what}: "
+                            f"{interval_text(*d, unit)}; target below: {verdict(d[1], d[2])}")
+        if mlp_key is None:
+            continue
+        for axis, unit, what in ((0, " m", "position"), (1, " deg", "orientation")):
+            d = difference(eq[10.0][axis], errors[mlp_key][10.0][axis])
+            figures[f"{key}_minus_{mlp_key}_{what}_10"] = d
+            findings.append(f"- +/-10 (the training range), {name} minus N=8 mlp, {what}: "
+                            f"{interval_text(*d, unit)} ({verdict(d[1], d[2])} that the equivariant head is "
+                            f"better; 'contradicted' would mean it costs accuracy)")
 
     rolls = np.abs(np.degrees([camera_roll(geometry.quaternion_to_matrix(q)) for q in tests[180.0].quaternions]))
     bins = np.digitize(rolls, BINS[1:-1])
@@ -137,7 +147,9 @@ def main() -> int:
         f"Seeds {seeds} per model; {len(train_set)} training frames with roll within +/-10 deg, {TEST_FRAMES} test "
         f"frames per roll range (rendered, roll uniform within the range); trainer settings `{' '.join(settings)}`; "
         f"total training CPU time {total_train:.0f} s, wall time {time.perf_counter() - start:.0f} s.", "",
-        "Cells: mean +/- std over seeds of the median position [m] and orientation [deg] errors (last checkpoints).",
+        "Cells: mean +/- std over seeds of the median position [m] and orientation [deg] errors (last checkpoints). "
+        "Training s: the sweep's runs, which may have shared the CPU with other work; images/s: a "
+        f"{args.timing_epochs}-epoch run of each model, back to back, alone.",
         "", table, "", *findings, "",
         "Intervals: 95% bootstrap over seeds and test frames (frames paired within a test set).", "",
         "![position error against roll](roll_errors.png) ![orientation error against roll](roll_errors_deg.png)", "",
@@ -150,7 +162,8 @@ def main() -> int:
     summary = {f"{key}_roll{int(r)}": {"median_position_m": mean_std(errors[key][r][0])[0],
                                        "median_orientation_deg": mean_std(errors[key][r][1])[0]}
                for key, _, _ in MODELS for r in TEST_ROLLS}
-    save_json("roll_augmentation", summary | {"intervals": figures, "seeds": seeds, "timings": timings})
+    save_json("roll_augmentation", summary | {"intervals": figures, "seeds": seeds, "timings": timings,
+                                              "images_per_s": rates})
     return 0
 
 

@@ -12,6 +12,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import RESULTS_JSON  # noqa: E402
 from results_md import write_section  # noqa: E402
+from stats import interval_text, verdict  # noqa: E402
 
 
 def load(name):
@@ -28,8 +29,8 @@ def main() -> int:
     t = load("train_synthetic")
     if t:
         a, b, m, nn = t["n8"], t["n1"], t["mean_pose"], t["nearest_neighbour"]
-        verdict = held(a['median_position_m'] < b['median_position_m'])
-        lines.append(f"- **Accuracy (N=8 vs N=1, same budget)** {verdict}: "
+        outcome = held(a['median_position_m'] < b['median_position_m'])
+        lines.append(f"- **Accuracy (N=8 vs N=1, same budget, one seed: an anecdote until issue 13)** {outcome}: "
                      f"{a['median_position_m']:.3f} m / {a['median_orientation_deg']:.2f} deg vs "
                      f"{b['median_position_m']:.3f} m / {b['median_orientation_deg']:.2f} deg "
                      f"(mean pose {m['median_position_m']:.3f} m, nearest neighbour {nn['median_position_m']:.3f} m; "
@@ -46,13 +47,19 @@ def main() -> int:
                      f"fractions ({', '.join(f'{f}%' for f in wins) or 'none'}); at 10%: "
                      f"{d['n8_f10']['median_position_m']:.3f} m vs {d['n1_f10']['median_position_m']:.3f} m.")
     roll = load("roll_augmentation")
-    if roll:
-        a, b = roll["n8_roll180"], roll["n1_roll180"]
-        verdict = held(a['median_orientation_deg'] < b['median_orientation_deg'])
-        lines.append(f"- **Implicit roll augmentation** {verdict}"
-                     f" (test roll +/-180 deg after training within +/-10): N=8 {a['median_position_m']:.3f} m / "
-                     f"{a['median_orientation_deg']:.1f} deg vs N=1 {b['median_position_m']:.3f} m / "
-                     f"{b['median_orientation_deg']:.1f} deg.")
+    if roll and "intervals" in roll:
+        iv = roll["intervals"]
+        a, b = roll["n8_eq_roll180"], roll["n1_mlp_aug_roll180"]
+        d_pos, d_ori = iv["n8_eq_minus_n1_aug_position_180"], iv["n8_eq_minus_n1_aug_orientation_180"]
+        r_pos, r_ori = iv["n8_eq_position_ratio_180_10"], iv["n8_eq_orientation_ratio_180_10"]
+        lines.append(f"- **Roll beyond the training data** (trained within +/-10 deg, tested at +/-180, "
+                     f"{len(roll['seeds'])} seeds): N=8 equivariant head {a['median_position_m']:.3f} m / "
+                     f"{a['median_orientation_deg']:.1f} deg vs N=1 taught roll by --roll-augment 180 "
+                     f"{b['median_position_m']:.3f} m / {b['median_orientation_deg']:.1f} deg; difference "
+                     f"{interval_text(*d_pos, ' m')} ({verdict(d_pos[1], d_pos[2])}), "
+                     f"{interval_text(*d_ori, ' deg', 1)} ({verdict(d_ori[1], d_ori[2])}). Its own +/-180 over "
+                     f"+/-10 errors: {r_pos[0]:.2f}x position, {r_ori[0]:.2f}x orientation (target <= 1.2x: "
+                     f"{verdict(r_pos[1], r_pos[2], 1.2)}, {verdict(r_ori[1], r_ori[2], 1.2)}).")
     s = load("size_speed")
     if s:
         p, lat = s["params"], s["latency_ms"]

@@ -43,7 +43,6 @@ from .reports import plot_training_curves
 
 LOG = logging.getLogger("eposenet.train")
 VALIDATION_FRACTION = 0.1
-DEFAULT_HEAD = "mlp"
 # Decoding happens once, into the frame cache; workers only crop and batch, so two keep a GPU fed.
 DEFAULT_WORKERS = 2
 
@@ -72,9 +71,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--group-order", type=int, default=8, help="rotation group order N; 1 = classical PoseNet")
     parser.add_argument("--width", type=float, default=1.0, help="channel width multiplier of the ResNet18")
     parser.add_argument("--mlp-dims", type=int, nargs=2, default=[1024, 2048], metavar=("D1", "D2"))
-    parser.add_argument("--head", choices=HEADS, default=DEFAULT_HEAD,
-                        help="pose head: 'mlp' is the paper's (mixes orientation channels), 'equivariant' "
-                        "keeps the position invariant and the orientation rolling with the image (N >= 2)")
+    parser.add_argument("--head", choices=HEADS,
+                        help="pose head: 'equivariant' keeps the position invariant and rolls the orientation "
+                        "with the image (N >= 2); 'mlp' is the paper's, which mixes the orientation channels "
+                        "(default: equivariant for N >= 2, mlp for N=1; see bench/RESULTS.md)")
     parser.add_argument("--roll-augment", type=float, default=0.0, metavar="DEG",
                         help="rotate each training crop by a random angle within +/-DEG about its centre "
                         "and roll its ground-truth orientation to match (0: off)")
@@ -151,6 +151,12 @@ def validate_args(args: argparse.Namespace) -> None:
         raise ValueError("--head equivariant needs --group-order >= 2 (N=1 has no rotation for the pose to follow)")
     if not 0 <= args.roll_augment <= 180:
         raise ValueError("--roll-augment must be in [0, 180] degrees")
+
+
+def default_head(group_order: int) -> str:
+    """The roll-equivariant head wherever there is a rotation group: bench/roll_augmentation.py found
+    no cost to it within the training roll range and a large gain beyond it."""
+    return "equivariant" if group_order > 1 else "mlp"
 
 
 def warn_if_not_exact(args: argparse.Namespace) -> None:
@@ -407,6 +413,8 @@ def parse_run_args(argv: Optional[List[str]]) -> argparse.Namespace:
     if args.resume is None:
         if args.out is None:
             parser.error("--out RUN_DIR is required (or --resume RUN_DIR)")
+        if args.head is None:
+            args.head = default_head(args.group_order)
         return args
     given = explicit_options(parser, argv if argv is not None else sys.argv[1:])
     refused = sorted(given - set(RESUME_OPTIONS))

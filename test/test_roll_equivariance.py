@@ -126,3 +126,11 @@ def test_default_crop_is_exact_and_other_sizes_warn(caplog):
         warn_if_not_exact(build_parser().parse_args(["--crop-size", "224", "--group-order", "1"]))
     assert len(caplog.records) == 1
     assert "193 and 225" in caplog.records[0].getMessage()
+
+
+def test_default_head_is_equivariant_wherever_there_is_a_group():
+    from eposenet_core.train import parse_run_args
+
+    assert parse_run_args(["--out", "unused"]).head == "equivariant"
+    assert parse_run_args(["--out", "unused", "--group-order", "1"]).head == "mlp"
+    assert parse_run_args(["--out", "unused", "--head", "mlp"]).head == "mlp"
