@@ -30,7 +30,8 @@ from eposenet_core import geometry  # noqa: E402
 from eposenet_core.bag_io import BagWriter, header, pose_stamped  # noqa: E402
 from eposenet_core.datasets import open_dataset  # noqa: E402
 from eposenet_core.image_codec import encode_compressed  # noqa: E402
-from eposenet_core.preprocessing import Preprocessing, TrainingFrames  # noqa: E402
+from eposenet_core.preprocessing import Preprocessing  # noqa: E402
+from eposenet_core.training_frames import TrainingFrames  # noqa: E402
 from eposenet_core.synthetic_scene import SyntheticScene, SyntheticSpec, split_poses  # noqa: E402
 
 SIZES = (1000, 4000, 16000)

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any, Dict, Iterable, Iterator, List, Optional, Sequence, Tuple
 
 import yaml
-from mcap.reader import make_reader
+from mcap.reader import NonSeekingReader, make_reader
 from mcap_ros2.decoder import DecoderFactory
 from mcap_ros2.writer import Writer
 
@@ -83,7 +83,9 @@ def read_messages(bag: Path, topics: Optional[Sequence[str]] = None, decode: boo
         read_here = 0
         try:
             with open(path, "rb") as stream:
-                reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+                # a linear pass holds one chunk at a time; mcap's seeking reader, asked for file order,
+                # expands every chunk of the file before it yields the first message
+                reader = NonSeekingReader(stream, decoder_factories=[DecoderFactory()])
                 if decode:
                     records = ((s, c, m, d) for s, c, m, d in reader.iter_decoded_messages(
                         topics=wanted, log_time_order=False))
