@@ -30,6 +30,8 @@ def onnx_callable(dense: torch.nn.Module, side: int, threads: int) -> Callable[[
                           opset_version=ONNX_OPSET, input_names=["image"])
     options = ort.SessionOptions()
     options.intra_op_num_threads, options.inter_op_num_threads = threads, 1
+    # as the node configures it: no spinning threads stealing the next runtime's cycles in the interleaving
+    options.add_session_config_entry("session.intra_op.allow_spinning", "0")
     session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
     return lambda x: session.run(None, {"image": x})
 

@@ -38,6 +38,9 @@ class OnnxPoseModel:
 
         self.device, providers = providers_for(device, ort.get_available_providers())
         options = ort.SessionOptions()
+        # idle worker threads sleep instead of spinning: on a robot the CPU is shared with DDS and the
+        # rest of the stack, and spinning threads take the cycles those need
+        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         if num_threads:
             options.intra_op_num_threads = int(num_threads)
             options.inter_op_num_threads = 1
