@@ -2,6 +2,8 @@
 import subprocess
 import sys
 
+import numpy as np
+import pytest
 import torch
 
 from eposenet_core.model import EPoseNet, ModelConfig, count_parameters, parameter_report
@@ -91,3 +93,33 @@ def test_exported_model_runs_without_escnn(tmp_path):
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "(1, 3) (1, 4)"
+
+
+@pytest.mark.parametrize("group_order,head", [(1, "mlp"), (8, "mlp"), (8, "equivariant"), (4, "equivariant")])
+def test_onnx_export_equals_the_escnn_model(tmp_path, group_order, head):
+    """eposenet-export's ONNX file, run by onnxruntime, against the escnn model in eval mode."""
+    from eposenet_core.model_io import model_state, save_onnx
+    from eposenet_core.pose_model import load_pose_model
+
+    torch.manual_seed(group_order)
+    config = ModelConfig(group_order=group_order, head=head, **SMALL)
+    model = EPoseNet(config)
+    model.set_position_statistics([1.0, 2.0, 3.0], [0.5, 2.0, 1.0])
+    model.train()
+    with torch.no_grad():
+        model(torch.rand(4, 3, 65, 65))  # non-trivial BatchNorm statistics
+    payload = {"model_config": config.to_dict(), "model": model_state(model),
+               "preprocessing": {"image_size": 72, "crop_size": 65}}
+    path = tmp_path / "model.onnx"
+    save_onnx(payload, path)
+    onnx_model = load_pose_model(path)
+    assert onnx_model.metadata["head"] == head and onnx_model.metadata["group_order"] == group_order
+    x = np.random.default_rng(0).random((3, 3, 65, 65), dtype=np.float32)
+    with torch.no_grad():
+        t_ref, q_ref = model.eval()(torch.from_numpy(x))
+    t, q = onnx_model.predict(x)
+    assert np.abs(t - t_ref.numpy()).max() < 1e-4
+    assert np.abs(q - q_ref.numpy()).max() < 1e-4
+    if head == "equivariant":  # the deployed file keeps the roll equivariance
+        t_rot, _ = onnx_model.predict(np.ascontiguousarray(np.rot90(x, 1, axes=(2, 3))))
+        assert np.abs(t_rot - t).max() < 1e-4 * np.abs(t).max()
