@@ -286,7 +286,11 @@ class Trainer:
         load_model_state(self.model, payload["model"])
         self.criterion.load_state_dict(payload["loss"])
         self.optimizer.load_state_dict(payload["optimizer"])
-        self.scheduler.load_state_dict(payload["scheduler"])
+        scheduler_state = payload["scheduler"]
+        if "lr_lambdas" in scheduler_state:
+            self.scheduler.load_state_dict(scheduler_state)
+        else:  # a run saved with torch's CosineAnnealingLR: the closed form below takes over at its epoch
+            self.scheduler.last_epoch = int(scheduler_state.get("last_epoch", payload["epoch"]))
         self.epoch = int(payload["epoch"])
         self.log = list(payload["log"])
         self.best = float(payload["best"])

@@ -285,3 +285,17 @@ def test_validation_is_held_out_of_the_training_data_and_never_the_test_split(un
     assert len(splits.val) == 8
     best = load_checkpoint(uninterrupted / "best.ckpt")
     assert best["data_summary"]["val"]["frames"] == 8 and best["data_summary"]["train"]["frames"] == 40
+
+
+def test_a_run_saved_with_the_old_cosine_scheduler_still_resumes(tmp_path, uninterrupted):
+    import shutil
+    run = tmp_path / "old"
+    shutil.copytree(uninterrupted, run)
+    payload = load_checkpoint(run / "last.ckpt")
+    optimizer = torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))], lr=1e-3)
+    old = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=4)
+    payload["scheduler"] = {**old.state_dict(), "last_epoch": 4}
+    save_checkpoint(run / "last.ckpt", payload)
+    result = train(["--resume", str(run), "--epochs", "5"])
+    assert result.returncode == 0, result.stderr
+    assert load_checkpoint(run / "last.ckpt")["epoch"] == 5
