@@ -28,18 +28,17 @@ PROGRESS_PERIOD_S = 10.0
 class FrameCache:
     """uint8 RGB frames of ``dataset`` after ``transform`` (the resize), indexed like the dataset.
 
-    ``directory`` holds the cache file; without one a temporary folder is used
-    and removed with the cache.
+    The cache file lives in a folder of its own, made inside ``directory`` (or
+    the system's temporary folder) and removed with the cache, so runs that
+    share a ``--cache-dir`` never touch each other's frames.
     """
 
     def __init__(self, dataset: PoseDataset, transform: Callable[[np.ndarray], np.ndarray],
                  directory: Optional[Path] = None, name: str = "frames"):
-        if directory is None:
-            self._tmp = tempfile.TemporaryDirectory(prefix="eposenet-cache-")
-            directory = Path(self._tmp.name)
-        directory = Path(directory)
-        directory.mkdir(parents=True, exist_ok=True)
-        self.path = directory / f"{name}.u8"
+        if directory is not None:
+            Path(directory).mkdir(parents=True, exist_ok=True)
+        self._tmp = tempfile.TemporaryDirectory(prefix="eposenet-cache-", dir=directory)
+        self.path = Path(self._tmp.name) / f"{name}.u8"
         n = len(dataset)
         self.offsets = np.zeros(n + 1, dtype=np.int64)
         self.shapes = np.zeros((n, 3), dtype=np.int64)

@@ -116,7 +116,10 @@ class EquivariantHead(PoseOutput):
         a, b = self.phase_weights[:, 0], self.phase_weights[:, 1]
         z_real = (real[:, :, 1] * a - imag[:, :, 1] * b).sum(dim=1)
         z_imag = (real[:, :, 1] * b + imag[:, :, 1] * a).sum(dim=1)
-        return torch.atan2(z_imag, z_real)
+        # an all-zero combination (a blank frame) has no phase: call it 0, with a zero gradient, not NaN
+        defined = z_real * z_real + z_imag * z_imag > 1e-20
+        return torch.atan2(torch.where(defined, z_imag, torch.zeros_like(z_imag)),
+                           torch.where(defined, z_real, torch.ones_like(z_real)))
 
     def forward(self, features: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
         fields = features.reshape(features.shape[0], self.fields, self.group_order)

@@ -48,8 +48,9 @@ DEFAULT_WORKERS = 2
 
 
 def build_parser() -> argparse.ArgumentParser:
+    # no abbreviations: --resume tells given options from stored ones by their full spelling
     parser = argparse.ArgumentParser(prog="eposenet-train", description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter, allow_abbrev=False)
     parser.add_argument("data", nargs="?", type=Path, help="dataset path; omit for the synthetic scene")
     parser.add_argument("--out", type=Path, help="run folder for checkpoints and logs")
     parser.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue the run in RUN_DIR")
@@ -470,8 +471,13 @@ def main(argv: Optional[List[str]] = None) -> int:
                  args.head, args.width, args.device, dist_ctx.world_size)
         trainer = Trainer(args, run_dir, splits, dist_ctx)
         if args.resume is not None:
-            trainer.restore(load_checkpoint(run_dir / LAST_NAME))
+            payload = load_checkpoint(run_dir / LAST_NAME)
+            trainer.restore(payload)
             LOG.info("resuming %s after epoch %d", run_dir, trainer.epoch)
+            if "val_fraction" not in payload["args"] and args.val_data is None:
+                trainer.best = math.inf
+                LOG.warning("this run was made when validation was the test split; it now validates on "
+                            "held-out training frames, so best.ckpt is chosen anew from here on")
         trainer.wrap_for_processes()
         final = trainer.run()
     finally:

@@ -299,3 +299,23 @@ def test_a_run_saved_with_the_old_cosine_scheduler_still_resumes(tmp_path, unint
     result = train(["--resume", str(run), "--epochs", "5"])
     assert result.returncode == 0, result.stderr
     assert load_checkpoint(run / "last.ckpt")["epoch"] == 5
+
+
+def test_resume_refuses_abbreviated_options(tmp_path, uninterrupted):
+    """--epoch would otherwise parse as --epochs without counting as given."""
+    result = train(["--resume", str(uninterrupted), "--epoch", "6"])
+    assert result.returncode == 2 and "--epoch" in result.stderr
+
+
+def test_resuming_a_run_from_before_held_out_validation_chooses_best_anew(tmp_path, uninterrupted):
+    import shutil
+    run = tmp_path / "before"
+    shutil.copytree(uninterrupted, run)
+    payload = load_checkpoint(run / "last.ckpt")
+    del payload["args"]["val_fraction"]
+    payload["best"] = 0.0  # a test-split figure no held-out error could beat
+    save_checkpoint(run / "last.ckpt", payload)
+    result = train(["--resume", str(run), "--epochs", "5"])
+    assert result.returncode == 0, result.stderr
+    assert "chosen anew" in result.stderr
+    assert load_checkpoint(run / "best.ckpt")["epoch"] == 5

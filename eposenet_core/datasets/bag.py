@@ -61,6 +61,8 @@ class BagDataset(PoseDataset):
     quaternion that is not unit are skipped and counted (``skipped_bad_poses``).
     """
 
+    sequential = True
+
     def __init__(self, bag: Path, image_topic: Optional[str] = None, pose_topic: Optional[str] = None,
                  max_gap_s: float = 0.1):
         self.bag = Path(bag)

@@ -31,6 +31,8 @@ class PoseDataset:
     quaternions: np.ndarray
     stamps_ns: Optional[np.ndarray] = None
     sequence_ids: Optional[np.ndarray] = None
+    # True where reading in order is the only cheap access (a bag); subsets then stream the source
+    sequential = False
 
     def __len__(self) -> int:
         return len(self.positions)
@@ -66,9 +68,13 @@ class SubsetDataset(PoseDataset):
     def load_image(self, index: int) -> np.ndarray:
         return self.base.load_image(int(self.indices[index]))
 
+    @property
+    def sequential(self) -> bool:  # type: ignore[override]
+        return self.base.sequential
+
     def iter_images(self) -> Iterator[np.ndarray]:
-        """One pass over the base when the indices ascend (a sequential source stays sequential)."""
-        if len(self.indices) and np.all(np.diff(self.indices) > 0):
+        """A sequential base is streamed once (when the indices ascend); any other is read by index."""
+        if self.base.sequential and len(self.indices) and np.all(np.diff(self.indices) > 0):
             wanted = iter(self.indices)
             target = next(wanted)
             for position, image in enumerate(self.base.iter_images()):
