@@ -12,3 +12,5 @@
     position_variance: 0.25        # m^2, diagonal of pose_with_covariance (x, y, z)
     orientation_variance: 0.03     # rad^2, diagonal of pose_with_covariance (roll, pitch, yaw)
     diagnostics_period: 1.0        # seconds between /diagnostics messages
+    camera_mounting: []            # camera pose in the robot base [x, y, z, qx, qy, qz, qw]; [] publishes the camera pose
+    base_frame: ""                 # the robot frame that camera_mounting refers to (default base_link when it is set)

@@ -12,6 +12,7 @@ import threading
 import time
 from typing import Any, Dict, List, Optional
 
+import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
@@ -25,6 +26,7 @@ from eposenet_core.model_errors import CheckpointError
 
 from .frame_slot import LatestFrameSlot
 from .localizer_stats import LocalizerStats
+from .mounting import Mounting
 from .pose_estimator import PoseEstimate, PoseEstimator, RejectedFrame
 
 NODE_NAME = "localizer"
@@ -43,6 +45,8 @@ DEFAULTS: Dict[str, Any] = {
     "position_variance": 0.25,
     "orientation_variance": 0.03,
     "diagnostics_period": 1.0,
+    "camera_mounting": [],
+    "base_frame": "",
 }
 
 
@@ -89,6 +93,11 @@ class Localizer(Node):
         except (CheckpointError, ValueError, OSError) as exc:
             raise StartupError(f"cannot load model_path '{p['model_path']}': {exc}") from exc
         self.frame_id = p["frame_id"]
+        try:
+            self.mounting = Mounting.from_parameter(p["camera_mounting"])
+        except ValueError as exc:
+            raise StartupError(str(exc)) from exc
+        self.base_frame = p["base_frame"] or ("base_link" if self.mounting is not None else "")
         pv, ov = p["position_variance"], p["orientation_variance"]
         self.covariance = [0.0] * 36
         for i, v in enumerate((pv, pv, pv, ov, ov, ov)):
@@ -132,6 +141,10 @@ class Localizer(Node):
             "orientation_variance": _descriptor("diagonal orientation variance of pose_with_covariance [rad^2]",
                                                 number=True),
             "diagnostics_period": _descriptor("seconds between /diagnostics messages", number=True),
+            "camera_mounting": _descriptor("camera pose in the base frame [x, y, z, qx, qy, qz, qw]; when set, "
+                                           "pose and pose_with_covariance are the base pose ([]: the camera's)",
+                                           number=True),
+            "base_frame": _descriptor("name of the robot frame the mounting refers to (default base_link)"),
         }
         for name, default in DEFAULTS.items():
             self.declare_parameter(name, default, descriptions[name])
@@ -160,17 +173,22 @@ class Localizer(Node):
                            f"{str(exc).splitlines()[0][:300] if str(exc) else ''}")
 
     def _publish(self, header: Any, estimate: PoseEstimate) -> None:
+        position, quaternion = estimate.position, estimate.quaternion
+        covariance = self.covariance
+        if self.mounting is not None:
+            covariance = [float(v) for v in self.mounting.base_covariance(np.array(covariance), quaternion).ravel()]
+            position, quaternion = self.mounting.base_pose(position, quaternion)
         pose = PoseStamped()
         pose.header.stamp = header.stamp
         pose.header.frame_id = self.frame_id
-        (pose.pose.position.x, pose.pose.position.y, pose.pose.position.z) = (float(v) for v in estimate.position)
-        w, x, y, z = (float(v) for v in estimate.quaternion)
+        (pose.pose.position.x, pose.pose.position.y, pose.pose.position.z) = (float(v) for v in position)
+        w, x, y, z = (float(v) for v in quaternion)
         o = pose.pose.orientation
         o.w, o.x, o.y, o.z = w, x, y, z
         with_cov = PoseWithCovarianceStamped()
         with_cov.header = pose.header
         with_cov.pose.pose = pose.pose
-        with_cov.pose.covariance = self.covariance
+        with_cov.pose.covariance = covariance
         self.pose_pub.publish(pose)
         self.pose_cov_pub.publish(with_cov)
         stamp_ns = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec

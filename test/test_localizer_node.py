@@ -324,3 +324,74 @@ def test_numeric_parameters_take_integer_literals_and_refuse_other_types(tiny_mo
                     Parameter("model_path", value=str(tiny_model)), Parameter("diagnostics_period", value=value)])
     finally:
         graph.close()
+
+
+def numeric_base_jacobian(t_cam, q_cam, mount_t, mount_q, eps=1e-6):
+    """d(base pose)/d(camera pose) by finite differences with 4x4 matrices: perturbations are translations
+    and small rotations about the map axes through the pose's own origin (PoseWithCovariance's convention)."""
+    from eposenet_core import geometry
+
+    camera_in_base = geometry.pose_to_matrix(mount_t, mount_q)
+
+    def base_of(camera):
+        return camera @ np.linalg.inv(camera_in_base)
+
+    reference = base_of(geometry.pose_to_matrix(t_cam, q_cam))
+    jacobian = np.zeros((6, 6))
+    for i in range(6):
+        delta = np.eye(4)
+        if i < 3:
+            delta[i, 3] = eps
+        else:
+            delta[:3, :3] = geometry.quaternion_to_matrix(geometry.quaternion_from_axis_angle(np.eye(3)[i - 3], eps))
+        m = geometry.pose_to_matrix(t_cam, q_cam)
+        m[:3, :3] = delta[:3, :3] @ m[:3, :3]  # rotated about the map axes through the camera centre
+        m[:3, 3] += delta[:3, 3]
+        perturbed = base_of(m)
+        d_rot = perturbed[:3, :3] @ reference[:3, :3].T
+        jacobian[:3, i] = (perturbed[:3, 3] - reference[:3, 3]) / eps
+        jacobian[3:, i] = np.array([d_rot[2, 1] - d_rot[1, 2], d_rot[0, 2] - d_rot[2, 0], d_rot[1, 0] - d_rot[0, 1]]) \
+            / (2 * eps)
+    return reference, jacobian
+
+
+def test_camera_mounting_publishes_the_base_pose_and_its_covariance(tiny_model):
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+
+    from eposenet_core import geometry
+
+    mount_t, mount_xyzw = [0.2, -0.1, 0.5], [0.5, -0.5, 0.5, -0.5]  # a forward-looking optical frame on a base
+    graph, node = start(tiny_model, camera_mounting=[*mount_t, *mount_xyzw], position_variance=0.04,
+                        orientation_variance=0.01)
+    try:
+        got = []
+        graph.node.create_subscription(PoseWithCovarianceStamped, "pose_with_covariance", got.append, 10)
+        assert wait_until(lambda: graph.node.count_publishers("/pose_with_covariance") > 0)
+        time.sleep(0.5)
+        pose = graph.send_and_wait(image_message(PICTURE, 16_000_000_000))
+        assert wait_until(lambda: bool(got))
+        camera = node.estimator.estimate_rgb(PICTURE)
+        mount_q = np.array([mount_xyzw[3], *mount_xyzw[:3]])
+        expected, jacobian = numeric_base_jacobian(camera.position, camera.quaternion, np.array(mount_t), mount_q)
+        assert np.allclose(pose_vector(pose)[:3], expected[:3, 3], atol=1e-5)
+        got_q = pose_vector(pose)[3:]
+        assert geometry.orientation_error_deg(got_q, geometry.matrix_to_quaternion(expected[:3, :3])) < 1e-3
+        covariance = np.array(got[0].pose.covariance).reshape(6, 6)
+        camera_covariance = np.diag([0.04] * 3 + [0.01] * 3)
+        assert np.allclose(covariance, jacobian @ camera_covariance @ jacobian.T, atol=1e-6)
+        assert np.abs(covariance[:3, 3:]).max() > 1e-3  # the lever arm couples position and orientation
+    finally:
+        node.close()
+        graph.close()
+
+
+def test_a_bad_mounting_is_a_startup_error(tiny_model):
+    from eposenet_ros.localizer import StartupError
+    graph = Graph()
+    try:
+        for value in ([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 2.0], [1.0, 2.0]):
+            with pytest.raises(StartupError, match="camera_mounting"):
+                Localizer(context=graph.context, parameter_overrides=[
+                    Parameter("model_path", value=str(tiny_model)), Parameter("camera_mounting", value=value)])
+    finally:
+        graph.close()
