@@ -34,9 +34,10 @@ class Mounting:
     quaternion: np.ndarray
 
     @classmethod
-    def from_parameter(cls, values: Sequence[Any]) -> Optional["Mounting"]:
-        """``[x, y, z, qx, qy, qz, qw]`` (static_transform_publisher's order), or None for ``[]``."""
-        values = list(values)
+    def from_parameter(cls, values: Optional[Sequence[Any]]) -> Optional["Mounting"]:
+        """``[x, y, z, qx, qy, qz, qw]`` (static_transform_publisher's order), or None for ``[]`` (which a
+        parameters file's empty list arrives as: unset)."""
+        values = list(values or [])
         if not values:
             return None
         if len(values) != 7 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
