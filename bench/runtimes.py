@@ -6,14 +6,13 @@ import contextlib
 import subprocess
 import sys
 import tempfile
-import warnings
 from pathlib import Path
 from typing import Callable, Dict
 
 import numpy as np
 import torch
 
-from eposenet_core.model_io import ONNX_OPSET
+from eposenet_core.model_io import export_onnx_graph
 
 # A neighbour that keeps one core busy with numpy work until it is killed.
 BUSY_LOOP = "import numpy as np\na = np.random.rand(256, 256)\nwhile True:\n    a = np.tanh(a @ a)\n"
@@ -24,10 +23,7 @@ def onnx_callable(dense: torch.nn.Module, side: int, threads: int) -> Callable[[
     import onnxruntime as ort
 
     path = Path(tempfile.mkdtemp()) / "model.onnx"
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        torch.onnx.export(torch.jit.script(dense), (torch.rand(1, 3, side, side),), str(path), dynamo=False,
-                          opset_version=ONNX_OPSET, input_names=["image"])
+    export_onnx_graph(dense, side, path)
     options = ort.SessionOptions()
     options.intra_op_num_threads, options.inter_op_num_threads = threads, 1
     # as the node configures it: no spinning threads stealing the next runtime's cycles in the interleaving

@@ -59,6 +59,14 @@ class PoseOutput(torch.nn.Module):
     def world_position(self, standardised: torch.Tensor) -> torch.Tensor:
         return standardised * self.position_scale + self.position_mean
 
+    def add_regressors(self, width: int) -> None:
+        """Linear position (3) and orientation (4) regressors, the orientation starting near the identity
+        rotation so early training is well conditioned."""
+        self.position = torch.nn.Linear(width, 3)
+        self.orientation = torch.nn.Linear(width, 4)
+        with torch.no_grad():
+            self.orientation.bias.copy_(torch.tensor([1.0, 0.0, 0.0, 0.0]))
+
 
 class MLPHead(PoseOutput):
     """The paper's head: lifting MLP on all pooled channels, then linear position and orientation regressors.
@@ -69,11 +77,7 @@ class MLPHead(PoseOutput):
     def __init__(self, in_features: int, mlp_dims: Sequence[int]):
         super().__init__()
         self.embedding, width = lifting_mlp(in_features, mlp_dims)
-        self.position = torch.nn.Linear(width, 3)
-        self.orientation = torch.nn.Linear(width, 4)
-        with torch.no_grad():
-            # Start near the identity rotation so early training is well conditioned.
-            self.orientation.bias.copy_(torch.tensor([1.0, 0.0, 0.0, 0.0]))
+        self.add_regressors(width)
 
     def forward(self, features: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
         z = self.embedding(features)
@@ -106,10 +110,7 @@ class EquivariantHead(PoseOutput):
         self.phase_weights = torch.nn.Parameter(weights)
         invariant = fields * (2 * len(frequencies) - 1)
         self.embedding, width = lifting_mlp(invariant, mlp_dims)
-        self.position = torch.nn.Linear(width, 3)
-        self.orientation = torch.nn.Linear(width, 4)
-        with torch.no_grad():
-            self.orientation.bias.copy_(torch.tensor([1.0, 0.0, 0.0, 0.0]))
+        self.add_regressors(width)
 
     def roll_phase(self, real: torch.Tensor, imag: torch.Tensor) -> torch.Tensor:
         """Phase [B] of the learned combination of frequency-1 coefficients; it turns with the image."""

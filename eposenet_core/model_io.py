@@ -115,21 +115,24 @@ def save_torchscript(payload: Dict[str, Any], path: Path) -> torch.jit.ScriptMod
     return scripted
 
 
+def export_onnx_graph(dense: torch.nn.Module, side: int, path: Path) -> None:
+    """Write the dense network as an ONNX graph (scripted, opset 17, dynamic batch, named outputs)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # TorchScript's deprecation notes: callers check the export itself
+        torch.onnx.export(torch.jit.script(dense), (torch.rand(1, 3, side, side),), str(path), dynamo=False,
+                          opset_version=ONNX_OPSET, input_names=["image"], output_names=list(OUTPUTS),
+                          dynamic_axes={name: {0: "batch"} for name in ("image", *OUTPUTS)})
+
+
 def save_onnx(payload: Dict[str, Any], path: Path) -> None:
     """Export a checkpoint payload to an ONNX file (dense network, normalisation inside, dynamic batch,
     opset 17) with its metadata as the model's ``eposenet`` metadata entry."""
     import onnx
 
     model, preprocessing = model_from_checkpoint(payload)
-    side = preprocessing.crop_size
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # TorchScript's deprecation notes: the export itself is checked
-        scripted = torch.jit.script(model.export())
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        torch.onnx.export(scripted, (torch.rand(1, 3, side, side),), str(path), dynamo=False,
-                          opset_version=ONNX_OPSET, input_names=["image"], output_names=list(OUTPUTS),
-                          dynamic_axes={name: {0: "batch"} for name in ("image", *OUTPUTS)})
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    export_onnx_graph(model.export(), preprocessing.crop_size, path)
     graph = onnx.load(str(path))
     entry = graph.metadata_props.add()
     entry.key, entry.value = METADATA_KEY, json.dumps(export_metadata(payload, "onnx"))
@@ -144,7 +147,7 @@ def load_torch_model(path: Path, device: str = "cpu", allow_torchscript: bool = 
     """
     if num_threads:
         torch.set_num_threads(int(num_threads))
-    device = resolve_inference_device(device)
+    device = str(resolve_device(device))
     path = Path(path)
     if path.is_file() and is_torchscript(path):
         if not allow_torchscript:
@@ -162,10 +165,11 @@ def load_torch_model(path: Path, device: str = "cpu", allow_torchscript: bool = 
     return TorchPoseModel(model.export().to(device).eval(), preprocessing, export_metadata(payload), device)
 
 
-def resolve_inference_device(device: str) -> str:
+def resolve_device(name: str) -> torch.device:
     """'auto' means CUDA when torch has it; a CUDA request without CUDA is a clear error."""
-    if device == "auto":
-        return "cuda" if torch.cuda.is_available() else "cpu"
-    if device.startswith("cuda") and not torch.cuda.is_available():
-        raise ValueError(f"device '{device}' requested but CUDA is not available")
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    device = torch.device(name)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device '{name}' requested but CUDA is not available on this machine")
     return device

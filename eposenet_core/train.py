@@ -36,7 +36,7 @@ from .inference import predict_dataset
 from .loss import LearnedWeightsLoss
 from .metrics import PoseErrors
 from .model import EPoseNet, ModelConfig
-from .model_io import TorchPoseModel, load_model_state, model_state
+from .model_io import TorchPoseModel, load_model_state, model_state, resolve_device
 from .preprocessing import Preprocessing, is_exact_size, nearest_exact_sizes
 from .training_frames import TrainingFrames
 from .reports import plot_training_curves
@@ -100,16 +100,6 @@ def build_parser() -> argparse.ArgumentParser:
                         help="under torchrun: give up on a collective that waits longer than this")
     add_dataset_arguments(parser)
     return parser
-
-
-def resolve_device(name: str) -> torch.device:
-    """'auto' means CUDA when available; an unavailable CUDA request is a clear error."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    device = torch.device(name)
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"--device {name}: CUDA is not available on this machine")
-    return device
 
 
 @dataclass

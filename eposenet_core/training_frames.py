@@ -56,16 +56,17 @@ class TrainingFrames(torch.utils.data.Dataset):
     def __getitem__(self, key: Union[int, Tuple[int, int]]):
         crop_seed, index = key if isinstance(key, tuple) else (self.crop_seed, key)
         resized = self.frames[index]
+        quaternion = self._quaternions[index]
         if not self.random_crop:
             crop = self.preprocessing.crop_at(resized, *self.preprocessing.centre_offsets(resized.shape[:2]))
-            return torch.from_numpy(chw_float(crop)), self._positions[index], self._quaternions[index]
-        generator = torch.Generator().manual_seed(crop_seed * 1_000_003 + index)
-        top, left = random_offsets(self.preprocessing, resized.shape[:2], generator)
-        if not self.roll_deg:
-            crop = self.preprocessing.crop_at(resized, top, left)
-            return torch.from_numpy(chw_float(crop)), self._positions[index], self._quaternions[index]
-        angle = float(torch.empty(1).uniform_(-self.roll_deg, self.roll_deg, generator=generator))
-        image = rolled_crop(resized, top, left, self.preprocessing.crop_size, angle)
-        quaternion = rolled_quaternion(self.base.quaternions[index], angle)
-        label = torch.as_tensor(quaternion, dtype=torch.float32)
-        return torch.from_numpy(chw_float(image)), self._positions[index], label
+        else:
+            generator = torch.Generator().manual_seed(crop_seed * 1_000_003 + index)
+            top, left = random_offsets(self.preprocessing, resized.shape[:2], generator)
+            if not self.roll_deg:
+                crop = self.preprocessing.crop_at(resized, top, left)
+            else:
+                angle = float(torch.empty(1).uniform_(-self.roll_deg, self.roll_deg, generator=generator))
+                crop = rolled_crop(resized, top, left, self.preprocessing.crop_size, angle)
+                quaternion = torch.as_tensor(rolled_quaternion(self.base.quaternions[index], angle),
+                                             dtype=torch.float32)
+        return torch.from_numpy(chw_float(crop)), self._positions[index], quaternion
