@@ -1,7 +1,8 @@
 """Benchmark: data efficiency. E-PoseNet N=8, escnn's N=1 basis and torchvision's ResNet18 train on
 10, 25, 50 and 100% of the training frames (evenly spaced through the trajectories), once per seed,
 each under the protocol's stopping rule (the converged protocol: to its validation plateau) with the
-same number of optimiser steps (epochs and patience scaled by 1/fraction). Errors
+same number of optimiser steps and of validations (epochs, patience and the validation period scaled by
+1/fraction). Errors
 against the fraction go to bench/data_efficiency.png; each fraction's N=8 minus baseline carries a
 95% bootstrap interval over seeds and test frames."""
 from __future__ import annotations
@@ -25,13 +26,14 @@ BENCH = Path(__file__).resolve().parent
 
 
 def fraction_options(protocol, fraction: float) -> list:
-    """Trainer options of a fraction: fewer frames, and epochs and plateau patience scaled by 1/fraction, so
-    every run gets the same number of optimiser steps and of steps without improvement before it stops
-    (with the full run's epochs, 10% of the frames would be 10x fewer steps and stop after 40 steps)."""
+    """Trainer options of a fraction: fewer frames, and epochs, plateau patience and the validation period
+    scaled by 1/fraction, so every run gets the same number of optimiser steps, validates after the same
+    steps, and stops after the same number of steps without improvement (with the full run's epochs, 10% of
+    the frames would be 10x fewer steps; validating each one-step epoch would cost more than training)."""
     if fraction == 1.0:
         return []
     settings = list(protocol.settings)
-    scaled = []
+    scaled = ["--validate-every", str(int(round(1 / fraction)))]
     for flag in ("--epochs", "--plateau-patience"):
         if flag in settings:
             scaled += [flag, str(int(round(int(settings[settings.index(flag) + 1]) / fraction)))]

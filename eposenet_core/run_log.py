@@ -40,8 +40,11 @@ class RunLog:
         self.best, self.best_index = math.inf, len(self.rows) - 1
 
     def epochs_without_improvement(self) -> int:
-        """Epochs logged since the best validation error (a resumed run counts on from its log)."""
-        return len(self.rows) - 1 - self.best_index
+        """Epochs trained between the best validation and the last one logged (rows may be several epochs
+        apart with --validate-every; a resumed run counts on from its log)."""
+        if not self.rows or self.best_index < 0:
+            return 0
+        return self.rows[-1]["epoch"] - self.rows[self.best_index]["epoch"]
 
     def write(self, final: bool = False) -> None:
         """log.json and log.csv every time; curves.png at most every PLOT_PERIOD, and always when ``final``."""

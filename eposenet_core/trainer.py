@@ -243,6 +243,15 @@ class Trainer:
                  row["train_loss"], row["val_median_position_m"], row["val_median_orientation_deg"],
                  row["images_per_s"], "  (best)" if improved else "")
 
+    def validation_due(self) -> bool:
+        """Whether the epoch just trained validates and checkpoints: every --validate-every epochs, the last
+        epoch, and the epoch that uses up the time budget (so a stopping run always leaves its last epoch)."""
+        args = self.args
+        spent = self.elapsed - self.elapsed_at_start
+        due = (self.epoch % args.validate_every == 0 or self.epoch >= args.epochs
+               or bool(args.time_budget and spent >= args.time_budget))
+        return self.dist.broadcast(due)  # rank 0's clock decides, as for the budget itself
+
     def run(self) -> Dict[str, Any]:
         args = self.args
         while self.epoch < args.epochs:
@@ -256,10 +265,12 @@ class Trainer:
                 LOG.info("validation plateau: no improvement for %d epochs, stopping after %d", stale, self.epoch)
                 break
             stats = self.train_epoch()
-            val_stats, self.calibration = self.validator(self.model, self.device)
-            stats.update(val_stats)
             self.epoch += 1
             self.elapsed += stats["epoch_seconds"]
+            if not self.validation_due():
+                continue
+            val_stats, self.calibration = self.validator(self.model, self.device)
+            stats.update(val_stats)
             if self.dist.is_main:
                 self.record_epoch(stats)
             self.dist.barrier()

@@ -335,3 +335,32 @@ def test_plateau_patience_stops_once_validation_stops_improving(tmp_path):
     full = train([*flat, "--out", str(tmp_path / "full")])
     assert full.returncode == 0, full.stderr
     assert load_checkpoint(tmp_path / "full" / "last.ckpt")["epoch"] == 4
+
+
+def test_validate_every_checkpoints_every_k_epochs_and_counts_patience_in_epochs(tmp_path):
+    """--validate-every 2 over 5 epochs validates after epochs 2, 4 and the last. With a (nearly) flat
+    validation error, patience 2 stops 2 epochs after the best one: patience counts epochs, not validations
+    (which would stop 4 epochs after it)."""
+    flat = [*TINY_ARGS, "--lr", "1e-12", "--workers", "0", "--validate-every", "2"]
+    every = tmp_path / "every"
+    assert train([*flat, "--epochs", "5", "--out", str(every)]).returncode == 0
+    assert [row["epoch"] for row in json.loads((every / "log.json").read_text())] == [2, 4, 5]
+    assert load_checkpoint(every / "last.ckpt")["epoch"] == 5
+    stopped = train([*flat, "--epochs", "16", "--plateau-patience", "2", "--out", str(tmp_path / "stopped")])
+    assert "validation plateau" in stopped.stderr, stopped.stderr
+    rows = json.loads((tmp_path / "stopped" / "log.json").read_text())
+    best = min(rows, key=lambda row: row["val_median_position_m"])["epoch"]
+    assert [row["epoch"] for row in rows] == list(range(2, best + 3, 2))
+    assert load_checkpoint(tmp_path / "stopped" / "last.ckpt")["epoch"] == best + 2
+
+
+def test_patience_counts_the_epochs_between_logged_rows(tmp_path):
+    from eposenet_core.run_log import RunLog
+    log = RunLog(tmp_path)
+    assert log.epochs_without_improvement() == 0
+    log.add({"epoch": 2, "val_median_position_m": 1.0})
+    log.add({"epoch": 4, "val_median_position_m": 2.0})
+    log.add({"epoch": 6, "val_median_position_m": 3.0})
+    assert log.epochs_without_improvement() == 4  # a count of rows would say 2
+    log.reset_best()
+    assert log.epochs_without_improvement() == 0

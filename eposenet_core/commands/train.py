@@ -2,9 +2,10 @@
 
 DATA is a 7-Scenes scene, a Cambridge Landmarks scene or a rosbag2 MCAP bag,
 detected from what is there; without DATA the built-in synthetic scene is
-used. Each epoch ends with validation, an atomic ``last.ckpt`` (and
-``best.ckpt`` when the validation median position error improves), and the
-log files. ``--resume RUN_DIR`` continues a killed run where it stopped: every
+used. Every ``--validate-every`` epochs (default: each epoch) the run
+validates and writes an atomic ``last.ckpt`` (and ``best.ckpt`` when the
+validation median position error improves) and the log files.
+``--resume RUN_DIR`` continues a killed run from its last checkpoint: every
 epoch's shuffle and crops are seeded from (seed, epoch), so a resumed run
 repeats exactly what the uninterrupted one would have done.
 """
@@ -94,6 +95,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--plateau-patience", type=int, default=0, metavar="EPOCHS",
                         help="stop once the validation median position error has not improved for this many "
                         "epochs (0: train all --epochs)")
+    parser.add_argument("--validate-every", type=int, default=1, metavar="EPOCHS",
+                        help="validate, log and checkpoint every this many epochs, and after the last one (raise it "
+                        "for tiny training sets, whose epochs are a step or two, so validation does not dominate)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument("--workers", type=int, default=DEFAULT_WORKERS,
                         help="DataLoader worker processes that crop and batch the cached frames (0: in the "
@@ -125,7 +129,7 @@ def load_splits(args: argparse.Namespace) -> Splits:
 
 
 def validate_args(args: argparse.Namespace) -> None:
-    for name in ("epochs", "batch_size", "image_size", "crop_size", "group_order"):
+    for name in ("epochs", "batch_size", "image_size", "crop_size", "group_order", "validate_every"):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 1")
     if args.lr <= 0 or args.width <= 0:
@@ -161,8 +165,8 @@ def warn_if_not_exact(args: argparse.Namespace) -> None:
 
 
 # What a resumed run may change: when and where it runs, never what it optimises.
-RESUME_OPTIONS = ("epochs", "time_budget", "plateau_patience", "device", "num_threads", "quiet", "dist_timeout",
-                  "workers", "cache_dir", "resume")
+RESUME_OPTIONS = ("epochs", "time_budget", "plateau_patience", "validate_every", "device", "num_threads", "quiet",
+                  "dist_timeout", "workers", "cache_dir", "resume")
 
 
 def parse_run_args(argv: Optional[List[str]]) -> argparse.Namespace:
