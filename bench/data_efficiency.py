@@ -1,4 +1,5 @@
-"""Benchmark: data efficiency. E-PoseNet N=8, escnn's N=1 basis and torchvision's ResNet18 train on
+"""Benchmark: data efficiency. E-PoseNet N=8 (the roll-equivariant head and the paper's MLP head), escnn's
+N=1 basis and torchvision's ResNet18 train on
 10, 25, 50 and 100% of the training frames (evenly spaced through the trajectories), once per seed,
 each under the protocol's stopping rule (the converged protocol: to its validation plateau) with the
 same number of optimiser steps and of validations (epochs, patience and the validation period scaled by
@@ -22,6 +23,8 @@ from eposenet_core.baselines import baseline_rows  # noqa: E402
 from eposenet_core.datasets.synthetic import SyntheticDataset  # noqa: E402
 
 FRACTIONS = (0.1, 0.25, 0.5, 1.0)
+VARIANTS = ("N=8 equivariant", "N=8 mlp")  # E-PoseNet, each compared with each baseline
+BASELINES = ("N=1", "ResNet18")
 BENCH = Path(__file__).resolve().parent
 
 
@@ -49,8 +52,8 @@ def main() -> int:
     args, out, protocol, start = start_sweep(__doc__)
     seeds = list(range(args.seeds))
     w = protocol.width
-    models = {"N=8": Model(8, "equivariant", w), "N=1": Model(1, "mlp", w),
-              "ResNet18": Model(1, "mlp", w, backbone="resnet18")}
+    models = {"N=8 equivariant": Model(8, "equivariant", w), "N=8 mlp": Model(8, "mlp", w),
+              "N=1": Model(1, "mlp", w), "ResNet18": Model(1, "mlp", w, backbone="resnet18")}
     runs = {(name, f): run_key(m, f) for name, m in models.items() for f in FRACTIONS}
     timings = {key: [] for key in runs.values()}
     for seed in seeds:  # seed-major: an interrupted sweep has every run at the same seeds
@@ -62,12 +65,13 @@ def main() -> int:
     rows = [(f"{name}, {int(f * 100)}% of frames", errors[key], timings[key]) for (name, f), key in runs.items()]
     table = seed_table(rows, dict(baseline_rows(train_set, test)))
     findings, figures = [], {}
-    for baseline in ("N=1", "ResNet18"):
-        for f in FRACTIONS:
-            line, figures[f"N=8 minus {baseline}, {int(f * 100)}%"] = compare(
-                f"{int(f * 100)}% of the frames, N=8 minus {baseline}", errors[runs[("N=8", f)]],
-                errors[runs[(baseline, f)]])
-            findings.append(line)
+    for variant in VARIANTS:
+        for baseline in BASELINES:
+            for f in FRACTIONS:
+                line, figures[f"{variant} minus {baseline}, {int(f * 100)}%"] = compare(
+                    f"{int(f * 100)}% of the frames, {variant} minus {baseline}", errors[runs[(variant, f)]],
+                    errors[runs[(baseline, f)]])
+                findings.append(line)
     plot_lines(BENCH / "data_efficiency.png", [100 * f for f in FRACTIONS],
                {name: [mean_std(errors[runs[(name, f)]][0])[0] for f in FRACTIONS] for name in models},
                "training frames used [%]", "median position error [m], mean of seeds",
@@ -80,7 +84,8 @@ def main() -> int:
         f"(validation frames held out first, the same for every fraction), {len(test)} test frames; models "
         f"{', '.join(m.label for m in models.values())}. Total training CPU time {cpu:.0f} s (the 100% runs are "
         f"shared with bench/train_synthetic.py); wall time {time.perf_counter() - start:.0f} s.", "",
-        table, "", "Differences: N=8 minus the baseline at the same fraction (negative: N=8 better).", "",
+        table, "", "Differences: each N=8 model minus the baseline at the same fraction (negative: N=8 better).",
+        "",
         *findings, "", "![data efficiency](data_efficiency.png)"])
     print(body)
     write_section("data_efficiency", body)

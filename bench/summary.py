@@ -74,8 +74,8 @@ def main() -> int:
     d = load("data_efficiency")
     if d and "intervals" in d:
         lines += sweep_lines("Data efficiency", d, "N=8 against each baseline at each fraction of the frames",
-                             [(f"vs {b}", [(f"{f}%", f"N=8 minus {b}, {f}%") for f in (10, 25, 50, 100)])
-                              for b in ("N=1", "ResNet18")])
+                             [(f"{v} vs {b}", [(f"{f}%", f"{v} minus {b}, {f}%") for f in (10, 25, 50, 100)])
+                              for v in ("N=8 equivariant", "N=8 mlp") for b in ("N=1", "ResNet18")])
     u = load("uncertainty")
     if u:
         f = {k: float(np.mean(v)) for k, v in u["figures"].items()}
