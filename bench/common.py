@@ -14,6 +14,7 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from eposenet_core.checkpoint import load_checkpoint
 from eposenet_core.datasets.base import PoseDataset
 from eposenet_core.inference import predict_dataset
 from eposenet_core.metrics import PoseErrors
@@ -43,7 +44,7 @@ def train(run: Path, settings: Sequence[str], *extra: str, reuse: bool = True) -
         timing = json.loads(timing_file.read_text())
         if timing.get("options") == options:  # runs from before options were recorded are trained anew
             print(f"reusing the finished run {run}", flush=True)
-            return timing
+            return {**timing, **_progress(run)}
     if run.exists():
         shutil.rmtree(run)  # unfinished, made otherwise, or not to be reused: start it over
     cmd = [sys.executable, "-m", "eposenet_core.commands.train", "--out", str(run), *options]
@@ -53,11 +54,17 @@ def train(run: Path, settings: Sequence[str], *extra: str, reuse: bool = True) -
     wall, cpu = time.perf_counter() - start, _children_cpu_seconds() - cpu_start
     log = json.loads((run / "log.json").read_text())
     rates = [row["images_per_s"] for row in log[1:]] or [log[0]["images_per_s"]]
-    timing = {"epochs": len(log), "images_per_s": float(np.median(rates)),
-              "train_s": float(sum(row["epoch_seconds"] for row in log)), "wall_s": wall, "cpu_s": cpu,
+    timing = {**_progress(run), "images_per_s": float(np.median(rates)), "wall_s": wall, "cpu_s": cpu,
               "options": options}
     timing_file.write_text(json.dumps(timing) + "\n")
     return timing
+
+
+def _progress(run: Path) -> Dict[str, float]:
+    """Epochs trained and training seconds of a finished run, from its last checkpoint: with
+    --validate-every the log has a row only every few epochs, so counting rows undercounts both."""
+    last = load_checkpoint(run / "last.ckpt")
+    return {"epochs": int(last["epoch"]), "train_s": float(last["elapsed"])}
 
 
 def _children_cpu_seconds() -> float:
