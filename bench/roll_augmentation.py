@@ -150,7 +150,8 @@ def main() -> int:
         "Training s: the sweep's runs, which may have shared the CPU with other work; images/s: a "
         f"{args.timing_epochs}-epoch run of each model, back to back, alone.",
         "", table, "", *findings, "",
-        "Intervals: 95% bootstrap over seeds and test frames (frames paired within a test set).", "",
+        "Intervals: for differences, the wider of a 95% bootstrap over seeds and test frames (frames paired "
+        "within a test set) and Welch's t over the per-seed medians; for ratios, the bootstrap.", "",
         "![position error against roll](roll_errors.png) ![orientation error against roll](roll_errors_deg.png)", "",
         "Feature maps of a test view and of its 90-degree rotation (trained N=8 equivariant above, N=1 below), and "
         "the N=8 model's dominant feature orientations (`eposenet-features`):", "",
