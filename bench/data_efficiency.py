@@ -5,7 +5,7 @@ each under the protocol's stopping rule (the converged protocol: to its validati
 same number of optimiser steps and of validations (epochs, patience and the validation period scaled by
 1/fraction). Errors
 against the fraction go to bench/data_efficiency.png; each fraction's N=8 minus baseline carries a
-95% bootstrap interval over seeds and test frames."""
+95% interval (bench/stats.py: the wider of the bootstrap and Welch's t)."""
 from __future__ import annotations
 
 import sys
