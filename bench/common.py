@@ -18,7 +18,8 @@ from eposenet_core.checkpoint import load_checkpoint
 from eposenet_core.datasets.base import PoseDataset
 from eposenet_core.inference import predict_dataset
 from eposenet_core.metrics import PoseErrors
-from eposenet_core.pose_model import Prediction, load_pose_model
+from eposenet_core.pose_model import load_pose_model
+from eposenet_core.predictions import Prediction
 from eposenet_core.synthetic_scene import SyntheticSpec
 
 RESULTS_JSON = Path(__file__).resolve().parent / "results"

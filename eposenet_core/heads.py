@@ -25,6 +25,8 @@ from typing import Sequence, Tuple, Union
 import torch
 
 HeadOutput = Union[Tuple[torch.Tensor, torch.Tensor], Tuple[torch.Tensor, torch.Tensor, torch.Tensor]]
+# (position, quaternion, embedding z, retrieval descriptor, roll phase): what a head computes from features
+Regression = Tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]
 
 HEADS = ("mlp", "equivariant")
 
@@ -96,9 +98,17 @@ class MLPHead(PoseOutput):
         self.embedding, width = lifting_mlp(in_features, mlp_dims)
         self.add_regressors(width, uncertainty)
 
-    def forward(self, features: torch.Tensor) -> HeadOutput:
+    def regress(self, features: torch.Tensor) -> Regression:
+        """Pose, embedding and the retrieval descriptor: the pooled features themselves, with no roll phase
+        (this head does not follow the roll, so its descriptor does not either)."""
         z = self.embedding(features)
-        return self.outputs(z, self.world_position(self.position(z)), canonical_unit_quaternion(self.orientation(z)))
+        phase = torch.zeros(features.shape[0], dtype=features.dtype, device=features.device)
+        return (self.world_position(self.position(z)), canonical_unit_quaternion(self.orientation(z)), z,
+                features, phase)
+
+    def forward(self, features: torch.Tensor) -> HeadOutput:
+        position, quaternion, z, _, _ = self.regress(features)
+        return self.outputs(z, position, quaternion)
 
 
 class EquivariantHead(PoseOutput):
@@ -139,7 +149,8 @@ class EquivariantHead(PoseOutput):
         return torch.atan2(torch.where(defined, z_imag, torch.zeros_like(z_imag)),
                            torch.where(defined, z_real, torch.ones_like(z_real)))
 
-    def forward(self, features: torch.Tensor) -> HeadOutput:
+    def regress(self, features: torch.Tensor) -> Regression:
+        """Pose, embedding, the roll-invariant vector (the retrieval descriptor) and the roll phase theta."""
         fields = features.reshape(features.shape[0], self.fields, self.group_order)
         real = fields @ self.dft_real
         imag = fields @ self.dft_imag
@@ -153,7 +164,11 @@ class EquivariantHead(PoseOutput):
         z = self.embedding(invariant)
         base = torch.nn.functional.normalize(self.orientation(z), dim=1, eps=1e-8)
         orientation = canonical_unit_quaternion(compose_with_roll(base, -theta))
-        return self.outputs(z, self.world_position(self.position(z)), orientation)
+        return self.world_position(self.position(z)), orientation, z, invariant, theta
+
+    def forward(self, features: torch.Tensor) -> HeadOutput:
+        position, quaternion, z, _, _ = self.regress(features)
+        return self.outputs(z, position, quaternion)
 
 
 def build_head(kind: str, fields: int, group_order: int, mlp_dims: Sequence[int],

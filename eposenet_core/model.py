@@ -80,9 +80,29 @@ class ExportedEPoseNet(torch.nn.Module):
         self.backbone = backbone
         self.head = head
 
+    def pooled(self, x: torch.Tensor) -> torch.Tensor:
+        return self.backbone(self.normalizer(x)).mean(dim=(2, 3))
+
     def forward(self, x: torch.Tensor) -> HeadOutput:
-        features = self.backbone(self.normalizer(x))
-        return self.head(features.mean(dim=(2, 3)))
+        return self.head(self.pooled(x))
+
+
+class DescribedEPoseNet(ExportedEPoseNet):
+    """The dense network as exported: (positions, quaternions, descriptors, roll phases), the last two for
+    retrieval (see :mod:`eposenet_core.retrieval`)."""
+
+    def forward(self, x: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        position, quaternion, _, descriptor, phase = self.head.regress(self.pooled(x))
+        return position, quaternion, descriptor, phase
+
+
+class DescribedUncertainEPoseNet(ExportedEPoseNet):
+    """As :class:`DescribedEPoseNet`, with the per-frame log-scales after the quaternions."""
+
+    def forward(self, x: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor,
+                                                torch.Tensor]:
+        position, quaternion, z, descriptor, phase = self.head.regress(self.pooled(x))
+        return position, quaternion, self.head.log_scale(z), descriptor, phase
 
 
 class EPoseNet(torch.nn.Module):
@@ -131,13 +151,17 @@ class EPoseNet(torch.nn.Module):
             self.head.position_mean.copy_(torch.as_tensor(mean, dtype=torch.float32))
             self.head.position_scale.copy_(torch.as_tensor(scale, dtype=torch.float32))
 
-    def export(self) -> ExportedEPoseNet:
-        """Plain-torch copy of the model in eval mode; this model's own mode is left unchanged."""
+    def export(self, described: bool = True) -> ExportedEPoseNet:
+        """Plain-torch copy of the model in eval mode, by default with the retrieval outputs after the pose
+        (:class:`DescribedEPoseNet`); this model's own mode is left unchanged."""
         was_training = self.training
         self.eval()
+        kind = ExportedEPoseNet
+        if described:
+            kind = DescribedUncertainEPoseNet if self.config.uncertainty else DescribedEPoseNet
         try:
             backbone = self.backbone.export() if self.is_equivariant else copy.deepcopy(self.backbone)
-            dense = ExportedEPoseNet(copy.deepcopy(self.normalizer), backbone, copy.deepcopy(self.head))
+            dense = kind(copy.deepcopy(self.normalizer), backbone, copy.deepcopy(self.head))
         finally:
             self.train(was_training)
         return dense.eval()

@@ -12,17 +12,17 @@ import warnings
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Dict, Tuple
+from typing import TYPE_CHECKING, Any, Dict, Optional, Tuple
 
 import numpy as np
 import torch
 
 from .checkpoint import load_checkpoint
 from .model_errors import CheckpointError
-from .onnx_model import METADATA_KEY, OUTPUTS, UNCERTAINTY_OUTPUT
-from .pose_model import Prediction
+from .model_outputs import NamedOutputModel
+from .predictions import METADATA_KEY, names_of_outputs, output_names
 from .preprocessing import Preprocessing
-from .uncertainty import calibrated_sigma
+from .retrieval import RETRIEVAL_KEY, RetrievalDatabase
 
 if TYPE_CHECKING:
     from .model import EPoseNet
@@ -72,24 +72,24 @@ def is_torchscript(path: Path) -> bool:
 
 
 @dataclass
-class TorchPoseModel:
+class TorchPoseModel(NamedOutputModel):
     """A dense torch pose regressor with the preprocessing and metadata it was trained with."""
 
     module: torch.nn.Module
     preprocessing: Preprocessing
     metadata: Dict[str, Any]
     device: str = "cpu"
+    retrieval: Optional[RetrievalDatabase] = None
 
     @torch.no_grad()
-    def predict(self, batch: np.ndarray) -> Prediction:
+    def run(self, batch: np.ndarray) -> Dict[str, np.ndarray]:
         outputs = [o.cpu().numpy() for o in self.module(torch.as_tensor(batch, dtype=torch.float32,
                                                                         device=self.device))]
-        log_scale = outputs[2] if len(outputs) > 2 else None
-        return Prediction(outputs[0], outputs[1],
-                          calibrated_sigma(log_scale, self.metadata.get("uncertainty_calibration")))
+        return dict(zip(names_of_outputs(len(outputs)), outputs))
 
 
-def export_metadata(payload: Dict[str, Any], file_format: str = "checkpoint") -> Dict[str, Any]:
+def export_metadata(payload: Dict[str, Any], file_format: str = "checkpoint",
+                    retrieval: Optional[RetrievalDatabase] = None) -> Dict[str, Any]:
     """What an exported file records about its model: architecture, input, normalisation, data."""
     config = payload["model_config"]
     return {
@@ -111,28 +111,30 @@ def export_metadata(payload: Dict[str, Any], file_format: str = "checkpoint") ->
         "uncertainty": bool(config.get("uncertainty", False)),
         # factors turning exp(log_scale) into per-axis standard deviations, fitted on the validation split
         "uncertainty_calibration": payload.get("uncertainty_calibration"),
+        # the retrieval database's size and fitted fusion rule (the data itself is a separate entry)
+        "retrieval": None if retrieval is None else {"frames": len(retrieval), "fusion": retrieval.fusion.to_dict()},
     }
 
 
-def output_names(uncertainty: bool) -> list:
-    """Named outputs of an exported network: position, quaternion and, with uncertainty, log_scale."""
-    return [*OUTPUTS, UNCERTAINTY_OUTPUT] if uncertainty else list(OUTPUTS)
-
-
-def save_torchscript(payload: Dict[str, Any], path: Path) -> torch.jit.ScriptModule:
-    """Export a checkpoint payload to a TorchScript file with its metadata inside."""
+def save_torchscript(payload: Dict[str, Any], path: Path,
+                     retrieval: Optional[RetrievalDatabase] = None) -> torch.jit.ScriptModule:
+    """Export a checkpoint payload to a TorchScript file with its metadata (and retrieval data) inside."""
     model, _ = model_from_checkpoint(payload)
     scripted = torch.jit.script(model.export())
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    metadata = json.dumps(export_metadata(payload, "torchscript"))
-    torch.jit.save(scripted, str(path), _extra_files={METADATA_FILE: metadata})
+    extra = {METADATA_FILE: json.dumps(export_metadata(payload, "torchscript", retrieval))}
+    if retrieval is not None:
+        extra[RETRIEVAL_KEY] = retrieval.to_text()
+    torch.jit.save(scripted, str(path), _extra_files=extra)
     return scripted
 
 
-def export_onnx_graph(dense: torch.nn.Module, side: int, path: Path, uncertainty: bool = False) -> None:
-    """Write the dense network as an ONNX graph (scripted, opset 17, dynamic batch, named outputs)."""
-    names = output_names(uncertainty)
+def export_onnx_graph(dense: torch.nn.Module, side: int, path: Path, uncertainty: bool = False,
+                      described: bool = True) -> None:
+    """Write the dense network as an ONNX graph (scripted, opset 17, dynamic batch, named outputs;
+    ``described``: it has the retrieval outputs, as ``EPoseNet.export()`` gives by default)."""
+    names = output_names(uncertainty, described)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # TorchScript's deprecation notes: callers check the export itself
         torch.onnx.export(torch.jit.script(dense), (torch.rand(1, 3, side, side),), str(path), dynamo=False,
@@ -140,9 +142,10 @@ def export_onnx_graph(dense: torch.nn.Module, side: int, path: Path, uncertainty
                           dynamic_axes={name: {0: "batch"} for name in ("image", *names)})
 
 
-def save_onnx(payload: Dict[str, Any], path: Path) -> None:
+def save_onnx(payload: Dict[str, Any], path: Path, retrieval: Optional[RetrievalDatabase] = None) -> None:
     """Export a checkpoint payload to an ONNX file (dense network, normalisation inside, dynamic batch,
-    opset 17) with its metadata as the model's ``eposenet`` metadata entry."""
+    opset 17) with its metadata as the model's ``eposenet`` metadata entry and, given ``retrieval``, the
+    training frames' descriptors as the ``eposenet_retrieval`` entry."""
     import onnx
 
     model, preprocessing = model_from_checkpoint(payload)
@@ -150,8 +153,12 @@ def save_onnx(payload: Dict[str, Any], path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     export_onnx_graph(model.export(), preprocessing.crop_size, path, model.config.uncertainty)
     graph = onnx.load(str(path))
-    entry = graph.metadata_props.add()
-    entry.key, entry.value = METADATA_KEY, json.dumps(export_metadata(payload, "onnx"))
+    entries = {METADATA_KEY: json.dumps(export_metadata(payload, "onnx", retrieval))}
+    if retrieval is not None:
+        entries[RETRIEVAL_KEY] = retrieval.to_text()
+    for key, value in entries.items():
+        entry = graph.metadata_props.add()
+        entry.key, entry.value = key, value
     onnx.save(graph, str(path))
 
 
@@ -169,13 +176,14 @@ def load_torch_model(path: Path, device: str = "cpu", allow_torchscript: bool = 
         if not allow_torchscript:
             raise CheckpointError(f"{path} is a TorchScript file, which is code that runs when loaded; "
                                   "export an ONNX file instead, or allow TorchScript explicitly for a file you trust")
-        extra = {METADATA_FILE: ""}
+        extra = {METADATA_FILE: "", RETRIEVAL_KEY: ""}
         try:
             module = torch.jit.load(str(path), map_location=device, _extra_files=extra)
             metadata = json.loads(extra[METADATA_FILE])
+            retrieval = RetrievalDatabase.from_text(extra[RETRIEVAL_KEY].decode()) if extra[RETRIEVAL_KEY] else None
         except Exception as exc:
             raise CheckpointError(f"{path}: cannot load exported model: {str(exc).splitlines()[0][:200]}") from exc
-        return TorchPoseModel(module.eval(), Preprocessing(**metadata["preprocessing"]), metadata, device)
+        return TorchPoseModel(module.eval(), Preprocessing(**metadata["preprocessing"]), metadata, device, retrieval)
     payload = load_checkpoint(path)
     model, preprocessing = model_from_checkpoint(payload)
     return TorchPoseModel(model.export().to(device).eval(), preprocessing, export_metadata(payload), device)

@@ -8,13 +8,10 @@ from typing import Any, Dict, List, Tuple
 import numpy as np
 
 from .model_errors import CheckpointError
-from .pose_model import Prediction
+from .model_outputs import NamedOutputModel
+from .predictions import METADATA_KEY
 from .preprocessing import Preprocessing
-from .uncertainty import calibrated_sigma
-
-METADATA_KEY = "eposenet"
-OUTPUTS = ("position", "quaternion")
-UNCERTAINTY_OUTPUT = "log_scale"  # models trained with --uncertainty: per-frame (s_t, s_q)
+from .retrieval import RETRIEVAL_KEY, RetrievalDatabase
 
 
 def providers_for(device: str, available: List[str]) -> Tuple[str, List[Any]]:
@@ -33,7 +30,7 @@ def providers_for(device: str, available: List[str]) -> Tuple[str, List[Any]]:
     raise ValueError(f"device must be cpu, cuda, cuda:K or auto, not '{device}'")
 
 
-class OnnxPoseModel:
+class OnnxPoseModel(NamedOutputModel):
     """An ``eposenet-export`` ONNX file in an onnxruntime session, with its preprocessing and metadata."""
 
     def __init__(self, path: Path, device: str = "cpu", num_threads: int = 0):
@@ -49,15 +46,18 @@ class OnnxPoseModel:
             options.inter_op_num_threads = 1
         try:
             self.session = ort.InferenceSession(str(path), options, providers=providers)
-            self.metadata: Dict[str, Any] = json.loads(self.session.get_modelmeta().custom_metadata_map[METADATA_KEY])
+            entries = self.session.get_modelmeta().custom_metadata_map
+            self.metadata: Dict[str, Any] = json.loads(entries[METADATA_KEY])
             self.preprocessing = Preprocessing(**self.metadata["preprocessing"])
         except Exception as exc:  # onnxruntime raises its own types for unreadable files
             raise CheckpointError(f"{path}: cannot load ONNX model: {str(exc).splitlines()[0][:200]}") from exc
+        try:
+            self.retrieval = RetrievalDatabase.from_text(entries[RETRIEVAL_KEY]) if RETRIEVAL_KEY in entries else None
+        except ValueError as exc:
+            raise CheckpointError(f"{path}: {exc}; export the model again") from exc
         self.input_name = self.session.get_inputs()[0].name
         self.outputs = [o.name for o in self.session.get_outputs()]
 
-    def predict(self, batch: np.ndarray) -> Prediction:
+    def run(self, batch: np.ndarray) -> Dict[str, np.ndarray]:
         feed = {self.input_name: np.asarray(batch, np.float32)}
-        values = dict(zip(self.outputs, self.session.run(self.outputs, feed)))
-        sigma = calibrated_sigma(values.get(UNCERTAINTY_OUTPUT), self.metadata.get("uncertainty_calibration"))
-        return Prediction(values["position"], values["quaternion"], sigma)
+        return dict(zip(self.outputs, self.session.run(self.outputs, feed)))

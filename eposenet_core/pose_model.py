@@ -16,31 +16,28 @@ from __future__ import annotations
 
 import zipfile
 from pathlib import Path
-from typing import Any, Dict, NamedTuple, Optional, Protocol
+from typing import Any, Dict, Protocol
 
 import numpy as np
 
+from .predictions import Prediction
 from .preprocessing import Preprocessing
 
 ONNX_FIRST_BYTE = 0x08  # protobuf field 1 (ir_version), varint: how every ONNX ModelProto begins
 
 
-class Prediction(NamedTuple):
-    """A batch of poses, with per-frame standard deviations when the model predicts them."""
-
-    position: np.ndarray
-    quaternion: np.ndarray
-    sigma: Optional[np.ndarray] = None
-
-
 class PoseModel(Protocol):
-    """What the node, replay and evaluation need of a model."""
+    """What the node, replay and evaluation need of a model (see :class:`NamedOutputModel`)."""
 
     preprocessing: Preprocessing
     metadata: Dict[str, Any]
     device: str
+    refine: bool
 
     def predict(self, batch: np.ndarray) -> Prediction:
+        ...
+
+    def predict_variants(self, batch: np.ndarray) -> Dict[str, Prediction]:
         ...
 
 

@@ -11,8 +11,9 @@ from typing import Any, Dict, List
 import numpy as np
 
 from .reports import plot_training_curves
+from .selection import SCORE_KEY
 
-BEST_KEY = "val_median_position_m"  # what best.ckpt and the plateau stop are judged on
+BEST_KEY = SCORE_KEY  # what best.ckpt and the plateau stop are judged on (see selection.py)
 PLOT_PERIOD = 20.0  # seconds between redraws of curves.png: short epochs would spend a fifth of a second each
 
 
@@ -22,9 +23,10 @@ class RunLog:
     def __init__(self, run_dir: Path, rows: List[Dict[str, Any]] = (), best: float = math.inf):
         self.run_dir = Path(run_dir)
         self.rows = list(rows)
-        self.best = float(best)
-        errors = [row[BEST_KEY] for row in self.rows]
-        self.best_index = int(np.argmin(errors)) if errors else -1
+        # rows of runs made before the score existed carry none: such a run chooses its best anew
+        errors = [row.get(BEST_KEY, math.inf) for row in self.rows]
+        self.best_index = int(np.argmin(errors)) if errors and min(errors) < math.inf else -1
+        self.best = float(best) if self.best_index >= 0 or not self.rows else math.inf
         self._plotted_at = -math.inf
 
     def add(self, row: Dict[str, Any]) -> bool:

@@ -28,6 +28,7 @@ from .model import EPoseNet, ModelConfig
 from .model_io import load_model_state, model_state, resolve_device
 from .preprocessing import Preprocessing
 from .run_log import RunLog
+from .selection import CRITERION, Reference, selection_score, untrained_warning
 from .training_frames import TrainingFrames
 from .validation import Validator
 
@@ -125,6 +126,9 @@ class Trainer:
         self.train_frames = TrainingFrames(splits.train, self.preprocessing, random_crop=True,
                                            roll_deg=args.roll_augment, cache_dir=cache, name=f"train-{dist_ctx.rank}")
         self.validator = Validator(splits.val, self.preprocessing, dist_ctx, max(self.local_batch, 32), cache)
+        self.reference = Reference.between(splits.train, splits.val)
+        LOG.info("best.ckpt: %s; mean-pose baseline %.3f m, %.1f deg", CRITERION, self.reference.position_m,
+                 self.reference.orientation_deg)
         self.epoch = 0
         self.log = RunLog(run_dir)
         self.elapsed = 0.0
@@ -132,9 +136,14 @@ class Trainer:
         self.calibration: Optional[Dict[str, float]] = None  # fitted on each validation, saved with it
 
     def lr_factor(self, epoch: int) -> float:
-        """Learning-rate multiplier of ``epoch``: 1, or the cosine from 1 at epoch 0 to 0 at --epochs."""
+        """Learning-rate multiplier of ``epoch``: a linear warm-up over --warmup-epochs, then 1 or the
+        cosine from 1 after the warm-up to 0 at --epochs."""
+        warmup = min(self.args.warmup_epochs, self.args.epochs - 1)
+        if epoch < warmup:
+            return (epoch + 1) / (warmup + 1)
         if self.args.lr_schedule == "cosine":
-            return 0.5 * (1.0 + math.cos(math.pi * min(epoch, self.args.epochs) / self.args.epochs))
+            progress = (min(epoch, self.args.epochs) - warmup) / (self.args.epochs - warmup)
+            return 0.5 * (1.0 + math.cos(math.pi * progress))
         return 1.0
 
     # -- state ------------------------------------------------------------------------------------
@@ -156,6 +165,7 @@ class Trainer:
             "elapsed": self.elapsed,
             "rng": {"torch": torch.get_rng_state()},
             "uncertainty_calibration": self.calibration,
+            "selection": {"criterion": CRITERION, "reference": self.reference.to_dict()},
         }
 
     def wrap_for_processes(self) -> None:
@@ -232,16 +242,18 @@ class Trainer:
     def record_epoch(self, stats: Dict[str, float]) -> None:
         """Log row, checkpoints (last, and best when the validation median position error improves), files."""
         row = {"epoch": self.epoch,
-               "s_t": float(self.criterion.s_t.detach()), "s_q": float(self.criterion.s_q.detach()), **stats}
+               "s_t": float(self.criterion.s_t.detach()), "s_q": float(self.criterion.s_q.detach()), **stats,
+               "val_score": selection_score(stats["val_median_position_m"], stats["val_median_orientation_deg"],
+                                            self.reference)}
         improved = self.log.add(row)
         payload = self.payload()
         save_checkpoint(self.run_dir / LAST_NAME, payload)
         if improved:
             save_checkpoint(self.run_dir / BEST_NAME, payload)
         self.log.write(final=self.epoch >= self.args.epochs)
-        LOG.info("epoch %d/%d  loss %.3f  val median %.3f m %.2f deg  %.1f img/s%s", self.epoch, self.args.epochs,
-                 row["train_loss"], row["val_median_position_m"], row["val_median_orientation_deg"],
-                 row["images_per_s"], "  (best)" if improved else "")
+        LOG.info("epoch %d/%d  loss %.3f  val median %.3f m %.2f deg  score %.3f  %.1f img/s%s", self.epoch,
+                 self.args.epochs, row["train_loss"], row["val_median_position_m"], row["val_median_orientation_deg"],
+                 row["val_score"], row["images_per_s"], "  (best)" if improved else "")
 
     def validation_due(self) -> bool:
         """Whether the epoch just trained validates and checkpoints: every --validate-every epochs, the last
@@ -276,4 +288,15 @@ class Trainer:
             self.dist.barrier()
         if self.dist.is_main:
             self.log.write(final=True)  # a stop by budget or plateau still leaves the final curves
+            self.warn_if_untrained()
         return self.log.rows[-1] if self.log.rows else {}
+
+    def warn_if_untrained(self) -> None:
+        """A warning when even the best checkpoint is barely better than answering the mean pose."""
+        if self.log.best_index < 0:
+            return
+        best = self.log.rows[self.log.best_index]
+        warning = untrained_warning(best["val_median_position_m"], best["val_median_orientation_deg"],
+                                    self.reference)
+        if warning:
+            LOG.warning("best.ckpt (epoch %d): %s", best["epoch"], warning)

@@ -63,7 +63,7 @@ class LocalizerLogic:
         self._closers: List[Callable[[], None]] = []
         try:
             self.estimator = PoseEstimator(p["model_path"], p["device"], p["max_image_pixels"],
-                                           p["allow_torchscript"], p["num_threads"])
+                                           p["allow_torchscript"], p["num_threads"], p["refine_pose"])
         except (CheckpointError, ValueError, OSError) as exc:
             raise StartupError(f"cannot load model_path '{p['model_path']}': {exc}") from exc
         self._closers.append(lambda: setattr(self, "estimator", None))

@@ -22,6 +22,7 @@ DEFAULTS: Dict[str, Any] = {
     "image_qos": "sensor_data",
     "max_image_pixels": 4096 * 4096,
     "num_threads": 0,
+    "refine_pose": True,
     "position_variance": 0.25,
     "orientation_variance": 0.03,
     "diagnostics_period": 1.0,
@@ -59,6 +60,8 @@ DESCRIPTIONS = {
     "image_qos": _descriptor("camera subscription QoS: sensor_data (best effort) or reliable"),
     "max_image_pixels": _descriptor("frames with more pixels are rejected", integer=(1, 2**31 - 1)),
     "num_threads": _descriptor("CPU threads of the inference runtime (0: its default)", integer=(0, 256)),
+    "refine_pose": _descriptor("answer the retrieval-refined pose when the model file carries retrieval data "
+                               "(eposenet-export without --no-retrieval); false: the regressed pose"),
     "position_variance": _descriptor("diagonal position variance of pose_with_covariance [m^2] for models "
                                      "without per-frame uncertainty", number=True),
     "orientation_variance": _descriptor("diagonal orientation variance of pose_with_covariance [rad^2] for "

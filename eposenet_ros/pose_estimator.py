@@ -41,8 +41,9 @@ class PoseEstimator:
     """Decodes a camera message, preprocesses it as the model was trained and regresses its pose."""
 
     def __init__(self, model_path: Path, device: str = "cpu", max_image_pixels: Optional[int] = None,
-                 allow_torchscript: bool = False, num_threads: int = 0):
+                 allow_torchscript: bool = False, num_threads: int = 0, refine: bool = True):
         self.model = load_pose_model(Path(model_path), device, allow_torchscript, num_threads)
+        self.model.refine = refine  # only models whose file carries retrieval data have anything to refine
         self.device = self.model.device
         self.max_image_pixels = max_image_pixels
         self.warm_up()

@@ -33,7 +33,7 @@ def test_shapes_and_dense_export_equal_the_model():
     x = torch.rand(3, 3, 65, 65)
     with torch.no_grad():
         t, q = model(x)
-        t_dense, q_dense = model.export()(x)
+        t_dense, q_dense = model.export()(x)[:2]
     assert t.shape == (3, 3) and q.shape == (3, 4)
     assert torch.allclose(q.norm(dim=1), torch.ones(3), atol=1e-5)
     assert torch.equal(t, t_dense) and torch.equal(q, q_dense)

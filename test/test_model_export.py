@@ -58,7 +58,7 @@ def test_export_matches_escnn_model_and_survives_torchscript(tmp_path):
     x = torch.rand(2, 3, 65, 81)
     with torch.no_grad():
         t_ref, q_ref = model(x)
-        t_dense, q_dense = dense(x)
+        t_dense, q_dense = dense(x)[:2]
     assert (t_ref - t_dense).abs().max() < 1e-4
     assert (q_ref - q_dense).abs().max() < 1e-4
 
@@ -67,7 +67,7 @@ def test_export_matches_escnn_model_and_survives_torchscript(tmp_path):
     scripted.save(str(path))
     reloaded = torch.jit.load(str(path))
     with torch.no_grad():
-        t_jit, q_jit = reloaded(x)
+        t_jit, q_jit = reloaded(x)[:2]
     assert (t_jit - t_dense).abs().max() < 1e-6
     assert (q_jit - q_dense).abs().max() < 1e-6
 
@@ -88,7 +88,7 @@ def test_exported_model_runs_without_escnn(tmp_path):
         "import sys; sys.modules['escnn'] = None\n"
         "import torch\n"
         f"m = torch.jit.load({str(path)!r})\n"
-        "t, q = m(torch.rand(1, 3, 65, 65))\n"
+        "t, q = m(torch.rand(1, 3, 65, 65))[:2]\n"
         "print(tuple(t.shape), tuple(q.shape))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -31,8 +31,8 @@ def test_renderer_pins_the_direction_of_a_positive_roll():
 def rolled_pose_errors(regressor, x: torch.Tensor, quarter_turns: int):
     """Relative position change and orientation error against R @ Rz(90 deg * k) for rot90(x, k)."""
     with torch.no_grad():
-        t, q = regressor(x)
-        t_rot, q_rot = regressor(torch.rot90(x, quarter_turns, dims=(2, 3)))
+        t, q = regressor(x)[:2]
+        t_rot, q_rot = regressor(torch.rot90(x, quarter_turns, dims=(2, 3)))[:2]
     position = float((t_rot - t).norm() / t.norm())
     expected = np.stack([rolled_quaternion(v, 90.0 * quarter_turns) for v in q.double().numpy()])
     orientation = float(geometry.orientation_error_deg(q_rot.double().numpy(), expected).max())
@@ -69,7 +69,7 @@ def test_exported_and_scripted_equivariant_model_keeps_it(group_order):
     x = torch.rand(2, 3, SIDE, SIDE)
     with torch.no_grad():
         t_ref, q_ref = model(x)
-        t_dense, q_dense = scripted(x)
+        t_dense, q_dense = scripted(x)[:2]
     assert (t_ref - t_dense).abs().max() < 1e-4 and (q_ref - q_dense).abs().max() < 1e-4
     for regressor in (dense, scripted):
         position, orientation = rolled_pose_errors(regressor, x, 1)

@@ -2,8 +2,10 @@
 
 MODEL is a checkpoint, a run folder (its best checkpoint) or an exported
 model; DATA is any dataset format (default: the synthetic scene). The table
-puts the mean-training-pose baseline beside the model when the training
-split is available.
+shows the regressed pose and, for a model file with retrieval data, the
+lookup in its own descriptors and the refined pose (the node's answer); when
+the training split is available, the mean-training-pose and thumbnail-lookup
+baselines are beside them.
 """
 from __future__ import annotations
 
@@ -16,21 +18,27 @@ import numpy as np
 
 from ..cli_common import add_dataset_arguments, dataset_options, run_cli
 from ..datasets import PoseDataset, detect_format, open_dataset
-from ..inference import predict_dataset
-from ..metrics import PoseErrors, format_table, mean_pose_errors
+from ..baselines import baseline_rows
+from ..inference import predict_variants_dataset
+from ..metrics import PoseErrors, format_table
+from ..model_outputs import LOOKUP, REFINED, REGRESSION
 from ..pose_model import load_pose_model
 from ..reports import write_report
 
 LOG = logging.getLogger("eposenet.eval")
 
 
-def evaluation_rows(errors: PoseErrors, dataset: PoseDataset,
+VARIANT_NAMES = {REGRESSION: "E-PoseNet regression", LOOKUP: "lookup in its own descriptors",
+                 REFINED: "E-PoseNet retrieval-refined"}
+
+
+def evaluation_rows(variants: Dict[str, PoseErrors], dataset: PoseDataset,
                     train: Optional[PoseDataset]) -> List[Tuple[str, Dict[str, float]]]:
-    """Table rows: the model and, when training poses are known, the mean-pose baseline."""
-    rows = [("E-PoseNet", errors.summary())]
+    """Table rows: the model's answers (regression, and with retrieval data the lookup and the refined pose)
+    and, when the training split is available, the mean-pose and thumbnail-lookup baselines."""
+    rows = [(VARIANT_NAMES[name], errors.summary()) for name, errors in variants.items()]
     if train is not None and len(train):
-        baseline = mean_pose_errors(train.positions, train.quaternions, dataset.positions, dataset.quaternions)
-        rows.append(("mean training pose", baseline.summary()))
+        rows += baseline_rows(train, dataset)
     return rows
 
 
@@ -51,16 +59,21 @@ def main(argv: Optional[List[str]] = None) -> int:
     dataset = open_dataset(args.data, args.split, options)
     train = open_dataset(args.data, "train", options) if detect_format(args.data) != "bag" else None
     LOG.info("evaluating %s on %d frames", args.model, len(dataset))
-    positions, quats, sigma = predict_dataset(model, dataset, args.batch_size)
-    errors = PoseErrors.between(positions, quats, dataset.positions, dataset.quaternions)
-    rows = evaluation_rows(errors, dataset, train)
-    summary = dict(rows[0][1])
-    if len(rows) > 1:
-        summary["mean_pose_baseline"] = rows[1][1]
+    predictions = predict_variants_dataset(model, dataset, args.batch_size)
+    answer = REFINED if REFINED in predictions else REGRESSION  # what the node publishes
+    positions, quats, sigma = predictions[answer]
+    variants = {name: PoseErrors.between(p.position, p.quaternion, dataset.positions, dataset.quaternions)
+                for name, p in predictions.items()}
+    rows = evaluation_rows(variants, dataset, train)
+    summary = {**variants[answer].summary(), "answer": answer,
+               "variants": {name: errors.summary() for name, errors in variants.items()},
+               "baselines": dict(rows[len(variants):])}
+    if summary["baselines"]:
+        summary["mean_pose_baseline"] = summary["baselines"]["mean training pose"]
     if sigma is not None:
         summary["median_position_sigma_m"] = float(np.median(sigma[:, 0]))
         summary["median_orientation_sigma_deg"] = float(np.degrees(np.median(sigma[:, 1])))
-    write_report(args.out, errors, positions, dataset.positions, summary, dataset.stamps_ns,
+    write_report(args.out, variants[answer], positions, dataset.positions, summary, dataset.stamps_ns,
                  title=f"{args.model.name} on {dataset.summary().get('format')} {args.split}", sigma=sigma)
     print(format_table(rows))
     print(f"wrote {args.out / 'summary.json'}, errors.csv, trajectory.png, error_cdf.png")

@@ -4,8 +4,11 @@ The default is ONNX (graph and weights only, run by onnxruntime without torch;
 also what TensorRT and OpenVINO take); ``--format torchscript`` writes a
 TorchScript file instead, which is code and loads only where allowed. Either
 carries its preprocessing and metadata (group order, head, input size,
-normalisation, training data), and is checked against the checkpoint's own
-predictions before it is kept: the largest difference is printed.
+normalisation, training data) and, unless ``--no-retrieval``, the training
+frames' descriptors with the fusion rule fitted on the validation frames, so
+the file answers the retrieval-refined pose (docs/retrieval.md). The file is
+checked against the checkpoint's own predictions before it is kept: the
+largest difference is printed.
 """
 from __future__ import annotations
 
@@ -13,20 +16,58 @@ import argparse
 import json
 import logging
 from pathlib import Path
-from typing import List, Optional
+from typing import Any, Dict, List, Optional
 
 import numpy as np
 import torch
 
 from ..checkpoint import load_checkpoint
 from ..cli_common import run_cli
-from ..model_io import model_from_checkpoint, save_onnx, save_torchscript
+from ..model_io import TorchPoseModel, export_metadata, model_from_checkpoint, save_onnx, save_torchscript
 from ..pose_model import describe_model, load_pose_model
+from ..predictions import DESCRIPTOR_OUTPUT, PHASE_OUTPUT, names_of_outputs
+from ..retrieval import RetrievalDatabase
+from ..training_descriptors import build_database
 from ..uncertainty import calibrated_sigma
+from .train import load_splits, run_options
 
 LOG = logging.getLogger("eposenet.export")
 TOLERANCE = 1e-4
 WRITERS = {"onnx": save_onnx, "torchscript": save_torchscript}
+
+
+def run_database(payload: Dict[str, Any], model, preprocessing) -> RetrievalDatabase:
+    """The retrieval database of the run behind ``payload``, from the training data it records."""
+    if "args" not in payload:
+        raise ValueError("this checkpoint does not record its training data, which retrieval needs; "
+                         "pass --no-retrieval")
+    options = run_options(payload)
+    try:
+        splits = load_splits(options)
+    except (FileNotFoundError, NotADirectoryError) as exc:
+        raise FileNotFoundError(f"retrieval needs the run's training data ({options.data}): {exc}; "
+                                "pass --no-retrieval to export without it") from exc
+    dense = TorchPoseModel(model.export(), preprocessing, export_metadata(payload))
+    database, _ = build_database(dense, splits.train, splits.val)
+    return database
+
+
+def largest_difference(model, exported, probe: np.ndarray) -> float:
+    """Largest difference between the checkpoint's pose (and sigma, and descriptor) and the file's."""
+    with torch.no_grad():
+        reference = [v.numpy() for v in model(torch.from_numpy(probe))]
+        dense = [v.numpy() for v in model.export()(torch.from_numpy(probe))]
+    values = exported.run(probe)
+    got = exported.regression(values)
+    expected = [reference[0], reference[1]]
+    if got.sigma is not None:  # the uncertainty output, through the calibration the file carries
+        expected.append(calibrated_sigma(reference[2], exported.metadata.get("uncertainty_calibration")))
+    diffs = [float(np.abs(e - g).max()) for e, g in zip(expected, got)]
+    described = dict(zip(names_of_outputs(len(dense)), dense))
+    diffs.append(float(np.abs(described[DESCRIPTOR_OUTPUT] - values[DESCRIPTOR_OUTPUT]).max()))
+    turn = described[PHASE_OUTPUT] - values[PHASE_OUTPUT]
+    diffs.append(float(np.abs(np.angle(np.exp(1j * turn))).max()))
+    return max(diffs)
 
 
 def main(argv: Optional[List[str]] = None) -> int:
@@ -34,26 +75,25 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser.add_argument("checkpoint", type=Path, help="checkpoint file or run folder (its best checkpoint)")
     parser.add_argument("-o", "--output", type=Path, required=True, help="file to write (model.onnx)")
     parser.add_argument("--format", choices=sorted(WRITERS), default="onnx")
+    parser.add_argument("--no-retrieval", dest="retrieval", action="store_false",
+                        help="leave out the training frames' descriptors, so the model answers the regressed "
+                        "pose only (retrieval needs the run's training data to be where it was)")
     args = parser.parse_args(argv)
     payload = load_checkpoint(args.checkpoint)
     model, preprocessing = model_from_checkpoint(payload)
-    WRITERS[args.format](payload, args.output)
+    retrieval = run_database(payload, model, preprocessing) if args.retrieval else None
+    WRITERS[args.format](payload, args.output, retrieval)
     exported = load_pose_model(args.output, allow_torchscript=args.format == "torchscript")
     probe = np.random.default_rng(0).random((2, 3, preprocessing.crop_size, preprocessing.crop_size),
                                             dtype=np.float32)
-    with torch.no_grad():
-        reference = [v.numpy() for v in model(torch.from_numpy(probe))]
-    expected = [reference[0], reference[1]]
-    got = exported.predict(probe)
-    if got.sigma is not None:  # the uncertainty output, through the calibration the file carries
-        expected.append(calibrated_sigma(reference[2], exported.metadata.get("uncertainty_calibration")))
-    diff = max(float(np.abs(e - g).max()) for e, g in zip(expected, got))
+    diff = largest_difference(model, exported, probe)
     if diff > TOLERANCE:
         args.output.unlink(missing_ok=True)
         raise ValueError(f"exported model differs from the checkpoint by {diff:.2e} (> {TOLERANCE:g}); not written")
     meta = exported.metadata
+    refined = "" if retrieval is None else f", retrieval over {len(retrieval)} frames"
     print(f"wrote {args.output} ({args.format}, {describe_model(meta)}, input "
-          f"{preprocessing.crop_size} px, max abs difference to the checkpoint {diff:.1e})")
+          f"{preprocessing.crop_size} px{refined}, max abs difference to the checkpoint {diff:.1e})")
     print(json.dumps(meta, indent=1))
     return 0
 

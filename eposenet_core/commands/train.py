@@ -15,7 +15,7 @@ import argparse
 import logging
 import sys
 from pathlib import Path
-from typing import List, Optional
+from typing import Any, Dict, List, Optional
 
 import numpy as np
 import torch
@@ -24,7 +24,7 @@ from ..backbone import KERNELS
 from ..checkpoint import LAST_NAME, load_checkpoint
 from ..cli_common import add_dataset_arguments, dataset_options, run_cli
 from ..datasets import open_dataset
-from ..datasets.base import SubsetDataset, held_out_split
+from ..datasets.base import VALIDATION_SPLITS, SubsetDataset, held_out_split
 from ..distributed import DistContext
 from ..heads import HEADS
 from ..model import BACKBONES
@@ -44,16 +44,25 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("data", nargs="?", type=Path, help="dataset path; omit for the synthetic scene")
     parser.add_argument("--out", type=Path, help="run folder for checkpoints and logs")
     parser.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue the run in RUN_DIR")
-    parser.add_argument("--val-data", type=Path, help="validation data (default: the last --val-fraction of "
-                        "each training sequence, held out from training; the test split is never used)")
+    parser.add_argument("--val-data", type=Path, help="validation data, whose training split validates (default: "
+                        "frames held out of the training data, see --val-split; a test split is never used)")
     parser.add_argument("--val-fraction", type=float, default=VALIDATION_FRACTION,
-                        help="fraction of each training sequence held out for validation when no --val-data")
+                        help="share of the training frames held out for validation when no --val-data")
+    parser.add_argument("--val-split", choices=VALIDATION_SPLITS, default="auto",
+                        help="how validation frames are held out: 'sequence' holds out whole recordings (the "
+                        "last ones), as a new route differs from the training ones; 'tail' the last "
+                        "--val-fraction of each recording; 'auto' is 'sequence' for data of 3 or more "
+                        "recordings, else 'tail'")
     parser.add_argument("--train-fraction", type=float, default=1.0,
                         help="train on this fraction of the training frames, evenly spaced through the sequence")
     parser.add_argument("--epochs", type=int, default=30)
     parser.add_argument("--batch-size", type=int, default=32)
-    parser.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate")
-    parser.add_argument("--lr-schedule", choices=["constant", "cosine"], default="constant")
+    parser.add_argument("--lr", type=float, default=1e-3,
+                        help="Adam learning rate (the paper's 1e-4 needs its thousands of epochs; see docs)")
+    parser.add_argument("--lr-schedule", choices=["constant", "cosine"], default="cosine",
+                        help="'cosine' decays the rate to 0 at --epochs, so the last epochs settle")
+    parser.add_argument("--warmup-epochs", type=int, default=0, metavar="EPOCHS",
+                        help="raise the learning rate linearly over this many epochs before the schedule")
     parser.add_argument("--weight-decay", type=float, default=0.0)
     parser.add_argument("--image-size", type=int, default=256, help="shorter image side after resizing")
     parser.add_argument("--crop-size", type=int, default=225,
@@ -117,9 +126,9 @@ def load_splits(args: argparse.Namespace) -> Splits:
     options = dataset_options(args)
     train = open_dataset(args.data, "train", options)
     if args.val_data is not None:
-        val = open_dataset(args.val_data, "test", options)
+        val = open_dataset(args.val_data, "train", options)
     else:
-        train, val = held_out_split(train, args.val_fraction)
+        train, val = held_out_split(train, args.val_fraction, args.val_split)
     if args.train_fraction < 1.0:
         keep = max(1, int(round(len(train) * args.train_fraction)))
         train = SubsetDataset(train, np.unique(np.linspace(0, len(train) - 1, keep).round().astype(np.int64)))
@@ -132,6 +141,8 @@ def validate_args(args: argparse.Namespace) -> None:
     for name in ("epochs", "batch_size", "image_size", "crop_size", "group_order", "validate_every"):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 1")
+    if args.warmup_epochs < 0:
+        raise ValueError("--warmup-epochs must be >= 0")
     if args.lr <= 0 or args.width <= 0:
         raise ValueError("--lr and --width must be > 0")
     if not 0 < args.train_fraction <= 1:
@@ -164,6 +175,10 @@ def warn_if_not_exact(args: argparse.Namespace) -> None:
                     below, above)
 
 
+# A run stored before one of these options existed ran as its value here says (it held out the tail of
+# each sequence for validation), which is not today's default.
+BEFORE_OPTION = {"val_split": "tail"}
+
 # What a resumed run may change: when and where it runs, never what it optimises.
 RESUME_OPTIONS = ("epochs", "time_budget", "plateau_patience", "validate_every", "device", "num_threads", "quiet",
                   "dist_timeout", "workers", "cache_dir", "resume")
@@ -192,17 +207,23 @@ def parse_run_args(argv: Optional[List[str]]) -> argparse.Namespace:
         allowed = ", ".join(f"--{n.replace('_', '-')}" for n in RESUME_OPTIONS if n != "resume")
         raise ValueError(f"--resume continues the run as it was made, so {names} cannot change; "
                          f"only {allowed} may be given with it")
-    payload = load_checkpoint(Path(args.resume) / LAST_NAME)
-    # options added after the run was made take their defaults
-    stored = {**vars(parser.parse_args([])), **payload["args"]}
+    stored = vars(run_options(load_checkpoint(Path(args.resume) / LAST_NAME)))
+    for key in given:
+        stored[key] = getattr(args, key)
+    stored["out"] = Path(args.resume)
+    return argparse.Namespace(**stored)
+
+
+def run_options(payload: Dict[str, Any]) -> argparse.Namespace:
+    """The options a checkpoint's run was made with, as parsed options (for resuming it, or for reopening
+    its training and validation data)."""
+    # options added after the run was made take their defaults, but for those that changed what it did
+    stored = {**vars(build_parser().parse_args([])), **BEFORE_OPTION, **payload["args"]}
     stored["head"] = payload["model_config"].get("head", "mlp")
     stored["backbone"] = payload["model_config"].get("backbone", "escnn")
     stored["kernels"] = payload["model_config"].get("kernels", "resnet")
     for key in ("data", "val_data", "out", "cache_dir", "pretrained"):
         stored[key] = Path(stored[key]) if stored.get(key) else None
-    for key in given:
-        stored[key] = getattr(args, key)
-    stored["out"] = Path(args.resume)
     return argparse.Namespace(**stored)
 
 
@@ -249,7 +270,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     finally:
         dist_ctx.close()
     if final:
-        LOG.info("done: %d epochs, best validation median position error %.3f m; checkpoints in %s",
+        LOG.info("done: %d epochs, best validation score %.3f; checkpoints in %s",
                  trainer.epoch, trainer.log.best, run_dir)
     return 0
 

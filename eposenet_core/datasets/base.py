@@ -90,19 +90,44 @@ class SubsetDataset(PoseDataset):
         return {**self.base.summary(), "frames": len(self)}
 
 
-def held_out_split(dataset: PoseDataset, fraction: float) -> Tuple[SubsetDataset, SubsetDataset]:
-    """(training, validation): the last ``fraction`` of the frames of each sequence (at least one frame
-    of every sequence with two or more) is held out for validation, so model selection never sees the
-    test split; a dataset without sequence ids is one sequence."""
+# how validation frames are held out of the training data (see held_out_split)
+VALIDATION_SPLITS = ("auto", "sequence", "tail")
+# 'auto' holds out whole sequences only where at least this many remain for training
+MIN_TRAINING_SEQUENCES = 2
+
+
+def held_out_split(dataset: PoseDataset, fraction: float, mode: str = "auto"
+                   ) -> Tuple[SubsetDataset, SubsetDataset]:
+    """(training, validation) frames of ``dataset``, so model selection never sees the test split.
+
+    'sequence' holds out the last whole sequences (recordings), about ``fraction`` of the frames and at
+    least one sequence: a new route differs from the training routes the way deployment does, which
+    frames next to training frames do not show. 'tail' holds out the last ``fraction`` of the frames of
+    each sequence (at least one frame of every sequence with two or more). 'auto' is 'sequence' for data
+    with three or more sequences, else 'tail'; a dataset without sequence ids is one sequence.
+    """
     if not 0 < fraction < 1:
         raise ValueError(f"validation fraction must be in (0, 1), got {fraction}")
+    if mode not in VALIDATION_SPLITS:
+        raise ValueError(f"validation split must be one of {', '.join(VALIDATION_SPLITS)}, got '{mode}'")
     ids = dataset.sequence_ids if dataset.sequence_ids is not None else np.zeros(len(dataset), dtype=np.int64)
+    sequences = list(dict.fromkeys(ids.tolist()))  # in order of appearance
+    if mode == "auto":
+        mode = "sequence" if len(sequences) > MIN_TRAINING_SEQUENCES else "tail"
     held = np.zeros(len(dataset), dtype=bool)
-    for sequence in np.unique(ids):
-        members = np.flatnonzero(ids == sequence)
-        if len(members) >= 2:
-            count = min(len(members) - 1, max(1, int(round(len(members) * fraction))))
-            held[members[-count:]] = True
+    if mode == "sequence":
+        if len(sequences) < 2:
+            raise ValueError(f"--val-split sequence needs two or more sequences; this data has {len(sequences)}")
+        for sequence in reversed(sequences[1:]):  # the first sequence always stays for training
+            held |= ids == sequence
+            if held.sum() >= fraction * len(dataset):
+                break
+    else:
+        for sequence in sequences:
+            members = np.flatnonzero(ids == sequence)
+            if len(members) >= 2:
+                count = min(len(members) - 1, max(1, int(round(len(members) * fraction))))
+                held[members[-count:]] = True
     if not held.any():
         raise ValueError(f"too few frames ({len(dataset)}) to hold out validation frames; pass --val-data")
     return SubsetDataset(dataset, np.flatnonzero(~held)), SubsetDataset(dataset, np.flatnonzero(held))

@@ -1,0 +1,154 @@
+"""Benchmark: the retrieval-refined pose against the regression, the lookups and the baselines a user would pick.
+
+Every model is trained once per seed under the converged protocol with the
+trainer's default validation split (whole held-out loops). For each run the
+database and the fusion rule are built exactly as ``eposenet-export`` builds
+them (training frames described by the run's best checkpoint, fusion fitted
+on its validation frames, which then join the database), and each test frame
+gets three answers: the regression, the lookup of the nearest frame in the
+model's own descriptors, and the refined pose. The test frames follow
+trajectories the training never took, with the training roll (+/-10 deg) and
+with +/-180 deg roll. The 16x12 thumbnail lookup and the mean pose are beside
+every table. Differences are paired by seed and frame where they share
+models; a deterministic baseline is repeated over the seeds.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Dict, List, Tuple
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import cpu_seconds, save_json, seed_runs, start_sweep  # noqa: E402
+from models import Model  # noqa: E402
+from results_md import command_line, machine, write_section  # noqa: E402
+from seed_tables import compare  # noqa: E402
+from stats import mean_std  # noqa: E402
+
+from eposenet_core.baselines import baseline_rows, nearest_neighbour_errors  # noqa: E402
+from eposenet_core.checkpoint import load_checkpoint  # noqa: E402
+from eposenet_core.commands.train import load_splits, run_options  # noqa: E402
+from eposenet_core.datasets.synthetic import SyntheticDataset  # noqa: E402
+from eposenet_core.inference import predict_variants_dataset  # noqa: E402
+from eposenet_core.metrics import PoseErrors  # noqa: E402
+from eposenet_core.model_io import load_torch_model  # noqa: E402
+from eposenet_core.model_outputs import LOOKUP, REFINED, REGRESSION  # noqa: E402
+from eposenet_core.training_descriptors import build_database  # noqa: E402
+
+Errors = Tuple[np.ndarray, np.ndarray]
+ANSWERS = {REGRESSION: "regression", LOOKUP: "lookup in its own descriptors", REFINED: "retrieval-refined"}
+ROLLS = (("roll10", "test roll +/-10 deg (as trained)"), ("roll180", "test roll +/-180 deg"))
+
+
+def models(width: float) -> Dict[str, Model]:
+    return {"n8_eq": Model(8, "equivariant", width), "n1": Model(1, "mlp", width),
+            "resnet18": Model(1, "mlp", width, backbone="resnet18")}
+
+
+def add_options(parser) -> None:
+    parser.add_argument("--baseline-seeds", type=int, default=3,
+                        help="seeds of N=1 and ResNet18 (the default model takes --seeds)")
+
+
+def run_answers(run: Path, tests: Dict[str, SyntheticDataset]) -> Tuple[Dict[str, Dict[str, PoseErrors]], Dict]:
+    """Per test set, the errors of each answer of the run's best checkpoint, and the fitted fusion."""
+    checkpoint = run / "best.ckpt"
+    splits = load_splits(run_options(load_checkpoint(checkpoint)))
+    model = load_torch_model(checkpoint)
+    model.retrieval, report = build_database(model, splits.train, splits.val)
+    answers = {}
+    for name, test in tests.items():
+        variants = predict_variants_dataset(model, test)
+        answers[name] = {k: PoseErrors.between(p.position, p.quaternion, test.positions, test.quaternions)
+                         for k, p in variants.items()}
+    return answers, {**model.retrieval.fusion.to_dict(), **report}
+
+
+def stacked(per_seed: List[PoseErrors]) -> Errors:
+    return np.stack([e.position_m for e in per_seed]), np.stack([e.orientation_deg for e in per_seed])
+
+
+def table(rows: List[Tuple[str, Errors]], baselines: Dict[str, Dict[str, float]]) -> str:
+    lines = ["| answer | median position [m] | median orientation [deg] | seeds |", "|---|---|---|---|"]
+    for name, errors in rows:
+        (p, ps), (o, os_) = mean_std(errors[0]), mean_std(errors[1])
+        lines.append(f"| {name} | {p:.3f} +/- {ps:.3f} | {o:.2f} +/- {os_:.2f} | {len(errors[0])} |")
+    for name, summary in baselines.items():
+        lines.append(f"| {name} | {summary['median_position_m']:.3f} | {summary['median_orientation_deg']:.2f} | - |")
+    return "\n".join(lines)
+
+
+def main() -> int:
+    args, out, protocol, start = start_sweep(__doc__, add_options)
+    chosen = models(protocol.width)
+    seeds = {name: list(range(args.seeds if name == "n8_eq" else min(args.seeds, args.baseline_seeds)))
+             for name in chosen}
+    timings: Dict[str, List[Dict]] = {name: [] for name in chosen}
+    for seed in range(max(len(s) for s in seeds.values())):  # seed-major, so an interrupted sweep is even
+        for name, model in chosen.items():
+            if seed in seeds[name]:
+                timings[name] += seed_runs(out, model.key, protocol, model.options, [seed], args.resume)
+    train_set = SyntheticDataset(protocol.spec, "train")
+    tests = {roll: SyntheticDataset(replace(protocol.spec, test_roll_deg=deg), "test")
+             for roll, deg in (("roll10", protocol.spec.test_roll_deg), ("roll180", 180.0))}
+    answers: Dict[str, Dict[str, Dict[str, Errors]]] = {}
+    fusions: Dict[str, List[Dict]] = {}
+    for name, model in chosen.items():
+        per_run = [run_answers(out / f"{model.key}_s{s}", tests) for s in seeds[name]]
+        fusions[name] = [fusion for _, fusion in per_run]
+        answers[name] = {roll: {k: stacked([a[roll][k] for a, _ in per_run]) for k in ANSWERS} for roll in tests}
+    sections, findings, figures = [], [], {}
+    for roll, about in ROLLS:
+        test = tests[roll]
+        baselines = dict(baseline_rows(train_set, test))
+        thumb = nearest_neighbour_errors(train_set, test)
+        rows = [(f"{chosen[n].label}: {ANSWERS[k]}", answers[n][roll][k]) for n in chosen for k in ANSWERS]
+        sections += [f"### {about}", "", table(rows, baselines), ""]
+
+        def thumbnails_for(name: str) -> Errors:
+            count = len(seeds[name])
+            return np.tile(thumb.position_m, (count, 1)), np.tile(thumb.orientation_deg, (count, 1))
+
+        claims = [("n8_eq", REFINED, "thumbnail", None), ("n8_eq", REFINED, "n8_eq", REGRESSION),
+                  ("n8_eq", REFINED, "n8_eq", LOOKUP), ("n8_eq", REGRESSION, "thumbnail", None),
+                  ("resnet18", REFINED, "thumbnail", None), ("n1", REFINED, "thumbnail", None)]
+        for a, ka, b, kb in claims:
+            first = answers[a][roll][ka]
+            second = thumbnails_for(a) if b == "thumbnail" else answers[b][roll][kb]
+            b_label = "16x12 thumbnail lookup" if b == "thumbnail" else f"{chosen[b].label}: {ANSWERS[kb]}"
+            line, figures[f"{roll}:{a}_{ka}_minus_{b}_{kb or ''}"] = compare(
+                f"{about}: {chosen[a].label}: {ANSWERS[ka]} minus {b_label}", first, second)
+            findings.append(line)
+    fusion_lines = [f"- {chosen[n].label}: " + "; ".join(
+        f"seed {s}: {f['neighbours']} neighbour(s), weights {f['position_weight']:.1f} / {f['orientation_weight']:.1f}"
+        for s, f in zip(seeds[n], fusions[n])) for n in chosen]
+    cpu = cpu_seconds([t for ts in timings.values() for t in ts])
+    body = "\n".join([
+        "## Retrieval-refined pose (`bench/retrieval.py`)", "",
+        f"Machine: {machine()}  ", f"Command: `{command_line()}`  ",
+        f"Protocol: {protocol.about}, but validation holds out whole loops (the trainer's default since issue 19). "
+        f"Seeds: {seeds}. {len(train_set)} training frames, {len(tests['roll10'])} test frames; trainer settings "
+        f"`{' '.join(protocol.settings)}`. Training CPU time {cpu:.0f} s; wall time "
+        f"{time.perf_counter() - start:.0f} s.", "",
+        "Cells: mean +/- std over seeds of each run's median error (the std is the seed-to-seed spread).", "",
+        *sections,
+        "Differences (first minus second, negative: the first has the lower error), 95% intervals the wider of a "
+        "bootstrap over seeds and frames and Welch's t over per-seed medians:", "", *findings, "",
+        "Fusion rules fitted on each run's validation frames (neighbours, position / orientation weight):", "",
+        *fusion_lines])
+    print(body)
+    write_section("retrieval", body)
+    save_json("retrieval", {"protocol": protocol.name, "seeds": seeds, "cpu_s": cpu, "intervals": figures,
+                            "fusions": fusions, "timings": timings,
+                            "means": {n: {roll: {k: [mean_std(v[0])[0], mean_std(v[1])[0], mean_std(v[0])[1]]
+                                                 for k, v in answers[n][roll].items()} for roll in tests}
+                                      for n in chosen}})
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

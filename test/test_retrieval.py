@@ -1,0 +1,211 @@
+"""Retrieval-refined pose: the descriptor is roll-invariant, the retrieved orientation rolls with the query,
+the fusion is the rule written down, ONNX carries the database, and files without it keep working."""
+import numpy as np
+import onnx
+import pytest
+import torch
+
+from eposenet_core import geometry
+from eposenet_core.model import EPoseNet, ModelConfig
+from eposenet_core.model_errors import CheckpointError
+from eposenet_core.model_io import (TorchPoseModel, export_onnx_graph, load_torch_model, model_from_checkpoint,
+                                    model_state, save_onnx)
+from eposenet_core.model_outputs import LOOKUP, REFINED, REGRESSION
+from eposenet_core.onnx_model import OnnxPoseModel
+from eposenet_core.predictions import METADATA_KEY, Prediction
+from eposenet_core.retrieval import (RETRIEVAL_KEY, Fusion, RetrievalDatabase, fit_fusion, fuse, mean_quaternion,
+                                     roll_quaternions)
+from eposenet_core.roll_augmentation import rolled_quaternion
+
+SIDE = 65  # 1 mod 32: rot90 is exact through every stride
+
+
+def random_model(group_order: int, head: str = "equivariant") -> EPoseNet:
+    torch.manual_seed(group_order)
+    model = EPoseNet(ModelConfig(group_order=group_order, width=0.25, mlp_dims=(32, 32), head=head))
+    model.train()
+    with torch.no_grad():  # non-trivial BatchNorm statistics
+        for _ in range(2):
+            model(torch.rand(4, 3, SIDE, SIDE))
+    return model.eval()
+
+
+def describe(model: EPoseNet, x: torch.Tensor):
+    with torch.no_grad():
+        _, quaternion, _, descriptor, phase = model.head.regress(model.feature_map(x).mean(dim=(2, 3)))
+    return quaternion.double().numpy(), descriptor.double().numpy(), phase.double().numpy()
+
+
+@pytest.mark.parametrize("group_order", [4, 8])
+def test_descriptor_is_invariant_and_the_phase_turns_with_the_image(group_order):
+    model = random_model(group_order)
+    x = torch.rand(3, 3, SIDE, SIDE)
+    _, descriptor, phase = describe(model, x)
+    _, descriptor_rot, phase_rot = describe(model, torch.rot90(x, 1, dims=(2, 3)))
+    assert np.abs(descriptor_rot - descriptor).max() < 1e-4 * np.abs(descriptor).max()
+    # the head answers R0 @ Rz(-theta): a +90 deg camera roll is theta - 90 deg
+    turn = np.angle(np.exp(1j * (phase_rot - phase + np.pi / 2)))
+    assert np.abs(turn).max() < 1e-4
+    # the check can fail: the paper's head's pooled features are not invariant
+    _, mlp_descriptor, _ = describe(random_model(group_order, "mlp"), x)
+    _, mlp_descriptor_rot, _ = describe(random_model(group_order, "mlp"), torch.rot90(x, 1, dims=(2, 3)))
+    assert np.abs(mlp_descriptor_rot - mlp_descriptor).max() > 1e-2 * np.abs(mlp_descriptor).max()
+
+
+@pytest.mark.parametrize("group_order", [4, 8])
+def test_retrieved_orientation_rolls_with_the_query_exactly(group_order):
+    """A query that is a training frame rolled by k quarter turns finds that frame, and the answer is the
+    frame's ground-truth orientation rolled by k * 90 deg."""
+    model = random_model(group_order)
+    x = torch.rand(6, 3, SIDE, SIDE)
+    _, descriptors, phases = describe(model, x)
+    rng = np.random.default_rng(0)
+    quats = geometry.canonical_quaternion(rng.normal(size=(6, 4)))
+    quats /= np.linalg.norm(quats, axis=1, keepdims=True)
+    database = RetrievalDatabase.build(descriptors, phases, rng.normal(size=(6, 3)), quats)
+    for k in (1, 2, -1):
+        _, query, query_phase = describe(model, torch.rot90(x, k, dims=(2, 3)))
+        top, _ = database.neighbours(query, 1)
+        assert top[:, 0].tolist() == list(range(6))
+        _, looked = database.lookup(query, query_phase, 1)
+        expected = np.stack([rolled_quaternion(q, 90.0 * k) for q in quats])
+        assert geometry.orientation_error_deg(looked, expected).max() < 0.01
+        # without the roll correction the answer is off by the roll itself
+        assert geometry.orientation_error_deg(database.quaternions[top[:, 0]], expected).min() > 80
+
+
+def test_fused_pose_equals_the_hand_computed_fusion():
+    # three training frames with 2-D descriptors; the query is nearest to frames 0 and 1
+    raw = np.array([[1.0, 0.0], [0.8, 0.6], [-1.0, 0.1]])
+    positions = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [9.0, 9.0, 9.0]])
+    yaw = np.radians([0.0, 40.0, 170.0])
+    quats = np.stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)], axis=1)
+    database = RetrievalDatabase.build(raw, np.array([0.3, 0.0, 0.0]), positions, quats)
+    query = np.array([[0.95, 0.25]])
+    top, similarity = database.neighbours(query, 2)
+    assert sorted(top[0].tolist()) == [0, 1] and similarity[0, 0] >= similarity[0, 1]
+    regression = Prediction(np.array([[4.0, 2.0, 0.0]]), np.array([[1.0, 0.0, 0.0, 0.0]]))
+    fused = database.refine(regression, query, np.array([0.1]), Fusion(2, 0.25, 0.5))
+    # by hand: neighbour mean position (1, 0, 0); orientations rolled by phase_n - 0.1 about the camera z,
+    # which for these yaw-only quaternions adds to the yaw: 0 + 0.2 and 40 deg - 0.1 rad, mean of both
+    looked_t = np.array([1.0, 0.0, 0.0])
+    angles = np.array([0.3 - 0.1, np.radians(40.0) - 0.1])
+    looked_yaw = angles.mean()
+    assert np.allclose(fused.position[0], [4.0, 2.0, 0.0] + 0.25 * (looked_t - [4.0, 2.0, 0.0]))
+    expected_yaw = 0.5 * looked_yaw  # half-way from the identity along the shortest arc
+    expected = np.array([np.cos(expected_yaw / 2), 0.0, 0.0, np.sin(expected_yaw / 2)])
+    assert geometry.orientation_error_deg(fused.quaternion, expected[None])[0] < 1e-6
+    # weights 0 give the regression back, weights 1 the lookup
+    assert np.allclose(fuse(regression, looked_t[None], expected[None], Fusion(1, 0.0, 0.0)).position,
+                       regression.position)
+
+
+def test_fit_fusion_trusts_what_answers_the_held_out_frames():
+    rng = np.random.default_rng(1)
+    train_desc = rng.normal(size=(40, 8))
+    train_t = rng.uniform(-3, 3, size=(40, 3))
+    train_q = np.tile([1.0, 0.0, 0.0, 0.0], (40, 1))
+    database = RetrievalDatabase.build(train_desc, np.zeros(40), train_t, train_q)
+    # validation frames are training frames seen again: the lookup is exact, the regression noisy
+    pick = rng.integers(0, 40, size=15)
+    noisy = Prediction(train_t[pick] + rng.normal(scale=0.5, size=(15, 3)),
+                       roll_quaternions(train_q[pick], rng.normal(scale=0.3, size=15)))
+    fusion, report = fit_fusion(database, noisy, train_desc[pick] + 1e-3, np.zeros(15), train_t[pick],
+                                train_q[pick])
+    assert fusion.neighbours == 1 and fusion.position_weight == 1.0 and fusion.orientation_weight == 1.0
+    assert report["fused_position_m"] < 1e-6 < report["regression_position_m"]
+    # descriptors that say nothing: the exact regression keeps all the weight
+    exact = Prediction(train_t[pick], train_q[pick])
+    fusion, _ = fit_fusion(database, exact, rng.normal(size=(15, 8)), np.zeros(15), train_t[pick], train_q[pick])
+    assert fusion.position_weight == 0.0 and fusion.orientation_weight == 0.0
+
+
+def test_mean_quaternion_ignores_the_sign():
+    q = np.array([[[1.0, 0.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0]]])
+    assert np.allclose(mean_quaternion(q), [[1.0, 0.0, 0.0, 0.0]])
+
+
+def tiny_payload():
+    torch.manual_seed(0)
+    config = ModelConfig(group_order=8, width=0.125, mlp_dims=(16, 16), head="equivariant")
+    return {"model_config": config.to_dict(), "model": model_state(EPoseNet(config)),
+            "preprocessing": {"image_size": 36, "crop_size": 33}, "data_summary": {}}
+
+
+@pytest.fixture(scope="module")
+def onnx_with_retrieval(tmp_path_factory):
+    """A tiny model's ONNX file whose database is its own description of four frames."""
+    payload = tiny_payload()
+    path = tmp_path_factory.mktemp("retrieval") / "model.onnx"
+    model, preprocessing = model_from_checkpoint(payload)
+    dense = TorchPoseModel(model.export(), preprocessing, {})
+    torch.manual_seed(1)
+    images = torch.rand(4, 3, 33, 33).numpy()
+    values = dense.run(images)
+    rng = np.random.default_rng(2)
+    quats = geometry.canonical_quaternion(rng.normal(size=(4, 4)))
+    database = RetrievalDatabase.build(values["descriptor"], values["roll_phase"], rng.normal(size=(4, 3)),
+                                       quats / np.linalg.norm(quats, axis=1, keepdims=True))
+    database.fusion = Fusion(1, 1.0, 1.0)
+    save_onnx(payload, path, database)
+    return path, images, values, database
+
+
+def test_onnx_and_torch_agree_on_the_descriptor_and_the_file_answers_the_lookup(onnx_with_retrieval):
+    path, images, values, database = onnx_with_retrieval
+    model = OnnxPoseModel(path)
+    got = model.run(images)
+    assert np.abs(got["descriptor"] - values["descriptor"]).max() < 1e-4
+    assert np.abs(np.angle(np.exp(1j * (got["roll_phase"] - values["roll_phase"])))).max() < 1e-4
+    assert model.metadata["retrieval"] == {"frames": 4, "fusion": Fusion(1, 1.0, 1.0).to_dict()}
+    variants = model.predict_variants(images)
+    assert set(variants) == {REGRESSION, LOOKUP, REFINED}
+    # each frame finds itself: weights 1 answer the stored ground truth
+    assert np.allclose(model.predict(images).position, database.positions, atol=1e-5)
+    assert np.allclose(variants[REGRESSION].position, values["position"], atol=1e-4)
+    model.refine = False
+    assert np.allclose(model.predict(images).position, values["position"], atol=1e-4)
+
+
+def test_a_damaged_database_is_refused_with_one_line(onnx_with_retrieval, tmp_path):
+    path = onnx_with_retrieval[0]
+    graph = onnx.load(str(path))
+    for entry in graph.metadata_props:
+        if entry.key == RETRIEVAL_KEY:
+            entry.value = entry.value[: len(entry.value) // 2]
+    broken = tmp_path / "broken.onnx"
+    onnx.save(graph, str(broken))
+    with pytest.raises(CheckpointError, match="retrieval data in the model file is damaged"):
+        OnnxPoseModel(broken)
+
+
+def test_a_file_exported_before_retrieval_keeps_working(tmp_path):
+    """No descriptor outputs and no database: the regression, as before."""
+    import json
+
+    payload = tiny_payload()
+    model, _ = model_from_checkpoint(payload)
+    path = tmp_path / "old.onnx"
+    export_onnx_graph(model.export(described=False), 33, path, described=False)
+    graph = onnx.load(str(path))
+    entry = graph.metadata_props.add()
+    entry.key, entry.value = METADATA_KEY, json.dumps({"preprocessing": payload["preprocessing"]})
+    onnx.save(graph, str(path))
+    old = OnnxPoseModel(path)
+    x = torch.rand(2, 3, 33, 33)
+    with torch.no_grad():
+        t_ref, q_ref = model(x)
+    assert old.retrieval is None and set(old.predict_variants(x.numpy())) == {REGRESSION}
+    prediction = old.predict(x.numpy())
+    assert np.allclose(prediction.position, t_ref.numpy(), atol=1e-4)
+    assert np.allclose(prediction.quaternion, q_ref.numpy(), atol=1e-4)
+
+
+def test_a_checkpoint_answers_the_regression(tmp_path):
+    """Checkpoints carry no database: loading one gives the regression, with the descriptor outputs."""
+    from eposenet_core.checkpoint import save_checkpoint
+
+    save_checkpoint(tmp_path / "best.ckpt", tiny_payload())
+    model = load_torch_model(tmp_path)
+    values = model.run(torch.rand(1, 3, 33, 33).numpy())
+    assert model.retrieval is None and {"descriptor", "roll_phase"} <= set(values)
