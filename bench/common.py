@@ -90,13 +90,6 @@ def evaluate(run: Path, dataset: PoseDataset) -> Dict[str, float]:
     return PoseErrors.between(positions, quats, dataset.positions, dataset.quaternions).summary()
 
 
-def timing_table(rows: List[Tuple[str, Dict]]) -> str:
-    lines = ["| model | epochs | training images/s | training s | wall s |", "|---|---|---|---|---|"]
-    lines += [f"| {name} | {t['epochs']} | {t['images_per_s']:.1f} | {t['train_s']:.0f} | {t['wall_s']:.0f} |"
-              for name, t in rows]
-    return "\n".join(lines)
-
-
 def save_json(name: str, data: Dict) -> None:
     """Key figures for bench/summary.py, which writes the summary atop RESULTS.md."""
     RESULTS_JSON.mkdir(exist_ok=True)
@@ -123,10 +116,12 @@ PROTOCOLS = {
                       "--batch-size", "32", "--lr", "1e-3", "--lr-schedule", "cosine", "--train-frames", "300",
                       "--epochs", "200", "--plateau-patience", "40", "--workers", "0", "--num-threads", "2"),
         SyntheticSpec(train_frames=300), "best.ckpt",
-        "converged small-data protocol: 300 frames, of which the last 10% of each loop (32) are held out for "
-        "validation, 65 px crops, lr 1e-3 decayed by a cosine to 0 at epoch 200 (so a run that does not "
-        "stop earlier ends settled), stopped once the validation median position error has not improved "
-        "for 40 epochs; the best validation checkpoint is tested", 0.25),
+        "converged small-data protocol: 300 frames, of which the trainer's default split holds out validation "
+        "frames (sections run before issue 19: the last 10% of each loop, 32 frames; since: the last whole "
+        "loop, 37 frames), 65 px crops, lr 1e-3 decayed by a cosine to 0 at epoch 200 (so a run that does not "
+        "stop earlier ends settled), stopped once the validation criterion (before issue 19 the median "
+        "position error, since the score of both errors) has not improved for 40 epochs; the best validation "
+        "checkpoint is tested", 0.25),
     # The earlier sweeps' budget: a fixed number of epochs on more frames, the last checkpoint tested.
     "short": Protocol(
         "short", ("--image-size", "68", "--crop-size", "65", "--width", "0.5", "--mlp-dims", "256", "512",

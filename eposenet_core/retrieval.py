@@ -72,6 +72,11 @@ class RetrievalDatabase:
     phases: np.ndarray        # [M] roll phase [rad]
     fusion: Fusion = Fusion()
 
+    def __post_init__(self) -> None:
+        # the similarity runs on a float32 copy: converting the float16 store on every frame would cost
+        # more than the product itself
+        self._matrix = np.asarray(self.descriptors, np.float32)
+
     @classmethod
     def build(cls, descriptors: np.ndarray, phases: np.ndarray, positions: np.ndarray, quaternions: np.ndarray,
               dims: int = PROJECTED_DIMS) -> "RetrievalDatabase":
@@ -86,13 +91,27 @@ class RetrievalDatabase:
         spread = singular[:keep] / np.sqrt(max(len(raw) - 1, 1))
         projection = (vt[:keep].T / np.maximum(spread, 1e-12)).astype(np.float32)
         database = cls(mean.astype(np.float32), projection, np.zeros((0, keep), np.float16),
-                       np.asarray(positions, np.float32), np.asarray(quaternions, np.float32),
-                       np.asarray(phases, np.float32))
-        database.descriptors = database.project(raw).astype(np.float16)
+                       np.zeros((0, 3), np.float32), np.zeros((0, 4), np.float32), np.zeros(0, np.float32))
+        database.add(raw, phases, positions, quaternions)
         return database
+
+    def add(self, descriptors: np.ndarray, phases: np.ndarray, positions: np.ndarray,
+            quaternions: np.ndarray) -> None:
+        """Append frames (raw network descriptors, phases and poses) under the existing whitening."""
+        self.descriptors = np.concatenate([self.descriptors, self.project(descriptors).astype(np.float16)])
+        self.positions = np.concatenate([self.positions, np.asarray(positions, np.float32)])
+        self.quaternions = np.concatenate([self.quaternions, np.asarray(quaternions, np.float32)])
+        self.phases = np.concatenate([self.phases, np.asarray(phases, np.float32)])
+        self._matrix = self.descriptors.astype(np.float32)
 
     def __len__(self) -> int:
         return len(self.descriptors)
+
+    @property
+    def memory_bytes(self) -> int:
+        """What the database holds in memory (its float32 similarity matrix included)."""
+        return sum(a.nbytes for a in (self.mean, self.projection, self.descriptors, self._matrix, self.positions,
+                                      self.quaternions, self.phases))
 
     def project(self, descriptors: np.ndarray) -> np.ndarray:
         """Whitened unit-norm descriptors [B, P] of raw network descriptors [B, D]."""
@@ -102,7 +121,7 @@ class RetrievalDatabase:
     def neighbours(self, descriptors: np.ndarray, k: int) -> Tuple[np.ndarray, np.ndarray]:
         """(indices [B, k], cosine similarities [B, k]) of the ``k`` most similar training frames, best first."""
         k = max(1, min(int(k), len(self)))
-        similarity = self.project(descriptors) @ self.descriptors.astype(np.float32).T
+        similarity = self.project(descriptors) @ self._matrix.T
         top = np.argpartition(-similarity, k - 1, axis=1)[:, :k]
         order = np.argsort(-np.take_along_axis(similarity, top, axis=1), axis=1)
         top = np.take_along_axis(top, order, axis=1)

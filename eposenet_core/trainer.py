@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 import random
 import sys
 import time
@@ -28,9 +27,11 @@ from .model import EPoseNet, ModelConfig
 from .model_io import load_model_state, model_state, resolve_device
 from .preprocessing import Preprocessing
 from .run_log import RunLog
+from .schedule import learning_rate_factor
 from .selection import CRITERION, Reference, selection_score, untrained_warning
 from .training_frames import TrainingFrames
 from .validation import Validator
+from .weight_average import WeightAverage
 
 LOG = logging.getLogger("eposenet.train")
 # the share of each training sequence held out for validation when no other validation data is given
@@ -113,6 +114,8 @@ class Trainer:
         if dist_ctx.enabled and args.sync_bn:
             synchronize_batch_norm(self.model)
         self.model.to(self.device)
+        # with --ema the average is what is validated, saved as "model" and exported
+        self.average = WeightAverage(self.model, args.ema) if args.ema else None
         self.criterion = LearnedWeightsLoss(args.s_t, args.s_q, per_frame=args.uncertainty).to(self.device)
         self.objective: torch.nn.Module = PoseObjective(self.model, self.criterion)
         self.optimizer = torch.optim.Adam([*self.model.parameters(), *self.criterion.parameters()], lr=args.lr,
@@ -136,26 +139,22 @@ class Trainer:
         self.calibration: Optional[Dict[str, float]] = None  # fitted on each validation, saved with it
 
     def lr_factor(self, epoch: int) -> float:
-        """Learning-rate multiplier of ``epoch``: a linear warm-up over --warmup-epochs, then 1 or the
-        cosine from 1 after the warm-up to 0 at --epochs."""
-        warmup = min(self.args.warmup_epochs, self.args.epochs - 1)
-        if epoch < warmup:
-            return (epoch + 1) / (warmup + 1)
-        if self.args.lr_schedule == "cosine":
-            progress = (min(epoch, self.args.epochs) - warmup) / (self.args.epochs - warmup)
-            return 0.5 * (1.0 + math.cos(math.pi * progress))
-        return 1.0
+        """Learning-rate multiplier of ``epoch`` under the run's current --epochs (see schedule.py)."""
+        return learning_rate_factor(epoch, self.args.epochs, self.args.lr_schedule, self.args.warmup_epochs)
 
     # -- state ------------------------------------------------------------------------------------
     def payload(self) -> Dict[str, Any]:
         return {
             "model_config": self.config.to_dict(),
-            "model": model_state(self.model),
+            "model": model_state(self.evaluated),
+            **({} if self.average is None else {"training_model": model_state(self.model),
+                                                "ema_steps": self.average.steps}),
             "loss": {k: v.detach().cpu() for k, v in self.criterion.state_dict().items()},
             "optimizer": self.optimizer.state_dict(),
             "scheduler": self.scheduler.state_dict(),
             "epoch": self.epoch,
-            "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(self.args).items()},
+            # absolute paths, so export finds the training data (for retrieval) from any working directory
+            "args": {k: (str(v.resolve()) if isinstance(v, Path) else v) for k, v in vars(self.args).items()},
             "preprocessing": self.preprocessing.to_dict(),
             "data_summary": {"train": self.splits.train.summary(), "val": self.splits.val.summary()},
             "position_mean": [float(v) for v in self.position_mean],
@@ -175,8 +174,16 @@ class Trainer:
             self.objective = torch.nn.parallel.DistributedDataParallel(PoseObjective(self.model, self.criterion),
                                                                        device_ids=ids)
 
+    @property
+    def evaluated(self) -> EPoseNet:
+        """The model that is validated, checkpointed as ``model`` and exported: the EMA with --ema."""
+        return self.model if self.average is None else self.average.module
+
     def restore(self, payload: Dict[str, Any]) -> None:
-        load_model_state(self.model, payload["model"])
+        load_model_state(self.model, payload.get("training_model", payload["model"]))
+        if self.average is not None:
+            load_model_state(self.average.module, payload["model"])
+            self.average.restore_steps(payload["ema_steps"])
         self.criterion.load_state_dict(payload["loss"])
         self.optimizer.load_state_dict(payload["optimizer"])
         scheduler_state = payload["scheduler"]
@@ -225,6 +232,8 @@ class Trainer:
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             self.optimizer.step()
+            if self.average is not None:
+                self.average.update(self.model)
             n = len(images)
             seen += n
             totals["loss"] += loss.item() * n
@@ -240,7 +249,7 @@ class Trainer:
                 "images_per_s": seen * self.dist.world_size / max(duration, 1e-9), "epoch_seconds": duration}
 
     def record_epoch(self, stats: Dict[str, float]) -> None:
-        """Log row, checkpoints (last, and best when the validation median position error improves), files."""
+        """Log row, checkpoints (last, and best when the validation score improves), files."""
         row = {"epoch": self.epoch,
                "s_t": float(self.criterion.s_t.detach()), "s_q": float(self.criterion.s_q.detach()), **stats,
                "val_score": selection_score(stats["val_median_position_m"], stats["val_median_orientation_deg"],
@@ -281,7 +290,7 @@ class Trainer:
             self.elapsed += stats["epoch_seconds"]
             if not self.validation_due():
                 continue
-            val_stats, self.calibration = self.validator(self.model, self.device)
+            val_stats, self.calibration = self.validator(self.evaluated, self.device)
             stats.update(val_stats)
             if self.dist.is_main:
                 self.record_epoch(stats)

@@ -5,8 +5,6 @@ from __future__ import annotations
 import logging
 from typing import Dict, Tuple
 
-import numpy as np
-
 from .datasets.base import PoseDataset
 from .inference import describe_dataset
 from .model_outputs import NamedOutputModel
@@ -28,11 +26,7 @@ def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset
     val_regression, val_descriptors, val_phases = describe_dataset(model, val, batch_size)
     database.fusion, report = fit_fusion(database, val_regression, val_descriptors, val_phases,
                                          val.positions, val.quaternions)
-    database.descriptors = np.concatenate([database.descriptors,
-                                           database.project(val_descriptors).astype(np.float16)])
-    database.positions = np.concatenate([database.positions, val.positions.astype(np.float32)])
-    database.quaternions = np.concatenate([database.quaternions, val.quaternions.astype(np.float32)])
-    database.phases = np.concatenate([database.phases, val_phases.astype(np.float32)])
+    database.add(val_descriptors, val_phases, val.positions, val.quaternions)
     LOG.info("fusion fitted on validation: %d neighbour(s), position weight %.1f, orientation weight %.1f "
              "(validation median %.3f m / %.2f deg, regression alone %.3f m / %.2f deg)",
              database.fusion.neighbours, database.fusion.position_weight, database.fusion.orientation_weight,

@@ -395,3 +395,42 @@ def test_a_bad_mounting_is_a_startup_error(tiny_model):
                     Parameter("model_path", value=str(tiny_model)), Parameter("camera_mounting", value=value)])
     finally:
         graph.close()
+
+
+@pytest.fixture(scope="module")
+def retrieval_model(tmp_path_factory):
+    """The tiny model with three retrieval frames, PICTURE first at position (1, 2, 3), and a fusion rule
+    that answers the nearest frame's pose."""
+    from conftest import tiny_payload
+    from eposenet_core.model_io import TorchPoseModel, model_from_checkpoint, save_onnx
+    from eposenet_core.retrieval import Fusion, RetrievalDatabase
+
+    payload = tiny_payload()
+    model, preprocessing = model_from_checkpoint(payload)
+    dense = TorchPoseModel(model.export(), preprocessing, {})
+    frames = [PICTURE, *RNG.integers(0, 256, size=(2, 40, 48, 3), dtype=np.uint8)]
+    values = dense.run(np.concatenate([preprocessing.for_inference(f) for f in frames]))
+    database = RetrievalDatabase.build(values["descriptor"], values["roll_phase"],
+                                       np.array([[1.0, 2.0, 3.0], [5.0, 5.0, 5.0], [-5.0, -5.0, -5.0]]),
+                                       np.tile([1.0, 0.0, 0.0, 0.0], (3, 1)))
+    database.fusion = Fusion(1, 1.0, 1.0)
+    path = tmp_path_factory.mktemp("retrieval") / "model.onnx"
+    save_onnx(payload, path, database)
+    return path
+
+
+@pytest.mark.parametrize("refine", [True, False])
+def test_the_node_publishes_the_refined_pose_unless_told_not_to(retrieval_model, refine):
+    from eposenet_core.onnx_model import OnnxPoseModel
+
+    graph, node = start(retrieval_model, refine_pose=refine)
+    try:
+        published = pose_vector(graph.send_and_wait(image_message(PICTURE, 3_000_000_000)))
+    finally:
+        node.close()
+        graph.close()
+    model = OnnxPoseModel(retrieval_model)
+    regression = model.predict_variants(model.preprocessing.for_inference(PICTURE))["regression"].position[0]
+    expected = [1.0, 2.0, 3.0] if refine else regression
+    assert np.allclose(published[:3], expected, atol=1e-3)
+    assert not np.allclose(regression, [1.0, 2.0, 3.0], atol=0.1)  # the two answers differ: the test can fail

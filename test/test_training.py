@@ -266,7 +266,8 @@ def test_an_extended_cosine_schedule_continues_instead_of_restarting(tmp_path):
 
 
 def test_validation_is_held_out_of_the_training_data_and_never_the_test_split(uninterrupted):
-    """best.ckpt is chosen on the last 10% of each training sequence: no test frame takes part."""
+    """best.ckpt is chosen on a whole held-out training loop (a route the training never took): no test
+    frame takes part."""
     from eposenet_core.datasets import open_dataset
     from eposenet_core.cli_common import dataset_options
     from eposenet_core.commands.train import build_parser, load_splits
@@ -283,10 +284,28 @@ def test_validation_is_held_out_of_the_training_data_and_never_the_test_split(un
     assert all(rows_in(splits.val.positions, train.positions))
     assert not any(rows_in(splits.val.positions, test.positions))
     assert not any(rows_in(splits.val.positions, splits.train.positions))
-    # eight training loops of 6 frames: the last frame of each is held out
-    assert len(splits.val) == 8
+    # eight training loops of 6 frames: the last loop is held out whole
+    assert len(splits.val) == 6
+    assert set(splits.val.sequence_ids.tolist()) == {7} and 7 not in set(splits.train.sequence_ids.tolist())
     best = load_checkpoint(uninterrupted / "best.ckpt")
-    assert best["data_summary"]["val"]["frames"] == 8 and best["data_summary"]["train"]["frames"] == 40
+    assert best["data_summary"]["val"]["frames"] == 6 and best["data_summary"]["train"]["frames"] == 42
+    assert best["selection"]["criterion"].startswith("val_score")
+
+
+def test_val_data_validates_on_the_other_datas_training_frames(tmp_path):
+    from eposenet_core.commands.train import build_parser, load_splits
+
+    args = build_parser().parse_args([*TINY_ARGS, "--out", "unused", "--val-data", str(tmp_path)])
+    (tmp_path / "TrainSplit.txt").write_text("sequence1\n")
+    (tmp_path / "TestSplit.txt").write_text("sequence2\n")
+    for sequence, stamp in ((1, "000000"), (2, "000001")):
+        folder = tmp_path / f"seq-0{sequence}"
+        folder.mkdir()
+        import cv2
+        cv2.imwrite(str(folder / f"frame-{stamp}.color.png"), np.zeros((24, 32, 3), np.uint8))
+        (folder / f"frame-{stamp}.pose.txt").write_text("1 0 0 %d\n0 1 0 0\n0 0 1 0\n0 0 0 1\n" % sequence)
+    splits = load_splits(args)
+    assert len(splits.val) == 1 and splits.val.positions[0, 0] == 1.0  # sequence 1, the training split
 
 
 def test_a_run_saved_with_the_old_cosine_scheduler_still_resumes(tmp_path, uninterrupted):
@@ -349,7 +368,7 @@ def test_validate_every_checkpoints_every_k_epochs_and_counts_patience_in_epochs
     stopped = train([*flat, "--epochs", "16", "--plateau-patience", "2", "--out", str(tmp_path / "stopped")])
     assert "validation plateau" in stopped.stderr, stopped.stderr
     rows = json.loads((tmp_path / "stopped" / "log.json").read_text())
-    best = min(rows, key=lambda row: row["val_median_position_m"])["epoch"]
+    best = min(rows, key=lambda row: row["val_score"])["epoch"]
     assert [row["epoch"] for row in rows] == list(range(2, best + 3, 2))
     assert load_checkpoint(tmp_path / "stopped" / "last.ckpt")["epoch"] == best + 2
 
@@ -358,9 +377,44 @@ def test_patience_counts_the_epochs_between_logged_rows(tmp_path):
     from eposenet_core.run_log import RunLog
     log = RunLog(tmp_path)
     assert log.epochs_without_improvement() == 0
-    log.add({"epoch": 2, "val_median_position_m": 1.0})
-    log.add({"epoch": 4, "val_median_position_m": 2.0})
-    log.add({"epoch": 6, "val_median_position_m": 3.0})
+    log.add({"epoch": 2, "val_score": 1.0})
+    log.add({"epoch": 4, "val_score": 2.0})
+    log.add({"epoch": 6, "val_score": 3.0})
     assert log.epochs_without_improvement() == 4  # a count of rows would say 2
     log.reset_best()
     assert log.epochs_without_improvement() == 0
+
+
+def test_the_ema_model_is_what_is_validated_saved_and_exported(tmp_path):
+    from eposenet_core.commands.train import load_splits, run_options
+    from eposenet_core.inference import predict_dataset
+    from eposenet_core.metrics import PoseErrors
+    from eposenet_core.model_io import load_torch_model
+    from eposenet_core.pose_model import load_pose_model
+
+    run = tmp_path / "ema"
+    result = train([*TINY_ARGS, "--epochs", "2", "--ema", "0.5", "--workers", "0", "--out", str(run)])
+    assert result.returncode == 0, result.stderr
+    payload = load_checkpoint(run / "last.ckpt")
+    assert payload["ema_steps"] == 2 * 11  # 42 training frames in batches of 4, per epoch
+    assert max_difference(payload["model"], payload["training_model"]) > 1e-4
+    splits = load_splits(run_options(payload))
+
+    def val_median(checkpoint):
+        prediction = predict_dataset(load_pose_model(checkpoint), splits.val)
+        return PoseErrors.between(prediction.position, prediction.quaternion, splits.val.positions,
+                                  splits.val.quaternions).summary()["median_position_m"]
+
+    logged = json.loads((run / "log.json").read_text())[-1]["val_median_position_m"]
+    assert val_median(run / "last.ckpt") == pytest.approx(logged, abs=1e-6)
+    raw = tmp_path / "raw.ckpt"  # the same run's raw weights validate differently: the check can fail
+    save_checkpoint(raw, {**payload, "model": payload["training_model"]})
+    assert abs(val_median(raw) - logged) > 1e-4
+    model_file = tmp_path / "model.onnx"
+    export = subprocess.run([sys.executable, "-m", "eposenet_core.commands.export", str(run / "last.ckpt"), "-o",
+                             str(model_file), "--no-retrieval"], capture_output=True, text=True, timeout=300)
+    assert export.returncode == 0, export.stderr
+    x = np.random.default_rng(0).random((2, 3, 17, 17), dtype=np.float32)
+    exported = load_pose_model(model_file).predict(x).position
+    assert np.abs(exported - load_torch_model(run / "last.ckpt").predict(x).position).max() < 1e-4
+    assert np.abs(exported - load_torch_model(raw).predict(x).position).max() > 1e-4

@@ -17,8 +17,8 @@ import time
 from pathlib import Path
 
 BIN = Path(sys.executable).parent
-TRAIN_SETTINGS = ["--image-size", "68", "--crop-size", "65", "--width", "0.5", "--mlp-dims", "256", "512",
-                  "--batch-size", "32", "--lr", "1e-3", "--lr-schedule", "cosine"]
+# the trainer's defaults but for what a CPU forces: small images, a narrow network
+TRAIN_SETTINGS = ["--image-size", "68", "--crop-size", "65", "--width", "0.5", "--mlp-dims", "256", "512"]
 
 
 def step(title: str, cmd, start: float, **kwargs) -> None:
@@ -38,32 +38,36 @@ def main() -> int:
         shutil.rmtree(args.out)
     args.out.mkdir(parents=True)
     bags, run, model, replay = args.out / "bags", args.out / "run", args.out / "model.onnx", args.out / "replay"
-    step("1/5 rendering the synthetic scene into rosbag2 MCAP bags (train and test trajectories)",
+    step("1/6 rendering the synthetic scene into rosbag2 MCAP bags (train and test trajectories)",
          [BIN / "eposenet-synth", bags, "--format", "mcap", "--scene-seed", str(args.seed)], start)
-    step(f"2/5 training E-PoseNet (N=8) on the CPU: {args.epochs} epochs, at most {args.time_budget:.0f} s",
+    step(f"2/6 training E-PoseNet (N=8) on the CPU: {args.epochs} epochs, at most {args.time_budget:.0f} s",
          [BIN / "eposenet-train", bags / "train", "--out", run,
           "--epochs", str(args.epochs), "--time-budget", str(args.time_budget), "--seed", str(args.seed),
           *TRAIN_SETTINGS], start)
     # the run folder means best.ckpt, chosen on frames held out of the training bag, never the test bag
-    step("3/5 exporting the escnn model to ONNX (the node runs it with onnxruntime, without torch)",
+    step("3/6 exporting the escnn model to ONNX (the node runs it with onnxruntime, without torch)",
          [BIN / "eposenet-export", run, "-o", model], start, stdout=subprocess.DEVNULL)
     env = dict(os.environ, ROS_DOMAIN_ID=os.environ.get("ROS_DOMAIN_ID", "42"),
                ROS_AUTOMATIC_DISCOVERY_RANGE=os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"))
-    step("4/5 starting the localizer node and replaying the test bag live through it over DDS",
+    step("4/6 starting the localizer node and replaying the test bag live through it over DDS",
          [BIN / "replay", bags / "test", "--image-topic", "/camera/image_raw", "--gt-topic", "/ground_truth/pose",
           "--out", replay, "--live", "--model", model, "--rate", "2", "--mean-pose-from", bags / "train"],
          start, env=env)
+    # the same model offline: regression, lookup and refined pose side by side, with both baselines
+    step("5/6 the three answers of the model file beside the baselines (eposenet-eval)",
+         [BIN / "eposenet-eval", model, bags / "test", "--out", args.out / "eval", "--train-data", bags / "train"],
+         start)
     summary = json.loads((args.out / "summary.json").read_text())
     baseline = summary["mean_pose_baseline"]
     ratio = summary["median_position_m"] / baseline["median_position_m"]
-    print(f"\n[demo {time.perf_counter() - start:5.0f} s] 5/5 done")
+    print(f"\n[demo {time.perf_counter() - start:5.0f} s] 6/6 done")
     print(f"  median position error {summary['median_position_m']:.3f} m = {ratio:.2f} x the mean-pose "
           f"baseline's {baseline['median_position_m']:.3f} m; median orientation error "
           f"{summary['median_orientation_deg']:.2f} deg (baseline {baseline['median_orientation_deg']:.2f} deg)")
     print(f"  frames sent {summary['frames_sent']}, localized {summary['frames_localized']}, "
           f"dropped {summary['frames_dropped']}")
     print(f"  everything is in {args.out.resolve()}/: bags/ (train, test), run/ (checkpoints, log, curves.png), "
-          f"model.onnx, replay/ (estimates bag), summary.json, errors.csv, trajectory.png, error_cdf.png")
+          f"model.onnx, replay/ (estimates bag), summary.json, errors.csv, trajectory.png, error_cdf.png, eval/")
     return 0
 
 

@@ -49,6 +49,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser.add_argument("--split", choices=["train", "test"], default="test")
     parser.add_argument("--out", type=Path, required=True, help="folder for summary.json, errors.csv and plots")
     parser.add_argument("--batch-size", type=int, default=32)
+    parser.add_argument("--train-data", type=Path, help="training data for the baselines (default: DATA's training "
+                        "split; a bag has none, so give the training bag)")
     parser.add_argument("--device", default="cpu", help="cpu, cuda, cuda:K or auto")
     parser.add_argument("--allow-torchscript", action="store_true",
                         help="also load TorchScript files; they are code, so only for files you trust")
@@ -57,7 +59,10 @@ def main(argv: Optional[List[str]] = None) -> int:
     model = load_pose_model(args.model, args.device, args.allow_torchscript)
     options = dataset_options(args)
     dataset = open_dataset(args.data, args.split, options)
-    train = open_dataset(args.data, "train", options) if detect_format(args.data) != "bag" else None
+    if args.train_data is not None:
+        train = open_dataset(args.train_data, "train", options)
+    else:
+        train = open_dataset(args.data, "train", options) if detect_format(args.data) != "bag" else None
     LOG.info("evaluating %s on %d frames", args.model, len(dataset))
     predictions = predict_variants_dataset(model, dataset, args.batch_size)
     answer = REFINED if REFINED in predictions else REGRESSION  # what the node publishes

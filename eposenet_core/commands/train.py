@@ -4,7 +4,8 @@ DATA is a 7-Scenes scene, a Cambridge Landmarks scene or a rosbag2 MCAP bag,
 detected from what is there; without DATA the built-in synthetic scene is
 used. Every ``--validate-every`` epochs (default: each epoch) the run
 validates and writes an atomic ``last.ckpt`` (and ``best.ckpt`` when the
-validation median position error improves) and the log files.
+validation score of both errors improves, see :mod:`eposenet_core.selection`)
+and the log files.
 ``--resume RUN_DIR`` continues a killed run from its last checkpoint: every
 epoch's shuffle and crops are seeded from (seed, epoch), so a resumed run
 repeats exactly what the uninterrupted one would have done.
@@ -30,6 +31,7 @@ from ..heads import HEADS
 from ..model import BACKBONES
 from ..model_io import resolve_device
 from ..preprocessing import is_exact_size, nearest_exact_sizes
+from ..schedule import SCHEDULES
 from ..trainer import VALIDATION_FRACTION, Splits, Trainer, default_head
 
 LOG = logging.getLogger("eposenet.train")
@@ -59,11 +61,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--lr", type=float, default=1e-3,
                         help="Adam learning rate (the paper's 1e-4 needs its thousands of epochs; see docs)")
-    parser.add_argument("--lr-schedule", choices=["constant", "cosine"], default="cosine",
+    parser.add_argument("--lr-schedule", choices=SCHEDULES, default="cosine",
                         help="'cosine' decays the rate to 0 at --epochs, so the last epochs settle")
     parser.add_argument("--warmup-epochs", type=int, default=0, metavar="EPOCHS",
                         help="raise the learning rate linearly over this many epochs before the schedule")
     parser.add_argument("--weight-decay", type=float, default=0.0)
+    parser.add_argument("--ema", type=float, default=0.0, metavar="DECAY",
+                        help="validate, checkpoint and export an exponential moving average of the weights with "
+                        "this decay per optimiser step, e.g. 0.99 (0: off, the raw weights)")
     parser.add_argument("--image-size", type=int, default=256, help="shorter image side after resizing")
     parser.add_argument("--crop-size", type=int, default=225,
                         help="square crop fed to the network; 1 mod 32 (33, 65, ..., 225) keeps the "
@@ -102,8 +107,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--time-budget", type=float, default=0.0, metavar="SECONDS",
                         help="stop after the epoch during which this much training time has passed (0: no limit)")
     parser.add_argument("--plateau-patience", type=int, default=0, metavar="EPOCHS",
-                        help="stop once the validation median position error has not improved for this many "
-                        "epochs (0: train all --epochs)")
+                        help="stop once the validation score (both errors, see docs/training.md) has not improved "
+                        "for this many epochs (0: train all --epochs)")
     parser.add_argument("--validate-every", type=int, default=1, metavar="EPOCHS",
                         help="validate, log and checkpoint every this many epochs, and after the last one (raise it "
                         "for tiny training sets, whose epochs are a step or two, so validation does not dominate)")
@@ -143,6 +148,8 @@ def validate_args(args: argparse.Namespace) -> None:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 1")
     if args.warmup_epochs < 0:
         raise ValueError("--warmup-epochs must be >= 0")
+    if not 0 <= args.ema < 1:
+        raise ValueError("--ema must be in [0, 1) (0: off)")
     if args.lr <= 0 or args.width <= 0:
         raise ValueError("--lr and --width must be > 0")
     if not 0 < args.train_fraction <= 1:

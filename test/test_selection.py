@@ -1,0 +1,78 @@
+"""How a run picks best.ckpt and its validation frames: a score of both errors, whole held-out sequences."""
+import math
+
+import numpy as np
+import pytest
+
+from eposenet_core.datasets.base import PoseDataset, held_out_split
+from eposenet_core.run_log import RunLog
+from eposenet_core.selection import Reference, selection_score, untrained_warning
+
+
+class Poses(PoseDataset):
+    def __init__(self, sequence_ids):
+        self.sequence_ids = np.asarray(sequence_ids)
+        n = len(self.sequence_ids)
+        self.positions = np.arange(3 * n, dtype=float).reshape(n, 3)
+        self.quaternions = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+
+
+REFERENCE = Reference(position_m=2.0, orientation_deg=90.0)
+
+
+def test_the_score_weighs_both_errors_by_the_mean_pose_baseline():
+    assert selection_score(1.0, 45.0, REFERENCE) == pytest.approx(1.0)
+    # the case issue 19 met: a better position but no orientation loses to a model that learned both
+    no_orientation = selection_score(0.6, 100.0, REFERENCE)
+    both = selection_score(0.7, 20.0, REFERENCE)
+    assert both < no_orientation
+
+
+def test_best_is_judged_on_the_score_and_old_rows_start_afresh(tmp_path):
+    log = RunLog(tmp_path)
+    assert log.add({"epoch": 1, "val_score": 1.5})
+    assert not log.add({"epoch": 2, "val_score": 1.6})
+    assert log.add({"epoch": 3, "val_score": 1.2}) and log.best_index == 2
+    # rows of a run from before the score: its position-only best cannot block the new criterion
+    old = RunLog(tmp_path, [{"epoch": 1, "val_median_position_m": 0.1}], best=0.1)
+    assert old.best == math.inf and old.best_index == -1
+    assert old.add({"epoch": 2, "val_score": 1.9})
+
+
+def test_untrained_warning_names_what_was_not_learned():
+    warning = untrained_warning(0.5, 85.0, REFERENCE)
+    assert warning is not None and "orientation (85.0 deg against 90.0 deg)" in warning and "position" not in warning
+    assert "position (1.800 m" in untrained_warning(1.8, 10.0, REFERENCE)
+    assert untrained_warning(0.5, 20.0, REFERENCE) is None
+
+
+def test_sequence_split_holds_out_the_last_whole_sequences():
+    data = Poses([0] * 10 + [1] * 10 + [2] * 10 + [3] * 10)
+    train, val = held_out_split(data, 0.1)  # auto: four sequences, so whole ones
+    assert set(val.sequence_ids.tolist()) == {3} and len(val) == 10
+    assert set(train.sequence_ids.tolist()) == {0, 1, 2}
+    train, val = held_out_split(data, 0.4, "sequence")  # enough sequences to reach the fraction
+    assert set(val.sequence_ids.tolist()) == {2, 3}
+
+
+def test_tail_split_holds_out_the_end_of_each_sequence():
+    data = Poses([0] * 10 + [1] * 10)
+    train, val = held_out_split(data, 0.2)  # auto: two sequences are too few to give one away
+    assert val.indices.tolist() == [8, 9, 18, 19]
+    train, val = held_out_split(Poses([0] * 10 + [1] * 10 + [2] * 10), 0.2, "tail")
+    assert len(val) == 6 and set(val.sequence_ids.tolist()) == {0, 1, 2}
+
+
+def test_sequence_split_needs_two_sequences():
+    with pytest.raises(ValueError, match="two or more sequences"):
+        held_out_split(Poses([0] * 10), 0.1, "sequence")
+
+
+def test_warm_up_rises_linearly_then_the_cosine_runs_to_zero():
+    from eposenet_core.schedule import learning_rate_factor
+
+    factors = [learning_rate_factor(e, 6, "cosine", warmup=2) for e in range(7)]
+    assert factors[:2] == pytest.approx([1 / 3, 2 / 3])
+    assert factors[2:] == pytest.approx([0.5 * (1 + math.cos(math.pi * k / 4)) for k in range(5)])
+    assert [learning_rate_factor(e, 4, "constant") for e in range(4)] == [1.0] * 4
+    assert learning_rate_factor(0, 4, "cosine") == 1.0  # no warm-up: the first epoch at the full rate
