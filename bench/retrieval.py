@@ -120,8 +120,10 @@ def main() -> int:
             first = answers[a][roll][ka]
             second = thumbnails_for(a) if b == "thumbnail" else answers[b][roll][kb]
             b_label = "16x12 thumbnail lookup" if b == "thumbnail" else f"{chosen[b].label}: {ANSWERS[kb]}"
+            # one run answering two ways, or against a fixed baseline: the seeds pair up
             line, figures[f"{roll}:{a}_{ka}_minus_{b}_{kb or ''}"] = compare(
-                f"{about}: {chosen[a].label}: {ANSWERS[ka]} minus {b_label}", first, second)
+                f"{about}: {chosen[a].label}: {ANSWERS[ka]} minus {b_label}", first, second,
+                paired_seeds=b in (a, "thumbnail"))
             findings.append(line)
     fusion_lines = [f"- {chosen[n].label}: " + "; ".join(
         f"seed {s}: {f['neighbours']} neighbour(s), weights {f['position_weight']:.1f} / {f['orientation_weight']:.1f}"

@@ -101,7 +101,7 @@ def main() -> int:
     for key, name, mlp_key in (("n8_eq", "N=8 equivariant", "n8_mlp"), ("n4_eq", "N=4 equivariant", None)):
         eq = errors[key]
         for axis, unit, what in ((0, " m", "position"), (1, " deg", "orientation")):
-            r = ratio(eq[180.0][axis], eq[10.0][axis])
+            r = ratio(eq[180.0][axis], eq[10.0][axis], paired_seeds=True)  # the same models at two rolls
             figures[f"{key}_{what}_ratio_180_10"] = r
             findings.append(f"- {name}, {what} at +/-180 over its own +/-10: {r[0]:.2f}x [95% {r[1]:.2f}, "
                             f"{r[2]:.2f}]; target <= 1.2x: {verdict(r[1], r[2], 1.2)}")

@@ -42,7 +42,8 @@ def verdicts_text(figures: Dict[str, List[float]], emphasis: str = "**") -> str:
                      for _, unit, what, digits in AXES)
 
 
-def compare(claim: str, a: Errors, b: Errors) -> Tuple[str, Dict[str, List[float]]]:
-    """One finding line for '``a`` has lower errors than ``b``' with both axes' intervals and verdicts."""
-    figures = {what: list(difference(a[axis], b[axis])) for axis, _, what, _ in AXES}
+def compare(claim: str, a: Errors, b: Errors, paired_seeds: bool = False) -> Tuple[str, Dict[str, List[float]]]:
+    """One finding line for '``a`` has lower errors than ``b``' with both axes' intervals and verdicts
+    (``paired_seeds``: seed k of both is one trained model, see stats.bootstrap)."""
+    figures = {what: list(difference(a[axis], b[axis], paired_seeds=paired_seeds)) for axis, _, what, _ in AXES}
     return f"- {claim}: " + verdicts_text(figures), figures

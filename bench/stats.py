@@ -36,17 +36,24 @@ def _resampled_figure(errors: np.ndarray, seeds: np.ndarray, frames: np.ndarray)
 
 
 def bootstrap(a: np.ndarray, b: np.ndarray, combine: Callable[[float, float], float], paired_frames: bool,
-              resamples: int = RESAMPLES, seed: int = 0) -> Tuple[float, float, float]:
-    """``combine(figure(a), figure(b))`` and its 95% percentile interval; ``a``, ``b`` are [seeds, frames]."""
+              resamples: int = RESAMPLES, seed: int = 0, paired_seeds: bool = False) -> Tuple[float, float, float]:
+    """``combine(figure(a), figure(b))`` and its 95% percentile interval; ``a``, ``b`` are [seeds, frames].
+
+    ``paired_seeds``: row k of both comes from the same trained model (one run answered two ways, say), so
+    both take the same resampled seeds; otherwise each model's seeds are resampled on their own.
+    """
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if paired_seeds and len(a) != len(b):
+        raise ValueError(f"seed-paired figures need as many seeds on both sides, not {len(a)} and {len(b)}")
     rng = np.random.default_rng(seed)
     estimate = combine(float(seed_medians(a).mean()), float(seed_medians(b).mean()))
     values = np.empty(resamples)
     for k in range(resamples):
         frames_a = rng.integers(0, a.shape[1], a.shape[1])
         frames_b = frames_a if paired_frames else rng.integers(0, b.shape[1], b.shape[1])
-        values[k] = combine(_resampled_figure(a, rng.integers(0, len(a), len(a)), frames_a),
-                            _resampled_figure(b, rng.integers(0, len(b), len(b)), frames_b))
+        seeds_a = rng.integers(0, len(a), len(a))
+        seeds_b = seeds_a if paired_seeds else rng.integers(0, len(b), len(b))
+        values[k] = combine(_resampled_figure(a, seeds_a, frames_a), _resampled_figure(b, seeds_b, frames_b))
     low, high = np.percentile(values, [2.5, 97.5])
     return estimate, float(low), float(high)
 
@@ -65,17 +72,28 @@ def welch_interval(a: np.ndarray, b: np.ndarray) -> Tuple[float, float]:
     return float(ma.mean() - mb.mean() - half), float(ma.mean() - mb.mean() + half)
 
 
-def difference(a: np.ndarray, b: np.ndarray, paired_frames: bool = True) -> Tuple[float, float, float]:
-    """figure(a) - figure(b) with its interval (the wider of the bootstrap and Welch's): negative means
-    ``a`` has the lower error."""
-    estimate, low, high = bootstrap(a, b, lambda x, y: x - y, paired_frames)
-    t_low, t_high = welch_interval(a, b)
+def paired_t_interval(a: np.ndarray, b: np.ndarray) -> Tuple[float, float]:
+    """95% t interval of the mean per-seed difference of medians (seed k of both from one model)."""
+    d = seed_medians(a) - seed_medians(b)
+    if len(d) < 2:
+        return -math.inf, math.inf
+    half = float(scipy.stats.t.ppf(0.975, len(d) - 1)) * float(d.std(ddof=1)) / math.sqrt(len(d))
+    return float(d.mean() - half), float(d.mean() + half)
+
+
+def difference(a: np.ndarray, b: np.ndarray, paired_frames: bool = True,
+               paired_seeds: bool = False) -> Tuple[float, float, float]:
+    """figure(a) - figure(b) with its interval (the wider of the bootstrap and the t interval: Welch's, or
+    the paired one for ``paired_seeds``): negative means ``a`` has the lower error."""
+    estimate, low, high = bootstrap(a, b, lambda x, y: x - y, paired_frames, paired_seeds=paired_seeds)
+    t_low, t_high = paired_t_interval(a, b) if paired_seeds else welch_interval(a, b)
     return estimate, min(low, t_low), max(high, t_high)
 
 
-def ratio(a: np.ndarray, b: np.ndarray, paired_frames: bool = False) -> Tuple[float, float, float]:
+def ratio(a: np.ndarray, b: np.ndarray, paired_frames: bool = False,
+          paired_seeds: bool = False) -> Tuple[float, float, float]:
     """figure(a) / figure(b) with its interval."""
-    return bootstrap(a, b, lambda x, y: x / max(y, 1e-12), paired_frames)
+    return bootstrap(a, b, lambda x, y: x / max(y, 1e-12), paired_frames, paired_seeds=paired_seeds)
 
 
 def verdict(low: float, high: float, threshold: float = 0.0) -> str:

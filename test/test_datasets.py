@@ -231,7 +231,7 @@ def test_ground_truth_of_the_base_becomes_the_camera_pose_with_the_mounting():
     from eposenet_core.synthetic_scene import SyntheticSpec
 
     spec = SyntheticSpec(seed=3, width=32, height=24, train_frames=12, test_frames=6)
-    mount = [0.2, -0.1, 0.5, 0.5, -0.5, 0.5, -0.5]
+    mount = [0.2, -0.1, 0.5, -0.579228, -0.40558, -0.40558, 0.579228]  # (x, y, z, w) unlike its (w, x, y, z)
     base = open_dataset(None, "train", DatasetOptions(synthetic=spec))
     camera = open_dataset(None, "train", DatasetOptions(synthetic=spec, camera_mounting=mount))
     mounting = Mounting.from_parameter(mount)

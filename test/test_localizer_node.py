@@ -360,7 +360,8 @@ def test_camera_mounting_publishes_the_base_pose_and_its_covariance(tiny_model):
 
     from eposenet_core import geometry
 
-    mount_t, mount_xyzw = [0.2, -0.1, 0.5], [0.5, -0.5, 0.5, -0.5]  # a forward-looking optical frame on a base
+    # an optical frame on a base, turned 20 deg; its (x, y, z, w) and (w, x, y, z) readings differ
+    mount_t, mount_xyzw = [0.2, -0.1, 0.5], [-0.579228, -0.40558, -0.40558, 0.579228]
     graph, node = start(tiny_model, camera_mounting=[*mount_t, *mount_xyzw], position_variance=0.04,
                         orientation_variance=0.01)
     try:
