@@ -101,7 +101,7 @@ def main() -> int:
         per_run = [run_answers(out / f"{model.key}_s{s}", tests) for s in seeds[name]]
         fusions[name] = [fusion for _, fusion in per_run]
         answers[name] = {roll: {k: stacked([a[roll][k] for a, _ in per_run]) for k in ANSWERS} for roll in tests}
-    sections, findings, figures = [], [], {}
+    sections, findings, figures, claims_text = [], [], {}, {}
     for roll, about in ROLLS:
         test = tests[roll]
         baselines = dict(baseline_rows(train_set, test))
@@ -121,9 +121,10 @@ def main() -> int:
             second = thumbnails_for(a) if b == "thumbnail" else answers[b][roll][kb]
             b_label = "16x12 thumbnail lookup" if b == "thumbnail" else f"{chosen[b].label}: {ANSWERS[kb]}"
             # one run answering two ways, or against a fixed baseline: the seeds pair up
-            line, figures[f"{roll}:{a}_{ka}_minus_{b}_{kb or ''}"] = compare(
-                f"{about}: {chosen[a].label}: {ANSWERS[ka]} minus {b_label}", first, second,
-                paired_seeds=b in (a, "thumbnail"))
+            key = f"{roll}:{a}_{ka}_minus_{b}_{kb or ''}"
+            claims_text[key] = f"{about}: {chosen[a].label}: {ANSWERS[ka]} vs {b_label}"
+            line, figures[key] = compare(f"{about}: {chosen[a].label}: {ANSWERS[ka]} minus {b_label}", first,
+                                         second, paired_seeds=b in (a, "thumbnail"))
             findings.append(line)
     fusion_lines = [f"- {chosen[n].label}: " + "; ".join(
         f"seed {s}: {f['neighbours']} neighbour(s), weights {f['position_weight']:.1f} / {f['orientation_weight']:.1f}"
@@ -144,7 +145,8 @@ def main() -> int:
         *fusion_lines])
     print(body)
     write_section("retrieval", body)
-    save_json("retrieval", {"protocol": protocol.name, "seeds": seeds, "cpu_s": cpu, "intervals": figures,
+    save_json("retrieval", {"protocol": protocol.name, "seeds": seeds["n8_eq"], "cpu_s": cpu, "intervals": figures,
+                            "claims": claims_text,
                             "fusions": fusions, "timings": timings,
                             "means": {n: {roll: {k: [mean_std(v[0])[0], mean_std(v[1])[0], mean_std(v[0])[1]]
                                                  for k, v in answers[n][roll].items()} for roll in tests}

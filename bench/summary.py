@@ -55,13 +55,18 @@ def main() -> int:
              "A verdict is 'held' when the 95% interval of the difference (the wider of a bootstrap over seeds and "
              "test frames and Welch's t interval over the per-seed medians) "
              "lies on the paper's side of zero, 'contradicted' when it lies on the other side, "
-             "'inconclusive' when it spans zero. Differences are E-PoseNet minus the baseline: negative "
-             "means E-PoseNet has the lower error.", ""]
+             "'inconclusive' when it spans zero. Each difference is the first model named minus the second "
+             "(\"A vs B\" is A minus B; some pairs set two E-PoseNet variants against each other): negative "
+             "means the first has the lower error.", ""]
+    r = load("retrieval")
+    if r and "claims" in r:
+        lines += sweep_lines("Retrieval-refined pose", r, "the default model's answers against the lookups",
+                             [(text, [("", key)]) for key, text in r["claims"].items()])
     t = load("train_synthetic")
     if t and "intervals" in t:
         lab = t["labels"]
         pairs = [key.split("_minus_") for key in t["intervals"]]
-        lines += sweep_lines("Accuracy", t, "E-PoseNet against each baseline",
+        lines += sweep_lines("Accuracy", t, "E-PoseNet against each baseline and its variants against each other",
                              [(f"{lab[a]} vs {lab[b]}", [("", f"{a}_minus_{b}")]) for a, b in pairs])
         if "baselines" in t:
             best = min(t["means"], key=lambda n: t["means"][n][0])

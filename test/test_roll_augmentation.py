@@ -1,4 +1,5 @@
 """--roll-augment: the rolled crop and its rolled label agree with a rendering of the rolled camera."""
+import cv2
 import numpy as np
 import pytest
 import torch
@@ -63,3 +64,35 @@ def test_roll_is_drawn_within_the_range_and_repeats_per_seed():
 def test_roll_augmentation_is_refused_for_centre_crops():
     with pytest.raises(ValueError, match="random training crops"):
         TrainingFrames(SyntheticDataset(SPEC, "train"), Preprocessing(SIDE, SIDE), random_crop=False, roll_deg=10.0)
+
+
+@pytest.mark.parametrize("top,left", [(7, 19), (30, 0), (0, 25)])
+def test_an_offset_crop_rolls_about_its_own_centre(top, left):
+    """rolled_crop of a square at (top, left) equals rolling that square cut out first, wherever the cut-out
+    has pixels; a wrong sign of the offset correction shifts it by twice the offset."""
+    image = np.random.default_rng(top + left).integers(0, 256, size=(96, 128, 3), dtype=np.uint8)
+    image = cv2.GaussianBlur(image, (7, 7), 2.0)  # smooth, so one pixel of interpolation is a small change
+    size = 65
+    got = rolled_crop(image, top, left, size, 30.0).astype(np.float64)
+    cut = image[top:top + size, left:left + size]
+    expected = rolled_crop(cut, 0, 0, size, 30.0).astype(np.float64)
+    covered = rolled_crop(np.full((size, size), 255, np.uint8), 0, 0, size, 30.0) == 255
+    assert np.abs(got - expected)[covered].max() <= 1
+    # the check can fail: the same crop rotated about a point shifted by twice the offset
+    shifted = rolled_crop(image, 0, 0, size, 30.0).astype(np.float64)
+    assert np.abs(shifted - expected)[covered].mean() > 5
+
+
+def test_roll_augment_reaches_the_training_frames_from_the_command_line(tmp_path):
+    from eposenet_core.commands.train import build_parser, load_splits, validate_args
+    from eposenet_core.distributed import DistContext
+    from eposenet_core.trainer import Trainer
+
+    args = build_parser().parse_args(["--synthetic-size", "40", "24", "--train-frames", "24", "--image-size", "24",
+                                      "--crop-size", "17", "--width", "0.125", "--mlp-dims", "8", "8",
+                                      "--roll-augment", "30", "--out", str(tmp_path), "--head", "equivariant"])
+    validate_args(args)
+    trainer = Trainer(args, tmp_path, load_splits(args), DistContext.from_environment())
+    assert trainer.train_frames.roll_deg == 30.0 and trainer.payload()["args"]["roll_augment"] == 30.0
+    with pytest.raises(ValueError, match="--roll-augment"):
+        validate_args(build_parser().parse_args(["--roll-augment", "200", "--out", str(tmp_path)]))
