@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from .checkpoint import load_checkpoint
+from .devices import parse_device
 from .model_errors import CheckpointError
 from .model_outputs import NamedOutputModel
 from .predictions import METADATA_KEY, names_of_outputs, output_names
@@ -191,9 +192,9 @@ def load_torch_model(path: Path, device: str = "cpu", allow_torchscript: bool = 
 
 def resolve_device(name: str) -> torch.device:
     """'auto' means CUDA when torch has it; a CUDA request without CUDA is a clear error."""
-    if name == "auto":
+    kind, index = parse_device(name)
+    if kind == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    device = torch.device(name)
-    if device.type == "cuda" and not torch.cuda.is_available():
+    if kind == "cuda" and not torch.cuda.is_available():
         raise ValueError(f"device '{name}' requested but CUDA is not available on this machine")
-    return device
+    return torch.device(kind, index) if index is not None else torch.device(kind)

@@ -7,6 +7,7 @@ from typing import Any, Dict, List, Tuple
 
 import numpy as np
 
+from .devices import parse_device
 from .model_errors import CheckpointError
 from .model_outputs import NamedOutputModel
 from .predictions import METADATA_KEY
@@ -16,18 +17,17 @@ from .retrieval import RETRIEVAL_KEY, RetrievalDatabase
 
 def providers_for(device: str, available: List[str]) -> Tuple[str, List[Any]]:
     """(resolved device, onnxruntime providers) for 'cpu', 'cuda', 'cuda:K' or 'auto'."""
+    kind, index = parse_device(device)
     has_cuda = "CUDAExecutionProvider" in available
-    if device == "auto":
-        device = "cuda" if has_cuda else "cpu"
-    if device == "cpu":
-        return device, ["CPUExecutionProvider"]
-    if device.startswith("cuda"):
-        if not has_cuda:
-            raise ValueError(f"device '{device}' requested but this onnxruntime has no CUDA provider "
-                             f"(available: {', '.join(available)}); install onnxruntime-gpu")
-        index = int(device.split(":", 1)[1]) if ":" in device else 0
-        return device, [("CUDAExecutionProvider", {"device_id": index}), "CPUExecutionProvider"]
-    raise ValueError(f"device must be cpu, cuda, cuda:K or auto, not '{device}'")
+    if kind == "auto":
+        kind = "cuda" if has_cuda else "cpu"
+    if kind == "cpu":
+        return "cpu", ["CPUExecutionProvider"]
+    if not has_cuda:
+        raise ValueError(f"device '{device}' requested but this onnxruntime has no CUDA provider "
+                         f"(available: {', '.join(available)}); install onnxruntime-gpu")
+    resolved = "cuda" if index is None else f"cuda:{index}"
+    return resolved, [("CUDAExecutionProvider", {"device_id": index or 0}), "CPUExecutionProvider"]
 
 
 class OnnxPoseModel(NamedOutputModel):

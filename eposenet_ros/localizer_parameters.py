@@ -12,6 +12,7 @@ import numpy as np
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.node import Node
 
+from eposenet_core.devices import DEVICE_HELP, parse_device
 from eposenet_core.mounting import Mounting
 
 DEFAULTS: Dict[str, Any] = {
@@ -55,7 +56,7 @@ DESCRIPTIONS = {
     "model_path": _descriptor("exported ONNX model (eposenet-export) or training checkpoint"),
     "allow_torchscript": _descriptor("also load TorchScript files: they are code that runs when loaded, "
                                      "so only for files you trust"),
-    "device": _descriptor("inference device: cpu, cuda, cuda:K or auto"),
+    "device": _descriptor(f"inference device: {DEVICE_HELP}"),
     "frame_id": _descriptor("frame_id of the published poses (the map frame)"),
     "image_qos": _descriptor("camera subscription QoS: sensor_data (best effort) or reliable"),
     "max_image_pixels": _descriptor("frames with more pixels are rejected", integer=(1, 2**31 - 1)),
@@ -115,8 +116,10 @@ def read_settings(node: Node) -> LocalizerSettings:
         p[name] = _float_parameter(name, p[name], low, high)
     if not p["model_path"]:
         raise StartupError("parameter model_path is required (an exported model.onnx or a training checkpoint)")
-    if p["device"] not in ("cpu", "cuda", "auto") and not str(p["device"]).startswith("cuda:"):
-        raise StartupError(f"parameter device must be cpu, cuda or auto, not '{p['device']}'")
+    try:
+        parse_device(p["device"])
+    except ValueError as exc:
+        raise StartupError(f"parameter {exc}") from exc
     if p["image_qos"] not in ("sensor_data", "reliable"):
         raise StartupError(f"parameter image_qos must be sensor_data or reliable, not '{p['image_qos']}'")
     try:

@@ -16,9 +16,10 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
+from ..baselines import baseline_rows
 from ..cli_common import add_dataset_arguments, dataset_options, run_cli
 from ..datasets import PoseDataset, detect_format, open_dataset
-from ..baselines import baseline_rows
+from ..devices import DEVICE_HELP
 from ..inference import predict_variants_dataset
 from ..metrics import PoseErrors, format_table
 from ..model_outputs import LOOKUP, REFINED, REGRESSION
@@ -51,7 +52,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--train-data", type=Path, help="training data for the baselines (default: DATA's training "
                         "split; a bag has none, so give the training bag)")
-    parser.add_argument("--device", default="cpu", help="cpu, cuda, cuda:K or auto")
+    parser.add_argument("--device", default="cpu", help=DEVICE_HELP)
     parser.add_argument("--allow-torchscript", action="store_true",
                         help="also load TorchScript files; they are code, so only for files you trust")
     add_dataset_arguments(parser)

@@ -26,6 +26,7 @@ from ..checkpoint import LAST_NAME, load_checkpoint
 from ..cli_common import add_dataset_arguments, dataset_options, run_cli
 from ..datasets import open_dataset
 from ..datasets.base import VALIDATION_SPLITS, SubsetDataset, held_out_split
+from ..devices import DEVICE_HELP
 from ..distributed import DistContext
 from ..heads import HEADS
 from ..model import BACKBONES
@@ -102,7 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--no-standardize-positions", dest="standardize_positions", action="store_false",
                         help="regress raw world positions instead of positions standardised by the training set")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--device", default="auto", help="cpu, cuda, cuda:K or auto")
+    parser.add_argument("--device", default="auto", help=DEVICE_HELP)
     parser.add_argument("--num-threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     parser.add_argument("--time-budget", type=float, default=0.0, metavar="SECONDS",
                         help="stop after the epoch during which this much training time has passed (0: no limit)")
