@@ -140,7 +140,9 @@ def main() -> int:
         "Cells: mean +/- std over seeds of each run's median error (the std is the seed-to-seed spread).", "",
         *sections,
         "Differences (first minus second, negative: the first has the lower error), 95% intervals the wider of a "
-        "bootstrap over seeds and frames and Welch's t over per-seed medians:", "", *findings, "",
+        "bootstrap over seeds and frames and a t interval over per-seed medians (paired by seed, with the seeds "
+        "resampled together, where one run answers twice or faces the fixed thumbnail baseline; Welch's across "
+        "models):", "", *findings, "",
         "Fusion rules fitted on each run's validation frames (neighbours, position / orientation weight):", "",
         *fusion_lines])
     print(body)

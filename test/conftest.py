@@ -1,17 +1,7 @@
-"""Shared fixtures: tiny synthetic data written in each supported format.
+"""Shared fixtures: tiny synthetic data written in each supported format."""
+import pytest
 
-Every process of the suite (pytest and the trainers, nodes and exports it starts, which inherit the
-environment) runs one OpenMP thread: the models are tiny, and on two cores several processes that each
-spin two OpenMP threads slow one another down many times over.
-"""
-import os
-
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-os.environ.setdefault("MKL_NUM_THREADS", "1")
-
-import pytest  # noqa: E402
-
-from eposenet_core.synthetic_scene import SyntheticSpec  # noqa: E402
+from eposenet_core.synthetic_scene import SyntheticSpec
 
 TINY = SyntheticSpec(seed=3, width=32, height=24, train_frames=12, test_frames=6)
 

@@ -14,8 +14,10 @@ from eposenet_core.distributed import DistributedBatchNorm, shard_indices, synch
 from eposenet_core.model import EPoseNet, ModelConfig
 
 TORCHRUN = str(Path(sys.executable).parent / "torchrun")
-# 24 frames, 8 of them held out for validation, and a global batch of 8: the first epoch is two optimiser steps.
-TINY = ["--scene-seed", "3", "--synthetic-size", "40", "24", "--train-frames", "24", "--test-frames", "6",
+# 24 frames in 8 loops, the last of each held out for validation (--val-split tail), and a global batch of 8:
+# the first epoch is two optimiser steps, each split evenly over two processes.
+TINY = ["--val-split", "tail", "--scene-seed", "3", "--synthetic-size", "40", "24", "--train-frames", "24",
+        "--test-frames", "6",
         "--image-size", "24", "--crop-size", "17", "--width", "0.125", "--mlp-dims", "16", "16",
         "--batch-size", "8", "--lr", "1e-3", "--quiet", "--num-threads", "1",
         # the paper's head: the equivariant head's atan2 turns the reduction-order noise of two processes
@@ -103,7 +105,7 @@ def test_two_process_run_writes_one_checkpoint_that_eval_loads(runs, tmp_path):
     assert len(log) == 2  # header + one epoch, written once (rank 0 only)
     result = subprocess.run([sys.executable, "-m", "eposenet_core.commands.evaluate", str(run),
                              "--out", str(tmp_path / "e"),
-                             *TINY[:9]], capture_output=True, text=True, timeout=300)
+                             *TINY[2:11]], capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
 
 

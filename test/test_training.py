@@ -139,7 +139,9 @@ def test_tiny_synthetic_run_beats_the_mean_pose(tmp_path):
     args = ["--scene-seed", "0", "--synthetic-size", "64", "48", "--train-frames", "240", "--test-frames", "40",
             "--image-size", "36", "--crop-size", "33", "--width", "0.25", "--mlp-dims", "64", "128",
             "--batch-size", "16", "--lr", "2e-3", "--lr-schedule", "cosine", "--epochs", "12", "--quiet",
-            "--head", "mlp"]  # the equivariant head learns its roll phase first and needs more than 12 epochs
+            "--head", "mlp",  # the equivariant head learns its roll phase first and needs more than 12 epochs
+            # a whole held-out loop (the default split) picks checkpoints for a route 12 epochs do not reach
+            "--val-split", "tail"]
     assert train([*args, "--out", str(run)]).returncode == 0
     out = tmp_path / "eval"
     result = subprocess.run([sys.executable, "-m", "eposenet_core.commands.evaluate", str(run), "--out", str(out),
@@ -161,7 +163,7 @@ def test_export_cli_writes_an_onnx_model_that_runs_without_torch_and_matches(tmp
 
     model_file = tmp_path / "model.onnx"
     result = subprocess.run([sys.executable, "-m", "eposenet_core.commands.export", str(uninterrupted),
-                             "-o", str(model_file)],
+                             "-o", str(model_file), "--retrieval"],
                             capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
     assert "max abs difference to the checkpoint" in result.stdout
@@ -170,12 +172,12 @@ def test_export_cli_writes_an_onnx_model_that_runs_without_torch_and_matches(tmp
     code = ("import sys, json; sys.modules['torch'] = None; sys.modules['escnn'] = None\n"
             "import numpy as np\nfrom eposenet_core.pose_model import load_pose_model\n"
             f"m = load_pose_model({str(model_file)!r})\n"
-            f"t, q, _ = m.predict(np.load({str(tmp_path / 'x.npy')!r}))\n"
+            f"t, q, _ = m.predict_variants(np.load({str(tmp_path / 'x.npy')!r}))['regression']\n"
             f"np.save({str(tmp_path / 't.npy')!r}, t); np.save({str(tmp_path / 'q.npy')!r}, q)\n"
-            "print(m.metadata['group_order'], m.metadata['format'])\n")
+            "print(m.metadata['group_order'], m.metadata['format'], m.metadata['retrieval']['frames'])\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "8 eposenet-onnx"
+    assert out.stdout.strip() == "8 eposenet-onnx 48"  # the database: all 48 training frames, validation too
     model, _ = model_from_checkpoint(load_checkpoint(uninterrupted))
     with torch.no_grad():
         t_ref, q_ref = model(torch.from_numpy(x))
@@ -186,7 +188,7 @@ def test_export_cli_writes_an_onnx_model_that_runs_without_torch_and_matches(tmp
 def test_eval_gives_the_same_errors_on_the_onnx_file_and_the_checkpoint(tmp_path, uninterrupted):
     model_file = tmp_path / "model.onnx"
     assert subprocess.run([sys.executable, "-m", "eposenet_core.commands.export", str(uninterrupted), "-o",
-                           str(model_file)], capture_output=True, timeout=300).returncode == 0
+                           str(model_file), "--retrieval"], capture_output=True, timeout=300).returncode == 0
     summaries = []
     for model in (uninterrupted, model_file):
         out = tmp_path / f"eval-{model.name}"
@@ -194,8 +196,13 @@ def test_eval_gives_the_same_errors_on_the_onnx_file_and_the_checkpoint(tmp_path
                                  *TINY_ARGS[:9]], capture_output=True, text=True, timeout=300)
         assert result.returncode == 0, result.stderr
         summaries.append(json.loads((out / "summary.json").read_text()))
+    regression = [summary["variants"]["regression"] for summary in summaries]
     for key in ("median_position_m", "median_orientation_deg", "mean_position_m"):
-        assert summaries[0][key] == pytest.approx(summaries[1][key], abs=1e-4)
+        assert regression[0][key] == pytest.approx(regression[1][key], abs=1e-4)
+    # the file answers the refined pose, and eval shows the three answers beside both baselines
+    assert summaries[0]["answer"] == "regression" and summaries[1]["answer"] == "refined"
+    assert set(summaries[1]["variants"]) == {"regression", "lookup", "refined"}
+    assert set(summaries[1]["baselines"]) == {"mean training pose", "nearest neighbour (16x12 px)"}
 
 
 def test_torchscript_files_load_only_when_allowed(tmp_path, uninterrupted):
@@ -218,7 +225,7 @@ def test_train_fraction_keeps_evenly_spaced_frames():
 
     args = build_parser().parse_args([*TINY_ARGS, "--out", "unused", "--train-fraction", "0.25"])
     splits = load_splits(args)
-    assert len(splits.train) == 10 and len(splits.val) == 8
+    assert len(splits.train) == 10 and len(splits.val) == 6  # a quarter of 42; the last loop held out
     full = load_splits(build_parser().parse_args([*TINY_ARGS, "--out", "unused"]))
     assert np.allclose(splits.train.positions[0], full.train.positions[0])
     assert np.allclose(splits.train.positions[-1], full.train.positions[-1])
@@ -412,7 +419,7 @@ def test_the_ema_model_is_what_is_validated_saved_and_exported(tmp_path):
     assert abs(val_median(raw) - logged) > 1e-4
     model_file = tmp_path / "model.onnx"
     export = subprocess.run([sys.executable, "-m", "eposenet_core.commands.export", str(run / "last.ckpt"), "-o",
-                             str(model_file), "--no-retrieval"], capture_output=True, text=True, timeout=300)
+                             str(model_file)], capture_output=True, text=True, timeout=300)
     assert export.returncode == 0, export.stderr
     x = np.random.default_rng(0).random((2, 3, 17, 17), dtype=np.float32)
     exported = load_pose_model(model_file).predict(x).position

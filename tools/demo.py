@@ -53,10 +53,12 @@ def main() -> int:
          [BIN / "replay", bags / "test", "--image-topic", "/camera/image_raw", "--gt-topic", "/ground_truth/pose",
           "--out", replay, "--live", "--model", model, "--rate", "2", "--mean-pose-from", bags / "train"],
          start, env=env)
-    # the same model offline: regression, lookup and refined pose side by side, with both baselines
-    step("5/6 the three answers of the model file beside the baselines (eposenet-eval)",
-         [BIN / "eposenet-eval", model, bags / "test", "--out", args.out / "eval", "--train-data", bags / "train"],
-         start)
+    # the same run with the retrieval data, offline: regression, lookup and refined pose side by side
+    refined = args.out / "model_retrieval.onnx"
+    step("5/6 exporting it with --retrieval and evaluating its three answers beside the baselines",
+         [BIN / "eposenet-export", run, "-o", refined, "--retrieval"], start, stdout=subprocess.DEVNULL)
+    subprocess.run([str(BIN / "eposenet-eval"), str(refined), str(bags / "test"), "--out", str(args.out / "eval"),
+                    "--train-data", str(bags / "train")], check=True)
     summary = json.loads((args.out / "summary.json").read_text())
     baseline = summary["mean_pose_baseline"]
     ratio = summary["median_position_m"] / baseline["median_position_m"]
@@ -67,7 +69,8 @@ def main() -> int:
     print(f"  frames sent {summary['frames_sent']}, localized {summary['frames_localized']}, "
           f"dropped {summary['frames_dropped']}")
     print(f"  everything is in {args.out.resolve()}/: bags/ (train, test), run/ (checkpoints, log, curves.png), "
-          f"model.onnx, replay/ (estimates bag), summary.json, errors.csv, trajectory.png, error_cdf.png, eval/")
+          f"model.onnx, replay/ (estimates bag), summary.json, errors.csv, trajectory.png, error_cdf.png, "
+          f"model_retrieval.onnx and eval/ (its three answers)")
     return 0
 
 

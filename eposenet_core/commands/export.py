@@ -4,9 +4,9 @@ The default is ONNX (graph and weights only, run by onnxruntime without torch;
 also what TensorRT and OpenVINO take); ``--format torchscript`` writes a
 TorchScript file instead, which is code and loads only where allowed. Either
 carries its preprocessing and metadata (group order, head, input size,
-normalisation, training data) and, unless ``--no-retrieval``, the training
-frames' descriptors with the fusion rule fitted on the validation frames, so
-the file answers the retrieval-refined pose (docs/retrieval.md). The file is
+normalisation, training data) and, with ``--retrieval``, the training frames'
+descriptors with the fusion rule fitted on the validation frames, so the file
+answers the retrieval-refined pose (docs/retrieval.md). The file is
 checked against the checkpoint's own predictions before it is kept: the
 largest difference is printed.
 """
@@ -39,14 +39,13 @@ WRITERS = {"onnx": save_onnx, "torchscript": save_torchscript}
 def run_database(payload: Dict[str, Any], model, preprocessing) -> RetrievalDatabase:
     """The retrieval database of the run behind ``payload``, from the training data it records."""
     if "args" not in payload:
-        raise ValueError("this checkpoint does not record its training data, which retrieval needs; "
-                         "pass --no-retrieval")
+        raise ValueError("this checkpoint does not record its training data, which --retrieval needs")
     options = run_options(payload)
     try:
         splits = load_splits(options)
     except (FileNotFoundError, NotADirectoryError) as exc:
-        raise FileNotFoundError(f"retrieval needs the run's training data ({options.data}): {exc}; "
-                                "pass --no-retrieval to export without it") from exc
+        raise FileNotFoundError(f"--retrieval needs the run's training data ({options.data}): {exc}; "
+                                "export without --retrieval, or put the data back") from exc
     dense = TorchPoseModel(model.export(), preprocessing, export_metadata(payload))
     database, _ = build_database(dense, splits.train, splits.val)
     return database
@@ -75,9 +74,11 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser.add_argument("checkpoint", type=Path, help="checkpoint file or run folder (its best checkpoint)")
     parser.add_argument("-o", "--output", type=Path, required=True, help="file to write (model.onnx)")
     parser.add_argument("--format", choices=sorted(WRITERS), default="onnx")
-    parser.add_argument("--no-retrieval", dest="retrieval", action="store_false",
-                        help="leave out the training frames' descriptors, so the model answers the regressed "
-                        "pose only (retrieval needs the run's training data to be where it was)")
+    parser.add_argument("--retrieval", action="store_true",
+                        help="also store the training frames' descriptors and a fusion rule fitted on the "
+                        "validation frames, so the file answers the retrieval-refined pose (needs the run's "
+                        "training data where it was; off by default: bench/RESULTS.md did not find it better "
+                        "than the default model's regression, see docs/retrieval.md)")
     args = parser.parse_args(argv)
     payload = load_checkpoint(args.checkpoint)
     model, preprocessing = model_from_checkpoint(payload)
