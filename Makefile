@@ -12,8 +12,9 @@ setup:
 demo: setup
 	$(PY) tools/demo.py
 
+# -n auto: one pytest-xdist worker per core (test/conftest.py gives each its share of threads)
 test: setup
-	$(PY) -m pytest $(PYTEST_ARGS)
+	$(PY) -m pytest -n auto $(PYTEST_ARGS)
 
 lock: setup
 	@bash tools/freeze_lock.sh

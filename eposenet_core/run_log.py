@@ -27,7 +27,8 @@ class RunLog:
         errors = [row.get(BEST_KEY, math.inf) for row in self.rows]
         self.best_index = int(np.argmin(errors)) if errors and min(errors) < math.inf else -1
         self.best = float(best) if self.best_index >= 0 or not self.rows else math.inf
-        self._plotted_at = -math.inf
+        self._plotted_at = time.monotonic()  # the first plot after PLOT_PERIOD: runs of a few seconds plot once
+        self._plotted_rows = -1
 
     def add(self, row: Dict[str, Any]) -> bool:
         """Append an epoch's row; True when it is the best so far."""
@@ -49,7 +50,8 @@ class RunLog:
         return self.rows[-1]["epoch"] - self.rows[self.best_index]["epoch"]
 
     def write(self, final: bool = False) -> None:
-        """log.json and log.csv every time; curves.png at most every PLOT_PERIOD, and always when ``final``."""
+        """log.json and log.csv every time; curves.png at most every PLOT_PERIOD, and always when ``final``
+        (unless it already shows every row)."""
         if not self.rows:
             return
         (self.run_dir / "log.json").write_text(json.dumps(self.rows, indent=1) + "\n")
@@ -57,6 +59,8 @@ class RunLog:
             writer = csv.DictWriter(stream, fieldnames=list(self.rows[0]))
             writer.writeheader()
             writer.writerows(self.rows)
+        if len(self.rows) == self._plotted_rows:
+            return
         if final or time.monotonic() - self._plotted_at >= PLOT_PERIOD:
             plot_training_curves(self.run_dir / "curves.png", self.rows)
-            self._plotted_at = time.monotonic()
+            self._plotted_at, self._plotted_rows = time.monotonic(), len(self.rows)

@@ -1,5 +1,13 @@
 """Shared fixtures: tiny synthetic data written in each supported format."""
+import os
+
 import pytest
+
+# Under pytest-xdist (`make test` runs one worker per core) each worker's torch and OpenMP get their share
+# of the cores, set before torch is imported, so the workers do not oversubscribe the machine.
+if "PYTEST_XDIST_WORKER_COUNT" in os.environ:
+    os.environ.setdefault("OMP_NUM_THREADS", str(max(1, (os.cpu_count() or 1)
+                                                     // int(os.environ["PYTEST_XDIST_WORKER_COUNT"]))))
 
 from eposenet_core.synthetic_scene import SyntheticSpec
 

@@ -16,12 +16,15 @@ from sensor_msgs.msg import CompressedImage, Image
 
 from eposenet_core.image_codec import encode_image
 
-_DOMAINS = itertools.count(10 + os.getpid() % 50)
+# Each pytest-xdist worker draws from its own band of domains, so two workers' graphs never meet.
+_WORKER = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0")[2:])
+_BAND = 100 // int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+_DOMAINS = itertools.count()
 
 
 def next_domain_id() -> int:
-    """A ROS_DOMAIN_ID for one test (0..101 are safe on Linux)."""
-    return 1 + next(_DOMAINS) % 100
+    """A ROS_DOMAIN_ID for one test (1..100 are safe on Linux), within this worker's band."""
+    return 1 + _WORKER * _BAND + next(_DOMAINS) % _BAND
 
 
 def isolate(domain_id: int) -> None:

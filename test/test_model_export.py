@@ -12,8 +12,8 @@ SMALL = dict(width=0.25, mlp_dims=(64, 64))
 
 
 def test_c8_backbone_has_at_most_a_sixth_of_the_baseline_parameters():
-    c8 = parameter_report(ModelConfig(group_order=8, width=0.5, mlp_dims=(16, 16)))
-    n1 = parameter_report(ModelConfig(group_order=1, width=0.5, mlp_dims=(16, 16)))
+    c8 = parameter_report(ModelConfig(group_order=8, width=0.25, mlp_dims=(16, 16)))
+    n1 = parameter_report(ModelConfig(group_order=1, width=0.25, mlp_dims=(16, 16)))
     print(f"backbone trainable: C8 {c8.backbone_trainable:,} vs N=1 {n1.backbone_trainable:,}; "
           f"exported: C8 {c8.backbone_exported:,} vs N=1 {n1.backbone_exported:,}")
     assert c8.backbone_trainable * 6 <= n1.backbone_trainable

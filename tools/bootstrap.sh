@@ -30,11 +30,16 @@ if [ ! -x "$VENV/bin/python" ]; then
   "$PYTHON" -m venv "$VENV"
 fi
 PIP=("$VENV/bin/python" -m pip --disable-pip-version-check -q)
-echo "bootstrap: installing pinned dependencies (requirements/lock.txt); the first run takes a few minutes"
-"${PIP[@]}" install -c requirements/lock.txt pip setuptools wheel
-"${PIP[@]}" install -c requirements/lock.txt -r requirements/lock.txt
+echo "bootstrap: installing pinned dependencies (requirements/lock.txt); the first run takes a minute or two"
+"${PIP[@]}" install -c requirements/lock.txt pip setuptools wheel uv
+# uv installs the same pinned wheels several times faster than pip; it reads no pip configuration, so it
+# gets pip's sources. Bytecode is compiled at install: with PYTHONDONTWRITEBYTECODE set (as on the build
+# machine) nothing would cache it later, and every test process would recompile torch.
+mapfile -t SOURCES < <("$VENV/bin/python" tools/pip_sources.py "$VENV/bin/python")
+UV=("$VENV/bin/uv" pip install -q --python "$VENV/bin/python" --index-strategy unsafe-best-match "${SOURCES[@]}")
+"${UV[@]}" --compile-bytecode -c requirements/lock.txt -r requirements/lock.txt
 echo "bootstrap: installing eposenet_ros (editable)"
-"${PIP[@]}" install -c requirements/lock.txt --no-build-isolation --no-deps -e '.[ros,test]'
+"${UV[@]}" -c requirements/lock.txt --no-build-isolation --no-deps -e '.[ros,test]'
 "$VENV/bin/python" tools/ament_layout.py "$VENV"
 echo "$want" > "$STAMP"
 echo "bootstrap: ready ($VENV)"
