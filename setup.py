@@ -40,8 +40,8 @@ setup(
             "ros-jazzy-common-interfaces>=5.3",
             "ros-jazzy-rmw-fastrtps-cpp>=8.4",
         ],
-        "test": ["pytest>=7", "pytest-xdist>=3.5", "hypothesis>=6.80", "rosbags>=0.9", "colcon-core>=0.15", "colcon-ros>=0.4",
-                 "colcon-python-setup-py>=0.2", "pycodestyle>=2.10", "pyflakes>=3.0"],
+        "test": ["pytest>=7", "pytest-xdist>=3.5", "hypothesis>=6.80", "rosbags>=0.9", "colcon-core>=0.15",
+                 "colcon-ros>=0.4", "colcon-python-setup-py>=0.2", "pycodestyle>=2.10", "pyflakes>=3.0"],
     },
     zip_safe=True,
     entry_points={

@@ -27,12 +27,12 @@ from common import fresh, save_json  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
 
 from eposenet_core import geometry  # noqa: E402
-from eposenet_core.bag_io import BagWriter, header, pose_stamped  # noqa: E402
-from eposenet_core.datasets import open_dataset  # noqa: E402
-from eposenet_core.image_codec import encode_compressed  # noqa: E402
-from eposenet_core.preprocessing import Preprocessing  # noqa: E402
-from eposenet_core.training_frames import TrainingFrames  # noqa: E402
-from eposenet_core.synthetic_scene import SyntheticScene, SyntheticSpec, split_poses  # noqa: E402
+from eposenet_core.data.bags import BagWriter, header, pose_stamped  # noqa: E402
+from eposenet_core.data.datasets import open_dataset  # noqa: E402
+from eposenet_core.data.image_codec import encode_compressed  # noqa: E402
+from eposenet_core.runtime.preprocessing import Preprocessing  # noqa: E402
+from eposenet_core.data.training_frames import TrainingFrames  # noqa: E402
+from eposenet_core.data.synthetic_scene import SyntheticScene, SyntheticSpec, split_poses  # noqa: E402
 
 SIZES = (1000, 4000, 16000)
 VIEWS = 48

@@ -14,13 +14,13 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from eposenet_core.checkpoint import load_checkpoint
-from eposenet_core.datasets.base import PoseDataset
-from eposenet_core.inference import predict_dataset
-from eposenet_core.metrics import PoseErrors
-from eposenet_core.pose_model import load_pose_model
-from eposenet_core.predictions import Prediction
-from eposenet_core.synthetic_scene import SyntheticSpec
+from eposenet_core.runtime.checkpoint import load_checkpoint
+from eposenet_core.data.datasets.base import PoseDataset
+from eposenet_core.evaluation.inference import predict_dataset
+from eposenet_core.evaluation.metrics import PoseErrors
+from eposenet_core.runtime.loader import load_pose_model
+from eposenet_core.runtime.vocabulary import Prediction
+from eposenet_core.data.synthetic_scene import SyntheticSpec
 
 RESULTS_JSON = Path(__file__).resolve().parent / "results"
 

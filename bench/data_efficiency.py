@@ -19,8 +19,8 @@ from results_md import command_line, machine, write_section  # noqa: E402
 from seed_tables import compare, seed_table  # noqa: E402
 from stats import mean_std  # noqa: E402
 
-from eposenet_core.baselines import baseline_rows  # noqa: E402
-from eposenet_core.datasets.synthetic import SyntheticDataset  # noqa: E402
+from eposenet_core.evaluation.baselines import baseline_rows  # noqa: E402
+from eposenet_core.data.datasets.synthetic import SyntheticDataset  # noqa: E402
 
 FRACTIONS = (0.1, 0.25, 0.5, 1.0)
 VARIANTS = ("N=8 equivariant", "N=8 mlp")  # E-PoseNet, each compared with each baseline

@@ -22,9 +22,9 @@ from results_md import command_line, machine, write_section  # noqa: E402
 from seed_tables import compare, seed_table  # noqa: E402
 from stats import mean_std  # noqa: E402
 
-from eposenet_core.baselines import baseline_rows  # noqa: E402
-from eposenet_core.datasets.synthetic import SyntheticDataset  # noqa: E402
-from eposenet_core.model import EPoseNet, ModelConfig, count_parameters  # noqa: E402
+from eposenet_core.evaluation.baselines import baseline_rows  # noqa: E402
+from eposenet_core.data.datasets.synthetic import SyntheticDataset  # noqa: E402
+from eposenet_core.models.epose_net import EPoseNet, ModelConfig, count_parameters  # noqa: E402
 
 ORDERS = (1, 2, 4, 8, 16)
 BENCH = Path(__file__).resolve().parent

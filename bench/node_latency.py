@@ -31,9 +31,9 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
 
-from eposenet_core.model import EPoseNet, ModelConfig
-from eposenet_core.model_io import model_state, save_onnx, save_torchscript
-from eposenet_core.pose_model import load_pose_model
+from eposenet_core.models.epose_net import EPoseNet, ModelConfig
+from eposenet_core.runtime.model_files import model_state, save_onnx, save_torchscript
+from eposenet_core.runtime.loader import load_pose_model
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from results_md import command_line, machine, write_section  # noqa: E402

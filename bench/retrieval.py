@@ -29,15 +29,15 @@ from results_md import command_line, machine, write_section  # noqa: E402
 from seed_tables import compare  # noqa: E402
 from stats import mean_std  # noqa: E402
 
-from eposenet_core.baselines import baseline_rows, nearest_neighbour_errors  # noqa: E402
-from eposenet_core.checkpoint import load_checkpoint  # noqa: E402
+from eposenet_core.evaluation.baselines import baseline_rows, nearest_neighbour_errors  # noqa: E402
+from eposenet_core.runtime.checkpoint import load_checkpoint  # noqa: E402
 from eposenet_core.commands.train import load_splits, run_options  # noqa: E402
-from eposenet_core.datasets.synthetic import SyntheticDataset  # noqa: E402
-from eposenet_core.inference import predict_variants_dataset  # noqa: E402
-from eposenet_core.metrics import PoseErrors  # noqa: E402
-from eposenet_core.model_io import load_torch_model  # noqa: E402
-from eposenet_core.model_outputs import LOOKUP, REFINED, REGRESSION  # noqa: E402
-from eposenet_core.training_descriptors import build_database  # noqa: E402
+from eposenet_core.data.datasets.synthetic import SyntheticDataset  # noqa: E402
+from eposenet_core.evaluation.inference import predict_variants_dataset  # noqa: E402
+from eposenet_core.evaluation.metrics import PoseErrors  # noqa: E402
+from eposenet_core.runtime.model_files import load_torch_model  # noqa: E402
+from eposenet_core.runtime.named_outputs import LOOKUP, REFINED, REGRESSION  # noqa: E402
+from eposenet_core.evaluation.training_descriptors import build_database  # noqa: E402
 
 Errors = Tuple[np.ndarray, np.ndarray]
 ANSWERS = {REGRESSION: "regression", LOOKUP: "lookup in its own descriptors", REFINED: "retrieval-refined"}

@@ -23,11 +23,11 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from results_md import command_line, machine, write_section  # noqa: E402
 
-from eposenet_core.model import EPoseNet, ModelConfig  # noqa: E402
-from eposenet_core.model_io import model_state, save_onnx  # noqa: E402
-from eposenet_core.pose_model import load_pose_model  # noqa: E402
-from eposenet_core.predictions import Prediction  # noqa: E402
-from eposenet_core.retrieval import Fusion, RetrievalDatabase  # noqa: E402
+from eposenet_core.models.epose_net import EPoseNet, ModelConfig  # noqa: E402
+from eposenet_core.runtime.model_files import model_state, save_onnx  # noqa: E402
+from eposenet_core.runtime.loader import load_pose_model  # noqa: E402
+from eposenet_core.runtime.vocabulary import Prediction  # noqa: E402
+from eposenet_core.runtime.retrieval import Fusion, RetrievalDatabase  # noqa: E402
 
 DIMS = 576
 SIZES = (1_000, 10_000, 100_000)

@@ -27,10 +27,10 @@ from results_md import command_line, machine, write_section  # noqa: E402
 from stats import difference, interval_text, mean_std, ratio, verdict  # noqa: E402
 
 from eposenet_core import geometry  # noqa: E402
-from eposenet_core.baselines import baseline_rows  # noqa: E402
-from eposenet_core.datasets.synthetic import SyntheticDataset  # noqa: E402
-from eposenet_core.metrics import PoseErrors  # noqa: E402
-from eposenet_core.synthetic_scene import SyntheticScene, SyntheticSpec, camera_roll  # noqa: E402
+from eposenet_core.evaluation.baselines import baseline_rows  # noqa: E402
+from eposenet_core.data.datasets.synthetic import SyntheticDataset  # noqa: E402
+from eposenet_core.evaluation.metrics import PoseErrors  # noqa: E402
+from eposenet_core.data.synthetic_scene import SyntheticScene, SyntheticSpec, camera_roll  # noqa: E402
 
 TEST_ROLLS = (10.0, 45.0, 90.0, 180.0)
 TEST_FRAMES = 300

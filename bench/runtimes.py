@@ -12,7 +12,7 @@ from typing import Callable, Dict
 import numpy as np
 import torch
 
-from eposenet_core.model_io import export_onnx_graph
+from eposenet_core.runtime.model_files import export_onnx_graph
 
 # A neighbour that keeps one core busy with numpy work until it is killed.
 BUSY_LOOP = "import numpy as np\na = np.random.rand(256, 256)\nwhile True:\n    a = np.tanh(a @ a)\n"

@@ -18,8 +18,8 @@ from common import save_json  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
 from runtimes import cpu_neighbour, runtime_callables  # noqa: E402
 
-from eposenet_core.loss import LearnedWeightsLoss  # noqa: E402
-from eposenet_core.model import EPoseNet, ModelConfig, parameter_report  # noqa: E402
+from eposenet_core.training.loss import LearnedWeightsLoss  # noqa: E402
+from eposenet_core.models.epose_net import EPoseNet, ModelConfig, parameter_report  # noqa: E402
 
 
 def latency_ms(models, size: int, repeats: int, numpy_input: bool = False):

@@ -25,11 +25,11 @@ from common import cpu_seconds, predict, save_json, seed_runs, start_sweep  # no
 from models import Model  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
 
-from eposenet_core.datasets.base import held_out_split  # noqa: E402
-from eposenet_core.datasets.synthetic import SyntheticDataset  # noqa: E402
-from eposenet_core.metrics import PoseErrors  # noqa: E402
-from eposenet_core.trainer import VALIDATION_FRACTION  # noqa: E402
-from eposenet_core.uncertainty import CHI3_COVERAGE, auroc, coverage, fit_factor, gaussian_nll  # noqa: E402
+from eposenet_core.data.datasets.base import held_out_split  # noqa: E402
+from eposenet_core.data.datasets.synthetic import SyntheticDataset  # noqa: E402
+from eposenet_core.evaluation.metrics import PoseErrors  # noqa: E402
+from eposenet_core.training.trainer import VALIDATION_FRACTION  # noqa: E402
+from eposenet_core.runtime.uncertainty import CHI3_COVERAGE, auroc, coverage, fit_factor, gaussian_nll  # noqa: E402
 
 UNSEEN_SCENE_SEED = 7
 AXES = (("position", 0, "m"), ("orientation", 1, "rad"))

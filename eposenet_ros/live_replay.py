@@ -18,7 +18,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CompressedImage, Image
 
-from eposenet_core.bag_io import BagMessage
+from eposenet_core.data.bags import BagMessage
 
 from .replay_errors import ReplayError
 

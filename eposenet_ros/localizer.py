@@ -24,9 +24,9 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CompressedImage, Image
 
-from eposenet_core.model_errors import CheckpointError
-from eposenet_core.pose_model import describe_model
-from eposenet_core.uncertainty import covariance_6x6
+from eposenet_core.runtime.vocabulary import CheckpointError
+from eposenet_core.runtime.loader import describe_model
+from eposenet_core.runtime.uncertainty import covariance_6x6
 
 from .frame_slot import LatestFrameSlot
 from .initial_pose_seed import InitialPoseSeed

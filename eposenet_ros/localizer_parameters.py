@@ -12,8 +12,8 @@ import numpy as np
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.node import Node
 
-from eposenet_core.devices import DEVICE_HELP, parse_device
-from eposenet_core.mounting import Mounting
+from eposenet_core.runtime.devices import DEVICE_HELP, parse_device
+from eposenet_core.runtime.mounting import Mounting
 
 DEFAULTS: Dict[str, Any] = {
     "model_path": "",

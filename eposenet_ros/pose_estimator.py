@@ -12,9 +12,9 @@ from typing import Any, Optional
 
 import numpy as np
 
-from eposenet_core.image_codec import ImageDecodeError, decode_message
-from eposenet_core.pose_model import load_pose_model
-from eposenet_core.preprocessing import OversizedFrame
+from eposenet_core.data.image_codec import ImageDecodeError, decode_message
+from eposenet_core.runtime.loader import load_pose_model
+from eposenet_core.runtime.preprocessing import OversizedFrame
 
 
 class RejectedFrame(ValueError):

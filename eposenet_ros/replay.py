@@ -20,13 +20,13 @@ from typing import Iterator, List, Optional, Tuple
 
 import numpy as np
 
-from eposenet_core.bag_io import BagError, BagMessage, BagWriter, pose_of_message, pose_stamped, read_messages
-from eposenet_core.bag_io import stamp_to_ns, topic_types
-from eposenet_core.cli_common import run_cli
-from eposenet_core.datasets.bag import POSE_TYPES, message_stamp_ns
-from eposenet_core.metrics import PoseErrors, format_table, mean_pose_errors
-from eposenet_core.pose_matching import match_poses
-from eposenet_core.reports import write_report
+from eposenet_core.data.bags import BagError, BagMessage, BagWriter, pose_of_message, pose_stamped, read_messages
+from eposenet_core.data.bags import stamp_to_ns, topic_types
+from eposenet_core.commands.common import run_cli
+from eposenet_core.data.datasets.bag import POSE_TYPES, message_stamp_ns
+from eposenet_core.evaluation.metrics import PoseErrors, format_table, mean_pose_errors
+from eposenet_core.data.pose_matching import match_poses
+from eposenet_core.evaluation.reports import write_report
 
 from .replay_errors import ReplayError
 

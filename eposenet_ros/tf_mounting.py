@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from typing import Any, Dict
 
-from eposenet_core.mounting import Mounting
+from eposenet_core.runtime.mounting import Mounting
 
 from .localizer_parameters import StartupError
 from .pose_estimator import RejectedFrame

@@ -9,7 +9,7 @@ if "PYTEST_XDIST_WORKER_COUNT" in os.environ:
     os.environ.setdefault("OMP_NUM_THREADS", str(max(1, (os.cpu_count() or 1)
                                                      // int(os.environ["PYTEST_XDIST_WORKER_COUNT"]))))
 
-from eposenet_core.synthetic_scene import SyntheticSpec
+from eposenet_core.data.synthetic_scene import SyntheticSpec
 
 TINY = SyntheticSpec(seed=3, width=32, height=24, train_frames=12, test_frames=6)
 
@@ -49,8 +49,8 @@ def tiny_payload(nan_position: bool = False, uncertainty: bool = False):
     ``uncertainty`` adds per-frame log-scales that vary visibly from frame to frame."""
     import torch
 
-    from eposenet_core.model import EPoseNet, ModelConfig
-    from eposenet_core.model_io import model_state
+    from eposenet_core.models.epose_net import EPoseNet, ModelConfig
+    from eposenet_core.runtime.model_files import model_state
 
     torch.manual_seed(0)
     config = ModelConfig(group_order=8, width=0.125, mlp_dims=(16, 16), uncertainty=uncertainty)
@@ -70,7 +70,7 @@ def tiny_payload(nan_position: bool = False, uncertainty: bool = False):
 @pytest.fixture(scope="session")
 def tiny_model(tmp_path_factory):
     """The tiny model exported to ONNX, the default deployment format."""
-    from eposenet_core.model_io import save_onnx
+    from eposenet_core.runtime.model_files import save_onnx
 
     path = tmp_path_factory.mktemp("model") / "tiny.onnx"
     save_onnx(tiny_payload(), path)
@@ -80,7 +80,7 @@ def tiny_model(tmp_path_factory):
 @pytest.fixture(scope="session")
 def uncertain_model(tmp_path_factory):
     """The tiny model with calibrated per-frame uncertainty, as ONNX."""
-    from eposenet_core.model_io import save_onnx
+    from eposenet_core.runtime.model_files import save_onnx
 
     path = tmp_path_factory.mktemp("model") / "uncertain.onnx"
     save_onnx(tiny_payload(uncertainty=True), path)
@@ -89,7 +89,7 @@ def uncertain_model(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def tiny_torchscript(tmp_path_factory):
-    from eposenet_core.model_io import save_torchscript
+    from eposenet_core.runtime.model_files import save_torchscript
 
     path = tmp_path_factory.mktemp("model") / "tiny.pt"
     save_torchscript(tiny_payload(), path)
@@ -98,7 +98,7 @@ def tiny_torchscript(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def nan_model(tmp_path_factory):
-    from eposenet_core.model_io import save_onnx
+    from eposenet_core.runtime.model_files import save_onnx
 
     path = tmp_path_factory.mktemp("model") / "nan.onnx"
     save_onnx(tiny_payload(nan_position=True), path)

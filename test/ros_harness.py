@@ -14,7 +14,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CompressedImage, Image
 
-from eposenet_core.image_codec import encode_image
+from eposenet_core.data.image_codec import encode_image
 
 # Each pytest-xdist worker draws from its own band of domains, so two workers' graphs never meet.
 _WORKER = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0")[2:])

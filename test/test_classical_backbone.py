@@ -1,14 +1,13 @@
 """torchvision's ResNet18 as the classical baseline, and the e2wrn kernel option of the escnn backbone."""
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 import torch
+from cli_harness import run_command
 
-from eposenet_core.checkpoint import load_checkpoint
-from eposenet_core.classical_backbone import ClassicalResNet18, import_torchvision_models
-from eposenet_core.model import EPoseNet, ModelConfig, count_parameters
+from eposenet_core.runtime.checkpoint import load_checkpoint
+from eposenet_core.models.classical_backbone import ClassicalResNet18, import_torchvision_models
+from eposenet_core.models.epose_net import EPoseNet, ModelConfig, count_parameters
 
 SMALL = dict(width=0.25, mlp_dims=(32, 32))
 
@@ -78,9 +77,7 @@ def test_a_short_training_run_starts_from_the_pretrained_file_and_exports(tmp_pa
             "--image-size", "36", "--crop-size", "33", "--mlp-dims", "16", "16", "--batch-size", "8", "--quiet",
             "--num-threads", "1", "--workers", "0", "--epochs", "1", "--lr", "1e-9", "--backbone", "resnet18",
             "--pretrained", str(weights), "--out", str(run)]
-    result = subprocess.run([sys.executable, "-m", "eposenet_core.commands.train", *args], capture_output=True,
-                            text=True,
-                            timeout=300)
+    result = run_command("train", args)
     assert result.returncode == 0, result.stderr
     payload = load_checkpoint(run / "last.ckpt")
     assert payload["model_config"]["backbone"] == "resnet18" and payload["model_config"]["group_order"] == 1
@@ -88,8 +85,7 @@ def test_a_short_training_run_starts_from_the_pretrained_file_and_exports(tmp_pa
     stem = payload["model"]["backbone.conv1.weight"]
     assert torch.allclose(stem, reference["conv1.weight"], atol=1e-6)
     out = tmp_path / "model.onnx"
-    export = subprocess.run([sys.executable, "-m", "eposenet_core.commands.export", str(run), "-o", str(out)],
-                            capture_output=True, text=True, timeout=300)
+    export = run_command("export", [run, "-o", out])
     assert export.returncode == 0, export.stderr
     assert "resnet18" in export.stdout
 
@@ -97,8 +93,7 @@ def test_a_short_training_run_starts_from_the_pretrained_file_and_exports(tmp_pa
 def test_pretrained_needs_the_full_width_resnet18(tmp_path):
     weights = tmp_path / "w.pth"
     torch.save({}, weights)
-    result = subprocess.run([sys.executable, "-m", "eposenet_core.commands.train", "--out", str(tmp_path / "r"),
-                             "--pretrained", str(weights)], capture_output=True, text=True, timeout=120)
+    result = run_command("train", ["--out", tmp_path / "r", "--pretrained", weights])
     assert result.returncode != 0
     assert result.stderr.strip().count("\n") == 0 and "--backbone resnet18" in result.stderr
     assert not (tmp_path / "r" / "last.ckpt").exists()

@@ -31,7 +31,8 @@ def test_checker_catches_an_rclpy_import():
 
 def test_importing_core_with_rclpy_blocked():
     """Import every core module in an interpreter where rclpy cannot be imported."""
-    modules = sorted(p.stem for p in CORE.glob("*.py") if p.stem != "__init__")
-    code = "import sys; sys.modules['rclpy'] = None\n" + "".join(
-        f"import eposenet_core.{m}\n" for m in modules)
+    modules = sorted(".".join(p.relative_to(CORE.parent).with_suffix("").parts).removesuffix(".__init__")
+                     for p in CORE.rglob("*.py"))
+    assert "eposenet_core.runtime.onnx_runner" in modules and "eposenet_core.data.datasets.bag" in modules
+    code = "import sys; sys.modules['rclpy'] = None\n" + "".join(f"import {m}\n" for m in modules)
     subprocess.run([sys.executable, "-c", code], check=True)

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from eposenet_core import geometry
-from eposenet_core.bag_io import BagError, BagWriter, header, pose_stamped, read_messages
-from eposenet_core.datasets import DatasetOptions, detect_format, open_dataset
-from eposenet_core.datasets.synthetic import SyntheticDataset
-from eposenet_core.image_codec import encode_compressed, encode_image
+from eposenet_core.data.bags import BagError, BagWriter, header, pose_stamped, read_messages
+from eposenet_core.data.datasets import DatasetOptions, detect_format, open_dataset
+from eposenet_core.data.datasets.synthetic import SyntheticDataset
+from eposenet_core.data.image_codec import encode_compressed, encode_image
 
 MS = 1_000_000
 
@@ -168,7 +168,7 @@ def test_unknown_folder_is_rejected(tmp_path):
 
 @pytest.mark.parametrize("roll_deg", [0.0, 10.0, -45.0, 170.0])
 def test_camera_roll_is_recovered_from_the_rotation(roll_deg):
-    from eposenet_core.synthetic_scene import camera_roll, camera_rotation
+    from eposenet_core.data.synthetic_scene import camera_roll, camera_rotation
 
     rotation = camera_rotation(0.7, np.radians(12), np.radians(roll_deg))
     assert np.degrees(camera_roll(rotation)) == pytest.approx(roll_deg, abs=1e-9)
@@ -226,9 +226,9 @@ def test_bad_pose_rows_are_skipped_and_counted(tmp_path, caplog):
 
 def test_ground_truth_of_the_base_becomes_the_camera_pose_with_the_mounting():
     """--camera-mounting turns base poses into camera poses; the node's mounting turns them back."""
-    from eposenet_core.datasets import DatasetOptions, open_dataset
-    from eposenet_core.mounting import Mounting
-    from eposenet_core.synthetic_scene import SyntheticSpec
+    from eposenet_core.data.datasets import DatasetOptions, open_dataset
+    from eposenet_core.runtime.mounting import Mounting
+    from eposenet_core.data.synthetic_scene import SyntheticSpec
 
     spec = SyntheticSpec(seed=3, width=32, height=24, train_frames=12, test_frames=6)
     mount = [0.2, -0.1, 0.5, -0.579228, -0.40558, -0.40558, 0.579228]  # (x, y, z, w) unlike its (w, x, y, z)

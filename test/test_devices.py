@@ -1,8 +1,8 @@
 """One device parser for the trainer, both runtimes and the node."""
 import pytest
 
-from eposenet_core.devices import parse_device
-from eposenet_core.onnx_model import providers_for
+from eposenet_core.runtime.devices import parse_device
+from eposenet_core.runtime.onnx_runner import providers_for
 
 
 @pytest.mark.parametrize("name,parsed", [("cpu", ("cpu", None)), ("auto", ("auto", None)), ("cuda", ("cuda", None)),
@@ -18,7 +18,7 @@ def test_other_names_get_one_message(name):
 
 
 def test_the_runtimes_use_it():
-    from eposenet_core.model_io import resolve_device
+    from eposenet_core.runtime.model_files import resolve_device
 
     for resolve in (resolve_device, lambda name: providers_for(name, ["CPUExecutionProvider"])):
         with pytest.raises(ValueError, match="device must be cpu, cuda, cuda:K or auto, not 'cuda:x'"):

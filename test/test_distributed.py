@@ -8,14 +8,17 @@ from pathlib import Path
 
 import pytest
 import torch
+from cli_harness import run_command
 
-from eposenet_core.checkpoint import load_checkpoint
-from eposenet_core.distributed import DistributedBatchNorm, shard_indices, synchronize_batch_norm
-from eposenet_core.model import EPoseNet, ModelConfig
+from eposenet_core.runtime.checkpoint import load_checkpoint
+from eposenet_core.training.distributed import DistributedBatchNorm, shard_indices, synchronize_batch_norm
+from eposenet_core.models.epose_net import EPoseNet, ModelConfig
 
 TORCHRUN = str(Path(sys.executable).parent / "torchrun")
 # 24 frames in 8 loops, the last of each held out for validation (--val-split tail), and a global batch of 8:
 # the first epoch is two optimiser steps, each split evenly over two processes.
+# one pytest-xdist worker runs this module, so its module-scoped runs are trained once (Makefile: loadgroup)
+pytestmark = pytest.mark.xdist_group("torchrun-runs")
 TINY = ["--val-split", "tail", "--scene-seed", "3", "--synthetic-size", "40", "24", "--train-frames", "24",
         "--test-frames", "6",
         "--image-size", "24", "--crop-size", "17", "--width", "0.125", "--mlp-dims", "16", "16",
@@ -26,8 +29,7 @@ TINY = ["--val-split", "tail", "--scene-seed", "3", "--synthetic-size", "40", "2
 
 
 def single(out, *extra):
-    return subprocess.run([sys.executable, "-m", "eposenet_core.commands.train", *TINY, "--out", str(out), *extra],
-                          capture_output=True, text=True, timeout=300)
+    return run_command("train", [*TINY, "--out", out, *extra])
 
 
 def torchrun(out, *extra, nproc=2):
@@ -103,9 +105,7 @@ def test_two_process_run_writes_one_checkpoint_that_eval_loads(runs, tmp_path):
     assert sorted(p.name for p in run.glob("*.ckpt")) == ["best.ckpt", "last.ckpt"]
     log = (run / "log.csv").read_text().splitlines()
     assert len(log) == 2  # header + one epoch, written once (rank 0 only)
-    result = subprocess.run([sys.executable, "-m", "eposenet_core.commands.evaluate", str(run),
-                             "--out", str(tmp_path / "e"),
-                             *TINY[2:11]], capture_output=True, text=True, timeout=300)
+    result = run_command("evaluate", [run, "--out", tmp_path / "e", *TINY[2:11]])
     assert result.returncode == 0, result.stderr
 
 
@@ -113,9 +113,7 @@ def test_resume_a_two_process_run_with_one_process(runs, tmp_path):
     import shutil
     run = tmp_path / "resumed"
     shutil.copytree(runs / "pair", run)
-    result = subprocess.run([sys.executable, "-m", "eposenet_core.commands.train", "--resume", str(run),
-                             "--epochs", "2"],
-                            capture_output=True, text=True, timeout=300)
+    result = run_command("train", ["--resume", run, "--epochs", "2"])
     assert result.returncode == 0, result.stderr
     assert load_checkpoint(run / "last.ckpt")["epoch"] == 2
 
@@ -151,7 +149,7 @@ def test_seed_studies_do_not_share_shuffles():
 
 def test_each_cuda_rank_selects_its_own_gpu_before_joining(monkeypatch):
     """Under torchrun on GPUs: set_device(local_rank) first, and the group is bound to that device."""
-    from eposenet_core import distributed
+    from eposenet_core.training import distributed
 
     calls = []
     monkeypatch.setattr(distributed.torch.cuda, "set_device", lambda index: calls.append(("set_device", index)))

@@ -5,10 +5,10 @@ import cv2
 import numpy as np
 import torch
 
-from eposenet_core.checkpoint import save_checkpoint
+from eposenet_core.runtime.checkpoint import save_checkpoint
 from eposenet_core.commands.features import main
-from eposenet_core.model import EPoseNet, ModelConfig
-from eposenet_core.model_io import model_state
+from eposenet_core.models.epose_net import EPoseNet, ModelConfig
+from eposenet_core.runtime.model_files import model_state
 
 
 def checkpoint(path, group_order):

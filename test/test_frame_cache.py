@@ -5,10 +5,10 @@ import pickle
 import numpy as np
 import torch
 
-from eposenet_core.datasets.base import SubsetDataset
-from eposenet_core.datasets.synthetic import SyntheticDataset
-from eposenet_core.frame_cache import FrameCache
-from eposenet_core.heads import EquivariantHead
+from eposenet_core.data.datasets.base import SubsetDataset
+from eposenet_core.data.datasets.synthetic import SyntheticDataset
+from eposenet_core.data.frame_cache import FrameCache
+from eposenet_core.models.heads import EquivariantHead
 
 
 def test_frames_read_back_exactly_also_after_pickling(tmp_path, tiny_spec):

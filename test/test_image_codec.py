@@ -4,8 +4,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from eposenet_core.image_codec import (SUPPORTED_ENCODINGS, ImageDecodeError, decode_compressed, decode_image,
-                                       encode_compressed, encode_image)
+from eposenet_core.data.image_codec import (
+    SUPPORTED_ENCODINGS,
+    ImageDecodeError,
+    decode_compressed,
+    decode_image,
+    encode_compressed,
+    encode_image,
+)
 
 RNG = np.random.default_rng(0)
 RGB = RNG.integers(0, 256, size=(6, 8, 3), dtype=np.uint8)

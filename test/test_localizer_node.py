@@ -7,7 +7,7 @@ import pytest
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import CompressedImage
 
-from eposenet_core.image_codec import encode_compressed
+from eposenet_core.data.image_codec import encode_compressed
 from eposenet_ros.localizer import Localizer
 from ros_harness import Graph, image_message, wait_until
 
@@ -403,8 +403,8 @@ def retrieval_model(tmp_path_factory):
     """The tiny model with three retrieval frames, PICTURE first at position (1, 2, 3), and a fusion rule
     that answers the nearest frame's pose."""
     from conftest import tiny_payload
-    from eposenet_core.model_io import TorchPoseModel, model_from_checkpoint, save_onnx
-    from eposenet_core.retrieval import Fusion, RetrievalDatabase
+    from eposenet_core.runtime.model_files import TorchPoseModel, model_from_checkpoint, save_onnx
+    from eposenet_core.runtime.retrieval import Fusion, RetrievalDatabase
 
     payload = tiny_payload()
     model, preprocessing = model_from_checkpoint(payload)
@@ -422,7 +422,7 @@ def retrieval_model(tmp_path_factory):
 
 @pytest.mark.parametrize("refine", [True, False])
 def test_the_node_publishes_the_refined_pose_unless_told_not_to(retrieval_model, refine):
-    from eposenet_core.onnx_model import OnnxPoseModel
+    from eposenet_core.runtime.onnx_runner import OnnxPoseModel
 
     graph, node = start(retrieval_model, refine_pose=refine)
     try:

@@ -8,8 +8,8 @@ from geometry_msgs.msg import PoseWithCovarianceStamped
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from eposenet_core.pose_model import load_pose_model
-from eposenet_core.uncertainty import covariance_6x6
+from eposenet_core.runtime.loader import load_pose_model
+from eposenet_core.runtime.uncertainty import covariance_6x6
 from eposenet_ros.localizer import Localizer
 from eposenet_ros.localizer_parameters import StartupError
 from ros_harness import Graph, image_message, wait_until
@@ -126,7 +126,7 @@ def test_mounting_from_tf_without_tf2_ros_is_one_clear_error(tiny_model):
 def test_a_tf_transform_is_the_same_mounting_as_the_parameter():
     from geometry_msgs.msg import Transform
 
-    from eposenet_core.mounting import Mounting
+    from eposenet_core.runtime.mounting import Mounting
     from eposenet_ros.tf_mounting import mounting_from_transform
 
     transform = Transform()

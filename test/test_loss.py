@@ -3,7 +3,7 @@ import numpy as np
 import torch
 
 from eposenet_core import geometry
-from eposenet_core.loss import LearnedWeightsLoss
+from eposenet_core.training.loss import LearnedWeightsLoss
 
 
 def about_x(deg: float) -> torch.Tensor:

@@ -2,7 +2,7 @@
 import pytest
 import torch
 
-from eposenet_core.model import EPoseNet, ModelConfig
+from eposenet_core.models.epose_net import EPoseNet, ModelConfig
 
 SIDE = 65  # 1 mod 32: every stride-2 stage keeps an odd size, so rot90 is exact
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from eposenet_core.model import EPoseNet, ModelConfig, count_parameters, parameter_report
+from eposenet_core.models.epose_net import EPoseNet, ModelConfig, count_parameters, parameter_report
 
 SMALL = dict(width=0.25, mlp_dims=(64, 64))
 
@@ -98,8 +98,8 @@ def test_exported_model_runs_without_escnn(tmp_path):
 @pytest.mark.parametrize("group_order,head", [(1, "mlp"), (8, "mlp"), (8, "equivariant"), (4, "equivariant")])
 def test_onnx_export_equals_the_escnn_model(tmp_path, group_order, head):
     """eposenet-export's ONNX file, run by onnxruntime, against the escnn model in eval mode."""
-    from eposenet_core.model_io import model_state, save_onnx
-    from eposenet_core.pose_model import load_pose_model
+    from eposenet_core.runtime.model_files import model_state, save_onnx
+    from eposenet_core.runtime.loader import load_pose_model
 
     torch.manual_seed(group_order)
     config = ModelConfig(group_order=group_order, head=head, **SMALL)

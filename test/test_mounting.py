@@ -5,7 +5,7 @@ from geometry_msgs.msg import Transform
 from scipy.spatial.transform import Rotation
 
 from eposenet_core import geometry
-from eposenet_core.mounting import Mounting
+from eposenet_core.runtime.mounting import Mounting
 from eposenet_ros.tf_mounting import mounting_from_transform
 
 # (x, y, z, w) of an optical frame on a base, turned 20 deg: reading it as (w, x, y, z) is another rotation

@@ -3,8 +3,8 @@ import numpy as np
 import torch
 
 from eposenet_core import geometry
-from eposenet_core.loss import LearnedWeightsLoss
-from eposenet_core.model import EPoseNet, ModelConfig
+from eposenet_core.training.loss import LearnedWeightsLoss
+from eposenet_core.models.epose_net import EPoseNet, ModelConfig
 
 
 def test_tiny_overfit_drives_errors_down():

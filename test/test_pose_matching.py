@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from eposenet_core import geometry
-from eposenet_core.pose_matching import match_poses
+from eposenet_core.data.pose_matching import match_poses
 
 MS = 1_000_000
 

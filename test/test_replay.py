@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 
-from eposenet_core.bag_io import read_messages, stamp_to_ns
+from eposenet_core.data.bags import read_messages, stamp_to_ns
 from ros_harness import isolate, next_domain_id
 
 REPLAY = str(Path(sys.executable).parent / "replay")

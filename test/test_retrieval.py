@@ -6,16 +6,28 @@ import pytest
 import torch
 
 from eposenet_core import geometry
-from eposenet_core.model import EPoseNet, ModelConfig
-from eposenet_core.model_errors import CheckpointError
-from eposenet_core.model_io import (TorchPoseModel, export_onnx_graph, load_torch_model, model_from_checkpoint,
-                                    model_state, save_onnx)
-from eposenet_core.model_outputs import LOOKUP, REFINED, REGRESSION
-from eposenet_core.onnx_model import OnnxPoseModel
-from eposenet_core.predictions import METADATA_KEY, Prediction
-from eposenet_core.retrieval import (RETRIEVAL_KEY, Fusion, RetrievalDatabase, fit_fusion, fuse, mean_quaternion,
-                                     roll_quaternions)
-from eposenet_core.roll_augmentation import rolled_quaternion
+from eposenet_core.models.epose_net import EPoseNet, ModelConfig
+from eposenet_core.runtime.vocabulary import CheckpointError, METADATA_KEY, Prediction
+from eposenet_core.runtime.model_files import (
+    TorchPoseModel,
+    export_onnx_graph,
+    load_torch_model,
+    model_from_checkpoint,
+    model_state,
+    save_onnx,
+)
+from eposenet_core.runtime.named_outputs import LOOKUP, REFINED, REGRESSION
+from eposenet_core.runtime.onnx_runner import OnnxPoseModel
+from eposenet_core.runtime.retrieval import (
+    RETRIEVAL_KEY,
+    Fusion,
+    RetrievalDatabase,
+    fit_fusion,
+    fuse,
+    mean_quaternion,
+    roll_quaternions,
+)
+from eposenet_core.data.roll_augmentation import rolled_quaternion
 
 SIDE = 65  # 1 mod 32: rot90 is exact through every stride
 
@@ -203,7 +215,7 @@ def test_a_file_exported_before_retrieval_keeps_working(tmp_path):
 
 def test_a_checkpoint_answers_the_regression(tmp_path):
     """Checkpoints carry no database: loading one gives the regression, with the descriptor outputs."""
-    from eposenet_core.checkpoint import save_checkpoint
+    from eposenet_core.runtime.checkpoint import save_checkpoint
 
     save_checkpoint(tmp_path / "best.ckpt", tiny_payload())
     model = load_torch_model(tmp_path)

@@ -5,11 +5,11 @@ import pytest
 import torch
 
 from eposenet_core import geometry
-from eposenet_core.datasets.synthetic import SyntheticDataset
-from eposenet_core.preprocessing import Preprocessing
-from eposenet_core.training_frames import TrainingFrames
-from eposenet_core.roll_augmentation import rolled_crop
-from eposenet_core.synthetic_scene import SyntheticSpec
+from eposenet_core.data.datasets.synthetic import SyntheticDataset
+from eposenet_core.runtime.preprocessing import Preprocessing
+from eposenet_core.data.training_frames import TrainingFrames
+from eposenet_core.data.roll_augmentation import rolled_crop
+from eposenet_core.data.synthetic_scene import SyntheticSpec
 
 SIDE = 129
 SPEC = SyntheticSpec(seed=2, width=SIDE, height=SIDE, train_frames=6, train_roll_deg=0.0)
@@ -84,15 +84,15 @@ def test_an_offset_crop_rolls_about_its_own_centre(top, left):
 
 
 def test_roll_augment_reaches_the_training_frames_from_the_command_line(tmp_path):
-    from eposenet_core.commands.train import build_parser, load_splits, validate_args
-    from eposenet_core.distributed import DistContext
-    from eposenet_core.trainer import Trainer
+    from eposenet_core.commands.train import load_splits, parse_run_args, validate_args
+    from eposenet_core.training.distributed import DistContext
+    from eposenet_core.training.trainer import Trainer
 
-    args = build_parser().parse_args(["--synthetic-size", "40", "24", "--train-frames", "24", "--image-size", "24",
-                                      "--crop-size", "17", "--width", "0.125", "--mlp-dims", "8", "8",
-                                      "--roll-augment", "30", "--out", str(tmp_path), "--head", "equivariant"])
+    args = parse_run_args(["--synthetic-size", "40", "24", "--train-frames", "24", "--image-size", "24",
+                           "--crop-size", "17", "--width", "0.125", "--mlp-dims", "8", "8",
+                           "--roll-augment", "30", "--out", str(tmp_path), "--head", "equivariant"])
     validate_args(args)
     trainer = Trainer(args, tmp_path, load_splits(args), DistContext.from_environment())
     assert trainer.train_frames.roll_deg == 30.0 and trainer.payload()["args"]["roll_augment"] == 30.0
     with pytest.raises(ValueError, match="--roll-augment"):
-        validate_args(build_parser().parse_args(["--roll-augment", "200", "--out", str(tmp_path)]))
+        validate_args(parse_run_args(["--roll-augment", "200", "--out", str(tmp_path)]))

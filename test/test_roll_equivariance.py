@@ -1,17 +1,16 @@
 """Roll equivariance of the pose: the renderer pins the sign, the equivariant head follows it exactly
 (escnn model, dense export, TorchScript, a trained model), the paper's MLP head does not."""
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 import torch
+from cli_harness import run_command
 
 from eposenet_core import geometry
-from eposenet_core.model import EPoseNet, ModelConfig
-from eposenet_core.model_io import load_torch_model
-from eposenet_core.roll_augmentation import rolled_quaternion
-from eposenet_core.synthetic_scene import Intrinsics, SyntheticScene, camera_rotation
+from eposenet_core.models.epose_net import EPoseNet, ModelConfig
+from eposenet_core.runtime.model_files import load_torch_model
+from eposenet_core.data.roll_augmentation import rolled_quaternion
+from eposenet_core.data.synthetic_scene import Intrinsics, SyntheticScene, camera_rotation
 
 SIDE = 65  # 1 mod 32: rot90 is exact through every stride
 ROLL_90 = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # Rz(+90 deg)
@@ -93,13 +92,11 @@ def test_equivariant_head_needs_a_rotation_group():
 def test_trained_equivariant_model_rolls_its_pose_with_rendered_images(tmp_path):
     """A few epochs on the synthetic scene; the checkpoint, loaded as the node and eval load it, stays exact."""
     run = tmp_path / "run"
-    result = subprocess.run(
-        [sys.executable, "-m", "eposenet_core.commands.train", "--out", str(run), "--head", "equivariant",
-         "--group-order",
-         "4", "--scene-seed", "3", "--synthetic-size", "44", "33", "--train-frames", "48", "--test-frames", "8",
-         "--image-size", "33", "--crop-size", "33", "--width", "0.125", "--mlp-dims", "16", "16", "--batch-size",
-         "8", "--lr", "1e-3", "--epochs", "3", "--quiet", "--num-threads", "1"],
-        capture_output=True, text=True, timeout=600)
+    result = run_command("train", [
+        "--out", run, "--head", "equivariant", "--group-order", "4", "--scene-seed", "3", "--synthetic-size", "44",
+        "33", "--train-frames", "48", "--test-frames", "8", "--image-size", "33", "--crop-size", "33", "--width",
+        "0.125", "--mlp-dims", "16", "16", "--batch-size", "8", "--lr", "1e-3", "--epochs", "3", "--quiet",
+        "--num-threads", "1"])
     assert result.returncode == 0, result.stderr
     model = load_torch_model(run / "last.ckpt")
     assert model.metadata["head"] == "equivariant"
@@ -114,7 +111,7 @@ def test_trained_equivariant_model_rolls_its_pose_with_rendered_images(tmp_path)
 
 
 def test_default_crop_is_exact_and_other_sizes_warn(caplog):
-    from eposenet_core.preprocessing import Preprocessing, is_exact_size, nearest_exact_sizes
+    from eposenet_core.runtime.preprocessing import Preprocessing, is_exact_size, nearest_exact_sizes
     from eposenet_core.commands.train import build_parser, warn_if_not_exact
 
     args = build_parser().parse_args([])

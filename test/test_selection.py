@@ -4,9 +4,9 @@ import math
 import numpy as np
 import pytest
 
-from eposenet_core.datasets.base import PoseDataset, held_out_split
-from eposenet_core.run_log import RunLog
-from eposenet_core.selection import Reference, selection_score, untrained_warning
+from eposenet_core.data.datasets.base import PoseDataset, held_out_split
+from eposenet_core.training.run_log import RunLog
+from eposenet_core.training.selection import Reference, selection_score, untrained_warning
 
 
 class Poses(PoseDataset):
@@ -69,7 +69,7 @@ def test_sequence_split_needs_two_sequences():
 
 
 def test_warm_up_rises_linearly_then_the_cosine_runs_to_zero():
-    from eposenet_core.schedule import learning_rate_factor
+    from eposenet_core.training.schedule import learning_rate_factor
 
     factors = [learning_rate_factor(e, 6, "cosine", warmup=2) for e in range(7)]
     assert factors[:2] == pytest.approx([1 / 3, 2 / 3])

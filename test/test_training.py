@@ -11,21 +11,29 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from cli_harness import run_command
 
-from eposenet_core.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from eposenet_core.runtime.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 
+# one pytest-xdist worker runs this module, so its module-scoped runs are trained once (Makefile: loadgroup)
+pytestmark = pytest.mark.xdist_group("training-runs")
 TINY_ARGS = ["--scene-seed", "3", "--synthetic-size", "40", "24", "--train-frames", "48", "--test-frames", "8",
              "--image-size", "24", "--crop-size", "17", "--width", "0.125", "--mlp-dims", "16", "16",
              "--batch-size", "4", "--lr", "1e-3", "--quiet", "--num-threads", "1"]
 
 
-def train(args, **kwargs):
-    return subprocess.run([sys.executable, "-m", "eposenet_core.commands.train", *args], capture_output=True, text=True,
-                          timeout=600, **kwargs)
+def train(args):
+    return run_command("train", args)
 
 
 def final_parameters(run_dir: Path):
     return load_checkpoint(run_dir / "last.ckpt")["model"]
+
+
+def save_as_version_1(path: Path, payload) -> None:
+    """``payload`` written the way eposenet wrote checkpoints before the migration (runtime/migration.py)."""
+    payload = {k: v for k, v in payload.items() if k != "migrated"}
+    torch.save({**payload, "kind": "eposenet-checkpoint", "version": 1}, path)
 
 
 def max_difference(a, b):
@@ -114,8 +122,7 @@ def test_truncated_checkpoint_gives_one_line_from_the_cli(tmp_path, uninterrupte
     broken = tmp_path / "broken.ckpt"
     data = (uninterrupted / "last.ckpt").read_bytes()
     broken.write_bytes(data[: len(data) // 3])
-    result = subprocess.run([sys.executable, "-m", "eposenet_core.commands.evaluate", str(broken), "--out",
-                             str(tmp_path / "eval")], capture_output=True, text=True, timeout=300)
+    result = run_command("evaluate", [broken, "--out", tmp_path / "eval"])
     assert result.returncode == 2
     assert result.stderr.strip().count("\n") == 0 and "broken.ckpt" in result.stderr
 
@@ -144,8 +151,7 @@ def test_tiny_synthetic_run_beats_the_mean_pose(tmp_path):
             "--val-split", "tail"]
     assert train([*args, "--out", str(run)]).returncode == 0
     out = tmp_path / "eval"
-    result = subprocess.run([sys.executable, "-m", "eposenet_core.commands.evaluate", str(run), "--out", str(out),
-                             *args[:9]], capture_output=True, text=True, timeout=300)
+    result = run_command("evaluate", [run, "--out", out, *args[:9]])
     assert result.returncode == 0, result.stderr
     summary = json.loads((out / "summary.json").read_text())
     baseline = summary["mean_pose_baseline"]
@@ -159,18 +165,16 @@ def test_tiny_synthetic_run_beats_the_mean_pose(tmp_path):
 
 
 def test_export_cli_writes_an_onnx_model_that_runs_without_torch_and_matches(tmp_path, uninterrupted):
-    from eposenet_core.model_io import model_from_checkpoint
+    from eposenet_core.runtime.model_files import model_from_checkpoint
 
     model_file = tmp_path / "model.onnx"
-    result = subprocess.run([sys.executable, "-m", "eposenet_core.commands.export", str(uninterrupted),
-                             "-o", str(model_file), "--retrieval"],
-                            capture_output=True, text=True, timeout=300)
+    result = run_command("export", [uninterrupted, "-o", model_file, "--retrieval"])
     assert result.returncode == 0, result.stderr
     assert "max abs difference to the checkpoint" in result.stdout
     x = np.random.default_rng(1).random((3, 3, 17, 17), dtype=np.float32)
     np.save(tmp_path / "x.npy", x)
     code = ("import sys, json; sys.modules['torch'] = None; sys.modules['escnn'] = None\n"
-            "import numpy as np\nfrom eposenet_core.pose_model import load_pose_model\n"
+            "import numpy as np\nfrom eposenet_core.runtime.loader import load_pose_model\n"
             f"m = load_pose_model({str(model_file)!r})\n"
             f"t, q, _ = m.predict_variants(np.load({str(tmp_path / 'x.npy')!r}))['regression']\n"
             f"np.save({str(tmp_path / 't.npy')!r}, t); np.save({str(tmp_path / 'q.npy')!r}, q)\n"
@@ -187,13 +191,11 @@ def test_export_cli_writes_an_onnx_model_that_runs_without_torch_and_matches(tmp
 
 def test_eval_gives_the_same_errors_on_the_onnx_file_and_the_checkpoint(tmp_path, uninterrupted):
     model_file = tmp_path / "model.onnx"
-    assert subprocess.run([sys.executable, "-m", "eposenet_core.commands.export", str(uninterrupted), "-o",
-                           str(model_file), "--retrieval"], capture_output=True, timeout=300).returncode == 0
+    assert run_command("export", [uninterrupted, "-o", model_file, "--retrieval"]).returncode == 0
     summaries = []
     for model in (uninterrupted, model_file):
         out = tmp_path / f"eval-{model.name}"
-        result = subprocess.run([sys.executable, "-m", "eposenet_core.commands.evaluate", str(model), "--out", str(out),
-                                 *TINY_ARGS[:9]], capture_output=True, text=True, timeout=300)
+        result = run_command("evaluate", [model, "--out", out, *TINY_ARGS[:9]])
         assert result.returncode == 0, result.stderr
         summaries.append(json.loads((out / "summary.json").read_text()))
     regression = [summary["variants"]["regression"] for summary in summaries]
@@ -208,15 +210,12 @@ def test_eval_gives_the_same_errors_on_the_onnx_file_and_the_checkpoint(tmp_path
 def test_torchscript_files_load_only_when_allowed(tmp_path, uninterrupted):
     """TorchScript is code: eval refuses it unless --allow-torchscript is given."""
     model_file = tmp_path / "model.pt"
-    assert subprocess.run([sys.executable, "-m", "eposenet_core.commands.export", str(uninterrupted),
-                           "-o", str(model_file),
-                           "--format", "torchscript"], capture_output=True, timeout=300).returncode == 0
-    base = [sys.executable, "-m", "eposenet_core.commands.evaluate", str(model_file), *TINY_ARGS[:9]]
-    refused = subprocess.run([*base, "--out", str(tmp_path / "a")], capture_output=True, text=True, timeout=300)
+    assert run_command("export", [uninterrupted, "-o", model_file, "--format", "torchscript"]).returncode == 0
+    base = [model_file, *TINY_ARGS[:9]]
+    refused = run_command("evaluate", [*base, "--out", tmp_path / "a"])
     assert refused.returncode == 2 and "TorchScript file, which is code" in refused.stderr
     assert refused.stderr.strip().count("\n") == 0
-    allowed = subprocess.run([*base, "--out", str(tmp_path / "b"), "--allow-torchscript"], capture_output=True,
-                             text=True, timeout=300)
+    allowed = run_command("evaluate", [*base, "--out", tmp_path / "b", "--allow-torchscript"])
     assert allowed.returncode == 0, allowed.stderr
 
 
@@ -275,8 +274,8 @@ def test_an_extended_cosine_schedule_continues_instead_of_restarting(tmp_path):
 def test_validation_is_held_out_of_the_training_data_and_never_the_test_split(uninterrupted):
     """best.ckpt is chosen on a whole held-out training loop (a route the training never took): no test
     frame takes part."""
-    from eposenet_core.datasets import open_dataset
-    from eposenet_core.cli_common import dataset_options
+    from eposenet_core.data.datasets import open_dataset
+    from eposenet_core.commands.common import dataset_options
     from eposenet_core.commands.train import build_parser, load_splits
 
     args = build_parser().parse_args([*TINY_ARGS, "--out", "unused"])
@@ -323,7 +322,7 @@ def test_a_run_saved_with_the_old_cosine_scheduler_still_resumes(tmp_path, unint
     optimizer = torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))], lr=1e-3)
     old = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=4)
     payload["scheduler"] = {**old.state_dict(), "last_epoch": 4}
-    save_checkpoint(run / "last.ckpt", payload)
+    save_as_version_1(run / "last.ckpt", payload)
     result = train(["--resume", str(run), "--epochs", "5"])
     assert result.returncode == 0, result.stderr
     assert load_checkpoint(run / "last.ckpt")["epoch"] == 5
@@ -342,7 +341,7 @@ def test_resuming_a_run_from_before_held_out_validation_chooses_best_anew(tmp_pa
     payload = load_checkpoint(run / "last.ckpt")
     del payload["args"]["val_fraction"]
     payload["best"] = 0.0  # a test-split figure no held-out error could beat
-    save_checkpoint(run / "last.ckpt", payload)
+    save_as_version_1(run / "last.ckpt", payload)
     result = train(["--resume", str(run), "--epochs", "5"])
     assert result.returncode == 0, result.stderr
     assert "chosen anew" in result.stderr
@@ -381,23 +380,23 @@ def test_validate_every_checkpoints_every_k_epochs_and_counts_patience_in_epochs
 
 
 def test_patience_counts_the_epochs_between_logged_rows(tmp_path):
-    from eposenet_core.run_log import RunLog
+    from eposenet_core.training.run_log import RunLog
     log = RunLog(tmp_path)
     assert log.epochs_without_improvement() == 0
     log.add({"epoch": 2, "val_score": 1.0})
     log.add({"epoch": 4, "val_score": 2.0})
     log.add({"epoch": 6, "val_score": 3.0})
     assert log.epochs_without_improvement() == 4  # a count of rows would say 2
-    log.reset_best()
-    assert log.epochs_without_improvement() == 0
+    unscored = RunLog(tmp_path, [{"epoch": 2}, {"epoch": 4}], best=0.5)  # a migrated run's rows
+    assert unscored.best == float("inf") and unscored.epochs_without_improvement() == 0
 
 
 def test_the_ema_model_is_what_is_validated_saved_and_exported(tmp_path):
     from eposenet_core.commands.train import load_splits, run_options
-    from eposenet_core.inference import predict_dataset
-    from eposenet_core.metrics import PoseErrors
-    from eposenet_core.model_io import load_torch_model
-    from eposenet_core.pose_model import load_pose_model
+    from eposenet_core.evaluation.inference import predict_dataset
+    from eposenet_core.evaluation.metrics import PoseErrors
+    from eposenet_core.runtime.model_files import load_torch_model
+    from eposenet_core.runtime.loader import load_pose_model
 
     run = tmp_path / "ema"
     result = train([*TINY_ARGS, "--epochs", "2", "--ema", "0.5", "--workers", "0", "--out", str(run)])
@@ -418,8 +417,7 @@ def test_the_ema_model_is_what_is_validated_saved_and_exported(tmp_path):
     save_checkpoint(raw, {**payload, "model": payload["training_model"]})
     assert abs(val_median(raw) - logged) > 1e-4
     model_file = tmp_path / "model.onnx"
-    export = subprocess.run([sys.executable, "-m", "eposenet_core.commands.export", str(run / "last.ckpt"), "-o",
-                             str(model_file)], capture_output=True, text=True, timeout=300)
+    export = run_command("export", [run / "last.ckpt", "-o", model_file])
     assert export.returncode == 0, export.stderr
     x = np.random.default_rng(0).random((2, 3, 17, 17), dtype=np.float32)
     exported = load_pose_model(model_file).predict(x).position

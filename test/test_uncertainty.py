@@ -1,15 +1,14 @@
 """Per-frame uncertainty: calibration maths, the per-frame loss, training, export and evaluation."""
 import csv
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 import torch
+from cli_harness import run_command
 
-from eposenet_core import uncertainty
-from eposenet_core.checkpoint import load_checkpoint
-from eposenet_core.loss import LearnedWeightsLoss
+from eposenet_core.runtime import uncertainty
+from eposenet_core.runtime.checkpoint import load_checkpoint
+from eposenet_core.training.loss import LearnedWeightsLoss
 
 
 def gaussian_norms(rng, sigma):
@@ -66,21 +65,18 @@ def test_per_frame_loss_weights_each_frame_by_its_own_scale():
 def test_training_with_uncertainty_calibrates_exports_and_evaluates(tmp_path):
     run, onnx_file, report = tmp_path / "run", tmp_path / "model.onnx", tmp_path / "eval"
     data = ["--scene-seed", "3", "--synthetic-size", "40", "24", "--train-frames", "40", "--test-frames", "8"]
-    train = [sys.executable, "-m", "eposenet_core.commands.train", *data, "--image-size", "36", "--crop-size", "33",
-             "--width", "0.125", "--mlp-dims", "16", "16", "--batch-size", "8", "--lr", "1e-3", "--quiet",
-             "--num-threads", "1", "--workers", "0", "--epochs", "2", "--uncertainty", "--out", str(run)]
-    result = subprocess.run(train, capture_output=True, text=True, timeout=300)
+    result = run_command("train", [*data, "--image-size", "36", "--crop-size", "33", "--width", "0.125", "--mlp-dims",
+                                   "16", "16", "--batch-size", "8", "--lr", "1e-3", "--quiet", "--num-threads", "1",
+                                   "--workers", "0", "--epochs", "2", "--uncertainty", "--out", run])
     assert result.returncode == 0, result.stderr
     payload = load_checkpoint(run / "last.ckpt")
     calibration = payload["uncertainty_calibration"]
     assert set(calibration) == {"position", "orientation"} and all(v > 0 for v in calibration.values())
     assert payload["log"][-1]["val_position_sigma_factor"] == calibration["position"]
-    export = subprocess.run([sys.executable, "-m", "eposenet_core.commands.export", str(run / "last.ckpt"), "-o",
-                             str(onnx_file)], capture_output=True, text=True, timeout=300)
+    export = run_command("export", [run / "last.ckpt", "-o", onnx_file])
     assert export.returncode == 0, export.stderr
     assert "per-frame uncertainty" in export.stdout
-    evaluate = subprocess.run([sys.executable, "-m", "eposenet_core.commands.evaluate", str(onnx_file), *data,
-                               "--out", str(report)], capture_output=True, text=True, timeout=300)
+    evaluate = run_command("evaluate", [onnx_file, *data, "--out", report])
     assert evaluate.returncode == 0, evaluate.stderr
     with open(report / "errors.csv") as stream:
         rows = list(csv.DictReader(stream))

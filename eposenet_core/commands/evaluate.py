@@ -16,15 +16,15 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
-from ..baselines import baseline_rows
-from ..cli_common import add_dataset_arguments, dataset_options, run_cli
-from ..datasets import PoseDataset, detect_format, open_dataset
-from ..devices import DEVICE_HELP
-from ..inference import predict_variants_dataset
-from ..metrics import PoseErrors, format_table
-from ..model_outputs import LOOKUP, REFINED, REGRESSION
-from ..pose_model import load_pose_model
-from ..reports import write_report
+from ..evaluation.baselines import baseline_rows
+from .common import add_dataset_arguments, dataset_options, run_cli
+from ..data.datasets import PoseDataset, detect_format, open_dataset
+from ..runtime.devices import DEVICE_HELP
+from ..evaluation.inference import predict_variants_dataset
+from ..evaluation.metrics import PoseErrors, format_table
+from ..runtime.named_outputs import LOOKUP, REFINED, REGRESSION
+from ..runtime.loader import load_pose_model
+from ..evaluation.reports import write_report
 
 LOG = logging.getLogger("eposenet.eval")
 

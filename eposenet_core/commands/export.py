@@ -21,14 +21,14 @@ from typing import Any, Dict, List, Optional
 import numpy as np
 import torch
 
-from ..checkpoint import load_checkpoint
-from ..cli_common import run_cli
-from ..model_io import TorchPoseModel, export_metadata, model_from_checkpoint, save_onnx, save_torchscript
-from ..pose_model import describe_model, load_pose_model
-from ..predictions import DESCRIPTOR_OUTPUT, PHASE_OUTPUT, names_of_outputs
-from ..retrieval import RetrievalDatabase
-from ..training_descriptors import build_database
-from ..uncertainty import calibrated_sigma
+from ..runtime.checkpoint import load_checkpoint
+from .common import run_cli
+from ..runtime.model_files import TorchPoseModel, export_metadata, model_from_checkpoint, save_onnx, save_torchscript
+from ..runtime.loader import describe_model, load_pose_model
+from ..runtime.vocabulary import DESCRIPTOR_OUTPUT, PHASE_OUTPUT, names_of_outputs
+from ..runtime.retrieval import RetrievalDatabase
+from ..evaluation.training_descriptors import build_database
+from ..runtime.uncertainty import calibrated_sigma
 from .train import load_splits, run_options
 
 LOG = logging.getLogger("eposenet.export")

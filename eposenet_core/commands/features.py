@@ -22,11 +22,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from ..checkpoint import load_checkpoint  # noqa: E402
-from ..cli_common import run_cli  # noqa: E402
-from ..datasets.base import read_rgb  # noqa: E402
-from ..model import EPoseNet  # noqa: E402
-from ..model_io import model_from_checkpoint  # noqa: E402
+from ..runtime.checkpoint import load_checkpoint  # noqa: E402
+from .common import run_cli  # noqa: E402
+from ..data.datasets.base import read_rgb  # noqa: E402
+from ..models.epose_net import EPoseNet  # noqa: E402
+from ..runtime.model_files import model_from_checkpoint  # noqa: E402
 
 
 def square_input(rgb: np.ndarray, side: int) -> torch.Tensor:

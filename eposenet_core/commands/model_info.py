@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 from typing import List, Optional
 
-from ..model import ModelConfig, parameter_report
+from ..models.epose_net import ModelConfig, parameter_report
 
 
 def main(argv: Optional[List[str]] = None) -> int:

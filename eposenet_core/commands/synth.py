@@ -18,11 +18,11 @@ import numpy as np
 from tqdm import tqdm
 
 from .. import geometry
-from ..bag_io import BagWriter, header, pose_stamped
-from ..cli_common import add_dataset_arguments, dataset_options, run_cli
-from ..datasets.synthetic import SyntheticDataset
-from ..image_codec import encode_image
-from ..synthetic_scene import Intrinsics
+from ..data.bags import BagWriter, header, pose_stamped
+from .common import add_dataset_arguments, dataset_options, run_cli
+from ..data.datasets.synthetic import SyntheticDataset
+from ..data.image_codec import encode_image
+from ..data.synthetic_scene import Intrinsics
 
 LOG = logging.getLogger("eposenet.synth")
 IMAGE_TOPIC = "/camera/image_raw"

@@ -4,7 +4,7 @@ DATA is a 7-Scenes scene, a Cambridge Landmarks scene or a rosbag2 MCAP bag,
 detected from what is there; without DATA the built-in synthetic scene is
 used. Every ``--validate-every`` epochs (default: each epoch) the run
 validates and writes an atomic ``last.ckpt`` (and ``best.ckpt`` when the
-validation score of both errors improves, see :mod:`eposenet_core.selection`)
+validation score of both errors improves, see :mod:`eposenet_core.training.selection`)
 and the log files.
 ``--resume RUN_DIR`` continues a killed run from its last checkpoint: every
 epoch's shuffle and crops are seeded from (seed, epoch), so a resumed run
@@ -21,19 +21,20 @@ from typing import Any, Dict, List, Optional
 import numpy as np
 import torch
 
-from ..backbone import KERNELS
-from ..checkpoint import LAST_NAME, load_checkpoint
-from ..cli_common import add_dataset_arguments, dataset_options, run_cli
-from ..datasets import open_dataset
-from ..datasets.base import VALIDATION_SPLITS, SubsetDataset, held_out_split
-from ..devices import DEVICE_HELP
-from ..distributed import DistContext
-from ..heads import HEADS
-from ..model import BACKBONES
-from ..model_io import resolve_device
-from ..preprocessing import is_exact_size, nearest_exact_sizes
-from ..schedule import SCHEDULES
-from ..trainer import VALIDATION_FRACTION, Splits, Trainer, default_head
+from ..models.backbone import KERNELS
+from ..runtime.checkpoint import LAST_NAME, load_checkpoint
+from .common import add_dataset_arguments, dataset_options, run_cli
+from ..data.datasets import open_dataset
+from ..data.datasets.base import VALIDATION_SPLITS, SubsetDataset, held_out_split
+from ..runtime.devices import DEVICE_HELP
+from ..training.distributed import DistContext
+from ..models.heads import HEADS
+from ..models.epose_net import BACKBONES
+from ..runtime.model_files import resolve_device
+from ..runtime.preprocessing import is_exact_size, nearest_exact_sizes
+from ..training.schedule import SCHEDULES
+from ..training.config import TrainConfig
+from ..training.trainer import VALIDATION_FRACTION, Splits, Trainer, default_head
 
 LOG = logging.getLogger("eposenet.train")
 # Decoding happens once, into the frame cache; workers only crop and batch, so two keep a GPU fed.
@@ -127,7 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def load_splits(args: argparse.Namespace) -> Splits:
+def load_splits(args: TrainConfig) -> Splits:
     """Training data and validation data: ``--val-data``, or frames held out of the training split."""
     options = dataset_options(args)
     train = open_dataset(args.data, "train", options)
@@ -143,7 +144,7 @@ def load_splits(args: argparse.Namespace) -> Splits:
     return Splits(train, val)
 
 
-def validate_args(args: argparse.Namespace) -> None:
+def validate_args(args: TrainConfig) -> None:
     for name in ("epochs", "batch_size", "image_size", "crop_size", "group_order", "validate_every"):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 1")
@@ -174,7 +175,7 @@ def validate_args(args: argparse.Namespace) -> None:
             raise ValueError(f"--pretrained {args.pretrained}: no such file")
 
 
-def warn_if_not_exact(args: argparse.Namespace) -> None:
+def warn_if_not_exact(args: TrainConfig) -> None:
     """One warning line when an equivariant model gets a crop that breaks its exact equivariance."""
     if args.group_order > 1 and not is_exact_size(args.crop_size):
         below, above = nearest_exact_sizes(args.crop_size)
@@ -183,56 +184,31 @@ def warn_if_not_exact(args: argparse.Namespace) -> None:
                     below, above)
 
 
-# A run stored before one of these options existed ran as its value here says (it held out the tail of
-# each sequence for validation), which is not today's default.
-BEFORE_OPTION = {"val_split": "tail"}
-
-# What a resumed run may change: when and where it runs, never what it optimises.
-RESUME_OPTIONS = ("epochs", "time_budget", "plateau_patience", "validate_every", "device", "num_threads", "quiet",
-                  "dist_timeout", "workers", "cache_dir", "resume")
-
-
-def parse_run_args(argv: Optional[List[str]]) -> argparse.Namespace:
-    """Parsed options; with --resume, the run's stored options with any of RESUME_OPTIONS given now.
-
-    Any other option given with --resume is refused: it would silently not apply.
-    """
+def parse_run_args(argv: Optional[List[str]]) -> TrainConfig:
+    """The run's config; with --resume, the run's stored config with the run-time options given now
+    (TrainConfig.resumed refuses any other)."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    given = explicit_options(parser, argv if argv is not None else sys.argv[1:])
     if args.resume is None:
         if args.out is None:
             parser.error("--out RUN_DIR is required (or --resume RUN_DIR)")
-        argv_given = explicit_options(parser, argv if argv is not None else sys.argv[1:])
-        if args.backbone == "resnet18" and "group_order" not in argv_given:
+        if args.backbone == "resnet18" and "group_order" not in given:
             args.group_order = 1
         if args.head is None:
             args.head = default_head(args.group_order)
-        return args
-    given = explicit_options(parser, argv if argv is not None else sys.argv[1:])
-    refused = sorted(given - set(RESUME_OPTIONS))
-    if refused or args.data is not None:
-        names = ", ".join(["DATA"] * (args.data is not None) + [f"--{n.replace('_', '-')}" for n in refused])
-        allowed = ", ".join(f"--{n.replace('_', '-')}" for n in RESUME_OPTIONS if n != "resume")
-        raise ValueError(f"--resume continues the run as it was made, so {names} cannot change; "
-                         f"only {allowed} may be given with it")
-    stored = vars(run_options(load_checkpoint(Path(args.resume) / LAST_NAME)))
-    for key in given:
-        stored[key] = getattr(args, key)
-    stored["out"] = Path(args.resume)
-    return argparse.Namespace(**stored)
+        return TrainConfig.from_namespace(args)
+    changes = {key: getattr(args, key) for key in given | ({"data"} if args.data is not None else set())}
+    stored = run_options(load_checkpoint(Path(args.resume) / LAST_NAME))
+    return stored.resumed({**changes, "out": Path(args.resume), "resume": Path(args.resume)})
 
 
-def run_options(payload: Dict[str, Any]) -> argparse.Namespace:
-    """The options a checkpoint's run was made with, as parsed options (for resuming it, or for reopening
-    its training and validation data)."""
-    # options added after the run was made take their defaults, but for those that changed what it did
-    stored = {**vars(build_parser().parse_args([])), **BEFORE_OPTION, **payload["args"]}
-    stored["head"] = payload["model_config"].get("head", "mlp")
-    stored["backbone"] = payload["model_config"].get("backbone", "escnn")
-    stored["kernels"] = payload["model_config"].get("kernels", "resnet")
-    for key in ("data", "val_data", "out", "cache_dir", "pretrained"):
-        stored[key] = Path(stored[key]) if stored.get(key) else None
-    return argparse.Namespace(**stored)
+def run_options(payload: Dict[str, Any]) -> TrainConfig:
+    """The config a checkpoint's run was made with (for resuming it, or for reopening its training and
+    validation data)."""
+    # options added after the run was made take their defaults (runtime/migration.py gives those that changed
+    # what it did the values it ran with)
+    return TrainConfig.from_options({**vars(build_parser().parse_args([])), **payload["args"]})
 
 
 def explicit_options(parser: argparse.ArgumentParser, argv: List[str]) -> set:
@@ -269,10 +245,8 @@ def main(argv: Optional[List[str]] = None) -> int:
             payload = load_checkpoint(run_dir / LAST_NAME)
             trainer.restore(payload)
             LOG.info("resuming %s after epoch %d", run_dir, trainer.epoch)
-            if "val_fraction" not in payload["args"] and args.val_data is None:
-                trainer.log.reset_best()
-                LOG.warning("this run was made when validation was the test split; it now validates on "
-                            "held-out training frames, so best.ckpt is chosen anew from here on")
+            for note in payload["migrated"]:
+                LOG.warning("%s", note)
         trainer.wrap_for_processes()
         final = trainer.run()
     finally:

@@ -1,0 +1,141 @@
+"""rosbag2 MCAP bags: images from one topic, ground truth from a pose topic, paired by stamp."""
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Dict, Iterator, Optional
+
+import numpy as np
+
+from ..bags import BagError, pose_of_message, read_messages, stamp_to_ns, topic_types
+from ..image_codec import ImageDecodeError, decode_message
+from ..pose_matching import match_poses
+from .base import PoseDataset
+
+IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
+POSE_TYPES = ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PoseWithCovarianceStamped",
+              "nav_msgs/msg/Odometry")
+LOG = logging.getLogger(__name__)
+
+
+def pick_topic(types: Dict[str, str], wanted: Optional[str], accepted, what: str, option: str) -> str:
+    """The topic the user named, or the only topic of an accepted type; a clear error otherwise."""
+    if wanted:
+        if wanted not in types:
+            raise BagError(f"{what} topic '{wanted}' is not in the bag (topics: {', '.join(sorted(types))})")
+        if types[wanted] not in accepted:
+            raise BagError(f"{what} topic '{wanted}' has type {types[wanted]}; expected one of {', '.join(accepted)}")
+        return wanted
+    candidates = sorted(t for t, ty in types.items() if ty in accepted)
+    if len(candidates) != 1:
+        found = ", ".join(candidates) if candidates else "none"
+        raise BagError(f"cannot choose the {what} topic ({found} found); pass {option}")
+    return candidates[0]
+
+
+def message_stamp_ns(message, log_time_ns: int) -> int:
+    """The header stamp of a message, or its log time when the stamp is zero."""
+    stamp = stamp_to_ns(message.header.stamp)
+    return stamp if stamp > 0 else int(log_time_ns)
+
+
+# How far a ground-truth quaternion's norm may be from 1 before the row counts as corrupt.
+UNIT_TOLERANCE = 1e-2
+
+
+def is_valid_pose(position, quaternion) -> bool:
+    """Finite position and a finite quaternion of unit norm (within UNIT_TOLERANCE)."""
+    p, q = np.asarray(position, dtype=np.float64), np.asarray(quaternion, dtype=np.float64)
+    return bool(np.all(np.isfinite(p)) and np.all(np.isfinite(q)) and abs(np.linalg.norm(q) - 1) <= UNIT_TOLERANCE)
+
+
+class BagDataset(PoseDataset):
+    """Images of ``image_topic`` with ground truth interpolated from ``pose_topic``.
+
+    The bag is streamed, never held: opening it reads the poses and each
+    image's stamp (decoding every image once to drop the undecodable), and
+    :meth:`iter_images` decodes the kept images in a second pass. Every file of
+    a split bag is read. Images farther than ``max_gap_s`` from every pose and
+    images that fail to decode are dropped and counted (``dropped_no_pose``,
+    ``dropped_undecodable``); pose messages with a non-finite value or a
+    quaternion that is not unit are skipped and counted (``skipped_bad_poses``).
+    """
+
+    sequential = True
+
+    def __init__(self, bag: Path, image_topic: Optional[str] = None, pose_topic: Optional[str] = None,
+                 max_gap_s: float = 0.1):
+        self.bag = Path(bag)
+        types = topic_types(self.bag)
+        self.image_topic = pick_topic(types, image_topic, IMAGE_TYPES, "image", "--image-topic")
+        self.pose_topic = pick_topic(types, pose_topic, POSE_TYPES, "pose", "--pose-topic")
+        image_stamps, pose_stamps, positions, quats = [], [], [], []
+        self.dropped_undecodable = self.skipped_bad_poses = 0
+        for item in read_messages(self.bag, [self.image_topic, self.pose_topic]):
+            stamp = message_stamp_ns(item.message, item.log_time_ns)
+            if item.topic == self.image_topic:
+                image_stamps.append(stamp if self._decode(item) is not None else -1)
+                continue
+            p, q = pose_of_message(item.message)
+            if not is_valid_pose(p, q):
+                self.skipped_bad_poses += 1
+                LOG.debug("skipping pose at %d: position %s, quaternion %s", stamp, p, q)
+                continue
+            pose_stamps.append(stamp)
+            positions.append(p)
+            quats.append(q)
+        if not pose_stamps:
+            raise BagError(f"{self.bag}: no valid messages on pose topic {self.pose_topic} "
+                           f"({self.skipped_bad_poses} skipped as non-finite or not unit quaternions)")
+        stamps = np.array(image_stamps, dtype=np.int64)
+        decodable = stamps >= 0
+        self.dropped_undecodable = int((~decodable).sum())
+        match = match_poses(np.array(pose_stamps), np.array(positions), np.array(quats), stamps[decodable],
+                            int(max_gap_s * 1e9))
+        self.dropped_no_pose = match.dropped
+        # which messages on the image topic are frames of this dataset, in bag order
+        self._kept = np.flatnonzero(decodable)[match.matched]
+        self.positions, self.quaternions = match.positions, match.quaternions
+        self.stamps_ns = stamps[self._kept]
+        if self.dropped_no_pose or self.dropped_undecodable or self.skipped_bad_poses:
+            LOG.warning("%s: dropped %d images farther than %.3f s from any pose and %d undecodable images; "
+                        "skipped %d pose messages that were non-finite or not unit quaternions", self.bag,
+                        self.dropped_no_pose, max_gap_s, self.dropped_undecodable, self.skipped_bad_poses)
+        if len(self) == 0:
+            raise BagError(f"{self.bag}: no image on {self.image_topic} lies within {max_gap_s} s of a pose")
+
+    def _decode(self, item) -> Optional[np.ndarray]:
+        try:
+            return decode_message(item.message, item.datatype.endswith("CompressedImage"))
+        except ImageDecodeError as exc:
+            LOG.debug("skipping frame logged at %d: %s", item.log_time_ns, exc)
+            return None
+
+    def iter_images(self) -> Iterator[np.ndarray]:
+        """The dataset's images in order, decoded in one pass over the bag."""
+        wanted = iter(self._kept)
+        target = next(wanted, None)
+        for position, item in enumerate(read_messages(self.bag, [self.image_topic])):
+            if target is None:
+                return
+            if position == target:
+                image = self._decode(item)
+                if image is None:
+                    raise BagError(f"{self.bag}: an image that decoded before no longer does (was the bag changed?)")
+                yield image
+                target = next(wanted, None)
+
+    def load_image(self, index: int) -> np.ndarray:
+        """One image by index: a scan of the bag up to it. Bulk readers use :meth:`iter_images`."""
+        if not 0 <= index < len(self):
+            raise IndexError(index)
+        for position, image in enumerate(self.iter_images()):
+            if position == index:
+                return image
+        raise BagError(f"{self.bag}: frame {index} not found on a second read")
+
+    def summary(self) -> Dict:
+        return {"format": "bag", "path": str(self.bag), "image_topic": self.image_topic,
+                "pose_topic": self.pose_topic, "frames": len(self),
+                "dropped_no_pose": self.dropped_no_pose, "dropped_undecodable": self.dropped_undecodable,
+                "skipped_bad_poses": self.skipped_bad_poses}

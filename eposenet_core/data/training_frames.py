@@ -1,0 +1,72 @@
+"""Training and evaluation samples: cached resized frames, random (optionally rolled) or centred
+crops, as torch tensors."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional, Tuple, Union
+
+import torch
+
+from .datasets.base import PoseDataset
+from .frame_cache import FrameCache
+from ..runtime.preprocessing import Preprocessing, chw_float
+from .roll_augmentation import rolled_crop, rolled_quaternion
+
+
+def random_offsets(preprocessing: Preprocessing, shape: Tuple[int, int],
+                   generator: torch.Generator) -> Tuple[int, int]:
+    """Top-left corner of a random crop of an image of ``shape`` (height, width)."""
+    h, w = shape
+    top = int(torch.randint(0, h - preprocessing.crop_size + 1, (1,), generator=generator))
+    left = int(torch.randint(0, w - preprocessing.crop_size + 1, (1,), generator=generator))
+    return top, left
+
+
+class TrainingFrames(torch.utils.data.Dataset):
+    """Tensors (image, position, quaternion) of a PoseDataset, from a disk cache of the resized frames.
+
+    Each frame is decoded and resized once, in one pass, into a
+    :class:`~eposenet_core.data.frame_cache.FrameCache` (in ``cache_dir``, or a
+    temporary folder), so memory does not grow with the data. With
+    ``random_crop`` each sample's crop comes from a generator seeded by (crop
+    seed, sample index); the crop seed is ``crop_seed`` or, when the sample is
+    asked for as ``(crop_seed, index)`` as the trainer's DataLoader does, the
+    one given. A resumed epoch, any sharding over processes and any number of
+    loader workers therefore crop every image alike. ``roll_deg`` > 0 (random
+    crops only) also rolls each crop by an angle drawn from the same generator
+    within +/- ``roll_deg`` and rolls its label to match.
+    """
+
+    def __init__(self, base: PoseDataset, preprocessing: Preprocessing, random_crop: bool, roll_deg: float = 0.0,
+                 cache_dir: Optional[Path] = None, name: str = "frames"):
+        if roll_deg and not random_crop:
+            raise ValueError("roll augmentation applies to random training crops only")
+        self.base = base
+        self.preprocessing = preprocessing
+        self.random_crop = random_crop
+        self.roll_deg = float(roll_deg)
+        self.crop_seed = 0
+        self.frames = FrameCache(base, preprocessing.resize, cache_dir, name)
+        self._positions = torch.as_tensor(base.positions, dtype=torch.float32)
+        self._quaternions = torch.as_tensor(base.quaternions, dtype=torch.float32)
+
+    def __len__(self) -> int:
+        return len(self.base)
+
+    def __getitem__(self, key: Union[int, Tuple[int, int]]):
+        crop_seed, index = key if isinstance(key, tuple) else (self.crop_seed, key)
+        resized = self.frames[index]
+        quaternion = self._quaternions[index]
+        if not self.random_crop:
+            crop = self.preprocessing.crop_at(resized, *self.preprocessing.centre_offsets(resized.shape[:2]))
+        else:
+            generator = torch.Generator().manual_seed(crop_seed * 1_000_003 + index)
+            top, left = random_offsets(self.preprocessing, resized.shape[:2], generator)
+            if not self.roll_deg:
+                crop = self.preprocessing.crop_at(resized, top, left)
+            else:
+                angle = float(torch.empty(1).uniform_(-self.roll_deg, self.roll_deg, generator=generator))
+                crop = rolled_crop(resized, top, left, self.preprocessing.crop_size, angle)
+                quaternion = torch.as_tensor(rolled_quaternion(self.base.quaternions[index], angle),
+                                             dtype=torch.float32)
+        return torch.from_numpy(chw_float(crop)), self._positions[index], quaternion

@@ -1,0 +1,42 @@
+"""Reference answers every accuracy table sets beside E-PoseNet.
+
+- mean pose: always answer the mean training pose;
+- nearest neighbour: answer the pose of the training image whose downsampled
+  pixels are closest, the image-retrieval baseline that Sattler et al. (CVPR
+  2019) showed absolute pose regression resembles.
+"""
+from __future__ import annotations
+
+from typing import Tuple
+
+import cv2
+import numpy as np
+
+from ..data.datasets.base import PoseDataset
+from .metrics import PoseErrors, mean_pose_errors
+
+THUMBNAIL = (16, 12)
+
+
+def thumbnails(dataset: PoseDataset, size: Tuple[int, int] = THUMBNAIL) -> np.ndarray:
+    """[N, w*h*3] zero-mean, unit-norm vectors of each image shrunk to ``size`` (area filter)."""
+    rows = []
+    for image in dataset.iter_images():
+        small = cv2.resize(image, size, interpolation=cv2.INTER_AREA).astype(np.float32).ravel()
+        small -= small.mean()
+        rows.append(small / max(float(np.linalg.norm(small)), 1e-6))
+    return np.stack(rows)
+
+
+def nearest_neighbour_errors(train: PoseDataset, test: PoseDataset, size: Tuple[int, int] = THUMBNAIL) -> PoseErrors:
+    """Errors of answering the pose of the closest training thumbnail (L2 on normalised pixels)."""
+    a, b = thumbnails(train, size), thumbnails(test, size)
+    nearest = np.argmin(((b ** 2).sum(1)[:, None] - 2 * b @ a.T + (a ** 2).sum(1)[None]), axis=1)
+    return PoseErrors.between(train.positions[nearest], train.quaternions[nearest], test.positions, test.quaternions)
+
+
+def baseline_rows(train: PoseDataset, test: PoseDataset):
+    """Table rows (name, summary) of both baselines."""
+    mean = mean_pose_errors(train.positions, train.quaternions, test.positions, test.quaternions)
+    return [("mean training pose", mean.summary()),
+            ("nearest neighbour (16x12 px)", nearest_neighbour_errors(train, test).summary())]

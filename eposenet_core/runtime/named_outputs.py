@@ -1,0 +1,59 @@
+"""From an exported network's named outputs to the answer: the regressed pose, its calibrated sigma and,
+where the model file carries retrieval data, the lookup and the retrieval-refined pose.
+
+Both runners (onnxruntime in :mod:`eposenet_core.runtime.onnx_runner`, torch in
+:mod:`eposenet_core.runtime.model_files`) derive from :class:`NamedOutputModel` and only
+say how to run the network; numpy only.
+"""
+from __future__ import annotations
+
+from typing import Any, Dict, Optional
+
+import numpy as np
+
+from .vocabulary import DESCRIPTOR_OUTPUT, PHASE_OUTPUT, POSE_OUTPUTS, UNCERTAINTY_OUTPUT, Prediction
+from .preprocessing import Preprocessing
+from .retrieval import RetrievalDatabase
+from .uncertainty import calibrated_sigma
+
+REGRESSION, LOOKUP, REFINED = "regression", "lookup", "refined"
+
+
+class NamedOutputModel:
+    """A pose model whose ``run`` returns the network's outputs by name; ``predict`` gives the product's answer
+    (the refined pose when the file carries retrieval data and ``refine`` is on, else the regression)."""
+
+    preprocessing: Preprocessing
+    metadata: Dict[str, Any]
+    device: str
+    retrieval: Optional[RetrievalDatabase] = None
+    refine: bool = True
+
+    def run(self, batch: np.ndarray) -> Dict[str, np.ndarray]:
+        raise NotImplementedError
+
+    def predict(self, batch: np.ndarray) -> Prediction:
+        values = self.run(batch)
+        regression = self.regression(values)
+        if self.refine and self.can_refine(values):
+            return self.retrieval.refine(regression, values[DESCRIPTOR_OUTPUT], values[PHASE_OUTPUT])
+        return regression
+
+    def predict_variants(self, batch: np.ndarray) -> Dict[str, Prediction]:
+        """The regressed pose and, with retrieval data, the lookup alone and the refined pose, by name."""
+        values = self.run(batch)
+        regression = self.regression(values)
+        variants = {REGRESSION: regression}
+        if self.can_refine(values):
+            descriptor, phase = values[DESCRIPTOR_OUTPUT], values[PHASE_OUTPUT]
+            positions, quaternions = self.retrieval.lookup(descriptor, phase, 1)
+            variants[LOOKUP] = Prediction(positions, quaternions, regression.sigma)
+            variants[REFINED] = self.retrieval.refine(regression, descriptor, phase)
+        return variants
+
+    def can_refine(self, values: Dict[str, np.ndarray]) -> bool:
+        return self.retrieval is not None and DESCRIPTOR_OUTPUT in values and PHASE_OUTPUT in values
+
+    def regression(self, values: Dict[str, np.ndarray]) -> Prediction:
+        sigma = calibrated_sigma(values.get(UNCERTAINTY_OUTPUT), self.metadata.get("uncertainty_calibration"))
+        return Prediction(values[POSE_OUTPUTS[0]], values[POSE_OUTPUTS[1]], sigma)

@@ -1,0 +1,209 @@
+"""Retrieval-refined pose: look the frame up among the training frames in the model's own descriptors and
+fuse the neighbours' poses with the regressed one. numpy only: the node runs it beside onnxruntime.
+
+The exported network returns, besides the pose, a descriptor and a roll phase
+(:class:`eposenet_core.models.epose_net.DescribedEPoseNet`). For the equivariant head the
+descriptor is its roll-invariant vector and the phase its roll angle theta,
+so a frame is found whatever the camera roll; since the head answers
+``R0(invariant) @ Rz(-theta)``, a neighbour with the query's invariant
+features has the query's orientation once rolled by ``theta_n - theta_q``,
+exactly for the group's rotations. Other heads give their pooled features and
+a zero phase (no roll correction). See docs/retrieval.md for the fusion rule
+and the benchmark behind its defaults.
+"""
+from __future__ import annotations
+
+import base64
+import io
+from dataclasses import asdict, dataclass
+from typing import Dict, Optional, Sequence, Tuple
+
+import numpy as np
+
+from .. import geometry
+from .vocabulary import Prediction
+
+RETRIEVAL_KEY = "eposenet_retrieval"  # ONNX metadata entry (and TorchScript extra file) holding the database
+PROJECTED_DIMS = 128  # whitened PCA dimensions kept: 100k frames then take 25 MB as float16
+NEIGHBOUR_CHOICES = (1, 2, 4, 8, 16)
+WEIGHT_GRID = np.round(np.linspace(0.0, 1.0, 11), 2)
+
+
+@dataclass(frozen=True)
+class Fusion:
+    """The fusion rule's parameters, fitted on the validation frames (:func:`fit_fusion`).
+
+    The retrieved pose is the mean of the ``neighbours`` most similar training frames (orientations rolled
+    to the query's phase); the answer moves from the regressed pose towards it by ``position_weight``
+    (linearly) and ``orientation_weight`` (along the shortest arc): 0 is the regression, 1 the lookup.
+    """
+
+    neighbours: int = 1
+    position_weight: float = 1.0
+    orientation_weight: float = 1.0
+
+    def to_dict(self) -> Dict[str, float]:
+        return asdict(self)
+
+
+def roll_quaternions(q: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """(w, x, y, z) quaternions of ``R(q) @ Rz(angle)``: cameras rolled by ``angle`` [rad] about their axis."""
+    half = 0.5 * np.asarray(angle, dtype=np.float64)
+    roll = np.stack([np.cos(half), np.zeros_like(half), np.zeros_like(half), np.sin(half)], axis=-1)
+    return geometry.quaternion_multiply(q, roll)
+
+
+def mean_quaternion(q: np.ndarray) -> np.ndarray:
+    """Chordal mean [..., 4] of quaternions [..., K, 4]: sign-aligned to the first, summed, normalised."""
+    signs = np.sign(np.sum(q * q[..., :1, :], axis=-1, keepdims=True))
+    total = np.sum(q * np.where(signs == 0, 1.0, signs), axis=-2)
+    return geometry.canonical_quaternion(total / np.linalg.norm(total, axis=-1, keepdims=True))
+
+
+@dataclass
+class RetrievalDatabase:
+    """Training frames as (whitened, unit-norm) descriptors with their poses and roll phases."""
+
+    mean: np.ndarray          # [D] descriptor mean of the training frames
+    projection: np.ndarray    # [D, P] whitening PCA
+    descriptors: np.ndarray   # [M, P] float16, unit norm
+    positions: np.ndarray     # [M, 3]
+    quaternions: np.ndarray   # [M, 4]
+    phases: np.ndarray        # [M] roll phase [rad]
+    fusion: Fusion = Fusion()
+
+    def __post_init__(self) -> None:
+        # the similarity runs on a float32 copy: converting the float16 store on every frame would cost
+        # more than the product itself
+        self._matrix = np.asarray(self.descriptors, np.float32)
+
+    @classmethod
+    def build(cls, descriptors: np.ndarray, phases: np.ndarray, positions: np.ndarray, quaternions: np.ndarray,
+              dims: int = PROJECTED_DIMS) -> "RetrievalDatabase":
+        """A database of raw network descriptors [M, D]: whitened so that no dimension (the bright
+        zero-frequency ones, say) dominates the similarity, and cut to ``dims`` principal directions."""
+        raw = np.asarray(descriptors, dtype=np.float64)
+        if raw.ndim != 2 or len(raw) == 0:
+            raise ValueError("a retrieval database needs descriptors [frames, dims] of at least one frame")
+        mean = raw.mean(axis=0)
+        _, singular, vt = np.linalg.svd(raw - mean, full_matrices=False)
+        keep = max(1, min(dims, int(np.sum(singular > 1e-6 * max(singular[0], 1e-12)))))
+        spread = singular[:keep] / np.sqrt(max(len(raw) - 1, 1))
+        projection = (vt[:keep].T / np.maximum(spread, 1e-12)).astype(np.float32)
+        database = cls(mean.astype(np.float32), projection, np.zeros((0, keep), np.float16),
+                       np.zeros((0, 3), np.float32), np.zeros((0, 4), np.float32), np.zeros(0, np.float32))
+        database.add(raw, phases, positions, quaternions)
+        return database
+
+    def add(self, descriptors: np.ndarray, phases: np.ndarray, positions: np.ndarray,
+            quaternions: np.ndarray) -> None:
+        """Append frames (raw network descriptors, phases and poses) under the existing whitening."""
+        self.descriptors = np.concatenate([self.descriptors, self.project(descriptors).astype(np.float16)])
+        self.positions = np.concatenate([self.positions, np.asarray(positions, np.float32)])
+        self.quaternions = np.concatenate([self.quaternions, np.asarray(quaternions, np.float32)])
+        self.phases = np.concatenate([self.phases, np.asarray(phases, np.float32)])
+        self._matrix = self.descriptors.astype(np.float32)
+
+    def __len__(self) -> int:
+        return len(self.descriptors)
+
+    @property
+    def memory_bytes(self) -> int:
+        """What the database holds in memory (its float32 similarity matrix included)."""
+        return sum(a.nbytes for a in (self.mean, self.projection, self.descriptors, self._matrix, self.positions,
+                                      self.quaternions, self.phases))
+
+    def project(self, descriptors: np.ndarray) -> np.ndarray:
+        """Whitened unit-norm descriptors [B, P] of raw network descriptors [B, D]."""
+        z = (np.asarray(descriptors, np.float32) - self.mean) @ self.projection
+        return z / np.maximum(np.linalg.norm(z, axis=1, keepdims=True), 1e-12)
+
+    def neighbours(self, descriptors: np.ndarray, k: int) -> Tuple[np.ndarray, np.ndarray]:
+        """(indices [B, k], cosine similarities [B, k]) of the ``k`` most similar training frames, best first."""
+        k = max(1, min(int(k), len(self)))
+        similarity = self.project(descriptors) @ self._matrix.T
+        top = np.argpartition(-similarity, k - 1, axis=1)[:, :k]
+        order = np.argsort(-np.take_along_axis(similarity, top, axis=1), axis=1)
+        top = np.take_along_axis(top, order, axis=1)
+        return top, np.take_along_axis(similarity, top, axis=1)
+
+    def lookup(self, descriptors: np.ndarray, phases: np.ndarray, k: int) -> Tuple[np.ndarray, np.ndarray]:
+        """The retrieved pose: mean position [B, 3] of the ``k`` nearest frames and the mean of their
+        orientations, each rolled by its phase minus the query's [B, 4]."""
+        top, _ = self.neighbours(descriptors, k)
+        rolled = roll_quaternions(self.quaternions[top].astype(np.float64),
+                                  self.phases[top].astype(np.float64) - np.asarray(phases, np.float64)[:, None])
+        return self.positions[top].astype(np.float64).mean(axis=1), mean_quaternion(rolled)
+
+    def refine(self, regression: Prediction, descriptors: np.ndarray, phases: np.ndarray,
+               fusion: Optional[Fusion] = None) -> Prediction:
+        """The regressed poses fused with the retrieved ones by ``fusion`` (default: the fitted rule)."""
+        fusion = fusion or self.fusion
+        positions, quaternions = self.lookup(descriptors, phases, fusion.neighbours)
+        return fuse(regression, positions, quaternions, fusion)
+
+    def to_text(self) -> str:
+        """The database as base64 text (a compressed npz), for an ONNX metadata entry."""
+        buffer = io.BytesIO()
+        np.savez_compressed(buffer, mean=self.mean, projection=self.projection, descriptors=self.descriptors,
+                            positions=self.positions, quaternions=self.quaternions, phases=self.phases,
+                            fusion=np.array([self.fusion.neighbours, self.fusion.position_weight,
+                                             self.fusion.orientation_weight], np.float64))
+        return base64.b64encode(buffer.getvalue()).decode("ascii")
+
+    @classmethod
+    def from_text(cls, text: str) -> "RetrievalDatabase":
+        """Inverse of :meth:`to_text`; a damaged entry raises ValueError."""
+        try:
+            with np.load(io.BytesIO(base64.b64decode(text.encode("ascii"), validate=True))) as data:
+                parts = {key: data[key] for key in data.files}
+            neighbours, position_weight, orientation_weight = parts.pop("fusion").tolist()
+            database = cls(**parts, fusion=Fusion(int(neighbours), position_weight, orientation_weight))
+        except Exception as exc:  # base64, zip and key errors alike: the entry is not a database
+            raise ValueError(f"the retrieval data in the model file is damaged ({type(exc).__name__})") from exc
+        if not (len(database.descriptors) == len(database.positions) == len(database.quaternions)
+                == len(database.phases)) or database.projection.shape[1] != database.descriptors.shape[1]:
+            raise ValueError("the retrieval data in the model file is inconsistent (frame counts or dimensions)")
+        return database
+
+
+def fuse(regression: Prediction, positions: np.ndarray, quaternions: np.ndarray, fusion: Fusion) -> Prediction:
+    """Move the regressed pose towards the retrieved one by the fusion's weights; sigma is kept."""
+    position = regression.position + fusion.position_weight * (positions - regression.position)
+    quaternion = geometry.slerp(regression.quaternion, quaternions,
+                                np.full(len(quaternions), fusion.orientation_weight))
+    return Prediction(position, quaternion, regression.sigma)
+
+
+def fit_fusion(database: RetrievalDatabase, regression: Prediction, descriptors: np.ndarray, phases: np.ndarray,
+               positions_gt: np.ndarray, quaternions_gt: np.ndarray,
+               neighbour_choices: Sequence[int] = NEIGHBOUR_CHOICES) -> Tuple[Fusion, Dict[str, float]]:
+    """The fusion rule that best answers held-out frames, and its validation medians.
+
+    For each neighbour count the two weights are chosen on the grid by the median position and the median
+    orientation error; the count is then chosen by the sum of both medians, each relative to the
+    regression's, so neither unit dominates. The regression itself (weights 0) is always a candidate.
+    """
+    base = _medians(regression.position, regression.quaternion, positions_gt, quaternions_gt)
+    best: Optional[Tuple[float, Fusion, Dict[str, float]]] = None
+    for k in sorted({min(k, len(database)) for k in neighbour_choices}):
+        looked_t, looked_q = database.lookup(descriptors, phases, k)
+        w_t = min(WEIGHT_GRID, key=lambda w: np.median(geometry.position_error(
+            regression.position + w * (looked_t - regression.position), positions_gt)))
+        w_q = min(WEIGHT_GRID, key=lambda w: np.median(geometry.orientation_error_deg(
+            geometry.slerp(regression.quaternion, looked_q, np.full(len(looked_q), w)), quaternions_gt)))
+        fusion = Fusion(k, float(w_t), float(w_q))
+        fused = fuse(regression, looked_t, looked_q, fusion)
+        medians = _medians(fused.position, fused.quaternion, positions_gt, quaternions_gt)
+        score = (medians["position_m"] / max(base["position_m"], 1e-9)
+                 + medians["orientation_deg"] / max(base["orientation_deg"], 1e-9))
+        if best is None or score < best[0]:
+            best = (score, fusion, medians)
+    assert best is not None
+    return best[1], {**{f"fused_{k}": v for k, v in best[2].items()},
+                     **{f"regression_{k}": v for k, v in base.items()}}
+
+
+def _medians(positions, quaternions, positions_gt, quaternions_gt) -> Dict[str, float]:
+    return {"position_m": float(np.median(geometry.position_error(positions, positions_gt))),
+            "orientation_deg": float(np.median(geometry.orientation_error_deg(quaternions, quaternions_gt)))}

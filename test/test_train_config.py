@@ -1,0 +1,37 @@
+"""TrainConfig: the trainer's frozen options, what is checkpointed and what --resume may change."""
+import dataclasses
+from pathlib import Path
+
+import pytest
+
+from eposenet_core.commands.train import build_parser, parse_run_args
+from eposenet_core.training.config import RESUME_FIELDS, TrainConfig
+
+
+def test_the_config_has_exactly_the_command_lines_options():
+    destinations = {action.dest for action in build_parser()._actions if action.dest != "help"}
+    assert destinations == {f.name for f in dataclasses.fields(TrainConfig)}
+
+
+def test_the_config_is_frozen_and_resolves_the_default_head(tmp_path):
+    config = parse_run_args(["--out", str(tmp_path), "--group-order", "4"])
+    assert config.head == "equivariant" and config.mlp_dims == (1024, 2048)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        config.lr = 1.0
+
+
+def test_resume_may_change_when_and_where_a_run_runs_and_nothing_else(tmp_path):
+    config = parse_run_args(["--out", str(tmp_path)])
+    assert config.resumed({"epochs": 50, "device": "cpu"}).epochs == 50
+    assert {"lr", "seed", "data", "width", "batch_size"}.isdisjoint(RESUME_FIELDS)
+    with pytest.raises(ValueError, match=r"so DATA, --lr cannot change; only --out, --epochs"):
+        config.resumed({"lr": 1e-4, "data": Path("x")})
+
+
+def test_the_checkpoint_keeps_every_field_but_resume_with_absolute_paths(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    stored = parse_run_args(["scene", "--out", "run"]).to_checkpoint()
+    assert set(stored) == {f.name for f in dataclasses.fields(TrainConfig)} - {"resume"}
+    assert stored["data"] == str(tmp_path / "scene") and stored["out"] == str(tmp_path / "run")
+    assert TrainConfig.from_options({**stored, "resume": None}) == parse_run_args(
+        [str(tmp_path / "scene"), "--out", str(tmp_path / "run")])
