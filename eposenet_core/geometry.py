@@ -2,7 +2,7 @@
 
 A pose is camera-to-world: ``t`` is the camera centre in the world frame and
 ``q`` rotates camera-frame vectors into the world frame. Quaternions are
-(w, x, y, z), unit norm, with w >= 0 (see DESIGN.md). Functions accept a
+(w, x, y, z), unit norm, with w >= 0 (docs/model.md, "Conventions"). Functions accept a
 single value or a leading batch dimension.
 """
 from __future__ import annotations

@@ -33,6 +33,7 @@ from .initial_pose_seed import InitialPoseSeed
 from .localizer_parameters import DEFAULTS, LocalizerSettings, StartupError, declare_parameters, read_settings
 from .localizer_stats import LocalizerStats
 from .pose_estimator import PoseEstimate, PoseEstimator, RejectedFrame
+from .pose_messages import pose_messages
 from .tf_mounting import TfMounting
 
 NODE_NAME = "localizer"
@@ -174,17 +175,7 @@ class LocalizerLogic:
         if mounting is not None:
             covariance = mounting.base_covariance(covariance, quaternion)
             position, quaternion = mounting.base_pose(position, quaternion)
-        pose = PoseStamped()
-        pose.header.stamp = header.stamp
-        pose.header.frame_id = self.frame_id
-        (pose.pose.position.x, pose.pose.position.y, pose.pose.position.z) = (float(v) for v in position)
-        w, x, y, z = (float(v) for v in quaternion)
-        o = pose.pose.orientation
-        o.w, o.x, o.y, o.z = w, x, y, z
-        with_cov = PoseWithCovarianceStamped()
-        with_cov.header = pose.header
-        with_cov.pose.pose = pose.pose
-        with_cov.pose.covariance = [float(v) for v in np.asarray(covariance).ravel()]
+        pose, with_cov = pose_messages(header.stamp, self.frame_id, position, quaternion, covariance)
         self.pose_pub.publish(pose)
         self.pose_cov_pub.publish(with_cov)
         if self.seed is not None and self.seed.take(estimate.sigma):

@@ -9,9 +9,9 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from eposenet_core.runtime.loader import load_pose_model
-from eposenet_core.runtime.uncertainty import covariance_6x6
 from eposenet_ros.localizer import Localizer
 from eposenet_ros.localizer_parameters import StartupError
+from conftest import TINY_CALIBRATION, tiny_payload
 from ros_harness import Graph, image_message, wait_until
 
 RNG = np.random.default_rng(11)
@@ -38,8 +38,15 @@ def record(graph, topic, durable=False):
 
 
 def expected_covariance(model_path, rgb):
-    model = load_pose_model(model_path)
-    return covariance_6x6(model.predict(model.preprocessing.for_inference(rgb)).sigma[0])
+    """The covariance computed without the loader: the network's raw log-scales from onnxruntime, times the
+    factors the fixture was built with (not the ones the file says it carries)."""
+    import onnxruntime
+
+    session = onnxruntime.InferenceSession(str(model_path))
+    batch = load_pose_model(model_path).preprocessing.for_inference(rgb)
+    s_t, s_q = session.run(["log_scale"], {session.get_inputs()[0].name: batch})[0][0]
+    sigma_t, sigma_q = TINY_CALIBRATION["position"] * np.exp(s_t), TINY_CALIBRATION["orientation"] * np.exp(s_q)
+    return np.diag([sigma_t ** 2] * 3 + [sigma_q ** 2] * 3)
 
 
 def test_each_frame_gets_the_models_own_covariance(uncertain_model):
@@ -138,3 +145,21 @@ def test_a_tf_transform_is_the_same_mounting_as_the_parameter():
     assert np.allclose(from_tf.position, from_parameter.position)
     assert np.allclose(from_tf.quaternion, from_parameter.quaternion)
     assert from_tf.quaternion[0] >= 0  # (w, x, y, z), canonical: TF's x, y, z, w order was taken apart right
+
+
+@pytest.mark.parametrize("calibration", [None, {"position": 0.0, "orientation": 1.3},
+                                         {"position": float("nan"), "orientation": 1.3}])
+def test_a_model_whose_calibration_is_missing_or_broken_is_refused_in_one_line(tmp_path, calibration):
+    from eposenet_core.runtime.model_files import save_onnx
+
+    payload = tiny_payload(uncertainty=True)
+    payload["uncertainty_calibration"] = calibration
+    path = tmp_path / "uncalibrated.onnx"
+    save_onnx(payload, path)
+    graph = Graph()
+    try:
+        with pytest.raises(StartupError, match="carries no calibration|not finite and positive") as refused:
+            Localizer(context=graph.context, parameter_overrides=[Parameter("model_path", value=str(path))])
+    finally:
+        graph.close()
+    assert "\n" not in str(refused.value)

@@ -96,3 +96,31 @@ def test_a_failed_configure_leaves_the_node_unconfigured_and_holds_nothing(tiny_
     finally:
         late.close()
         graph.close()
+
+
+def test_an_inactive_node_handles_no_frame_and_keeps_its_seed_for_the_active_one(uncertain_model):
+    """The lifecycle publisher would drop an inactive node's poses anyway; the node itself must not localize
+    (its counters stay at zero) nor spend the one-shot seed on frames it was not asked to answer."""
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    graph = Graph()
+    node = graph.add(ManagedLocalizer(context=graph.context, parameter_overrides=[
+        Parameter("model_path", value=str(uncertain_model)), Parameter("initialpose_topic", value="/initialpose"),
+        Parameter("initialpose_max_position_sigma", value=1e6),
+        Parameter("initialpose_max_orientation_sigma", value=10.0)]))
+    seeds = []
+    graph.node.create_subscription(PoseWithCovarianceStamped, "/initialpose", seeds.append, QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    try:
+        assert transition(graph, Transition.TRANSITION_CONFIGURE)
+        graph.wait_for_subscriber()
+        assert unanswered(graph, 31_000_000_001)
+        assert node.stats.received == 0 and node.stats.processed == 0 and not node.seed.sent
+        assert transition(graph, Transition.TRANSITION_ACTIVATE)
+        graph.send_and_wait(image_message(PICTURE, 31_000_000_002))
+        assert wait_until(lambda: len(seeds) == 1)
+        assert seeds[0].header.stamp.nanosec == 2 and node.stats.processed == 1
+    finally:
+        node.close()
+        graph.close()

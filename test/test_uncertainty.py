@@ -46,6 +46,17 @@ def test_calibrated_sigma_and_covariance():
     assert np.allclose(np.diag(uncertainty.covariance_6x6(sigma[0])), [1.0] * 3 + [0.09] * 3)
 
 
+def test_a_calibration_is_checked_before_any_sigma_goes_out():
+    assert uncertainty.checked_calibration({"uncertainty": False}) is None
+    assert uncertainty.checked_calibration({"uncertainty": True, "uncertainty_calibration": {
+        "position": 0.7, "orientation": 1.3}}) == {"position": 0.7, "orientation": 1.3}
+    broken_ones = (None, {"position": 0.7}, {"position": -1.0, "orientation": 1.3},
+                   {"position": float("inf"), "orientation": 1.0})
+    for broken in broken_ones:
+        with pytest.raises(ValueError, match="calibration"):
+            uncertainty.checked_calibration({"uncertainty": True, "uncertainty_calibration": broken})
+
+
 def test_per_frame_loss_weights_each_frame_by_its_own_scale():
     loss = LearnedWeightsLoss(per_frame=True)
     assert not list(loss.parameters())  # nothing left without a gradient under DDP

@@ -6,7 +6,7 @@ third output: per-frame log-scales [B, 2] (the paper's s_t, s_q predicted per
 image, see :mod:`eposenet_core.runtime.uncertainty`). Both are plain torch, so they
 survive ``EPoseNet.export()`` and TorchScript unchanged.
 
-The equivariant head follows DESIGN.md: pooled regular fields are Fourier
+The equivariant head (docs/model.md, "Heads"): pooled regular fields are Fourier
 transformed over their N orientation channels; rotating the image by k
 steps of 360/N degrees multiplies frequency m by exp(-2 pi i m k / N). The
 phase ``theta`` of a learned complex combination of the frequency-1

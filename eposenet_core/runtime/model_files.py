@@ -23,6 +23,7 @@ from .vocabulary import CheckpointError, METADATA_KEY, names_of_outputs, output_
 from .named_outputs import NamedOutputModel
 from .preprocessing import Preprocessing
 from .retrieval import RETRIEVAL_KEY, RetrievalDatabase
+from .uncertainty import checked_calibration
 
 if TYPE_CHECKING:
     from ..models.epose_net import EPoseNet
@@ -183,10 +184,16 @@ def load_torch_model(path: Path, device: str = "cpu", allow_torchscript: bool = 
             retrieval = RetrievalDatabase.from_text(extra[RETRIEVAL_KEY].decode()) if extra[RETRIEVAL_KEY] else None
         except Exception as exc:
             raise CheckpointError(f"{path}: cannot load exported model: {str(exc).splitlines()[0][:200]}") from exc
-        return TorchPoseModel(module.eval(), Preprocessing(**metadata["preprocessing"]), metadata, device, retrieval)
-    payload = load_checkpoint(path)
-    model, preprocessing = model_from_checkpoint(payload)
-    return TorchPoseModel(model.export().to(device).eval(), preprocessing, export_metadata(payload), device)
+        preprocessing = Preprocessing(**metadata["preprocessing"])
+    else:
+        payload = load_checkpoint(path)
+        model, preprocessing = model_from_checkpoint(payload)
+        module, metadata, retrieval = model.export(), export_metadata(payload), None
+    try:
+        checked_calibration(metadata)
+    except ValueError as exc:
+        raise CheckpointError(f"{path}: {exc}") from exc
+    return TorchPoseModel(module.to(device).eval(), preprocessing, metadata, device, retrieval)
 
 
 def resolve_device(name: str) -> torch.device:

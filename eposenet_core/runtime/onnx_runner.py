@@ -12,6 +12,7 @@ from .vocabulary import CheckpointError, METADATA_KEY
 from .named_outputs import NamedOutputModel
 from .preprocessing import Preprocessing
 from .retrieval import RETRIEVAL_KEY, RetrievalDatabase
+from .uncertainty import checked_calibration
 
 
 def providers_for(device: str, available: List[str]) -> Tuple[str, List[Any]]:
@@ -51,6 +52,7 @@ class OnnxPoseModel(NamedOutputModel):
         except Exception as exc:  # onnxruntime raises its own types for unreadable files
             raise CheckpointError(f"{path}: cannot load ONNX model: {str(exc).splitlines()[0][:200]}") from exc
         try:
+            checked_calibration(self.metadata)
             self.retrieval = RetrievalDatabase.from_text(entries[RETRIEVAL_KEY]) if RETRIEVAL_KEY in entries else None
         except ValueError as exc:
             raise CheckpointError(f"{path}: {exc}; export the model again") from exc

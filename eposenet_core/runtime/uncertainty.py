@@ -13,7 +13,7 @@ uses it with onnxruntime.
 from __future__ import annotations
 
 import math
-from typing import Dict, Optional
+from typing import Any, Dict, Optional
 
 import numpy as np
 
@@ -43,8 +43,29 @@ def fit_calibration(position_error_m: np.ndarray, orientation_error_rad: np.ndar
             "orientation": fit_factor(orientation_error_rad, scales[:, 1])}
 
 
+def checked_calibration(metadata: Dict[str, Any]) -> Optional[Dict[str, float]]:
+    """A model file's calibration factors, or None for a model without per-frame uncertainty.
+
+    A model with uncertainty whose calibration is missing or not finite and positive is refused (ValueError):
+    its sigmas would otherwise go out uncalibrated without anyone noticing.
+    """
+    if not metadata.get("uncertainty"):
+        return None
+    calibration = metadata.get("uncertainty_calibration")
+    try:
+        factors = {key: float(calibration[key]) for key in ("position", "orientation")}
+    except (TypeError, KeyError, ValueError):
+        raise ValueError("the model predicts per-frame uncertainty but carries no calibration of it; export it "
+                         "again from a checkpoint of its training run") from None
+    if not all(math.isfinite(v) and v > 0 for v in factors.values()):
+        raise ValueError(f"the model's uncertainty calibration {factors} is not finite and positive; export it "
+                         "again from a checkpoint of its training run")
+    return factors
+
+
 def calibrated_sigma(log_scale: Optional[np.ndarray], calibration: Optional[Dict[str, float]]) -> Optional[np.ndarray]:
-    """Per-axis standard deviations [B, 2]: position [m], orientation [rad]; None without uncertainty."""
+    """Per-axis standard deviations [B, 2]: position [m], orientation [rad]; None without uncertainty.
+    Without a calibration the raw scales (what validation fits the calibration on)."""
     if log_scale is None:
         return None
     factors = np.array([1.0, 1.0]) if not calibration else np.array([calibration["position"],
