@@ -12,10 +12,10 @@ setup:
 demo: setup
 	$(PY) tools/demo.py
 
-# -n auto: one pytest-xdist worker per core (test/conftest.py gives each its share of threads); loadgroup keeps
-# each module that shares trained runs on one worker
+# -n auto: one pytest-xdist worker per core (test/conftest.py gives each its share of threads); loadscope runs
+# each module on one worker, in one go, so a module's shared trained runs are made once
 test: setup
-	$(PY) -m pytest -n auto --dist loadgroup $(PYTEST_ARGS)
+	$(PY) -m pytest -n auto --dist loadscope $(PYTEST_ARGS)
 
 lock: setup
 	@bash tools/freeze_lock.sh

@@ -17,8 +17,6 @@ from eposenet_core.models.epose_net import EPoseNet, ModelConfig
 TORCHRUN = str(Path(sys.executable).parent / "torchrun")
 # 24 frames in 8 loops, the last of each held out for validation (--val-split tail), and a global batch of 8:
 # the first epoch is two optimiser steps, each split evenly over two processes.
-# one pytest-xdist worker runs this module, so its module-scoped runs are trained once (Makefile: loadgroup)
-pytestmark = pytest.mark.xdist_group("torchrun-runs")
 TINY = ["--val-split", "tail", "--scene-seed", "3", "--synthetic-size", "40", "24", "--train-frames", "24",
         "--test-frames", "6",
         "--image-size", "24", "--crop-size", "17", "--width", "0.125", "--mlp-dims", "16", "16",
