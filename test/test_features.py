@@ -13,7 +13,7 @@ from eposenet_core.runtime.model_files import model_state
 
 def checkpoint(path, group_order):
     torch.manual_seed(0)
-    config = ModelConfig(group_order=group_order, width=0.25, mlp_dims=(8, 8))
+    config = ModelConfig(group_order=group_order, width=0.125, mlp_dims=(8, 8))
     save_checkpoint(path, {"model_config": config.to_dict(), "model": model_state(EPoseNet(config)),
                            "preprocessing": {"image_size": 72, "crop_size": 65}})
     return path

@@ -10,7 +10,7 @@ SIDE = 65  # 1 mod 32: every stride-2 stage keeps an odd size, so rot90 is exact
 def rotated_feature_error(group_order: int, seed: int = 0) -> float:
     """Relative error between features(rot90(x)) and rot90(features(x)) with fields shifted by N/4."""
     torch.manual_seed(seed)
-    model = EPoseNet(ModelConfig(group_order=group_order, width=0.25, mlp_dims=(32, 32))).eval()
+    model = EPoseNet(ModelConfig(group_order=group_order, width=0.125, mlp_dims=(32, 32))).eval()
     x = torch.rand(2, 3, SIDE, SIDE)
     with torch.no_grad():
         f = model.features(x).tensor

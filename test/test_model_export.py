@@ -12,8 +12,8 @@ SMALL = dict(width=0.25, mlp_dims=(64, 64))
 
 
 def test_c8_backbone_has_at_most_a_sixth_of_the_baseline_parameters():
-    c8 = parameter_report(ModelConfig(group_order=8, width=0.25, mlp_dims=(16, 16)))
-    n1 = parameter_report(ModelConfig(group_order=1, width=0.25, mlp_dims=(16, 16)))
+    c8 = parameter_report(ModelConfig(group_order=8, width=0.125, mlp_dims=(16, 16)))
+    n1 = parameter_report(ModelConfig(group_order=1, width=0.125, mlp_dims=(16, 16)))
     print(f"backbone trainable: C8 {c8.backbone_trainable:,} vs N=1 {n1.backbone_trainable:,}; "
           f"exported: C8 {c8.backbone_exported:,} vs N=1 {n1.backbone_exported:,}")
     assert c8.backbone_trainable * 6 <= n1.backbone_trainable
@@ -102,7 +102,7 @@ def test_onnx_export_equals_the_escnn_model(tmp_path, group_order, head):
     from eposenet_core.runtime.loader import load_pose_model
 
     torch.manual_seed(group_order)
-    config = ModelConfig(group_order=group_order, head=head, **SMALL)
+    config = ModelConfig(group_order=group_order, head=head, width=0.125, mlp_dims=(64, 64))  # N=1 builds in seconds
     model = EPoseNet(config)
     model.set_position_statistics([1.0, 2.0, 3.0], [0.5, 2.0, 1.0])
     model.train()

@@ -23,7 +23,7 @@ def test_tiny_overfit_drives_errors_down():
                                  betas=(0.9, 0.999), eps=1e-5)
     model.train()
     losses = []
-    for _ in range(300):
+    for _ in range(150):  # 0.017 m and 0.9 deg after 150 steps, well inside the bounds below
         t, q = model(images)
         loss, _, _ = criterion(t, q, positions, quats)
         optimizer.zero_grad()

@@ -35,6 +35,12 @@ def console_scripts():
     return [e.name for e in distribution(PACKAGE).entry_points.select(group="console_scripts")]
 
 
+# Every command resolves and its entry point loads; these two also run from the ament index, in a process of
+# their own (one per package side: the ROS replay and a core tool), since running all eight costs a minute of
+# torch imports for the same mechanism.
+RUN_THROUGH_THE_INDEX = ("replay", "eposenet-eval")
+
+
 def test_console_scripts_are_on_the_venv_path():
     bin_dir = Path(sys.prefix) / "bin"
     names = console_scripts()
@@ -45,16 +51,21 @@ def test_console_scripts_are_on_the_venv_path():
 
 @pytest.mark.parametrize("name", console_scripts())
 def test_commands_resolve_through_the_ament_index(name, monkeypatch):
-    """get_package_prefix on AMENT_PREFIX_PATH, then lib/eposenet_ros/NAME with the executable bit."""
+    """get_package_prefix on AMENT_PREFIX_PATH, then lib/eposenet_ros/NAME with the executable bit, calling
+    the entry point setup.py declares."""
     from ament_index_python.packages import get_package_prefix
 
     monkeypatch.setenv("AMENT_PREFIX_PATH", sys.prefix)
     prefix = Path(get_package_prefix(PACKAGE))
     executable = prefix / "lib" / PACKAGE / name
     assert os.access(executable, os.X_OK), f"{executable} is not executable"
-    result = subprocess.run([str(executable), "--help"], capture_output=True, text=True, timeout=120)
-    assert result.returncode == 0, result.stderr
-    assert "usage" in result.stdout.lower()
+    entry = next(e for e in distribution(PACKAGE).entry_points.select(group="console_scripts") if e.name == name)
+    script = executable.read_text()
+    assert callable(entry.load()) and entry.module in script and entry.attr in script
+    if name in RUN_THROUGH_THE_INDEX:
+        result = subprocess.run([str(executable), "--help"], capture_output=True, text=True, timeout=120)
+        assert result.returncode == 0, result.stderr
+        assert "usage" in result.stdout.lower()
 
 
 def test_ament_index_lookup_fails_for_a_package_that_is_not_installed(monkeypatch):

@@ -31,7 +31,7 @@ if [ ! -x "$VENV/bin/python" ]; then
 fi
 PIP=("$VENV/bin/python" -m pip --disable-pip-version-check -q)
 echo "bootstrap: installing pinned dependencies (requirements/lock.txt); the first run takes a minute or two"
-"${PIP[@]}" install -c requirements/lock.txt pip setuptools wheel uv
+"${PIP[@]}" install -c requirements/lock.txt uv  # then uv installs the pinned pip, setuptools and wheel too
 # uv installs the same pinned wheels several times faster than pip; it reads no pip configuration, so it
 # gets pip's sources. Bytecode is compiled at install: with PYTHONDONTWRITEBYTECODE set (as on the build
 # machine) nothing would cache it later, and every test process would recompile torch.

@@ -7,7 +7,7 @@ import sys
 from typing import Callable, List, Optional, Tuple
 
 from ..data.bags import BagError
-from ..runtime.checkpoint import CheckpointError
+from ..runtime.vocabulary import CheckpointError
 from ..data.datasets import DatasetOptions
 from ..data.image_codec import ImageDecodeError
 from ..data.synthetic_scene import SyntheticSpec

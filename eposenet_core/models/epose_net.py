@@ -44,6 +44,13 @@ class ModelConfig:
     image_mean: Tuple[float, float, float] = IMAGENET_MEAN
     image_std: Tuple[float, float, float] = IMAGENET_STD
 
+    def __post_init__(self) -> None:
+        """Refuse combinations that cannot be built before any escnn basis is computed (seconds at N=1)."""
+        if self.backbone == "resnet18" and self.group_order != 1:
+            raise ValueError("the resnet18 backbone has no rotation group: its group order is 1")
+        if self.head == "equivariant" and self.group_order < 2:
+            raise ValueError("the equivariant head needs group order N >= 2 (N=1 has no rotation to follow)")
+
     def to_dict(self) -> Dict:
         return asdict(self)
 
@@ -113,8 +120,6 @@ class EPoseNet(torch.nn.Module):
         self.config = config
         self.normalizer = ImageNormalizer(config.image_mean, config.image_std)
         if config.backbone == "resnet18":
-            if config.group_order != 1:
-                raise ValueError("the resnet18 backbone has no rotation group: its group order is 1")
             self.backbone = ClassicalResNet18(config.width)
             fields = self.backbone.out_channels
         else:
