@@ -1,7 +1,8 @@
 """The ``localizer`` node: sensor_msgs/Image in, geometry_msgs/PoseStamped out, one pose per frame.
 
-:class:`LocalizerLogic` is the work both flavours share; :class:`Localizer` is the
-plain node and :mod:`eposenet_ros.managed_localizer` the lifecycle one.
+:class:`LocalizerLogic` is the work both flavours share, an object each node owns (its
+``logic``); :class:`Localizer` is the plain node and :mod:`eposenet_ros.managed_localizer`
+the lifecycle one.
 
 Subscriptions only hand the newest frame to a worker thread (see
 :mod:`eposenet_ros.frame_slot`), so the node never falls behind the camera;
@@ -43,25 +44,32 @@ WORKER_JOIN_S = 30.0  # longest a stop waits for the frame being localized
 
 
 class LocalizerLogic:
-    """What both node flavours do between the camera and the pose topics (a mixin for an rclpy Node).
+    """What both node flavours do between the camera and the pose topics, as an object its node owns.
 
-    :meth:`start` loads the model and opens the topics, :meth:`stop` closes them
-    and releases the model; the plain node calls both around its life, the managed
-    one from its lifecycle transitions. ``make_publisher`` / ``destroy_publisher`` are
-    the node's own (lifecycle publishers for the managed node).
+    Building one loads the model and opens the node's topics; :meth:`close` closes them and
+    releases the model. The plain node holds one for its whole life, the managed one from
+    configure to cleanup. ``make_publisher`` / ``destroy_publisher`` are the node's own
+    (lifecycle publishers for the managed node).
     """
 
-    def start(self, settings: LocalizerSettings, make_publisher: Callable, destroy_publisher: Callable,
-              accepting: bool = True) -> None:
+    def __init__(self, node: Node, settings: LocalizerSettings, make_publisher: Callable,
+                 destroy_publisher: Callable, accepting: bool = True):
         """Load the model and open the topics; frames are localized while ``accepting`` is true.
 
-        Everything opened is recorded as it is opened, so :meth:`stop` also undoes a start that
-        failed half-way (a managed node's configure that fails keeps nothing).
+        Everything opened is recorded as it is opened, so a start that fails half-way closes what it
+        opened before it raises (a managed node's configure that fails keeps nothing).
         """
-        p = settings
+        self.node = node
         self.accepting = accepting
         self.slot: Optional[LatestFrameSlot] = None
         self._closers: List[Callable[[], None]] = []
+        try:
+            self._open(settings, make_publisher, destroy_publisher)
+        except BaseException:
+            self.close()
+            raise
+
+    def _open(self, p: LocalizerSettings, make_publisher: Callable, destroy_publisher: Callable) -> None:
         try:
             self.estimator = PoseEstimator(p["model_path"], p["device"], p["max_image_pixels"],
                                            p["allow_torchscript"], p["num_threads"], p["refine_pose"])
@@ -70,12 +78,12 @@ class LocalizerLogic:
         self._closers.append(lambda: setattr(self, "estimator", None))
         meta = self.estimator.model.metadata
         self.frame_id = p["frame_id"]
-        self.mounting = settings.mounting
-        self.base_frame = settings.base_frame
-        self.covariance = settings.covariance
+        self.mounting = p.mounting
+        self.base_frame = p.base_frame
+        self.covariance = p.covariance
         self.tf_mounting: Optional[TfMounting] = None
         if p["mounting_from_tf"]:
-            self.tf_mounting = TfMounting(self, self.base_frame)
+            self.tf_mounting = TfMounting(self.node, self.base_frame)
             self._closers.append(self.tf_mounting.close)
         self.seed: Optional[InitialPoseSeed] = None
         if p["initialpose_topic"]:
@@ -101,16 +109,16 @@ class LocalizerLogic:
             QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
         self.stats = LocalizerStats()
         self._last_warning: Dict[str, float] = {}
-        raw = self.create_subscription(Image, "image", lambda m: self._on_frame(m, False), image_qos)
-        self._closers.append(lambda: self.destroy_subscription(raw))
+        raw = self.node.create_subscription(Image, "image", lambda m: self._on_frame(m, False), image_qos)
+        self._closers.append(lambda: self.node.destroy_subscription(raw))
         # image_transport's convention: the compressed stream is <image topic>/compressed, after remapping
-        self.compressed_topic = self.resolve_topic_name("image") + "/compressed"
-        compressed = self.create_subscription(CompressedImage, self.compressed_topic,
-                                              lambda m: self._on_frame(m, True), image_qos)
-        self._closers.append(lambda: self.destroy_subscription(compressed))
+        self.compressed_topic = self.node.resolve_topic_name("image") + "/compressed"
+        compressed = self.node.create_subscription(CompressedImage, self.compressed_topic,
+                                                   lambda m: self._on_frame(m, True), image_qos)
+        self._closers.append(lambda: self.node.destroy_subscription(compressed))
         self.diagnostics_period = p["diagnostics_period"]
-        timer = self.create_timer(self.diagnostics_period, self._publish_diagnostics)
-        self._closers.append(lambda: self.destroy_timer(timer))
+        timer = self.node.create_timer(self.diagnostics_period, self._publish_diagnostics)
+        self._closers.append(lambda: self.node.destroy_timer(timer))
         # the worker gets its own slot and estimator: a later start cannot hand them to an old worker
         slot = LatestFrameSlot()
         worker = threading.Thread(target=self._work, args=(slot, self.estimator), name="eposenet-inference",
@@ -118,10 +126,11 @@ class LocalizerLogic:
         worker.start()
         self.slot = slot
         self._closers.append(lambda: self._stop_worker(slot, worker))
-        self.get_logger().info(
+        self.node.get_logger().info(
             f"localizing with {p['model_path']} ({describe_model(meta)}, "
             f"input {meta.get('input_size')}, device {self.estimator.device}); images on "
-            f"{self.resolve_topic_name('image')} and {self.compressed_topic}; publishing in frame '{self.frame_id}'"
+            f"{self.node.resolve_topic_name('image')} and {self.compressed_topic}; "
+            f"publishing in frame '{self.frame_id}'"
             + (f"; seeding {p['initialpose_topic']} once" if self.seed else ""))
 
     def _stop_worker(self, slot: LatestFrameSlot, worker: threading.Thread) -> None:
@@ -129,10 +138,10 @@ class LocalizerLogic:
         slot.close()
         worker.join(timeout=WORKER_JOIN_S)
         if worker.is_alive():
-            self.get_logger().error(f"the inference worker did not finish its frame within {WORKER_JOIN_S:g} s; "
-                                    "it stops after it")
+            self.node.get_logger().error(f"the inference worker did not finish its frame within "
+                                         f"{WORKER_JOIN_S:g} s; it stops after it")
 
-    def stop(self) -> None:
+    def close(self) -> None:
         """Stop the worker, close the topics and release the model, newest first (safe to call twice)."""
         self.accepting = False
         closers, self._closers = getattr(self, "_closers", []), []
@@ -180,24 +189,25 @@ class LocalizerLogic:
         self.pose_cov_pub.publish(with_cov)
         if self.seed is not None and self.seed.take(estimate.sigma):
             self.seed_pub.publish(with_cov)
-            self.get_logger().info(f"seeded {self.seed_pub.topic_name}: position sigma {estimate.sigma[0]:.3f} m, "
-                                   f"orientation sigma {np.degrees(estimate.sigma[1]):.2f} deg")
+            self.node.get_logger().info(f"seeded {self.seed_pub.topic_name}: position sigma "
+                                        f"{estimate.sigma[0]:.3f} m, orientation sigma "
+                                        f"{np.degrees(estimate.sigma[1]):.2f} deg")
         stamp_ns = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
-        latency = (self.get_clock().now().nanoseconds - stamp_ns) / 1e9
+        latency = (self.node.get_clock().now().nanoseconds - stamp_ns) / 1e9
         self.stats.frame_processed(estimate.inference_s, latency)
 
     def _warn(self, reason: str, text: str) -> None:
         now = time.monotonic()
         if now - self._last_warning.get(reason, -1e9) >= WARN_THROTTLE_S:
             self._last_warning[reason] = now
-            self.get_logger().warning(text)
+            self.node.get_logger().warning(text)
 
     def _publish_diagnostics(self) -> None:
         slot = self.slot
         if slot is None or not self.accepting:  # an inactive managed node's publishers are down
             return
         values = self.stats.report(slot.dropped)
-        status = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: localization",
+        status = DiagnosticStatus(name=f"{self.node.get_fully_qualified_name()}: localization",
                                   hardware_id="eposenet")
         recent = self.stats.rejected_since_last_report()
         status.level = DiagnosticStatus.WARN if recent else DiagnosticStatus.OK
@@ -205,27 +215,26 @@ class LocalizerLogic:
             else "localizing"
         status.values = [KeyValue(key=k, value=v) for k, v in values]
         array = DiagnosticArray()
-        array.header.stamp = self.get_clock().now().to_msg()
+        array.header.stamp = self.node.get_clock().now().to_msg()
         array.status = [status]
         self.diag_pub.publish(array)
 
-    def close(self) -> None:
-        """Stop the worker, close the topics and destroy the node."""
-        self.stop()
-        self.destroy_node()
 
-
-class Localizer(LocalizerLogic, Node):
+class Localizer(Node):
     """E-PoseNet camera relocalization node: localizes from start-up until it is closed."""
 
     def __init__(self, **kwargs: Any):
         super().__init__(NODE_NAME, **kwargs)
         declare_parameters(self)
-        try:
-            self.start(read_settings(self), self.create_publisher, self.destroy_publisher)
-        except StartupError:
-            self.stop()
-            raise
+        self.logic: Optional[LocalizerLogic] = LocalizerLogic(self, read_settings(self), self.create_publisher,
+                                                              self.destroy_publisher)
+
+    def close(self) -> None:
+        """Stop the worker, close the topics and destroy the node."""
+        if self.logic is not None:
+            self.logic.close()
+            self.logic = None
+        self.destroy_node()
 
 
 USAGE = """usage: {name} [--help] --ros-args -p model_path:=MODEL [-p NAME:=VALUE ...] [--params-file FILE]

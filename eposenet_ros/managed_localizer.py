@@ -18,41 +18,49 @@ from .localizer_parameters import StartupError, declare_parameters, read_setting
 NODE_NAME = "managed_localizer"
 
 
-class ManagedLocalizer(LocalizerLogic, LifecycleNode):
+class ManagedLocalizer(LifecycleNode):
     """E-PoseNet relocalization as a managed node: frames are localized only while active."""
 
     def __init__(self, **kwargs: Any):
         super().__init__(NODE_NAME, **kwargs)
         declare_parameters(self)
+        self.logic: Optional[LocalizerLogic] = None  # from configure to cleanup
 
     def on_configure(self, state: State) -> TransitionCallbackReturn:
         try:
-            self.start(read_settings(self), self.create_lifecycle_publisher, self.destroy_lifecycle_publisher,
-                       accepting=False)
+            self.logic = LocalizerLogic(self, read_settings(self), self.create_lifecycle_publisher,
+                                        self.destroy_lifecycle_publisher, accepting=False)
         except Exception as exc:  # noqa: BLE001 - a bad topic name from rclpy too: report, keep nothing, stay put
             reason = exc if isinstance(exc, StartupError) else f"{type(exc).__name__}: {exc}"
             self.get_logger().error(f"configure failed: {reason}")
-            self.stop()
             return TransitionCallbackReturn.FAILURE
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
-        self.accepting = True
+        self.logic.accepting = True
         return super().on_activate(state)
 
     def on_deactivate(self, state: State) -> TransitionCallbackReturn:
-        self.accepting = False
+        self.logic.accepting = False
         return super().on_deactivate(state)
 
     def on_cleanup(self, state: State) -> TransitionCallbackReturn:
-        self.accepting = False
-        self.stop()
+        self._release()
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state: State) -> TransitionCallbackReturn:
-        self.accepting = False
-        self.stop()
+        self._release()
         return TransitionCallbackReturn.SUCCESS
+
+    def _release(self) -> None:
+        if self.logic is not None:
+            self.logic.close()
+            self.logic = None
+
+    def close(self) -> None:
+        """Release what configure opened and destroy the node."""
+        self._release()
+        self.destroy_node()
 
 
 def main(args: Optional[List[str]] = None) -> int:

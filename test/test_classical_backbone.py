@@ -18,10 +18,10 @@ def test_width_one_is_torchvisions_resnet18_without_its_classifier():
     assert {k: tuple(v.shape) for k, v in ours.items()} == {k: tuple(v.shape) for k, v in theirs.items()}
     # full 3x3 and 7x7 kernels: 11.2M parameters less fc's 0.5M, unlike escnn's band-limited N=1 basis
     assert count_parameters(ClassicalResNet18(1.0)) == 11_176_512
-    # compared at width 0.25, where escnn builds N=1 in seconds rather than minutes (the ratio, 0.67, is the
-    # same at every width: both count channels squared)
-    escnn_n1 = EPoseNet(ModelConfig(group_order=1, width=0.25)).backbone
-    assert count_parameters(escnn_n1) < 0.8 * count_parameters(ClassicalResNet18(0.25))
+    # compared at width 0.125, where escnn builds N=1 in seconds rather than minutes (the ratio, 0.672, is the
+    # same at widths 0.125, 0.25 and 0.5: both count channels squared)
+    escnn_n1 = EPoseNet(ModelConfig(group_order=1, width=0.125)).backbone
+    assert count_parameters(escnn_n1) < 0.8 * count_parameters(ClassicalResNet18(0.125))
 
 
 def test_shapes_and_dense_export_equal_the_model():

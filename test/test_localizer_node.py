@@ -128,16 +128,16 @@ def test_each_bad_frame_is_rejected_and_the_next_good_one_localized(localizer):
     graph, node = localizer
     for i, (reason, msg) in enumerate(bad_frames(5_000_000_000)):
         graph.image_pub.publish(msg)
-        assert wait_until(lambda: node.stats.rejected.get(reason, 0) == 1), reason
+        assert wait_until(lambda: node.logic.stats.rejected.get(reason, 0) == 1), reason
         good = image_message(PICTURE, 5_100_000_000 + i)
         assert graph.send_and_wait(good).header.frame_id == "test_map"
     broken = CompressedImage()
     broken.header.stamp.sec = 6
     broken.format, broken.data = "jpeg", b"\xff\xd8\xff garbage"
     graph.compressed_pub.publish(broken)
-    assert wait_until(lambda: node.stats.rejected.get("bad_compressed", 0) == 1)
+    assert wait_until(lambda: node.logic.stats.rejected.get("bad_compressed", 0) == 1)
     graph.send_and_wait(image_message(PICTURE, 6_100_000_000))
-    values = dict(node.stats.report(node.slot.dropped))
+    values = dict(node.logic.stats.report(node.logic.slot.dropped))
     assert values["frames_rejected"] == "6" and values["rejected_bad_step"] == "1"
 
 
@@ -177,7 +177,7 @@ def test_nan_pose_is_rejected_and_the_node_keeps_running(nan_model):
     graph, node = start(nan_model)
     try:
         graph.image_pub.publish(image_message(PICTURE, 9_000_000_000))
-        assert wait_until(lambda: node.stats.rejected.get("nan_pose", 0) == 1)
+        assert wait_until(lambda: node.logic.stats.rejected.get("nan_pose", 0) == 1)
         assert graph.poses == []
         assert node.context.ok()
     finally:
@@ -215,7 +215,7 @@ class Slow(WrappedModel):
 
 def test_a_flood_keeps_only_the_newest_frame(localizer):
     graph, node = localizer
-    node.estimator.model = Slow(node.estimator.model)
+    node.logic.estimator.model = Slow(node.logic.estimator.model)
     graph.send_and_wait(image_message(PICTURE, 10_000_000_000))  # warm up
     n = 60
     start_time = time.monotonic()
@@ -226,10 +226,10 @@ def test_a_flood_keeps_only_the_newest_frame(localizer):
     assert wait_until(lambda: any((p.header.stamp.sec, p.header.stamp.nanosec) == last for p in graph.poses))
     answered_after = time.monotonic() - sent_at
     flood = [p for p in graph.poses if p.header.stamp.sec == 11]
-    assert node.slot.dropped > 0
+    assert node.logic.slot.dropped > 0
     assert len(flood) < n
     # the newest frame is always answered, and soon: no backlog of old frames ahead of it
-    mean_inference = float(np.mean(node.stats.inference_s))
+    mean_inference = float(np.mean(node.logic.stats.inference_s))
     assert answered_after < 3 * mean_inference + 1.0, (answered_after, mean_inference, time.monotonic() - start_time)
 
 
@@ -269,11 +269,11 @@ def test_a_sliver_frame_and_a_fault_in_inference_do_not_silence_the_node(tiny_mo
     try:
         sliver = image_message(np.zeros((1, 1_048_576, 3), np.uint8), 12_000_000_000, "mono8")
         graph.image_pub.publish(sliver)
-        assert wait_until(lambda: node.stats.rejected.get("extreme_aspect_ratio", 0) == 1)
+        assert wait_until(lambda: node.logic.stats.rejected.get("extreme_aspect_ratio", 0) == 1)
         graph.send_and_wait(image_message(PICTURE, 12_100_000_000))
-        node.estimator.model = FailingOnce(node.estimator.model)
+        node.logic.estimator.model = FailingOnce(node.logic.estimator.model)
         graph.image_pub.publish(image_message(PICTURE, 12_200_000_000))
-        assert wait_until(lambda: node.stats.rejected.get("internal_error", 0) == 1)
+        assert wait_until(lambda: node.logic.stats.rejected.get("internal_error", 0) == 1)
         for i in range(3):
             graph.send_and_wait(image_message(PICTURE, 12_300_000_000 + i))
     finally:
@@ -285,7 +285,7 @@ def test_compressed_subscription_follows_the_remapped_image_topic(tiny_model):
     graph, node = start(tiny_model, image_topic="/camera/image_raw",
                         cli_args=["--ros-args", "-r", "image:=/camera/image_raw"])
     try:
-        assert node.compressed_topic == "/camera/image_raw/compressed"
+        assert node.logic.compressed_topic == "/camera/image_raw/compressed"
         assert wait_until(lambda: graph.compressed_pub.get_subscription_count() > 0)
         msg = CompressedImage()
         msg.header.stamp.sec = 13
@@ -313,8 +313,8 @@ def test_numeric_parameters_take_integer_literals_and_refuse_other_types(tiny_mo
     from eposenet_ros.localizer import StartupError
     graph, node = start(tiny_model, diagnostics_period=2, position_variance=1)
     try:
-        assert node.diagnostics_period == 2.0
-        assert node.covariance[0, 0] == 1.0
+        assert node.logic.diagnostics_period == 2.0
+        assert node.logic.covariance[0, 0] == 1.0
     finally:
         node.close()
     try:
@@ -371,7 +371,7 @@ def test_camera_mounting_publishes_the_base_pose_and_its_covariance(tiny_model):
         time.sleep(0.5)
         pose = graph.send_and_wait(image_message(PICTURE, 16_000_000_000))
         assert wait_until(lambda: bool(got))
-        camera = node.estimator.estimate_rgb(PICTURE)
+        camera = node.logic.estimator.estimate_rgb(PICTURE)
         mount_q = np.array([mount_xyzw[3], *mount_xyzw[:3]])
         expected, jacobian = numeric_base_jacobian(camera.position, camera.quaternion, np.array(mount_t), mount_q)
         assert np.allclose(pose_vector(pose)[:3], expected[:3, 3], atol=1e-5)

@@ -61,7 +61,7 @@ def test_each_frame_gets_the_models_own_covariance(uncertain_model):
         assert np.allclose(first, expected_covariance(uncertain_model, FRAMES[0]), rtol=1e-4, atol=1e-9)
         assert np.allclose(second, expected_covariance(uncertain_model, FRAMES[1]), rtol=1e-4, atol=1e-9)
         assert abs(first[0, 0] - second[0, 0]) > 0.01 * first[0, 0]  # not one constant for every frame
-        assert not np.allclose(first, node.covariance)  # the fixed fallback is not what went out
+        assert not np.allclose(first, node.logic.covariance)  # the fixed fallback is not what went out
     finally:
         node.close()
         graph.close()

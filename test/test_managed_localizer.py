@@ -45,10 +45,10 @@ def test_frames_are_answered_only_while_active(tiny_model, tmp_path):
         Parameter("model_path", value=str(tiny_model)), Parameter("diagnostics_period", value=0.2)]))
     try:
         assert state(graph) == State.PRIMARY_STATE_UNCONFIGURED
-        assert getattr(node, "estimator", None) is None  # nothing is loaded before configure
+        assert node.logic is None  # nothing is loaded before configure
         assert transition(graph, Transition.TRANSITION_CONFIGURE)
         assert state(graph) == State.PRIMARY_STATE_INACTIVE
-        assert node.estimator is not None
+        assert node.logic.estimator is not None
         graph.wait_for_subscriber()
         assert unanswered(graph, 30_000_000_001)
 
@@ -62,7 +62,7 @@ def test_frames_are_answered_only_while_active(tiny_model, tmp_path):
 
         assert transition(graph, Transition.TRANSITION_CLEANUP)
         assert state(graph) == State.PRIMARY_STATE_UNCONFIGURED
-        assert node.estimator is None  # cleanup released the model
+        assert node.logic is None  # cleanup released the model
         assert wait_until(lambda: graph.image_pub.get_subscription_count() == 0)
 
         # configure again after cleanup: the same node localizes again
@@ -91,7 +91,7 @@ def test_a_failed_configure_leaves_the_node_unconfigured_and_holds_nothing(tiny_
     try:
         assert not transition(graph, Transition.TRANSITION_CONFIGURE)
         assert state(graph) == State.PRIMARY_STATE_UNCONFIGURED
-        assert late.estimator is None and not late.get_publisher_names_and_types_by_node(
+        assert late.logic is None and not late.get_publisher_names_and_types_by_node(
             "managed_localizer", "/").count(("/pose", ["geometry_msgs/msg/PoseStamped"]))
     finally:
         late.close()
@@ -116,11 +116,11 @@ def test_an_inactive_node_handles_no_frame_and_keeps_its_seed_for_the_active_one
         assert transition(graph, Transition.TRANSITION_CONFIGURE)
         graph.wait_for_subscriber()
         assert unanswered(graph, 31_000_000_001)
-        assert node.stats.received == 0 and node.stats.processed == 0 and not node.seed.sent
+        assert node.logic.stats.received == 0 and node.logic.stats.processed == 0 and not node.logic.seed.sent
         assert transition(graph, Transition.TRANSITION_ACTIVATE)
         graph.send_and_wait(image_message(PICTURE, 31_000_000_002))
         assert wait_until(lambda: len(seeds) == 1)
-        assert seeds[0].header.stamp.nanosec == 2 and node.stats.processed == 1
+        assert seeds[0].header.stamp.nanosec == 2 and node.logic.stats.processed == 1
     finally:
         node.close()
         graph.close()

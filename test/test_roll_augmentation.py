@@ -86,6 +86,7 @@ def test_an_offset_crop_rolls_about_its_own_centre(top, left):
 def test_roll_augment_reaches_the_training_frames_from_the_command_line(tmp_path):
     from eposenet_core.commands.train import load_splits, parse_run_args, validate_args
     from eposenet_core.training.distributed import DistContext
+    from eposenet_core.training.run_state import checkpoint_payload
     from eposenet_core.training.trainer import Trainer
 
     args = parse_run_args(["--synthetic-size", "40", "24", "--train-frames", "24", "--image-size", "24",
@@ -93,6 +94,6 @@ def test_roll_augment_reaches_the_training_frames_from_the_command_line(tmp_path
                            "--roll-augment", "30", "--out", str(tmp_path), "--head", "equivariant"])
     validate_args(args)
     trainer = Trainer(args, tmp_path, load_splits(args), DistContext.from_environment())
-    assert trainer.train_frames.roll_deg == 30.0 and trainer.payload()["args"]["roll_augment"] == 30.0
+    assert trainer.train_frames.roll_deg == 30.0 and checkpoint_payload(trainer)["args"]["roll_augment"] == 30.0
     with pytest.raises(ValueError, match="--roll-augment"):
         validate_args(parse_run_args(["--roll-augment", "200", "--out", str(tmp_path)]))

@@ -111,7 +111,7 @@ def test_export_cli_writes_an_onnx_model_that_runs_without_torch_and_matches(tmp
             "print(m.metadata['group_order'], m.metadata['format'], m.metadata['retrieval']['frames'])\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "8 eposenet-onnx 48"  # the database: all 48 training frames, validation too
+    assert out.stdout.strip() == "8 eposenet-onnx 32"  # the database: all 32 training frames, validation too
     model, _ = model_from_checkpoint(load_checkpoint(uninterrupted))
     with torch.no_grad():
         t_ref, q_ref = model(torch.from_numpy(x))
@@ -188,11 +188,11 @@ def test_validation_is_held_out_of_the_training_data_and_never_the_test_split(un
     assert all(rows_in(splits.val.positions, train.positions))
     assert not any(rows_in(splits.val.positions, test.positions))
     assert not any(rows_in(splits.val.positions, splits.train.positions))
-    # eight training loops of 6 frames: the last loop is held out whole
-    assert len(splits.val) == 6
+    # eight training loops of 4 frames: the last loop is held out whole
+    assert len(splits.val) == 4
     assert set(splits.val.sequence_ids.tolist()) == {7} and 7 not in set(splits.train.sequence_ids.tolist())
     best = load_checkpoint(uninterrupted / "best.ckpt")
-    assert best["data_summary"]["val"]["frames"] == 6 and best["data_summary"]["train"]["frames"] == 42
+    assert best["data_summary"]["val"]["frames"] == 4 and best["data_summary"]["train"]["frames"] == 28
     assert best["selection"]["criterion"].startswith("val_score")
 
 

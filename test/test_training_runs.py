@@ -72,7 +72,7 @@ def test_train_fraction_keeps_evenly_spaced_frames():
 
     args = build_parser().parse_args([*TINY_ARGS, "--out", "unused", "--train-fraction", "0.25"])
     splits = load_splits(args)
-    assert len(splits.train) == 10 and len(splits.val) == 6  # a quarter of 42; the last loop held out
+    assert len(splits.train) == 7 and len(splits.val) == 4  # a quarter of 28; the last loop held out
     full = load_splits(build_parser().parse_args([*TINY_ARGS, "--out", "unused"]))
     assert np.allclose(splits.train.positions[0], full.train.positions[0])
     assert np.allclose(splits.train.positions[-1], full.train.positions[-1])
@@ -118,7 +118,8 @@ def test_val_data_validates_on_the_other_datas_training_frames(tmp_path):
 def test_plateau_patience_stops_once_validation_stops_improving(tmp_path):
     """At a learning rate too small to move the weights, the validation error is flat from epoch 1:
     patience 1 stops after epoch 2 of 4; the same run without patience trains all 4."""
-    flat = [*TINY_ARGS, "--epochs", "4", "--lr", "1e-12", "--workers", "0"]
+    # 48 frames: with fewer, the BatchNorm statistics (which move at any learning rate) still improve epoch 2
+    flat = [*TINY_ARGS, "--train-frames", "48", "--epochs", "4", "--lr", "1e-12", "--workers", "0"]
     stopped = train([*flat, "--plateau-patience", "1", "--out", str(tmp_path / "stopped")])
     assert stopped.returncode == 0, stopped.stderr
     assert "validation plateau" in stopped.stderr
@@ -169,7 +170,7 @@ def test_the_ema_model_is_what_is_validated_saved_and_exported(tmp_path):
     result = train([*TINY_ARGS, "--epochs", "2", "--ema", "0.5", "--workers", "0", "--out", str(run)])
     assert result.returncode == 0, result.stderr
     payload = load_checkpoint(run / "last.ckpt")
-    assert payload["ema_steps"] == 2 * 11  # 42 training frames in batches of 4, per epoch
+    assert payload["ema_steps"] == 2 * 7  # 28 training frames in batches of 4, per epoch
     assert max_difference(payload["model"], payload["training_model"]) > 1e-4
     splits = load_splits(run_options(payload))
 

@@ -5,7 +5,7 @@ from cli_harness import run_command
 
 from eposenet_core.runtime.checkpoint import load_checkpoint
 
-TINY_ARGS = ["--scene-seed", "3", "--synthetic-size", "40", "24", "--train-frames", "48", "--test-frames", "8",
+TINY_ARGS = ["--scene-seed", "3", "--synthetic-size", "40", "24", "--train-frames", "32", "--test-frames", "8",
              "--image-size", "24", "--crop-size", "17", "--width", "0.125", "--mlp-dims", "16", "16",
              "--batch-size", "4", "--lr", "1e-3", "--quiet", "--num-threads", "1"]
 

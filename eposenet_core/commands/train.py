@@ -34,6 +34,7 @@ from ..runtime.model_files import resolve_device
 from ..runtime.preprocessing import is_exact_size, nearest_exact_sizes
 from ..training.schedule import SCHEDULES
 from ..training.config import TrainConfig
+from ..training.run_state import restore_from
 from ..training.trainer import VALIDATION_FRACTION, Splits, Trainer, default_head
 
 LOG = logging.getLogger("eposenet.train")
@@ -243,7 +244,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         trainer = Trainer(args, run_dir, splits, dist_ctx)
         if args.resume is not None:
             payload = load_checkpoint(run_dir / LAST_NAME)
-            trainer.restore(payload)
+            restore_from(trainer, payload)
             LOG.info("resuming %s after epoch %d", run_dir, trainer.epoch)
             for note in payload["migrated"]:
                 LOG.warning("%s", note)

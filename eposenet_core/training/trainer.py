@@ -24,9 +24,10 @@ from .config import TrainConfig
 from .distributed import DistContext, shard_indices, synchronize_batch_norm
 from .loss import LearnedWeightsLoss
 from ..models.epose_net import EPoseNet, ModelConfig
-from ..runtime.model_files import load_model_state, model_state, resolve_device
+from ..runtime.model_files import resolve_device
 from ..runtime.preprocessing import Preprocessing
 from .run_log import RunLog
+from .run_state import checkpoint_payload
 from .schedule import learning_rate_factor
 from .stopping import StopRules
 from .selection import CRITERION, Reference, selection_score, untrained_warning
@@ -144,29 +145,6 @@ class Trainer:
         return learning_rate_factor(epoch, self.config.epochs, self.config.lr_schedule, self.config.warmup_epochs)
 
     # -- state ------------------------------------------------------------------------------------
-    def payload(self) -> Dict[str, Any]:
-        return {
-            "model_config": self.model_config.to_dict(),
-            "model": model_state(self.evaluated),
-            **({} if self.average is None else {"training_model": model_state(self.model),
-                                                "ema_steps": self.average.steps}),
-            "loss": {k: v.detach().cpu() for k, v in self.criterion.state_dict().items()},
-            "optimizer": self.optimizer.state_dict(),
-            "scheduler": self.scheduler.state_dict(),
-            "epoch": self.epoch,
-            "args": self.config.to_checkpoint(),
-            "preprocessing": self.preprocessing.to_dict(),
-            "data_summary": {"train": self.splits.train.summary(), "val": self.splits.val.summary()},
-            "position_mean": [float(v) for v in self.position_mean],
-            "position_scale": [float(v) for v in self.position_scale],
-            "log": self.log.rows,
-            "best": self.log.best,
-            "elapsed": self.elapsed,
-            "rng": {"torch": torch.get_rng_state()},
-            "uncertainty_calibration": self.calibration,
-            "selection": {"criterion": CRITERION, "reference": self.reference.to_dict()},
-        }
-
     def wrap_for_processes(self) -> None:
         """Wrap the objective for torchrun (after any restore, which replaces parameters)."""
         self.objective = self.dist.wrap(PoseObjective(self.model, self.criterion), self.device)
@@ -175,24 +153,6 @@ class Trainer:
     def evaluated(self) -> EPoseNet:
         """The model that is validated, checkpointed as ``model`` and exported: the EMA with --ema."""
         return self.model if self.average is None else self.average.module
-
-    def restore(self, payload: Dict[str, Any]) -> None:
-        load_model_state(self.model, payload.get("training_model", payload["model"]))
-        if self.average is not None:
-            load_model_state(self.average.module, payload["model"])
-            self.average.restore_steps(payload["ema_steps"])
-        self.criterion.load_state_dict(payload["loss"])
-        self.optimizer.load_state_dict(payload["optimizer"])
-        self.scheduler.load_state_dict(payload["scheduler"])
-        self.epoch = int(payload["epoch"])
-        self.log = RunLog(self.run_dir, payload["log"], payload["best"])
-        self.elapsed = float(payload["elapsed"])
-        self.elapsed_at_start = self.elapsed
-        self.calibration = payload["uncertainty_calibration"]
-        # the schedule may have changed with --epochs: the next epoch trains at its rate under it
-        for group, base in zip(self.optimizer.param_groups, self.scheduler.base_lrs):
-            group["lr"] = base * self.lr_factor(self.epoch)
-        torch.set_rng_state(payload["rng"]["torch"])
 
     # -- loop -------------------------------------------------------------------------------------
     def shard(self, epoch: int) -> List[int]:
@@ -248,7 +208,7 @@ class Trainer:
                "val_score": selection_score(stats["val_median_position_m"], stats["val_median_orientation_deg"],
                                             self.reference)}
         improved = self.log.add(row)
-        payload = self.payload()
+        payload = checkpoint_payload(self)
         save_checkpoint(self.run_dir / LAST_NAME, payload)
         if improved:
             save_checkpoint(self.run_dir / BEST_NAME, payload)
