@@ -51,7 +51,7 @@ def test_tiny_synthetic_run_beats_the_mean_pose(tmp_path):
             "--batch-size", "16", "--lr", "2e-3", "--lr-schedule", "cosine", "--epochs", "12", "--quiet",
             "--head", "mlp",  # the equivariant head learns its roll phase first and needs more than 12 epochs
             # a whole held-out loop (the default split) picks checkpoints for a route 12 epochs do not reach
-            "--val-split", "tail"]
+            "--val-split", "tail", "--workers", "0"]
     assert train([*args, "--out", str(run)]).returncode == 0
     out = tmp_path / "eval"
     result = run_command("evaluate", [run, "--out", out, *args[:9]])
@@ -119,7 +119,7 @@ def test_plateau_patience_stops_once_validation_stops_improving(tmp_path):
     """At a learning rate too small to move the weights, the validation error is flat from epoch 1:
     patience 1 stops after epoch 2 of 4; the same run without patience trains all 4."""
     # 48 frames: with fewer, the BatchNorm statistics (which move at any learning rate) still improve epoch 2
-    flat = [*TINY_ARGS, "--train-frames", "48", "--epochs", "4", "--lr", "1e-12", "--workers", "0"]
+    flat = [*TINY_ARGS, "--train-frames", "48", "--epochs", "4", "--lr", "1e-12"]
     stopped = train([*flat, "--plateau-patience", "1", "--out", str(tmp_path / "stopped")])
     assert stopped.returncode == 0, stopped.stderr
     assert "validation plateau" in stopped.stderr
@@ -134,7 +134,7 @@ def test_validate_every_checkpoints_every_k_epochs_and_counts_patience_in_epochs
     """--validate-every 2 over 5 epochs validates after epochs 2, 4 and the last. With a (nearly) flat
     validation error, patience 2 stops 2 epochs after the best one: patience counts epochs, not validations
     (which would stop 4 epochs after it)."""
-    flat = [*TINY_ARGS, "--lr", "1e-12", "--workers", "0", "--validate-every", "2"]
+    flat = [*TINY_ARGS, "--lr", "1e-12", "--validate-every", "2"]
     every = tmp_path / "every"
     assert train([*flat, "--epochs", "5", "--out", str(every)]).returncode == 0
     assert [row["epoch"] for row in json.loads((every / "log.json").read_text())] == [2, 4, 5]
@@ -167,7 +167,7 @@ def test_the_ema_model_is_what_is_validated_saved_and_exported(tmp_path):
     from eposenet_core.runtime.loader import load_pose_model
 
     run = tmp_path / "ema"
-    result = train([*TINY_ARGS, "--epochs", "2", "--ema", "0.5", "--workers", "0", "--out", str(run)])
+    result = train([*TINY_ARGS, "--epochs", "2", "--ema", "0.5", "--out", str(run)])
     assert result.returncode == 0, result.stderr
     payload = load_checkpoint(run / "last.ckpt")
     assert payload["ema_steps"] == 2 * 7  # 28 training frames in batches of 4, per epoch

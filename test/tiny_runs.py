@@ -7,7 +7,9 @@ from eposenet_core.runtime.checkpoint import load_checkpoint
 
 TINY_ARGS = ["--scene-seed", "3", "--synthetic-size", "40", "24", "--train-frames", "32", "--test-frames", "8",
              "--image-size", "24", "--crop-size", "17", "--width", "0.125", "--mlp-dims", "16", "16",
-             "--batch-size", "4", "--lr", "1e-3", "--quiet", "--num-threads", "1"]
+             "--batch-size", "4", "--lr", "1e-3", "--quiet", "--num-threads", "1",
+             # in the test process: DataLoader workers would fork it every epoch (test_distributed keeps them)
+             "--workers", "0"]
 
 
 def train(args):

@@ -5,7 +5,7 @@ that old files lack needs a step there.
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Dict
+from typing import Any, Dict
 
 import torch
 
@@ -13,12 +13,10 @@ from ..runtime.model_files import load_model_state, model_state
 from .run_log import RunLog
 from .selection import CRITERION
 
-if TYPE_CHECKING:
-    from .trainer import Trainer
 
-
-def checkpoint_payload(trainer: "Trainer") -> Dict[str, Any]:
-    """Everything a resumed run needs, and what eval and export read (model, preprocessing, calibration)."""
+def checkpoint_payload(trainer: Any) -> Dict[str, Any]:
+    """Everything a resumed run needs of a :class:`~eposenet_core.training.trainer.Trainer`, and what eval and
+    export read (model, preprocessing, calibration). The Trainer is not imported here: it imports this module."""
     return {
         "model_config": trainer.model_config.to_dict(),
         "model": model_state(trainer.evaluated),
@@ -42,7 +40,7 @@ def checkpoint_payload(trainer: "Trainer") -> Dict[str, Any]:
     }
 
 
-def restore_from(trainer: "Trainer", payload: Dict[str, Any]) -> None:
+def restore_from(trainer: Any, payload: Dict[str, Any]) -> None:
     """Put a (migrated) checkpoint's state back into a freshly built Trainer of the same config."""
     load_model_state(trainer.model, payload.get("training_model", payload["model"]))
     if trainer.average is not None:
