@@ -144,7 +144,7 @@ class LocalizerLogic:
     def close(self) -> None:
         """Stop the worker, close the topics and release the model, newest first (safe to call twice)."""
         self.accepting = False
-        closers, self._closers = getattr(self, "_closers", []), []
+        closers, self._closers = self._closers, []
         for close in reversed(closers):
             close()
 
