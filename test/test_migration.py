@@ -28,11 +28,11 @@ def version_1_payload():
 
 def test_a_version_1_payload_gets_what_its_run_did():
     payload = migrate(version_1_payload())
-    assert payload["version"] == CHECKPOINT_VERSION == 2
+    assert payload["version"] == CHECKPOINT_VERSION == 3
     assert {k: payload["model_config"][k] for k in ("head", "backbone", "kernels", "uncertainty")} == {
         "head": "mlp", "backbone": "escnn", "kernels": "resnet", "uncertainty": False}
     assert payload["args"]["head"] == "mlp" and payload["args"]["val_split"] == "tail"
-    assert payload["uncertainty_calibration"] is None
+    assert payload["uncertainty_calibration"] is None and payload["args"]["calibration"] == "ml"
     # validated on the test split and unscored: no row may choose best.ckpt, and the trainer is told why
     assert payload["best"] == math.inf and all(SCORE_KEY not in row for row in payload["log"])
     assert any("test split" in note for note in payload["migrated"])
@@ -56,14 +56,24 @@ def test_a_run_that_held_out_frames_keeps_its_best():
     assert payload["best"] == 0.5 and payload["log"][0][SCORE_KEY] == 0.9 and payload["migrated"] == []
 
 
-def test_files_of_both_versions_load_and_a_newer_one_is_refused(tmp_path):
+def test_a_version_2_run_keeps_calibrating_by_maximum_likelihood():
+    """Version 2 knew one calibration; a resumed run must not switch to today's conformal default."""
+    payload = migrate({"version": 2, "args": {"uncertainty": True}, "uncertainty_calibration": {
+        "position": 0.4, "orientation": 0.2}})
+    assert payload["args"]["calibration"] == "ml" and payload["uncertainty_calibration"]["method"] == "ml"
+    assert payload["migrated"] == []
+    current = migrate({"version": 3, "args": {"calibration": "conformal"}, "uncertainty_calibration": None})
+    assert current["args"]["calibration"] == "conformal"
+
+
+def test_files_of_every_version_load_and_a_newer_one_is_refused(tmp_path):
     torch.save(version_1_payload(), tmp_path / "v1.ckpt")
     assert load_checkpoint(tmp_path / "v1.ckpt")["args"]["val_split"] == "tail"
-    save_checkpoint(tmp_path / "v2.ckpt", {"model_config": {}, "epoch": 1})
-    assert load_checkpoint(tmp_path / "v2.ckpt")["version"] == CHECKPOINT_VERSION
-    torch.save({**version_1_payload(), "version": 3}, tmp_path / "v3.ckpt")
-    with pytest.raises(CheckpointError, match=r"v3.ckpt: checkpoint version 3 is not supported"):
-        load_checkpoint(tmp_path / "v3.ckpt")
+    save_checkpoint(tmp_path / "v3.ckpt", {"model_config": {}, "epoch": 1})
+    assert load_checkpoint(tmp_path / "v3.ckpt")["version"] == CHECKPOINT_VERSION
+    torch.save({**version_1_payload(), "version": 4}, tmp_path / "v4.ckpt")
+    with pytest.raises(CheckpointError, match=r"v4.ckpt: checkpoint version 4 is not supported"):
+        load_checkpoint(tmp_path / "v4.ckpt")
     broken = version_1_payload()
     del broken["model_config"]
     torch.save(broken, tmp_path / "broken.ckpt")

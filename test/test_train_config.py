@@ -35,3 +35,18 @@ def test_the_checkpoint_keeps_every_field_but_resume_with_absolute_paths(tmp_pat
     assert stored["data"] == str(tmp_path / "scene") and stored["out"] == str(tmp_path / "run")
     assert TrainConfig.from_options({**stored, "resume": None}) == parse_run_args(
         [str(tmp_path / "scene"), "--out", str(tmp_path / "run")])
+
+
+def test_the_default_length_is_counted_in_optimiser_steps(tmp_path):
+    """300 frames in batches of 32 get the steps 30 epochs of 4000 frames would; large data keeps 30 epochs;
+    a given --epochs is kept."""
+    from eposenet_core.commands.train import with_length
+    from eposenet_core.training.schedule import DEFAULT_STEPS, default_epochs
+
+    assert default_epochs(263, 32) == 167 and 167 * 9 >= DEFAULT_STEPS > 166 * 9  # 9 steps an epoch
+    assert default_epochs(4000, 32) == 30
+    assert default_epochs(1, 32) == DEFAULT_STEPS
+    config = parse_run_args(["--out", str(tmp_path)])
+    assert config.epochs is None
+    assert with_length(config, 263).epochs == 167
+    assert with_length(parse_run_args(["--out", str(tmp_path), "--epochs", "5"]), 263).epochs == 5

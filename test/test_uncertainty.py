@@ -33,6 +33,50 @@ def test_calibration_recovers_the_factor_and_gives_nominal_coverage():
     assert uncertainty.coverage(errors, 0.5 * sigma, 1) < uncertainty.CHI3_COVERAGE[1] - 0.1
 
 
+def test_the_chi_quantiles_are_the_known_ones():
+    """The facts a Mahalanobis gate is set from: 0.199 / 0.739 / 0.971 inside 1 / 2 / 3 sigma; 68.3% inside
+    1.88 sigma and 95% inside 2.80 (the square roots of chi-square(3)'s 3.53 and 7.81)."""
+    assert [round(uncertainty.CHI3_COVERAGE[k], 3) for k in (1, 2, 3)] == [0.199, 0.739, 0.971]
+    assert uncertainty.chi3_radius(0.6827) == pytest.approx(1.878, abs=1e-3)
+    assert uncertainty.chi3_radius(0.95) == pytest.approx(np.sqrt(7.8147), abs=1e-4)
+    assert uncertainty.frames_needed(0.95) == 19 and uncertainty.frames_needed(0.9) == 9
+
+
+def test_the_conformal_factor_takes_the_corrected_rank():
+    """39 frames at level 0.95: the ceil(40 * 0.95) = 38th smallest score, over the 95% radius; 10 frames are too
+    few for that rank and take the largest."""
+    scores = np.arange(1.0, 40.0)
+    assert uncertainty.conformal_factor(scores, np.ones(39)) == pytest.approx(38.0 / uncertainty.chi3_radius(0.95))
+    assert uncertainty.conformal_factor(scores[:10], np.ones(10)) == pytest.approx(10.0 / uncertainty.chi3_radius(0.95))
+
+
+def heavy_tailed_norms(rng, sigma, dof: float = 3.0):
+    """Norms of 3-D Student-t vectors (``dof`` degrees of freedom) with per-frame scale ``sigma``."""
+    z = rng.normal(size=(len(sigma), 3)) / np.sqrt(rng.chisquare(dof, len(sigma)) / dof)[:, None]
+    return np.linalg.norm(z * np.asarray(sigma)[:, None], axis=1)
+
+
+def test_conformal_calibration_covers_its_level_on_heavy_tails_where_maximum_likelihood_does_not():
+    """Fitted on 2000 heavy-tailed (Student-t, 3 dof) validation frames, tested on 20000 new ones: the conformal
+    factor puts 95% +/- 1 point inside the 95% ball; the maximum-likelihood factor (93.5% here) and a factor 15%
+    too small miss it."""
+    rng = np.random.default_rng(1)
+    sigma_val, sigma_new = rng.uniform(0.05, 2.0, 2000), rng.uniform(0.05, 2.0, 20000)
+    val, new = heavy_tailed_norms(rng, sigma_val), heavy_tailed_norms(rng, sigma_new)
+    radius = uncertainty.chi3_radius(0.95)
+    conformal = uncertainty.fit_calibration(val, val, np.stack([sigma_val, sigma_val], 1))
+    assert conformal["method"] == "conformal" and conformal["level"] == 0.95 and conformal["frames"] == 2000
+    assert abs(uncertainty.coverage(new, conformal["position"] * sigma_new, radius) - 0.95) < 0.01
+    ml = uncertainty.fit_calibration(val, val, np.stack([sigma_val, sigma_val], 1), method="ml")["position"]
+    assert uncertainty.coverage(new, ml * sigma_new, radius) < 0.94
+    assert uncertainty.coverage(new, 0.85 * conformal["position"] * sigma_new, radius) < 0.93
+    # on Gaussian errors both recover the true factor
+    gaussian = gaussian_norms(rng, sigma_new)
+    assert uncertainty.conformal_factor(gaussian, sigma_new / 0.37) == pytest.approx(0.37, rel=0.02)
+    with pytest.raises(ValueError, match="unknown calibration 'median'"):
+        uncertainty.fit_calibration(val, val, np.stack([sigma_val, sigma_val], 1), method="median")
+
+
 def test_auroc_orders_and_handles_ties():
     assert uncertainty.auroc([0.1, 0.2], [0.3, 0.4]) == 1.0
     assert uncertainty.auroc([0.3, 0.4], [0.1, 0.2]) == 0.0

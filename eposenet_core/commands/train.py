@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, Dict, List, Optional
 
@@ -32,7 +34,8 @@ from ..models.heads import HEADS
 from ..models.epose_net import BACKBONES
 from ..runtime.model_files import resolve_device
 from ..runtime.preprocessing import is_exact_size, nearest_exact_sizes
-from ..training.schedule import SCHEDULES
+from ..runtime.uncertainty import CALIBRATIONS, DEFAULT_LEVEL, frames_needed
+from ..training.schedule import DEFAULT_STEPS, MIN_DEFAULT_EPOCHS, SCHEDULES, default_epochs
 from ..training.config import TrainConfig
 from ..training.run_state import restore_from
 from ..training.trainer import VALIDATION_FRACTION, Splits, Trainer, default_head
@@ -60,7 +63,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "recordings, else 'tail'")
     parser.add_argument("--train-fraction", type=float, default=1.0,
                         help="train on this fraction of the training frames, evenly spaced through the sequence")
-    parser.add_argument("--epochs", type=int, default=30)
+    parser.add_argument("--epochs", type=int, help=f"passes over the training frames (default: enough for "
+                        f"{DEFAULT_STEPS} optimiser steps and at least {MIN_DEFAULT_EPOCHS}, so a few hundred frames "
+                        "train as long as a few thousand; see docs/training.md)")
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--lr", type=float, default=1e-3,
                         help="Adam learning rate (the paper's 1e-4 needs its thousands of epochs; see docs)")
@@ -100,6 +105,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help="predict per-frame (s_t, s_q) and train them with the per-frame learned-weights loss; "
                         "each checkpoint calibrates them on the validation split into per-frame standard "
                         "deviations, which the node publishes as the pose covariance")
+    parser.add_argument("--calibration", choices=CALIBRATIONS, default="conformal",
+                        help="with --uncertainty: how the validation frames calibrate sigma; 'conformal' puts 95%% "
+                        "of them inside the 95%% ball (the level a Mahalanobis gate uses, docs/node.md), 'ml' "
+                        "fits a Gaussian by maximum likelihood")
     parser.add_argument("--s-t", type=float, default=0.0, help="initial learned position weight st")
     parser.add_argument("--s-q", type=float, default=-3.0, help="initial learned orientation weight sq")
     parser.add_argument("--no-standardize-positions", dest="standardize_positions", action="store_false",
@@ -145,9 +154,19 @@ def load_splits(args: TrainConfig) -> Splits:
     return Splits(train, val)
 
 
+def with_length(args: TrainConfig, frames: int) -> TrainConfig:
+    """``args`` with --epochs set: as given, or the default length for ``frames`` training frames."""
+    if args.epochs is not None:
+        return args
+    epochs = default_epochs(frames, args.batch_size)
+    LOG.info("training %d epochs: %d optimiser steps over %d frames in batches of %d (--epochs sets it)", epochs,
+             epochs * math.ceil(frames / args.batch_size), frames, args.batch_size)
+    return replace(args, epochs=epochs)
+
+
 def validate_args(args: TrainConfig) -> None:
     for name in ("epochs", "batch_size", "image_size", "crop_size", "group_order", "validate_every"):
-        if getattr(args, name) < 1:
+        if getattr(args, name) is not None and getattr(args, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 1")
     if args.warmup_epochs < 0:
         raise ValueError("--warmup-epochs must be >= 0")
@@ -222,6 +241,15 @@ def explicit_options(parser: argparse.ArgumentParser, argv: List[str]) -> set:
     return given
 
 
+def warn_if_too_few_to_calibrate(args: TrainConfig, frames: int) -> None:
+    """One warning when the validation frames are too few for the conformal calibration's guarantee."""
+    needed = frames_needed(DEFAULT_LEVEL)
+    if args.uncertainty and args.calibration == "conformal" and frames < needed:
+        LOG.warning("%d validation frames are too few to calibrate sigma at %.0f%% (split conformal needs %d): the "
+                    "largest validation error sets it, with no coverage guarantee; hold out more (--val-fraction)",
+                    frames, 100 * DEFAULT_LEVEL, needed)
+
+
 def main(argv: Optional[List[str]] = None) -> int:
     args = parse_run_args(argv)
     validate_args(args)
@@ -238,6 +266,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     dist_ctx.initialise(resolve_device(args.device), args.dist_timeout)
     try:
         splits = load_splits(args)
+        args = with_length(args, len(splits.train))
+        warn_if_too_few_to_calibrate(args, len(splits.val))
         LOG.info("training on %s (%d frames), validating on %d frames, %s backbone, N=%d, %s head, width %g, %s, "
                  "%d process(es)", splits.train.summary().get("format"), len(splits.train), len(splits.val),
                  args.backbone, args.group_order, args.head, args.width, args.device, dist_ctx.world_size)

@@ -17,15 +17,19 @@ what it means when it does:
   LambdaLR takes over at its epoch;
 - no ``uncertainty_calibration``: none was fitted.
 
+Version 2 had one way to calibrate per-frame sigmas, maximum likelihood: its
+``args`` get ``calibration: ml`` (a resumed run keeps calibrating as it did)
+and its calibration the ``method`` it was fitted with.
+
 Each step that changes how a resumed run behaves leaves a sentence in
 ``payload["migrated"]``, which ``eposenet-train --resume`` logs.
 """
 from __future__ import annotations
 
 import math
-from typing import Any, Dict
+from typing import Any, Dict, List
 
-CHECKPOINT_VERSION = 2
+CHECKPOINT_VERSION = 3
 SCORE_KEY = "val_score"  # the selection score of a log row (training/selection.py)
 _MODEL_DEFAULTS = {"head": "mlp", "backbone": "escnn", "kernels": "resnet", "uncertainty": False}
 
@@ -33,13 +37,20 @@ _MODEL_DEFAULTS = {"head": "mlp", "backbone": "escnn", "kernels": "resnet", "unc
 def migrate(payload: Dict[str, Any]) -> Dict[str, Any]:
     """``payload`` (any supported version) in the current schema; a version-1 payload is upgraded in place."""
     version = payload.get("version")
-    if version == CHECKPOINT_VERSION:
-        payload["migrated"] = []
-        return payload
-    if version != 1:
+    if version not in range(1, CHECKPOINT_VERSION + 1):
         raise ValueError(f"checkpoint version {version} is not supported (this eposenet reads 1 to "
                          f"{CHECKPOINT_VERSION})")
-    notes = []
+    notes: List[str] = []
+    if version == 1:
+        _from_version_1(payload, notes)
+    if version <= 2:
+        _from_version_2(payload)
+    payload["migrated"] = notes
+    payload["version"] = CHECKPOINT_VERSION
+    return payload
+
+
+def _from_version_1(payload: Dict[str, Any], notes: List[str]) -> None:
     model_config = payload["model_config"]
     for key, value in _MODEL_DEFAULTS.items():
         model_config.setdefault(key, value)
@@ -63,9 +74,13 @@ def migrate(payload: Dict[str, Any]) -> Dict[str, Any]:
                                 "_last_lr": scheduler.get("_last_lr", scheduler["base_lrs"]),
                                 "_get_lr_called_within_step": False, "lr_lambdas": [None]}
     payload.setdefault("uncertainty_calibration", None)
-    payload["migrated"] = notes
-    payload["version"] = CHECKPOINT_VERSION
-    return payload
+
+
+def _from_version_2(payload: Dict[str, Any]) -> None:
+    if payload.get("args") is not None:
+        payload["args"].setdefault("calibration", "ml")
+    if isinstance(payload.get("uncertainty_calibration"), dict):
+        payload["uncertainty_calibration"].setdefault("method", "ml")
 
 
 def _unscore(payload: Dict[str, Any]) -> None:

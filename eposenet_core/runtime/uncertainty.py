@@ -5,10 +5,15 @@ and ``s_q`` (the learned-weights loss made per frame). At the loss minimum
 ``exp(s_t)`` is the expected position error norm [m] and ``exp(s_q)`` the
 expected quaternion distance (about half the rotation angle), so both are
 scales up to one constant each. Those constants are fitted on the validation
-split by maximum likelihood of an isotropic 3-D Gaussian (position error
-vector, rotation-error vector), which makes ``sigma = factor * exp(s)`` the
-per-axis standard deviation that a covariance needs. numpy only: the node
-uses it with onnxruntime.
+split so that ``sigma = factor * exp(s)`` is the per-axis standard deviation
+of an isotropic 3-D Gaussian (position error vector, rotation-error vector)
+that a covariance needs. By default the fit is split conformal at the level a
+Mahalanobis gate or a 95% ellipse uses: the share ``level`` of the validation
+frames lies inside the ``level`` ball of that Gaussian, with the finite-sample
+correction that makes it a guarantee on exchangeable new frames
+(docs/node.md, "Covariance"); maximum likelihood, which heavy tails pull off
+at exactly those levels, stays an option. numpy only: the node uses it with
+onnxruntime.
 """
 from __future__ import annotations
 
@@ -17,8 +22,34 @@ from typing import Any, Dict, Optional
 
 import numpy as np
 
-# P(|x| <= k) for x ~ N(0, I_3): the nominal coverage of the k-sigma ball of a 3-D isotropic Gaussian.
-CHI3_COVERAGE = {1: 0.198748, 2: 0.738536, 3: 0.970709}
+CALIBRATIONS = ("conformal", "ml")
+DEFAULT_LEVEL = 0.95  # robot_localization's rejection thresholds and the 95% ellipse sit here
+
+
+def chi3_coverage(radius: float) -> float:
+    """P(|x| <= radius) for x ~ N(0, I_3): the chi distribution with 3 degrees of freedom."""
+    return math.erf(radius / math.sqrt(2.0)) - math.sqrt(2.0 / math.pi) * radius * math.exp(-0.5 * radius * radius)
+
+
+def chi3_radius(level: float) -> float:
+    """The radius of the ball that holds ``level`` of N(0, I_3), e.g. 2.796 for 0.95 (bisection)."""
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"a coverage level must lie in (0, 1), not {level}")
+    low, high = 0.0, 40.0
+    for _ in range(100):
+        middle = 0.5 * (low + high)
+        low, high = (middle, high) if chi3_coverage(middle) < level else (low, middle)
+    return 0.5 * (low + high)
+
+
+# the nominal coverage of the k-sigma ball of a 3-D isotropic Gaussian, k = 1, 2, 3
+CHI3_COVERAGE = {k: chi3_coverage(k) for k in (1, 2, 3)}
+
+
+def frames_needed(level: float) -> int:
+    """Fewest calibration frames for which split conformal at ``level`` has a score to pick: ceil((n + 1)
+    level) <= n."""
+    return math.ceil(level / (1.0 - level) - 1e-9)
 
 
 def raw_scales(log_scale: np.ndarray) -> np.ndarray:
@@ -26,21 +57,43 @@ def raw_scales(log_scale: np.ndarray) -> np.ndarray:
     return np.exp(np.clip(np.asarray(log_scale, dtype=np.float64), -30.0, 30.0))
 
 
-def fit_factor(errors: np.ndarray, scales: np.ndarray) -> float:
-    """Maximum-likelihood factor k of sigma = k * scale for 3-D isotropic Gaussian errors of norm ``errors``."""
+def normalised_errors(errors: np.ndarray, scales: np.ndarray) -> np.ndarray:
+    """Error norms over their scales, for the frames where both are finite and the scale positive."""
     errors, scales = np.asarray(errors, np.float64), np.asarray(scales, np.float64)
     keep = np.isfinite(errors) & np.isfinite(scales) & (scales > 0)
     if not np.any(keep):
         raise ValueError("no finite validation errors to calibrate the uncertainty on")
-    return float(math.sqrt(np.mean((errors[keep] / scales[keep]) ** 2) / 3.0))
+    return errors[keep] / scales[keep]
 
 
-def fit_calibration(position_error_m: np.ndarray, orientation_error_rad: np.ndarray,
-                    scales: np.ndarray) -> Dict[str, float]:
+def fit_factor(errors: np.ndarray, scales: np.ndarray) -> float:
+    """Maximum-likelihood factor k of sigma = k * scale for 3-D isotropic Gaussian errors of norm ``errors``."""
+    return float(math.sqrt(np.mean(normalised_errors(errors, scales) ** 2) / 3.0))
+
+
+def conformal_factor(errors: np.ndarray, scales: np.ndarray, level: float = DEFAULT_LEVEL) -> float:
+    """Split-conformal factor k: with sigma = k * scale, the ``level`` ball of N(0, sigma^2 I_3) holds the
+    ceil((n + 1) level)-th smallest normalised error of the n frames, so it holds at least ``level`` of new
+    frames exchangeable with them. With fewer than :func:`frames_needed` frames the largest is used (and
+    the guarantee is gone: the trainer warns)."""
+    scores = np.sort(normalised_errors(errors, scales))
+    rank = min(math.ceil((len(scores) + 1) * level), len(scores))
+    return float(scores[rank - 1] / chi3_radius(level))
+
+
+def fit_calibration(position_error_m: np.ndarray, orientation_error_rad: np.ndarray, scales: np.ndarray,
+                    method: str = "conformal", level: float = DEFAULT_LEVEL) -> Dict[str, Any]:
     """Position and orientation factors fitted on validation errors and uncalibrated scales [B, 2]
-    (``raw_scales`` of the network's log-scales)."""
-    return {"position": fit_factor(position_error_m, scales[:, 0]),
-            "orientation": fit_factor(orientation_error_rad, scales[:, 1])}
+    (``raw_scales`` of the network's log-scales), with how they were fitted."""
+    if method not in CALIBRATIONS:
+        raise ValueError(f"unknown calibration '{method}' (choose from {', '.join(CALIBRATIONS)})")
+
+    def fit(errors: np.ndarray, raw: np.ndarray) -> float:
+        return conformal_factor(errors, raw, level) if method == "conformal" else fit_factor(errors, raw)
+
+    return {"position": fit(position_error_m, scales[:, 0]), "orientation": fit(orientation_error_rad, scales[:, 1]),
+            "method": method, **({"level": level} if method == "conformal" else {}),
+            "frames": int(len(np.asarray(position_error_m)))}
 
 
 def checked_calibration(metadata: Dict[str, Any]) -> Optional[Dict[str, float]]:

@@ -49,6 +49,7 @@ class TrainConfig:
     mlp_dims: Tuple[int, int]
     head: str
     uncertainty: bool
+    calibration: str
     standardize_positions: bool
     # optimisation
     batch_size: int
@@ -64,7 +65,7 @@ class TrainConfig:
     sync_bn: bool
     # when and where it runs: --resume may change these
     out: Optional[Path] = _run_time()
-    epochs: int = _run_time()
+    epochs: Optional[int] = _run_time()  # None: the default length, set once the training frames are counted
     time_budget: float = _run_time()
     plateau_patience: int = _run_time()
     validate_every: int = _run_time()

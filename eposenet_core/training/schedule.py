@@ -5,6 +5,17 @@ from __future__ import annotations
 import math
 
 SCHEDULES = ("constant", "cosine")
+# The default length of a run, in optimiser steps: a few hundred frames are a few steps an epoch, and 30
+# epochs of them left every model far from converged (bench/RESULTS.md, "The trainer's defaults").
+DEFAULT_STEPS = 1500
+MIN_DEFAULT_EPOCHS = 30
+
+
+def default_epochs(frames: int, batch_size: int) -> int:
+    """Epochs for at least DEFAULT_STEPS optimiser steps over ``frames`` in global batches of ``batch_size``,
+    and at least MIN_DEFAULT_EPOCHS: large datasets keep 30 epochs, small ones get the steps they need."""
+    steps_per_epoch = max(1, math.ceil(frames / batch_size))
+    return max(MIN_DEFAULT_EPOCHS, math.ceil(DEFAULT_STEPS / steps_per_epoch))
 
 
 def learning_rate_factor(epoch: int, epochs: int, schedule: str = "cosine", warmup: int = 0) -> float:

@@ -130,7 +130,8 @@ class Trainer:
                  "the training resolution" if cache is None else cache)
         self.train_frames = TrainingFrames(splits.train, self.preprocessing, random_crop=True,
                                            roll_deg=config.roll_augment, cache_dir=cache, name=f"train-{dist_ctx.rank}")
-        self.validator = Validator(splits.val, self.preprocessing, dist_ctx, max(self.local_batch, 32), cache)
+        self.validator = Validator(splits.val, self.preprocessing, dist_ctx, max(self.local_batch, 32), cache,
+                                   config.calibration)
         self.reference = Reference.between(splits.train, splits.val)
         LOG.info("best.ckpt: %s; mean-pose baseline %.3f m, %.1f deg", CRITERION, self.reference.position_m,
                  self.reference.orientation_deg)

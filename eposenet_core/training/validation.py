@@ -27,8 +27,9 @@ class Validator:
     """The validation frames of this process (cached once) and how to score a model on all of them."""
 
     def __init__(self, val: PoseDataset, preprocessing: Preprocessing, dist: DistContext, batch_size: int,
-                 cache_dir=None):
+                 cache_dir=None, calibration: str = "conformal"):
         self.val = val
+        self.calibration = calibration
         self.preprocessing = preprocessing
         self.dist = dist
         self.batch_size = batch_size
@@ -51,6 +52,7 @@ class Validator:
         if not model.config.uncertainty:
             return stats, None
         scales = np.concatenate([p[3] for p in parts])[order]
-        calibration = fit_calibration(errors.position_m, np.radians(errors.orientation_deg), scales)
-        stats.update({f"val_{k}_sigma_factor": v for k, v in calibration.items()})
+        calibration = fit_calibration(errors.position_m, np.radians(errors.orientation_deg), scales,
+                                      self.calibration)
+        stats.update({f"val_{k}_sigma_factor": calibration[k] for k in ("position", "orientation")})
         return stats, calibration
