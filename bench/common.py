@@ -122,6 +122,15 @@ PROTOCOLS = {
         "stop earlier ends settled), stopped once the validation criterion (before issue 19 the median "
         "position error, since the score of both errors) has not improved for 40 epochs; the best validation "
         "checkpoint is tested", 0.25),
+    # A new user's first run: the trainer's defaults, on a scene no setting was chosen on, at the sizes 2 CPU
+    # cores force; best.ckpt (what export takes) is tested.
+    "new_user": Protocol(
+        "new_user", ("--image-size", "68", "--crop-size", "65", "--train-frames", "300", "--scene-seed", "11",
+                     "--workers", "0", "--num-threads", "2"),
+        SyntheticSpec(seed=11, train_frames=300), "best.ckpt",
+        "new-user protocol: the trainer's defaults except what 2 CPU cores force (68 px images, 65 px crops, "
+        "width 0.25, 300 frames) on synthetic scene 11, which no default or benchmark was tuned on; the "
+        "default validation split, best.ckpt tested", 0.25),
     # The earlier sweeps' budget: a fixed number of epochs on more frames, the last checkpoint tested.
     "short": Protocol(
         "short", ("--image-size", "68", "--crop-size", "65", "--width", "0.5", "--mlp-dims", "256", "512",

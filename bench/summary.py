@@ -41,6 +41,22 @@ def sweep_lines(title: str, data: dict, what: str, rows) -> list:
     return lines
 
 
+def pair_rows(data: dict) -> list:
+    """('A vs B', [('', key)]) per saved interval key 'a_minus_b', with the models' labels."""
+    labels = data["labels"]
+    return [(f"{labels[a]} vs {labels[b]}", [("", key)]) for key in data["intervals"]
+            for a, b in [key.split("_minus_")]]
+
+
+def lookup_for_scale(data: dict, name: str) -> str:
+    """'the thumbnail lookup X m / Y deg; NAME (label) X m / Y deg (mean of seeds)' for a sweep's model ``name``."""
+    nn = data["baselines"]["nearest neighbour (16x12 px)"]
+    means = data["means"][name]
+    return (f"the nearest-neighbour baseline (16x12 px thumbnails) {nn['median_position_m']:.3f} m / "
+            f"{nn['median_orientation_deg']:.2f} deg; {data['labels'][name]} {means[0]:.3f} m / {means[1]:.2f} deg "
+            "(mean of seeds)")
+
+
 def fraction_rows(intervals: dict) -> list:
     """('V vs B', [(fraction, key)]) per pair, from data_efficiency's keys 'V minus B, F%' in their saved order."""
     rows: dict = {}
@@ -63,19 +79,20 @@ def main() -> int:
     if r and "claims" in r:
         lines += sweep_lines("Retrieval-refined pose", r, "the default model's answers against the lookups",
                              [(text, [("", key)]) for key, text in r["claims"].items()])
+    recipe = load("default_recipe")
+    if recipe:
+        lines += sweep_lines("The trainer's defaults", recipe, "on a scene no default was tuned on",
+                             pair_rows(recipe))
+        sd = recipe["seed_sd"]["default"]
+        lines.append(f"  - For scale: {lookup_for_scale(recipe, 'default')}; its seed-to-seed sd {sd[0]:.3f} m / "
+                     f"{sd[1]:.2f} deg.")
     t = load("train_synthetic")
     if t and "intervals" in t:
-        lab = t["labels"]
-        pairs = [key.split("_minus_") for key in t["intervals"]]
         lines += sweep_lines("Accuracy", t, "E-PoseNet against each baseline and its variants against each other",
-                             [(f"{lab[a]} vs {lab[b]}", [("", f"{a}_minus_{b}")]) for a, b in pairs])
+                             pair_rows(t))
         if "baselines" in t:
             best = min(t["means"], key=lambda n: t["means"][n][0])
-            nn = t["baselines"]["nearest neighbour (16x12 px)"]
-            lines.append(f"  - For scale: the nearest-neighbour baseline (16x12 px thumbnails) "
-                         f"{nn['median_position_m']:.3f} m / {nn['median_orientation_deg']:.2f} deg; the best learned "
-                         f"model ({lab[best]}) {t['means'][best][0]:.3f} m / {t['means'][best][1]:.2f} deg (mean of "
-                         "seeds).")
+            lines.append(f"  - For scale: {lookup_for_scale(t, best)}, the best learned model.")
     for name in ("group_order", "data_efficiency"):
         old = load(name)
         if old and "intervals" not in old:

@@ -1,0 +1,130 @@
+"""Benchmark: what a new user gets from the trainer's defaults, on a scene no setting was tuned to.
+
+Each model is trained once per seed with the trainer's defaults and only what
+2 CPU cores force (68 px images, 65 px crops, width 0.25, 300 frames of
+synthetic scene 11, which no benchmark or default was chosen on); best.ckpt,
+what ``eposenet-export RUN`` exports, is tested. The default E-PoseNet (N=8,
+equivariant head) and the paper's MLP head on the same backbone run under the
+default length and under the 30 epochs that were the default before it, so the
+table shows both what the default length buys and what each head learns in a
+short run. Prints and writes the table beside the lookup baselines, seed-paired
+differences, and both heads' validation curves against optimiser steps
+(bench/default_recipe_curves.png).
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Dict, List, NamedTuple, Tuple
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import cpu_seconds, save_json, seed_errors, seed_runs, start_sweep  # noqa: E402
+from models import Model  # noqa: E402
+from results_md import command_line, machine, write_section  # noqa: E402
+from seed_tables import compare, seed_table  # noqa: E402
+from stats import mean_std  # noqa: E402
+
+from eposenet_core.data.datasets.synthetic import SyntheticDataset  # noqa: E402
+from eposenet_core.runtime.checkpoint import load_checkpoint  # noqa: E402
+from eposenet_core.evaluation.baselines import baseline_rows  # noqa: E402
+
+BENCH = Path(__file__).resolve().parent
+SHORT = ("--epochs", "30")  # the default length before this benchmark
+
+
+class Variant(NamedTuple):
+    """A model and the trainer options beyond its own, with its run-folder key and its label."""
+
+    model: Model
+    extra: Tuple[str, ...]
+    key: str
+    label: str
+
+
+def variants(width: float) -> Dict[str, Variant]:
+    equivariant, mlp = Model(8, "equivariant", width), Model(8, "mlp", width)
+    return {
+        "default": Variant(equivariant, (), equivariant.key, f"{equivariant.label}, default length"),
+        "mlp": Variant(mlp, (), mlp.key, f"{mlp.label}, default length"),
+        "default_30": Variant(equivariant, SHORT, f"{equivariant.key}_e30", f"{equivariant.label}, 30 epochs"),
+        "mlp_30": Variant(mlp, SHORT, f"{mlp.key}_e30", f"{mlp.label}, 30 epochs"),
+    }
+
+
+def steps_per_epoch(run: Path) -> float:
+    """Optimiser steps per epoch of a finished run, from Adam's step count in its last checkpoint."""
+    last = load_checkpoint(run / "last.ckpt")
+    return float(next(iter(last["optimizer"]["state"].values()))["step"]) / last["epoch"]
+
+
+def curves(path: Path, runs: Dict[str, List[Path]], title: str) -> None:
+    """Validation median orientation and position error of each variant (mean over seeds) against the
+    optimiser steps taken, so runs of any length and batch compare at equal training."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, axes = plt.subplots(1, 2, figsize=(10.0, 3.8), dpi=100)
+    for name, folders in runs.items():
+        logs = [json.loads((run / "log.json").read_text()) for run in folders]
+        epochs = [row["epoch"] for row in logs[0]]
+        for ax, column in zip(axes, ("val_median_orientation_deg", "val_median_position_m")):
+            values = np.mean([[row[column] for row in log[:len(epochs)]] for log in logs], axis=0)
+            ax.plot(np.array(epochs) * steps_per_epoch(folders[0]), values, label=name, linewidth=1)
+    for ax, ylabel in zip(axes, ("validation median orientation [deg]", "validation median position [m]")):
+        ax.set_xlabel("optimiser steps")
+        ax.set_ylabel(ylabel)
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def main() -> int:
+    args, out, protocol, start = start_sweep(__doc__, default_protocol="new_user")
+    seeds = list(range(args.seeds))
+    chosen = variants(protocol.width)
+    timings = {name: [] for name in chosen}
+    for seed in seeds:  # seed-major: an interrupted sweep resumes with every variant at the same seeds
+        for name, variant in chosen.items():
+            timings[name] += seed_runs(out, variant.key, protocol, [*variant.model.options, *variant.extra],
+                                       [seed], args.resume)
+    train_set, test = SyntheticDataset(protocol.spec, "train"), SyntheticDataset(protocol.spec, "test")
+    errors = {name: seed_errors(out, variant.key, protocol, seeds, test) for name, variant in chosen.items()}
+    baselines = dict(baseline_rows(train_set, test))
+    table = seed_table([(v.label, errors[n], timings[n]) for n, v in chosen.items()], baselines)
+    findings, figures = [], {}
+    for a, b in (("default", "mlp"), ("default", "default_30"), ("mlp", "mlp_30"), ("default_30", "mlp_30")):
+        line, figures[f"{a}_minus_{b}"] = compare(f"{chosen[a].label} minus {chosen[b].label}", errors[a], errors[b])
+        findings.append(line)
+    spread = {n: [mean_std(errors[n][0])[1], mean_std(errors[n][1])[1]] for n in chosen}
+    curves(BENCH / "default_recipe_curves.png", {v.label: [out / f"{v.key}_s{s}" for s in seeds]
+                                                 for v in chosen.values()},
+           f"{protocol.name} protocol, mean of {len(seeds)} seeds")
+    cpu = cpu_seconds([t for ts in timings.values() for t in ts])
+    body = "\n".join([
+        "## The trainer's defaults on an untuned scene (`bench/default_recipe.py`)", "",
+        f"Machine: {machine()}  ", f"Command: `{command_line()}`  ",
+        f"Protocol: {protocol.about}. Seeds {seeds}; {len(train_set)} frames in the training split, {len(test)} "
+        f"test frames. Total training CPU time {cpu:.0f} s; wall time {time.perf_counter() - start:.0f} s.", "",
+        "Cells: mean +/- std over seeds of each run's median error on the test frames (the std is the "
+        "seed-to-seed spread a user meets).", "", table, "",
+        "Differences (first minus second; negative: the first has the lower error), 95% intervals as in the "
+        "accuracy section:", "", *findings, "", "![validation curves](default_recipe_curves.png)"])
+    print(table)
+    print("\n".join(findings))
+    write_section("default_recipe", body)
+    means = {n: [mean_std(errors[n][0])[0], mean_std(errors[n][1])[0]] for n in chosen}
+    save_json("default_recipe", {"protocol": protocol.name, "seeds": seeds, "cpu_s": cpu, "intervals": figures,
+                                 "labels": {n: v.label for n, v in chosen.items()}, "timings": timings, "means": means,
+                                 "seed_sd": spread, "baselines": baselines})
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
