@@ -50,3 +50,12 @@ def test_the_default_length_is_counted_in_optimiser_steps(tmp_path):
     assert config.epochs is None
     assert with_length(config, 263).epochs == 167
     assert with_length(parse_run_args(["--out", str(tmp_path), "--epochs", "5"]), 263).epochs == 5
+
+
+def test_dataloader_workers_default_to_zero_on_the_cpu_and_two_on_a_gpu(tmp_path):
+    import torch
+
+    from eposenet_core.training.trainer import default_workers
+
+    assert parse_run_args(["--out", str(tmp_path)]).workers is None
+    assert default_workers(torch.device("cpu")) == 0 and default_workers(torch.device("cuda", 0)) == 2

@@ -41,8 +41,6 @@ from ..training.run_state import restore_from
 from ..training.trainer import VALIDATION_FRACTION, Splits, Trainer, default_head
 
 LOG = logging.getLogger("eposenet.train")
-# Decoding happens once, into the frame cache; workers only crop and batch, so two keep a GPU fed.
-DEFAULT_WORKERS = 2
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -125,9 +123,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help="validate, log and checkpoint every this many epochs, and after the last one (raise it "
                         "for tiny training sets, whose epochs are a step or two, so validation does not dominate)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
-    parser.add_argument("--workers", type=int, default=DEFAULT_WORKERS,
-                        help="DataLoader worker processes that crop and batch the cached frames (0: in the "
-                        "training process)")
+    parser.add_argument("--workers", type=int,
+                        help="DataLoader worker processes that crop and batch the cached frames (default: 2 on a "
+                        "GPU, which they keep fed; 0, in the training process, on the CPU, where they would only "
+                        "compete with training for the cores: bench/loader_workers.py)")
     parser.add_argument("--cache-dir", type=Path, help="folder for the decoded-frame cache (default: a "
                         "temporary folder, removed at the end)")
     parser.add_argument("--no-sync-bn", dest="sync_bn", action="store_false",
@@ -178,7 +177,7 @@ def validate_args(args: TrainConfig) -> None:
         raise ValueError("--train-fraction must be in (0, 1]")
     if not 0 < args.val_fraction < 1:
         raise ValueError("--val-fraction must be in (0, 1)")
-    if args.workers < 0:
+    if args.workers is not None and args.workers < 0:
         raise ValueError("--workers must be >= 0")
     if args.head == "equivariant" and args.group_order < 2:
         raise ValueError("--head equivariant needs --group-order >= 2 (N=1 has no rotation for the pose to follow)")

@@ -73,7 +73,7 @@ class TrainConfig:
     num_threads: int = _run_time()
     quiet: bool = _run_time()
     dist_timeout: float = _run_time()
-    workers: int = _run_time()
+    workers: Optional[int] = _run_time()  # None: the device's default (training/trainer.py)
     cache_dir: Optional[Path] = _run_time()
     resume: Optional[Path] = _run_time(checkpointed=False)
 

@@ -54,6 +54,12 @@ def default_head(group_order: int) -> str:
     return "equivariant" if group_order > 1 else "mlp"
 
 
+def default_workers(device: torch.device) -> int:
+    """DataLoader workers when --workers is not given: decoding happens once, into the frame cache, and
+    workers only crop and batch; two keep a GPU fed, while on the CPU they take cores from training."""
+    return 2 if device.type == "cuda" else 0
+
+
 def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed % 2**32)
@@ -97,6 +103,7 @@ class Trainer:
             raise ValueError(f"--batch-size {config.batch_size} (global) must be divisible by the "
                              f"{dist_ctx.world_size} processes")
         self.local_batch = config.batch_size // dist_ctx.world_size
+        self.workers = default_workers(self.device) if config.workers is None else config.workers
         self.preprocessing = Preprocessing(config.image_size, config.crop_size)
         seed_everything(config.seed)
         self.model_config = ModelConfig(group_order=config.group_order, width=config.width, mlp_dims=config.mlp_dims,
@@ -168,7 +175,7 @@ class Trainer:
         crop_seed = epoch_seed(config.seed, self.epoch)
         batches = [[(crop_seed, int(i)) for i in order[k:k + self.local_batch]]
                    for k in range(0, len(order), self.local_batch)]
-        loader = torch.utils.data.DataLoader(self.train_frames, batch_sampler=batches, num_workers=config.workers,
+        loader = torch.utils.data.DataLoader(self.train_frames, batch_sampler=batches, num_workers=self.workers,
                                              pin_memory=self.device.type == "cuda")
         bar = tqdm(loader, desc=f"epoch {self.epoch + 1}/{config.epochs}", unit="batch", leave=False,
                    disable=config.quiet or not self.dist.is_main, file=sys.stderr, dynamic_ncols=True,
