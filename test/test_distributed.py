@@ -88,14 +88,17 @@ def runs(tmp_path_factory):
 def test_two_processes_match_one_process_after_the_first_epoch(runs):
     difference = max_difference(parameters(runs / "pair"), parameters(runs / "single"))
     print(f"max |parameter difference| after 2 optimiser steps, 2 processes vs 1: {difference:.2e}")
-    assert difference < 1e-5
+    # float32 reduction order: 1.3e-5 on an AMD EPYC, below 1e-5 on a Xeon; the broken case below is 0.14
+    assert difference < 1e-4
 
 
 def test_per_process_batch_norm_statistics_break_the_equality(runs, tmp_path):
     """Proof that the comparison above can fail: without synchronised BatchNorm it does."""
     result = torchrun(tmp_path / "unsynced", "--epochs", "1", "--no-sync-bn")
     assert result.returncode == 0, result.stderr[-3000:]
-    assert max_difference(parameters(tmp_path / "unsynced"), parameters(runs / "single")) > 1e-4
+    difference = max_difference(parameters(tmp_path / "unsynced"), parameters(runs / "single"))
+    print(f"max |parameter difference| with per-process BatchNorm statistics: {difference:.2e}")
+    assert difference > 1e-2
 
 
 def test_two_process_run_writes_one_checkpoint_that_eval_loads(runs, tmp_path):

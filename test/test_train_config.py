@@ -40,8 +40,7 @@ def test_the_checkpoint_keeps_every_field_but_resume_with_absolute_paths(tmp_pat
 def test_the_default_length_is_counted_in_optimiser_steps(tmp_path):
     """300 frames in batches of 32 get the steps 30 epochs of 4000 frames would; large data keeps 30 epochs;
     a given --epochs is kept."""
-    from eposenet_core.commands.train import with_length
-    from eposenet_core.training.schedule import DEFAULT_STEPS, default_epochs
+    from eposenet_core.training.schedule import DEFAULT_STEPS, default_epochs, with_length
 
     assert default_epochs(263, 32) == 167 and 167 * 9 >= DEFAULT_STEPS > 166 * 9  # 9 steps an epoch
     assert default_epochs(4000, 32) == 30

@@ -126,7 +126,9 @@ def test_training_with_uncertainty_calibrates_exports_and_evaluates(tmp_path):
     assert result.returncode == 0, result.stderr
     payload = load_checkpoint(run / "last.ckpt")
     calibration = payload["uncertainty_calibration"]
-    assert set(calibration) == {"position", "orientation"} and all(v > 0 for v in calibration.values())
+    assert calibration["position"] > 0 and calibration["orientation"] > 0
+    assert (calibration["method"], calibration["level"], calibration["frames"]) == ("conformal", 0.95, 5)
+    assert "5 validation frames are too few to calibrate sigma at 95%" in result.stderr  # 19 needed
     assert payload["log"][-1]["val_position_sigma_factor"] == calibration["position"]
     export = run_command("export", [run / "last.ckpt", "-o", onnx_file])
     assert export.returncode == 0, export.stderr

@@ -14,9 +14,7 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 import sys
-from dataclasses import replace
 from pathlib import Path
 from typing import Any, Dict, List, Optional
 
@@ -35,7 +33,7 @@ from ..models.epose_net import BACKBONES
 from ..runtime.model_files import resolve_device
 from ..runtime.preprocessing import is_exact_size, nearest_exact_sizes
 from ..runtime.uncertainty import CALIBRATIONS, DEFAULT_LEVEL, frames_needed
-from ..training.schedule import DEFAULT_STEPS, MIN_DEFAULT_EPOCHS, SCHEDULES, default_epochs
+from ..training.schedule import DEFAULT_STEPS, MIN_DEFAULT_EPOCHS, SCHEDULES
 from ..training.config import TrainConfig
 from ..training.run_state import restore_from
 from ..training.trainer import VALIDATION_FRACTION, Splits, Trainer, default_head
@@ -153,16 +151,6 @@ def load_splits(args: TrainConfig) -> Splits:
     return Splits(train, val)
 
 
-def with_length(args: TrainConfig, frames: int) -> TrainConfig:
-    """``args`` with --epochs set: as given, or the default length for ``frames`` training frames."""
-    if args.epochs is not None:
-        return args
-    epochs = default_epochs(frames, args.batch_size)
-    LOG.info("training %d epochs: %d optimiser steps over %d frames in batches of %d (--epochs sets it)", epochs,
-             epochs * math.ceil(frames / args.batch_size), frames, args.batch_size)
-    return replace(args, epochs=epochs)
-
-
 def validate_args(args: TrainConfig) -> None:
     for name in ("epochs", "batch_size", "image_size", "crop_size", "group_order", "validate_every"):
         if getattr(args, name) is not None and getattr(args, name) < 1:
@@ -265,7 +253,6 @@ def main(argv: Optional[List[str]] = None) -> int:
     dist_ctx.initialise(resolve_device(args.device), args.dist_timeout)
     try:
         splits = load_splits(args)
-        args = with_length(args, len(splits.train))
         warn_if_too_few_to_calibrate(args, len(splits.val))
         LOG.info("training on %s (%d frames), validating on %d frames, %s backbone, N=%d, %s head, width %g, %s, "
                  "%d process(es)", splits.train.summary().get("format"), len(splits.train), len(splits.val),

@@ -2,7 +2,15 @@
 continues on the longer schedule from the epoch it reached instead of restarting it."""
 from __future__ import annotations
 
+import logging
 import math
+from dataclasses import replace
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .config import TrainConfig
+
+LOG = logging.getLogger("eposenet.train")
 
 SCHEDULES = ("constant", "cosine")
 # The default length of a run, in optimiser steps: a few hundred frames are a few steps an epoch, and 30
@@ -16,6 +24,16 @@ def default_epochs(frames: int, batch_size: int) -> int:
     and at least MIN_DEFAULT_EPOCHS: large datasets keep 30 epochs, small ones get the steps they need."""
     steps_per_epoch = max(1, math.ceil(frames / batch_size))
     return max(MIN_DEFAULT_EPOCHS, math.ceil(DEFAULT_STEPS / steps_per_epoch))
+
+
+def with_length(config: "TrainConfig", frames: int) -> "TrainConfig":
+    """``config`` with --epochs set: as given, or the default length for ``frames`` training frames (logged)."""
+    if config.epochs is not None:
+        return config
+    epochs = default_epochs(frames, config.batch_size)
+    LOG.info("training %d epochs: %d optimiser steps over %d frames in batches of %d (--epochs sets it)", epochs,
+             epochs * math.ceil(frames / config.batch_size), frames, config.batch_size)
+    return replace(config, epochs=epochs)
 
 
 def learning_rate_factor(epoch: int, epochs: int, schedule: str = "cosine", warmup: int = 0) -> float:

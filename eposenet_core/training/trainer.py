@@ -28,7 +28,7 @@ from ..runtime.model_files import resolve_device
 from ..runtime.preprocessing import Preprocessing
 from .run_log import RunLog
 from .run_state import checkpoint_payload
-from .schedule import learning_rate_factor
+from .schedule import learning_rate_factor, with_length
 from .stopping import StopRules
 from .selection import CRITERION, Reference, selection_score, untrained_warning
 from ..data.training_frames import TrainingFrames
@@ -92,6 +92,7 @@ class Trainer:
     """
 
     def __init__(self, config: TrainConfig, run_dir: Path, splits: Splits, dist_ctx: DistContext):
+        config = with_length(config, len(splits.train))
         self.config = config
         self.run_dir = run_dir
         self.splits = splits
