@@ -15,6 +15,8 @@ from conftest import TINY_CALIBRATION, tiny_payload
 from ros_harness import Graph, image_message, wait_until
 
 RNG = np.random.default_rng(11)
+# x, y, z, w of a unit quaternion whose components differ, so reading them in another order is another rotation
+ASYMMETRIC_XYZW = tuple(float(v) for v in np.array([0.1, 0.2, 0.3, 0.9]) / np.linalg.norm([0.1, 0.2, 0.3, 0.9]))
 FRAMES = [RNG.integers(0, 256, size=(40, 48, 3), dtype=np.uint8) for _ in range(3)]
 
 
@@ -139,12 +141,52 @@ def test_a_tf_transform_is_the_same_mounting_as_the_parameter():
     transform = Transform()
     transform.translation.x, transform.translation.y, transform.translation.z = 0.2, -0.1, 0.5
     r = transform.rotation
-    r.x, r.y, r.z, r.w = 0.5, -0.5, 0.5, -0.5
+    # asymmetric: read as w, x, y, z instead of x, y, z, w it is another rotation (0.5, -0.5, 0.5, -0.5 is not)
+    r.x, r.y, r.z, r.w = ASYMMETRIC_XYZW
     from_tf = mounting_from_transform(transform)
-    from_parameter = Mounting.from_parameter([0.2, -0.1, 0.5, 0.5, -0.5, 0.5, -0.5])
+    from_parameter = Mounting.from_parameter([0.2, -0.1, 0.5, *ASYMMETRIC_XYZW])
     assert np.allclose(from_tf.position, from_parameter.position)
     assert np.allclose(from_tf.quaternion, from_parameter.quaternion)
-    assert from_tf.quaternion[0] >= 0  # (w, x, y, z), canonical: TF's x, y, z, w order was taken apart right
+    assert np.allclose(from_tf.quaternion, [ASYMMETRIC_XYZW[3], *ASYMMETRIC_XYZW[:3]])  # (w, x, y, z) inside
+
+
+def test_tf_mounting_rejects_frames_until_tf_knows_the_camera_then_uses_the_lookup():
+    """Through a real TF buffer: a static transform base_link -> camera, published on /tf_static, becomes the
+    mounting; before it arrives the frame is rejected. Runs where tf2_ros is installed (a system ROS 2)."""
+    tf2_ros = pytest.importorskip("tf2_ros", reason="tf2_ros comes with a system ROS 2, not the PyPI wheels")
+    from geometry_msgs.msg import TransformStamped
+
+    from eposenet_core.runtime.mounting import Mounting
+    from eposenet_ros.pose_estimator import RejectedFrame
+    from eposenet_ros.tf_mounting import TfMounting
+
+    graph = Graph()
+    try:
+        mounting = TfMounting(graph.node, "base_link")
+        with pytest.raises(RejectedFrame):
+            mounting.mounting_for("camera_optical")
+        stamped = TransformStamped()
+        stamped.header.frame_id, stamped.child_frame_id = "base_link", "camera_optical"
+        stamped.header.stamp = graph.node.get_clock().now().to_msg()
+        t, r = stamped.transform.translation, stamped.transform.rotation
+        t.x, t.y, t.z = 0.2, -0.1, 0.5
+        r.x, r.y, r.z, r.w = ASYMMETRIC_XYZW
+        broadcaster = tf2_ros.StaticTransformBroadcaster(graph.node)
+        broadcaster.sendTransform(stamped)
+
+        def known():
+            try:
+                return mounting.mounting_for("camera_optical")
+            except RejectedFrame:
+                return None
+
+        assert wait_until(lambda: known() is not None), "the static transform never reached the buffer"
+        expected = Mounting.from_parameter([0.2, -0.1, 0.5, *ASYMMETRIC_XYZW])
+        assert np.allclose(known().position, expected.position)
+        assert np.allclose(known().quaternion, expected.quaternion)
+        mounting.close()
+    finally:
+        graph.close()
 
 
 @pytest.mark.parametrize("calibration", [None, {"position": 0.0, "orientation": 1.3},
