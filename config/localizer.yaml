@@ -19,3 +19,5 @@
     initialpose_topic: ""          # e.g. /initialpose: publish one seed once a frame is confident enough ("" off)
     initialpose_max_position_sigma: 0.5      # m; needs a model trained with --uncertainty
     initialpose_max_orientation_sigma: 0.2   # rad
+    gate_max_position_sigma: 0.0             # m; frames above it are lost: pose_with_covariance only (0: off)
+    gate_max_orientation_sigma: 0.0          # rad; the same for orientation (0: off)

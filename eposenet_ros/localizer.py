@@ -29,6 +29,7 @@ from eposenet_core.runtime.vocabulary import CheckpointError
 from eposenet_core.runtime.loader import describe_model
 from eposenet_core.runtime.uncertainty import covariance_6x6
 
+from .confidence_gate import ConfidenceGate
 from .frame_slot import LatestFrameSlot
 from .initial_pose_seed import InitialPoseSeed
 from .localizer_parameters import DEFAULTS, LocalizerSettings, StartupError, declare_parameters, read_settings
@@ -91,6 +92,10 @@ class LocalizerLogic:
                 raise StartupError("initialpose_topic needs a model trained with --uncertainty: a fixed covariance "
                                    "says nothing about which frame is good enough to seed from")
             self.seed = InitialPoseSeed(p["initialpose_max_position_sigma"], p["initialpose_max_orientation_sigma"])
+        self.gate = ConfidenceGate(p["gate_max_position_sigma"], p["gate_max_orientation_sigma"])
+        if self.gate.enabled and not meta.get("uncertainty"):
+            raise StartupError("gate_max_position_sigma / gate_max_orientation_sigma need a model trained with "
+                               "--uncertainty: a fixed covariance cannot tell a lost frame from a good one")
 
         def publisher(*args: Any) -> Any:
             pub = make_publisher(*args)
@@ -185,9 +190,13 @@ class LocalizerLogic:
             covariance = mounting.base_covariance(covariance, quaternion)
             position, quaternion = mounting.base_pose(position, quaternion)
         pose, with_cov = pose_messages(header.stamp, self.frame_id, position, quaternion, covariance)
-        self.pose_pub.publish(pose)
+        confident = self.gate.passes(estimate.sigma)
+        if confident:
+            self.pose_pub.publish(pose)
+        else:
+            self.stats.frame_gated()
         self.pose_cov_pub.publish(with_cov)
-        if self.seed is not None and self.seed.take(estimate.sigma):
+        if confident and self.seed is not None and self.seed.take(estimate.sigma):
             self.seed_pub.publish(with_cov)
             self.node.get_logger().info(f"seeded {self.seed_pub.topic_name}: position sigma "
                                         f"{estimate.sigma[0]:.3f} m, orientation sigma "
@@ -209,9 +218,10 @@ class LocalizerLogic:
         values = self.stats.report(slot.dropped)
         status = DiagnosticStatus(name=f"{self.node.get_fully_qualified_name()}: localization",
                                   hardware_id="eposenet")
-        recent = self.stats.rejected_since_last_report()
-        status.level = DiagnosticStatus.WARN if recent else DiagnosticStatus.OK
-        status.message = f"{recent} frames rejected in the last {self.diagnostics_period:g} s" if recent \
+        recent, lost = self.stats.rejected_since_last_report(), self.stats.gated_since_last_report()
+        status.level = DiagnosticStatus.WARN if recent or lost else DiagnosticStatus.OK
+        trouble = [f"{recent} frames rejected"] * bool(recent) + [f"lost: {lost} frames above the gate"] * bool(lost)
+        status.message = f"{', '.join(trouble)} in the last {self.diagnostics_period:g} s" if trouble \
             else "localizing"
         status.values = [KeyValue(key=k, value=v) for k, v in values]
         array = DiagnosticArray()

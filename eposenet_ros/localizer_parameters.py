@@ -33,10 +33,13 @@ DEFAULTS: Dict[str, Any] = {
     "initialpose_topic": "",
     "initialpose_max_position_sigma": 0.5,
     "initialpose_max_orientation_sigma": 0.2,
+    "gate_max_position_sigma": 0.0,
+    "gate_max_orientation_sigma": 0.0,
 }
 FLOAT_PARAMETERS = {"position_variance": (1e-9, 1e6), "orientation_variance": (1e-9, 1e3),
                     "diagnostics_period": (0.05, 60.0), "initialpose_max_position_sigma": (1e-6, 1e6),
-                    "initialpose_max_orientation_sigma": (1e-6, 10.0)}
+                    "initialpose_max_orientation_sigma": (1e-6, 10.0), "gate_max_position_sigma": (0.0, 1e6),
+                    "gate_max_orientation_sigma": (0.0, 10.0)}
 
 
 class StartupError(RuntimeError):
@@ -79,6 +82,11 @@ DESCRIPTIONS = {
                                                   "seed initialpose_topic", number=True),
     "initialpose_max_orientation_sigma": _descriptor("orientation standard deviation [rad] a frame must be "
                                                      "below to seed initialpose_topic", number=True),
+    "gate_max_position_sigma": _descriptor("frames whose position standard deviation [m] exceeds this are lost: "
+                                           "published on pose_with_covariance only, counted in /diagnostics, "
+                                           "never a seed (0: off; needs --uncertainty)", number=True),
+    "gate_max_orientation_sigma": _descriptor("the same gate on the orientation standard deviation [rad] (0: off)",
+                                              number=True),
 }
 
 

@@ -23,6 +23,8 @@ class LocalizerStats:
         self.latency_s: Deque[float] = collections.deque(maxlen=WINDOW)
         self._last_report = (time.monotonic(), 0, 0)
         self._rejected_reported = 0
+        self.gated = 0
+        self._gated_reported = 0
 
     def frame_received(self) -> None:
         with self._lock:
@@ -31,6 +33,16 @@ class LocalizerStats:
     def frame_rejected(self, reason: str) -> None:
         with self._lock:
             self.rejected[reason] += 1
+
+    def frame_gated(self) -> None:
+        """A localized frame above the confidence gate: published with its covariance, not as the pose."""
+        with self._lock:
+            self.gated += 1
+
+    def gated_since_last_report(self) -> int:
+        with self._lock:
+            recent, self._gated_reported = self.gated - self._gated_reported, self.gated
+        return recent
 
     def frame_processed(self, inference_s: float, latency_s: float) -> None:
         with self._lock:
@@ -61,6 +73,7 @@ class LocalizerStats:
                 ("frames_localized", str(self.processed)),
                 ("frames_dropped", str(dropped)),
                 ("frames_rejected", str(sum(self.rejected.values()))),
+                ("frames_gated", str(self.gated)),
             ]
             values += [(f"rejected_{reason}", str(count)) for reason, count in sorted(self.rejected.items())]
         for name, window in (("inference_ms", inference), ("latency_ms", latency)):

@@ -205,3 +205,55 @@ def test_a_model_whose_calibration_is_missing_or_broken_is_refused_in_one_line(t
     finally:
         graph.close()
     assert "\n" not in str(refused.value)
+
+
+def test_the_gate_keeps_lost_frames_off_pose_counts_them_and_never_seeds_from_them(uncertain_model):
+    """A position gate between the frames' sigmas: the least confident frame (sent first) goes out only on
+    pose_with_covariance, /diagnostics counts it, and the seed, which would take any frame here, comes from the
+    next one; a frame below the gate is on both topics."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    model = load_pose_model(uncertain_model)
+    sigmas = [model.predict(model.preprocessing.for_inference(f)).sigma[0] for f in FRAMES]
+    order = sorted(range(3), key=lambda k: -sigmas[k][0])
+    gate = float(sigmas[order[0]][0] + sigmas[order[1]][0]) / 2  # only the least confident frame is above it
+    graph, node = start(uncertain_model, gate_max_position_sigma=gate, initialpose_topic="/initialpose",
+                        initialpose_max_position_sigma=1e6, initialpose_max_orientation_sigma=10.0)
+    try:
+        seeds = record(graph, "/initialpose", durable=True)
+        with_cov = record(graph, "/pose_with_covariance")
+        diagnostics = []
+        graph.node.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 10)
+        for i, k in enumerate(order):
+            stamp = 23_000_000_000 + 10 * i + k
+            if i == 0:  # gated: no pose answers it, so wait for its pose_with_covariance instead
+                graph.image_pub.publish(image_message(FRAMES[k], stamp))
+                assert wait_until(lambda: any(m.header.stamp.nanosec % 10 == k for m in with_cov))
+            else:
+                graph.send_and_wait(image_message(FRAMES[k], stamp))
+        assert wait_until(lambda: len(with_cov) >= 3)
+        time.sleep(0.5)
+        assert sorted(p.header.stamp.nanosec % 10 for p in graph.poses) == sorted(order[1:])
+        assert len(seeds) == 1 and seeds[0].header.stamp.nanosec % 10 == order[1]
+
+        def gated_count():
+            for array in diagnostics:
+                values = {v.key: v.value for status in array.status for v in status.values}
+                if values.get("frames_gated") == "1":
+                    return True
+            return False
+
+        assert wait_until(gated_count)
+    finally:
+        node.close()
+        graph.close()
+
+
+def test_a_gate_needs_a_model_with_uncertainty(tiny_model):
+    graph = Graph()
+    try:
+        with pytest.raises(StartupError, match="gate_max_position_sigma"):
+            Localizer(context=graph.context, parameter_overrides=[
+                Parameter("model_path", value=str(tiny_model)), Parameter("gate_max_position_sigma", value=0.5)])
+    finally:
+        graph.close()

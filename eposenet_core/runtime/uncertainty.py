@@ -126,8 +126,22 @@ def calibrated_sigma(log_scale: Optional[np.ndarray], calibration: Optional[Dict
     return raw_scales(log_scale) * factors
 
 
+# what a published sigma is kept within: positive definite, and never more unsure than a position 10 km off or a
+# rotation error of pi (no rotation is further); a non-finite sigma is the most unsure
+SIGMA_BOUNDS = ((1e-6, 1e4), (1e-6, math.pi))
+
+
+def bounded_sigma(sigma: np.ndarray) -> np.ndarray:
+    """``sigma`` (position [m], orientation [rad]) within SIGMA_BOUNDS, non-finite values at the upper bound."""
+    (low_t, high_t), (low_q, high_q) = SIGMA_BOUNDS
+    sigma = np.nan_to_num(np.asarray(sigma, np.float64), nan=np.inf)
+    return np.clip(sigma, [low_t, low_q], [high_t, high_q])
+
+
 def covariance_6x6(sigma: np.ndarray) -> np.ndarray:
-    """Row-major ROS pose covariance (x, y, z, roll, pitch, yaw) of one frame's sigma (position, orientation)."""
+    """Row-major ROS pose covariance (x, y, z, roll, pitch, yaw) of one frame's sigma (position, orientation),
+    finite and positive definite whatever the sigma (:func:`bounded_sigma`)."""
+    sigma = bounded_sigma(sigma)
     return np.diag([sigma[0] ** 2] * 3 + [sigma[1] ** 2] * 3)
 
 
