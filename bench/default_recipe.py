@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import cpu_seconds, save_json, seed_errors, seed_runs, start_sweep  # noqa: E402
 from models import Model  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
-from seed_tables import compare, seed_table  # noqa: E402
+from seed_tables import compare_pairs, seed_table  # noqa: E402
 from stats import mean_std  # noqa: E402
 
 from eposenet_core.data.datasets.synthetic import SyntheticDataset  # noqa: E402
@@ -98,10 +98,8 @@ def main() -> int:
     errors = {name: seed_errors(out, variant.key, protocol, seeds, test) for name, variant in chosen.items()}
     baselines = dict(baseline_rows(train_set, test))
     table = seed_table([(v.label, errors[n], timings[n]) for n, v in chosen.items()], baselines)
-    findings, figures = [], {}
-    for a, b in (("default", "mlp"), ("default", "default_30"), ("mlp", "mlp_30"), ("default_30", "mlp_30")):
-        line, figures[f"{a}_minus_{b}"] = compare(f"{chosen[a].label} minus {chosen[b].label}", errors[a], errors[b])
-        findings.append(line)
+    findings, figures = compare_pairs((("default", "mlp"), ("default", "default_30"), ("mlp", "mlp_30"),
+                                       ("default_30", "mlp_30")), {n: v.label for n, v in chosen.items()}, errors)
     spread = {n: [mean_std(errors[n][0])[1], mean_std(errors[n][1])[1]] for n in chosen}
     curves(BENCH / "default_recipe_curves.png", {v.label: [out / f"{v.key}_s{s}" for s in seeds]
                                                  for v in chosen.values()},

@@ -42,6 +42,16 @@ def verdicts_text(figures: Dict[str, List[float]], emphasis: str = "**") -> str:
                      for _, unit, what, digits in AXES)
 
 
+def compare_pairs(pairs: Sequence[Tuple[str, str]], labels: Dict[str, str], errors: Dict[str, Errors]
+                  ) -> Tuple[List[str], Dict[str, Dict[str, List[float]]]]:
+    """A finding line per pair (a, b), 'label a minus label b', and the intervals keyed 'a_minus_b'."""
+    findings, figures = [], {}
+    for a, b in pairs:
+        line, figures[f"{a}_minus_{b}"] = compare(f"{labels[a]} minus {labels[b]}", errors[a], errors[b])
+        findings.append(line)
+    return findings, figures
+
+
 def compare(claim: str, a: Errors, b: Errors, paired_seeds: bool = False) -> Tuple[str, Dict[str, List[float]]]:
     """One finding line for '``a`` has lower errors than ``b``' with both axes' intervals and verdicts
     (``paired_seeds``: seed k of both is one trained model, see stats.bootstrap)."""

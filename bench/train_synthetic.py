@@ -18,7 +18,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import cpu_seconds, save_json, seed_errors, seed_runs, start_sweep, validation_curves  # noqa: E402
 from models import Model, parameter_matched  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
-from seed_tables import compare, seed_table  # noqa: E402
+from seed_tables import compare_pairs, seed_table  # noqa: E402
 from stats import mean_std  # noqa: E402
 
 from eposenet_core.evaluation.baselines import baseline_rows  # noqa: E402
@@ -51,12 +51,9 @@ def main() -> int:
     errors = {name: seed_errors(out, model.key, protocol, seeds, test) for name, model in chosen.items()}
     baselines = dict(baseline_rows(train_set, test))
     table = seed_table([(m.label, errors[n], timings[n]) for n, m in chosen.items()], baselines)
-    findings, figures = [], {}
     claims = [("n8_eq", "n1"), ("n8_eq", "resnet18"), ("n8_mlp", "n1"), ("n8_mlp", "resnet18"),
               ("n8_eq_pm", "n1"), ("n8_eq_pm", "resnet18"), ("n8_eq_e2wrn", "n8_eq"), ("n8_eq", "n8_mlp")]
-    for a, b in claims:
-        line, figures[f"{a}_minus_{b}"] = compare(f"{chosen[a].label} minus {chosen[b].label}", errors[a], errors[b])
-        findings.append(line)
+    findings, figures = compare_pairs(claims, {n: m.label for n, m in chosen.items()}, errors)
     validation_curves(BENCH / "validation_curves.png", {chosen[n].label: out / f"{chosen[n].key}_s0" for n in chosen},
                       f"{protocol.name} protocol, seed 0")
     cpu = cpu_seconds([t for ts in timings.values() for t in ts])
