@@ -9,7 +9,11 @@ balls against the nominal 3-D Gaussian values; the mean negative
 log-likelihood against the best constant covariance fitted on the same
 validation frames; the median error of the 50% most confident frames against
 all frames; and the AUROC with which sigma tells the unseen scene's frames
-from the test frames.
+from the test frames. Each figure is given for both calibrations of the same
+trained model: the split-conformal factors the checkpoint carries (the
+default, fitted at 95%) and maximum-likelihood factors refitted on the same
+validation frames (``--calibration ml``); their 95%-ball coverage is the level
+a Mahalanobis gate uses.
 """
 from __future__ import annotations
 
@@ -22,6 +26,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import cpu_seconds, predict, save_json, seed_runs, start_sweep  # noqa: E402
+from eposenet_core.runtime.checkpoint import load_checkpoint  # noqa: E402
 from models import Model  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
 
@@ -29,7 +34,8 @@ from eposenet_core.data.datasets.base import held_out_split  # noqa: E402
 from eposenet_core.data.datasets.synthetic import SyntheticDataset  # noqa: E402
 from eposenet_core.evaluation.metrics import PoseErrors  # noqa: E402
 from eposenet_core.training.trainer import VALIDATION_FRACTION  # noqa: E402
-from eposenet_core.runtime.uncertainty import CHI3_COVERAGE, auroc, coverage, fit_factor, gaussian_nll  # noqa: E402
+from eposenet_core.runtime.uncertainty import (CHI3_COVERAGE, DEFAULT_LEVEL, auroc, chi3_radius,  # noqa: E402
+                                              coverage, fit_factor, gaussian_nll)
 
 UNSEEN_SCENE_SEED = 7
 AXES = (("position", 0, "m"), ("orientation", 1, "rad"))
@@ -41,22 +47,29 @@ def options(parser) -> None:
 
 
 def frame_figures(run: Path, checkpoint: str, dataset) -> dict:
-    """Per-frame errors (position m, orientation rad) and calibrated sigmas of a run on ``dataset``."""
+    """Per-frame errors (position m, orientation rad), calibrated sigmas and the raw scales behind them (sigma
+    over the checkpoint's factors) of a run on ``dataset``."""
     prediction = predict(run, dataset, checkpoint)
     errors = PoseErrors.between(prediction.position, prediction.quaternion, dataset.positions, dataset.quaternions)
+    calibration = load_checkpoint(run / checkpoint)["uncertainty_calibration"]
+    factors = np.array([calibration["position"], calibration["orientation"]])
     return {"errors": np.stack([errors.position_m, np.radians(errors.orientation_deg)], axis=1),
-            "sigma": prediction.sigma}
+            "sigma": prediction.sigma, "raw": prediction.sigma / factors}
 
 
 def seed_figures(val: dict, test: dict, unseen: dict) -> dict:
-    """Every figure of one seed's model."""
+    """Every figure of one seed's model; ``ml_`` figures with maximum-likelihood factors refitted on ``val``."""
     out = {}
+    radius = chi3_radius(DEFAULT_LEVEL)
     for name, axis, _ in AXES:
         e, s = test["errors"][:, axis], test["sigma"][:, axis]
         constant = fit_factor(val["errors"][:, axis], np.ones(len(val["errors"])))
-        for k in CHI3_COVERAGE:
-            out[f"{name}_coverage_{k}"] = coverage(e, s, k)
-        out[f"{name}_nll"] = gaussian_nll(e, s)
+        ml = fit_factor(val["errors"][:, axis], val["raw"][:, axis]) * test["raw"][:, axis]
+        for prefix, sigma in (("", s), ("ml_", ml)):
+            for k in CHI3_COVERAGE:
+                out[f"{prefix}{name}_coverage_{k}"] = coverage(e, sigma, k)
+            out[f"{prefix}{name}_coverage_95"] = coverage(e, sigma, radius)
+            out[f"{prefix}{name}_nll"] = gaussian_nll(e, sigma)
         out[f"{name}_nll_constant"] = gaussian_nll(e, np.full_like(e, constant))
         confident = s <= np.median(s)
         out[f"{name}_confident_half_ratio"] = float(np.median(e[confident]) / np.median(e))
@@ -87,11 +100,14 @@ def main() -> int:
         per_seed.append(seed_figures(*(frame_figures(run, protocol.checkpoint, d) for d in (val, test, unseen))))
     figures = {k: [f[k] for f in per_seed] for k in per_seed[0]}
     rows = ["| figure | position | orientation | target |", "|---|---|---|---|"]
-    for k, nominal in CHI3_COVERAGE.items():
-        rows.append(f"| inside the {k}-sigma ball | {mean_std(figures[f'position_coverage_{k}'])} | "
-                    f"{mean_std(figures[f'orientation_coverage_{k}'])} | {nominal:.3f} +/- 0.10 |")
-    rows += [f"| NLL, per-frame sigma | {mean_std(figures['position_nll'])} | "
-             f"{mean_std(figures['orientation_nll'])} | below the constant's |",
+    for prefix, method in (("", "conformal (default)"), ("ml_", "maximum likelihood")):
+        for k, nominal in [*CHI3_COVERAGE.items(), (95, DEFAULT_LEVEL)]:
+            ball = "95% ball (2.80 sigma)" if k == 95 else f"{k}-sigma ball"
+            rows.append(f"| {method}: inside the {ball} | {mean_std(figures[f'{prefix}position_coverage_{k}'])} | "
+                        f"{mean_std(figures[f'{prefix}orientation_coverage_{k}'])} | {nominal:.3f} +/- 0.05 |")
+        rows.append(f"| {method}: NLL, per-frame sigma | {mean_std(figures[f'{prefix}position_nll'])} | "
+                    f"{mean_std(figures[f'{prefix}orientation_nll'])} | below the constant's |")
+    rows += [
              f"| NLL, best constant sigma (fitted on validation) | {mean_std(figures['position_nll_constant'])} | "
              f"{mean_std(figures['orientation_nll_constant'])} | - |",
              f"| median error of the 50% most confident / all | "
@@ -104,11 +120,13 @@ def main() -> int:
     n = len(seeds)
     checks = []
     for name in ("position", "orientation"):
-        cov = sum(all(abs(f[f"{name}_coverage_{k}"] - v) <= 0.10 for k, v in CHI3_COVERAGE.items()) for f in per_seed)
+        cov = sum(all(abs(f[f"{name}_coverage_{k}"] - v) <= 0.05 for k, v in CHI3_COVERAGE.items()) for f in per_seed)
+        gate = sum(abs(f[f"{name}_coverage_95"] - DEFAULT_LEVEL) <= 0.05 for f in per_seed)
         nll = sum(f[f"{name}_nll"] < f[f"{name}_nll_constant"] for f in per_seed)
         half = sum(f[f"{name}_confident_half_ratio"] <= 0.7 for f in per_seed)
         roc = sum(f[f"{name}_auroc_unseen"] >= 0.9 for f in per_seed)
-        checks.append(f"- {name}: coverage within 10 points at 1, 2 and 3 sigma in {cov} of {n} seeds; NLL below "
+        checks.append(f"- {name}: coverage within 5 points at 1, 2 and 3 sigma in {cov} of {n} seeds, and at the 95% "
+                      f"ball in {gate} of {n}; NLL below "
                       f"the constant's in {nll} of {n}; confident half at most 0.7x in {half} of {n}; AUROC at "
                       f"least 0.9 in {roc} of {n}.")
     cpu = cpu_seconds(timings)

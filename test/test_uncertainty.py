@@ -42,6 +42,13 @@ def test_the_chi_quantiles_are_the_known_ones():
     assert uncertainty.frames_needed(0.95) == 19 and uncertainty.frames_needed(0.9) == 9
 
 
+def test_the_calibration_warns_until_the_corrected_rank_is_below_the_largest_error():
+    assert "no coverage guarantee" in uncertainty.calibration_warning(18)
+    assert "only through their largest error" in uncertainty.calibration_warning(37)  # ceil(38 * 0.95) = 37
+    assert "only through their largest error" in uncertainty.calibration_warning(38)  # ceil(39 * 0.95) = 38
+    assert uncertainty.calibration_warning(39) is None  # ceil(40 * 0.95) = 38 < 39
+
+
 def test_the_conformal_factor_takes_the_corrected_rank():
     """39 frames at level 0.95: the ceil(40 * 0.95) = 38th smallest score, over the 95% radius; 10 frames are too
     few for that rank and take the largest."""

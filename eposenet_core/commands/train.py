@@ -32,7 +32,7 @@ from ..models.heads import HEADS
 from ..models.epose_net import BACKBONES
 from ..runtime.model_files import resolve_device
 from ..runtime.preprocessing import is_exact_size, nearest_exact_sizes
-from ..runtime.uncertainty import CALIBRATIONS, DEFAULT_LEVEL, frames_needed
+from ..runtime.uncertainty import CALIBRATIONS, calibration_warning
 from ..training.schedule import DEFAULT_STEPS, MIN_DEFAULT_EPOCHS, SCHEDULES
 from ..training.config import TrainConfig
 from ..training.run_state import restore_from
@@ -229,12 +229,10 @@ def explicit_options(parser: argparse.ArgumentParser, argv: List[str]) -> set:
 
 
 def warn_if_too_few_to_calibrate(args: TrainConfig, frames: int) -> None:
-    """One warning when the validation frames are too few for the conformal calibration's guarantee."""
-    needed = frames_needed(DEFAULT_LEVEL)
-    if args.uncertainty and args.calibration == "conformal" and frames < needed:
-        LOG.warning("%d validation frames are too few to calibrate sigma at %.0f%% (split conformal needs %d): the "
-                    "largest validation error sets it, with no coverage guarantee; hold out more (--val-fraction)",
-                    frames, 100 * DEFAULT_LEVEL, needed)
+    """One warning when the validation frames are too few for a tight conformal calibration."""
+    warning = calibration_warning(frames) if args.uncertainty and args.calibration == "conformal" else None
+    if warning:
+        LOG.warning("%s; hold out more (--val-fraction, --val-data)", warning)
 
 
 def main(argv: Optional[List[str]] = None) -> int:

@@ -52,6 +52,23 @@ def frames_needed(level: float) -> int:
     return math.ceil(level / (1.0 - level) - 1e-9)
 
 
+def calibration_warning(frames: int, level: float = DEFAULT_LEVEL) -> Optional[str]:
+    """What a conformal calibration on ``frames`` validation frames cannot promise, or None when it can.
+
+    Below :func:`frames_needed` there is no guarantee; until the corrected rank falls below the largest error
+    (2 * frames_needed + 1 frames: 39 at 95%), the largest validation error sets sigma and more than ``level``
+    of new frames fall inside its ball (bench/RESULTS.md: 0.99 at 95% on 37 frames)."""
+    needed = frames_needed(level)
+    if frames < needed:
+        return (f"{frames} validation frames are too few to calibrate sigma at {100 * level:.0f}% (split conformal "
+                f"needs {needed}): the largest validation error sets it, with no coverage guarantee")
+    if math.ceil((frames + 1) * level) >= frames:
+        return (f"{frames} validation frames calibrate sigma at {100 * level:.0f}% only through their largest "
+                f"error, so more than {100 * level:.0f}% of new frames will fall inside its ball (sigma too large); "
+                f"{2 * needed + 1} or more give a tighter calibration")
+    return None
+
+
 def raw_scales(log_scale: np.ndarray) -> np.ndarray:
     """exp of the network's log-scales [B, 2] (position, orientation), clipped to stay finite."""
     return np.exp(np.clip(np.asarray(log_scale, dtype=np.float64), -30.0, 30.0))
