@@ -13,7 +13,11 @@ from the test frames. Each figure is given for both calibrations of the same
 trained model: the split-conformal factors the checkpoint carries (the
 default, fitted at 95%) and maximum-likelihood factors refitted on the same
 validation frames (``--calibration ml``); their 95%-ball coverage is the level
-a Mahalanobis gate uses.
+a Mahalanobis gate uses. Under each named shift of the test frames
+(eposenet_core/data/scene_shifts.py: lighting, occluders, motion blur) and
+on the unseen scene it reports how much the error grows, how coverage at the
+95% ball holds, and the AUROC with which sigma tells the shifted frames from
+the clean ones.
 """
 from __future__ import annotations
 
@@ -32,6 +36,7 @@ from results_md import command_line, machine, write_section  # noqa: E402
 
 from eposenet_core.data.datasets.base import held_out_split  # noqa: E402
 from eposenet_core.data.datasets.synthetic import SyntheticDataset  # noqa: E402
+from eposenet_core.data.scene_shifts import SHIFTS, ShiftedDataset  # noqa: E402
 from eposenet_core.evaluation.metrics import PoseErrors  # noqa: E402
 from eposenet_core.training.trainer import VALIDATION_FRACTION  # noqa: E402
 from eposenet_core.runtime.uncertainty import (CHI3_COVERAGE, DEFAULT_LEVEL, auroc, chi3_radius,  # noqa: E402
@@ -55,6 +60,19 @@ def frame_figures(run: Path, checkpoint: str, dataset) -> dict:
     factors = np.array([calibration["position"], calibration["orientation"]])
     return {"errors": np.stack([errors.position_m, np.radians(errors.orientation_deg)], axis=1),
             "sigma": prediction.sigma, "raw": prediction.sigma / factors}
+
+
+def shift_figures(test: dict, shifted: dict, name: str) -> dict:
+    """How the error, the 95%-ball coverage and sigma's separation change from the clean test frames to
+    ``shifted`` (position and orientation)."""
+    radius = chi3_radius(DEFAULT_LEVEL)
+    out = {}
+    for axis_name, axis, _ in AXES:
+        e, s = shifted["errors"][:, axis], shifted["sigma"][:, axis]
+        out[f"{name}_{axis_name}_error_ratio"] = float(np.median(e) / np.median(test["errors"][:, axis]))
+        out[f"{name}_{axis_name}_coverage_95"] = coverage(e, s, radius)
+        out[f"{name}_{axis_name}_auroc"] = auroc(test["sigma"][:, axis], s)
+    return out
 
 
 def seed_figures(val: dict, test: dict, unseen: dict) -> dict:
@@ -95,9 +113,15 @@ def main() -> int:
     test = SyntheticDataset(spec, "test")
     unseen = SyntheticDataset(dataclasses.replace(spec, seed=args.unseen_scene_seed), "test")
     per_seed = []
+    shifted = {name: ShiftedDataset(test, name) for name in SHIFTS}
     for s in seeds:
         run = out / f"{key}_s{s}"
-        per_seed.append(seed_figures(*(frame_figures(run, protocol.checkpoint, d) for d in (val, test, unseen))))
+        clean, unseen_figures = (frame_figures(run, protocol.checkpoint, d) for d in (test, unseen))
+        figures = seed_figures(frame_figures(run, protocol.checkpoint, val), clean, unseen_figures)
+        for name, dataset in shifted.items():
+            figures.update(shift_figures(clean, frame_figures(run, protocol.checkpoint, dataset), name))
+        figures.update(shift_figures(clean, unseen_figures, "unseen scene"))
+        per_seed.append(figures)
     figures = {k: [f[k] for f in per_seed] for k in per_seed[0]}
     rows = ["| figure | position | orientation | target |", "|---|---|---|---|"]
     for prefix, method in (("", "conformal (default)"), ("ml_", "maximum likelihood")):
@@ -117,6 +141,12 @@ def main() -> int:
              f"{mean_std(figures['orientation_auroc_unseen'])} | >= 0.9 |",
              f"| unseen scene inside the 2-sigma ball | {mean_std(figures['position_unseen_coverage_2'])} | "
              f"{mean_std(figures['orientation_unseen_coverage_2'])} | - |"]
+    shift_rows = ["| shift | median error, x the clean test frames' | inside the 95% ball | AUROC of sigma, shifted vs "
+                  "clean |", "|---|---|---|---|"]
+    for name in [*SHIFTS, "unseen scene"]:
+        cells = [" / ".join(mean_std(figures[f"{name}_{axis}_{what}"]) for axis, _, _ in AXES)
+                 for what in ("error_ratio", "coverage_95", "auroc")]
+        shift_rows.append(f"| {name} | {' | '.join(cells)} |")
     n = len(seeds)
     checks = []
     for name in ("position", "orientation"):
@@ -138,7 +168,9 @@ def main() -> int:
         f"frames of scene seed {args.unseen_scene_seed} (never trained on). Training CPU time {cpu:.0f} s; wall "
         f"time {time.perf_counter() - start:.0f} s.", "",
         "Cells: mean +/- std over seeds. Nominal coverage is that of a 3-D isotropic Gaussian "
-        "(the error norm inside k sigma).", "", *rows, "", *checks])
+        "(the error norm inside k sigma).", "", *rows, "", *checks, "",
+        "Under shifts (cells: position / orientation, mean +/- std over seeds; the 95% ball of the clean test "
+        "frames' calibration; target: coverage falls by less than the error grows):", "", *shift_rows])
     print(body)
     write_section("uncertainty", body)
     save_json("uncertainty", {"protocol": protocol.name, "seeds": seeds, "cpu_s": cpu, "figures": figures})
