@@ -10,19 +10,20 @@ from typing import Optional
 
 import numpy as np
 
+from .confidence_gate import ConfidenceGate
+
 
 class InitialPoseSeed:
     """Accepts exactly one frame: the first with position sigma [m] and orientation sigma [rad] below both limits."""
 
     def __init__(self, max_position_sigma: float, max_orientation_sigma: float):
-        self.max_position_sigma = float(max_position_sigma)
-        self.max_orientation_sigma = float(max_orientation_sigma)
+        self.limits = ConfidenceGate(max_position_sigma, max_orientation_sigma)
         self.sent = False
 
     def take(self, sigma: Optional[np.ndarray]) -> bool:
         """True for the frame to send (then never again); ``sigma`` is (position, orientation) or None."""
         if self.sent or sigma is None:
             return False
-        if sigma[0] <= self.max_position_sigma and sigma[1] <= self.max_orientation_sigma:
+        if self.limits.passes(sigma):
             self.sent = True
         return self.sent

@@ -218,7 +218,7 @@ class LocalizerLogic:
         values = self.stats.report(slot.dropped)
         status = DiagnosticStatus(name=f"{self.node.get_fully_qualified_name()}: localization",
                                   hardware_id="eposenet")
-        recent, lost = self.stats.rejected_since_last_report(), self.stats.gated_since_last_report()
+        recent, lost = self.stats.trouble_since_last_report()
         status.level = DiagnosticStatus.WARN if recent or lost else DiagnosticStatus.OK
         trouble = [f"{recent} frames rejected"] * bool(recent) + [f"lost: {lost} frames above the gate"] * bool(lost)
         status.message = f"{', '.join(trouble)} in the last {self.diagnostics_period:g} s" if trouble \

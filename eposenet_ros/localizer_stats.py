@@ -22,9 +22,8 @@ class LocalizerStats:
         self.inference_s: Deque[float] = collections.deque(maxlen=WINDOW)
         self.latency_s: Deque[float] = collections.deque(maxlen=WINDOW)
         self._last_report = (time.monotonic(), 0, 0)
-        self._rejected_reported = 0
         self.gated = 0
-        self._gated_reported = 0
+        self._trouble_reported = (0, 0)  # (rejected, gated) at the previous trouble_since_last_report
 
     def frame_received(self) -> None:
         with self._lock:
@@ -39,22 +38,19 @@ class LocalizerStats:
         with self._lock:
             self.gated += 1
 
-    def gated_since_last_report(self) -> int:
-        with self._lock:
-            recent, self._gated_reported = self.gated - self._gated_reported, self.gated
-        return recent
-
     def frame_processed(self, inference_s: float, latency_s: float) -> None:
         with self._lock:
             self.processed += 1
             self.inference_s.append(inference_s)
             self.latency_s.append(latency_s)
 
-    def rejected_since_last_report(self) -> int:
-        """Frames rejected since the previous call: /diagnostics warns about recent trouble, not old."""
+    def trouble_since_last_report(self) -> Tuple[int, int]:
+        """Frames rejected and frames gated since the previous call: /diagnostics warns about recent trouble,
+        not old."""
         with self._lock:
-            total = sum(self.rejected.values())
-            recent, self._rejected_reported = total - self._rejected_reported, total
+            totals = (sum(self.rejected.values()), self.gated)
+            recent = tuple(now - then for now, then in zip(totals, self._trouble_reported))
+            self._trouble_reported = totals
         return recent
 
     def report(self, dropped: int) -> List[Tuple[str, str]]:

@@ -29,7 +29,7 @@ def _lighting(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     angle = rng.uniform(0, 2 * np.pi)
     y, x = np.mgrid[0:h, 0:w]
     ramp = ((x / max(w - 1, 1) - 0.5) * np.cos(angle) + (y / max(h - 1, 1) - 0.5) * np.sin(angle)) + 0.5
-    light = rng.uniform(0.45, 0.7) * (0.5 + ramp)  # from half the exposure on the far side to 1.5x on the near
+    light = rng.uniform(0.45, 0.7) * (0.5 + ramp)  # 0.3x to 1.7x of the lowered exposure across the frame
     return np.clip(rgb * light[..., None], 0, 255).astype(np.uint8)
 
 
