@@ -9,7 +9,7 @@ derived buffers are recomputed from the averaged weights whenever the model runs
 from __future__ import annotations
 
 import copy
-from typing import List, Tuple
+from typing import List, Optional, Tuple
 
 import torch
 
@@ -37,13 +37,20 @@ class WeightAverage:
         for parameter in self.module.parameters():
             parameter.requires_grad_(False)
         self.steps = 0
+        # (average, model) tensor pairs, found once per trained model: walking escnn's modules for them
+        # takes longer than a training step of a small model (bench/RESULTS.md, "Training recipe")
+        self._pairs: List[Tuple[torch.Tensor, torch.Tensor]] = []
+        self._paired_with: Optional[int] = None
 
     @torch.no_grad()
     def update(self, model: EPoseNet) -> None:
         """Fold the weights after an optimiser step into the average (the unwrapped model under DDP)."""
-        current = dict(averaged_tensors(model))
-        for name, average in averaged_tensors(self.module):
-            value = current[name].detach()
+        if self._paired_with != id(model):
+            current = dict(averaged_tensors(model))
+            self._pairs = [(average, current[name]) for name, average in averaged_tensors(self.module)]
+            self._paired_with = id(model)
+        for average, value in self._pairs:
+            value = value.detach()
             if self.steps == 0 or not average.is_floating_point():
                 average.copy_(value)
             else:
