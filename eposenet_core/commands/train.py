@@ -97,6 +97,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--roll-augment", type=float, default=0.0, metavar="DEG",
                         help="rotate each training crop by a random angle within +/-DEG about its centre "
                         "and roll its ground-truth orientation to match (0: off)")
+    parser.add_argument("--colour-jitter", type=float, default=0.0, metavar="S",
+                        help="jitter each training crop's brightness, contrast and saturation by a factor within "
+                        "1 +/- S and its hue by up to S x 90 deg (0: off; docs/training.md)")
     parser.add_argument("--uncertainty", action="store_true",
                         help="predict per-frame (s_t, s_q) and train them with the per-frame learned-weights loss; "
                         "each checkpoint calibrates them on the validation split into per-frame standard "
@@ -171,6 +174,8 @@ def validate_args(args: TrainConfig) -> None:
         raise ValueError("--head equivariant needs --group-order >= 2 (N=1 has no rotation for the pose to follow)")
     if not 0 <= args.roll_augment <= 180:
         raise ValueError("--roll-augment must be in [0, 180] degrees")
+    if not 0 <= args.colour_jitter <= 1:
+        raise ValueError("--colour-jitter must be in [0, 1]")
     if args.plateau_patience < 0:
         raise ValueError("--plateau-patience must be >= 0")
     if args.backbone == "resnet18" and args.group_order != 1:

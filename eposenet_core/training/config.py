@@ -59,6 +59,7 @@ class TrainConfig:
     weight_decay: float
     ema: float
     roll_augment: float
+    colour_jitter: float
     s_t: float
     s_q: float
     seed: int

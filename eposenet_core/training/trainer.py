@@ -137,7 +137,8 @@ class Trainer:
         LOG.info("caching %d training and %d validation frames at %s", len(splits.train), len(splits.val),
                  "the training resolution" if cache is None else cache)
         self.train_frames = TrainingFrames(splits.train, self.preprocessing, random_crop=True,
-                                           roll_deg=config.roll_augment, cache_dir=cache, name=f"train-{dist_ctx.rank}")
+                                           roll_deg=config.roll_augment, cache_dir=cache, name=f"train-{dist_ctx.rank}",
+                                           colour_jitter=config.colour_jitter)
         self.validator = Validator(splits.val, self.preprocessing, dist_ctx, max(self.local_batch, 32), cache,
                                    config.calibration)
         self.reference = Reference.between(splits.train, splits.val)
