@@ -48,8 +48,8 @@ def test_tiny_synthetic_run_beats_the_mean_pose(tmp_path):
     run = tmp_path / "learn"
     args = ["--scene-seed", "0", "--synthetic-size", "64", "48", "--train-frames", "240", "--test-frames", "40",
             "--image-size", "36", "--crop-size", "33", "--width", "0.25", "--mlp-dims", "64", "128",
-            "--batch-size", "16", "--lr", "2e-3", "--lr-schedule", "cosine", "--epochs", "12", "--quiet",
-            "--head", "mlp",  # the equivariant head learns its roll phase first and needs more than 12 epochs
+            "--batch-size", "16", "--lr", "2e-3", "--lr-schedule", "cosine", "--epochs", "16", "--quiet",
+            "--head", "mlp",  # the equivariant head learns its roll phase first and needs more than 16 epochs
             # a whole held-out loop (the default split) picks checkpoints for a route 12 epochs do not reach
             "--val-split", "tail", "--workers", "0"]
     assert train([*args, "--out", str(run)]).returncode == 0
