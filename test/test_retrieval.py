@@ -19,6 +19,7 @@ from eposenet_core.runtime.model_files import (
 from eposenet_core.runtime.named_outputs import LOOKUP, REFINED, REGRESSION
 from eposenet_core.runtime.onnx_runner import OnnxPoseModel
 from eposenet_core.runtime.retrieval import (
+    APPEARANCE,
     RETRIEVAL_KEY,
     Fusion,
     RetrievalDatabase,
@@ -28,6 +29,7 @@ from eposenet_core.runtime.retrieval import (
     roll_quaternions,
 )
 from eposenet_core.data.roll_augmentation import rolled_quaternion
+from eposenet_core.runtime.appearance import QUERY_OFFSETS_DEG, canonical_thumbnails
 
 SIDE = 65  # 1 mod 32: rot90 is exact through every stride
 
@@ -77,13 +79,63 @@ def test_retrieved_orientation_rolls_with_the_query_exactly(group_order):
     database = RetrievalDatabase.build(descriptors, phases, rng.normal(size=(6, 3)), quats)
     for k in (1, 2, -1):
         _, query, query_phase = describe(model, torch.rot90(x, k, dims=(2, 3)))
-        top, _ = database.neighbours(query, 1)
+        top, _, _ = database.neighbours(query, 1)
         assert top[:, 0].tolist() == list(range(6))
         _, looked = database.lookup(query, query_phase, 1)
         expected = np.stack([rolled_quaternion(q, 90.0 * k) for q in quats])
         assert geometry.orientation_error_deg(looked, expected).max() < 0.01
         # without the roll correction the answer is off by the roll itself
         assert geometry.orientation_error_deg(database.quaternions[top[:, 0]], expected).min() > 80
+
+
+def smooth_images(count: int) -> torch.Tensor:
+    """Random images with structure at the scale of a thumbnail cell (noise would average out)."""
+    torch.manual_seed(count)
+    return torch.nn.functional.interpolate(torch.rand(count, 3, 7, 7), size=(SIDE, SIDE), mode="bilinear")
+
+
+@pytest.mark.parametrize("group_order", [4, 8])
+def test_appearance_keys_are_roll_invariant_and_find_the_frame_whatever_the_roll(group_order):
+    """Crops rotated back by their phase: a training frame rolled by quarter turns has its own key, is found,
+    and its orientation comes back rolled by the turn; without the phase the key is another image's."""
+    model = random_model(group_order)
+    x = smooth_images(6)
+    _, _, phases = describe(model, x)
+    keys = canonical_thumbnails(x.numpy(), phases)[:, 0]
+    rng = np.random.default_rng(3)
+    quats = geometry.canonical_quaternion(rng.normal(size=(6, 4)))
+    quats /= np.linalg.norm(quats, axis=1, keepdims=True)
+    database = RetrievalDatabase.build(keys, phases, rng.normal(size=(6, 3)), quats, keys=APPEARANCE)
+    assert database.query_offsets_deg == tuple(float(o) for o in QUERY_OFFSETS_DEG)
+    for k in (1, 2, -1):
+        rolled = torch.rot90(x, k, dims=(2, 3))
+        _, _, rolled_phases = describe(model, rolled)
+        assert np.abs(canonical_thumbnails(rolled.numpy(), rolled_phases)[:, 0] - keys).max() < 1e-3
+        upright = canonical_thumbnails(rolled.numpy(), np.zeros(6))[:, 0]
+        assert np.abs(upright - keys).max() > 0.1  # the check can fail: the phase is what undoes the roll
+        queries = database.query_keys(None, rolled_phases, rolled.numpy())
+        top, similarity, offsets = database.neighbours(queries, 1)
+        assert top[:, 0].tolist() == list(range(6)) and np.all(offsets == 0) and similarity.min() > 0.99
+        _, looked = database.lookup(queries, rolled_phases, 1)
+        expected = np.stack([rolled_quaternion(q, 90.0 * k) for q in quats])
+        assert geometry.orientation_error_deg(looked, expected).max() < 0.01
+
+
+def test_the_winning_offset_rolls_the_neighbour():
+    """A query whose phase is 20 deg off its true roll is matched at the -20 deg offset, and the answer is
+    corrected by it."""
+    x = smooth_images(5).numpy()
+    quats = np.tile([1.0, 0.0, 0.0, 0.0], (5, 1))
+    database = RetrievalDatabase.build(canonical_thumbnails(x, np.zeros(5))[:, 0], np.zeros(5), np.zeros((5, 3)),
+                                       quats, keys=APPEARANCE)
+    queries = database.query_keys(None, np.radians([20.0]), x[:1])
+    top, _, offsets = database.neighbours(queries, 1)
+    assert top[0, 0] == 0 and offsets[0, 0] == -20.0
+    _, looked = database.lookup(queries, np.radians([20.0]), 1)
+    assert geometry.orientation_error_deg(looked, quats[:1])[0] < 1e-4  # 0 - (20 - 20): no roll left
+    # the check can fail: at its phase alone the query is matched 20 deg off
+    _, unsearched = database.lookup(queries[:, [QUERY_OFFSETS_DEG.index(0)]], np.radians([20.0]), 1)
+    assert geometry.orientation_error_deg(unsearched, quats[:1])[0] > 19
 
 
 def test_fused_pose_equals_the_hand_computed_fusion():
@@ -94,7 +146,7 @@ def test_fused_pose_equals_the_hand_computed_fusion():
     quats = np.stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)], axis=1)
     database = RetrievalDatabase.build(raw, np.array([0.3, 0.0, 0.0]), positions, quats)
     query = np.array([[0.95, 0.25]])
-    top, similarity = database.neighbours(query, 2)
+    top, similarity, _ = database.neighbours(query, 2)
     assert sorted(top[0].tolist()) == [0, 1] and similarity[0, 0] >= similarity[0, 1]
     regression = Prediction(np.array([[4.0, 2.0, 0.0]]), np.array([[1.0, 0.0, 0.0, 0.0]]))
     fused = database.refine(regression, query, np.array([0.1]), Fusion(2, 0.25, 0.5))
@@ -169,7 +221,7 @@ def test_onnx_and_torch_agree_on_the_descriptor_and_the_file_answers_the_lookup(
     got = model.run(images)
     assert np.abs(got["descriptor"] - values["descriptor"]).max() < 1e-4
     assert np.abs(np.angle(np.exp(1j * (got["roll_phase"] - values["roll_phase"])))).max() < 1e-4
-    assert model.metadata["retrieval"] == {"frames": 4, "fusion": Fusion(1, 1.0, 1.0).to_dict()}
+    assert model.metadata["retrieval"] == {"frames": 4, "keys": "learned", "fusion": Fusion(1, 1.0, 1.0).to_dict()}
     variants = model.predict_variants(images)
     assert set(variants) == {REGRESSION, LOOKUP, REFINED}
     # each frame finds itself: weights 1 answer the stored ground truth
@@ -177,6 +229,24 @@ def test_onnx_and_torch_agree_on_the_descriptor_and_the_file_answers_the_lookup(
     assert np.allclose(variants[REGRESSION].position, values["position"], atol=1e-4)
     model.refine = False
     assert np.allclose(model.predict(images).position, values["position"], atol=1e-4)
+
+
+def test_an_onnx_file_with_appearance_keys_finds_each_frame_and_keeps_its_key_kind(tmp_path):
+    payload = tiny_payload()
+    model, preprocessing = model_from_checkpoint(payload)
+    images = torch.nn.functional.interpolate(torch.rand(5, 3, 6, 6), size=(33, 33), mode="bilinear").numpy()
+    values = TorchPoseModel(model.export(), preprocessing, {}).run(images)
+    quats = np.tile([1.0, 0.0, 0.0, 0.0], (5, 1))
+    positions = np.arange(15.0).reshape(5, 3)
+    database = RetrievalDatabase.build(canonical_thumbnails(images, values["roll_phase"])[:, 0],
+                                       values["roll_phase"], positions, quats, keys=APPEARANCE)
+    database.fusion = Fusion(1, 1.0, 1.0)
+    save_onnx(payload, tmp_path / "model.onnx", database)
+    loaded = OnnxPoseModel(tmp_path / "model.onnx")
+    assert loaded.retrieval.keys == APPEARANCE
+    assert loaded.retrieval.query_offsets_deg == database.query_offsets_deg
+    assert np.allclose(loaded.predict(images).position, positions, atol=1e-5)
+    assert RetrievalDatabase.from_text(database.to_text()).keys == APPEARANCE
 
 
 def test_a_damaged_database_is_refused_with_one_line(onnx_with_retrieval, tmp_path):

@@ -26,7 +26,7 @@ from .common import run_cli
 from ..runtime.model_files import TorchPoseModel, export_metadata, model_from_checkpoint, save_onnx, save_torchscript
 from ..runtime.loader import describe_model, load_pose_model
 from ..runtime.vocabulary import DESCRIPTOR_OUTPUT, PHASE_OUTPUT, names_of_outputs
-from ..runtime.retrieval import RetrievalDatabase
+from ..runtime.retrieval import APPEARANCE, KEY_KINDS, RetrievalDatabase
 from ..evaluation.training_descriptors import build_database
 from ..runtime.uncertainty import calibrated_sigma
 from .train import load_splits, run_options
@@ -36,8 +36,8 @@ TOLERANCE = 1e-4
 WRITERS = {"onnx": save_onnx, "torchscript": save_torchscript}
 
 
-def run_database(payload: Dict[str, Any], model, preprocessing) -> RetrievalDatabase:
-    """The retrieval database of the run behind ``payload``, from the training data it records."""
+def run_database(payload: Dict[str, Any], model, preprocessing, keys: str = APPEARANCE) -> RetrievalDatabase:
+    """The retrieval database (of ``keys``) of the run behind ``payload``, from the training data it records."""
     if "args" not in payload:
         raise ValueError("this checkpoint does not record its training data, which --retrieval needs")
     options = run_options(payload)
@@ -47,7 +47,7 @@ def run_database(payload: Dict[str, Any], model, preprocessing) -> RetrievalData
         raise FileNotFoundError(f"--retrieval needs the run's training data ({options.data}): {exc}; "
                                 "export without --retrieval, or put the data back") from exc
     dense = TorchPoseModel(model.export(), preprocessing, export_metadata(payload))
-    database, _ = build_database(dense, splits.train, splits.val)
+    database, _ = build_database(dense, splits.train, splits.val, keys)
     return database
 
 
@@ -79,10 +79,14 @@ def main(argv: Optional[List[str]] = None) -> int:
                         "validation frames, so the file answers the retrieval-refined pose (needs the run's "
                         "training data where it was; off by default: bench/RESULTS.md did not find it better "
                         "than the default model's regression, see docs/retrieval.md)")
+    parser.add_argument("--retrieval-keys", choices=KEY_KINDS, default=APPEARANCE,
+                        help="with --retrieval, what frames are compared by: 'appearance', the input crop's "
+                        "thumbnail turned upright by the roll phase; 'learned', the network's descriptor "
+                        "(docs/retrieval.md)")
     args = parser.parse_args(argv)
     payload = load_checkpoint(args.checkpoint)
     model, preprocessing = model_from_checkpoint(payload)
-    retrieval = run_database(payload, model, preprocessing) if args.retrieval else None
+    retrieval = run_database(payload, model, preprocessing, args.retrieval_keys) if args.retrieval else None
     WRITERS[args.format](payload, args.output, retrieval)
     exported = load_pose_model(args.output, allow_torchscript=args.format == "torchscript")
     probe = np.random.default_rng(0).random((2, 3, preprocessing.crop_size, preprocessing.crop_size),

@@ -1,12 +1,13 @@
 """Run a pose model over a dataset in batches (the evaluation, validation and retrieval-building path)."""
 from __future__ import annotations
 
-from typing import Dict, Iterator, List, Optional, Tuple
+from typing import Dict, Iterator, List, Optional, Sequence, Tuple
 
 import numpy as np
 import torch
 
 from ..data.datasets.base import PoseDataset
+from ..runtime.appearance import canonical_thumbnails
 from ..runtime.named_outputs import NamedOutputModel
 from ..runtime.loader import PoseModel
 from ..runtime.vocabulary import DESCRIPTOR_OUTPUT, PHASE_OUTPUT, Prediction
@@ -50,16 +51,19 @@ def predict_variants_dataset(model: PoseModel, dataset: PoseDataset, batch_size:
 
 
 def describe_dataset(model: NamedOutputModel, dataset: PoseDataset, batch_size: int = 32,
-                     frames: Optional[TrainingFrames] = None) -> Tuple[Prediction, np.ndarray, np.ndarray]:
-    """Every frame's regressed pose, retrieval descriptor [N, D] and roll phase [N] (a model exported
-    with the retrieval outputs, see model.DescribedEPoseNet)."""
+                     frames: Optional[TrainingFrames] = None, appearance_offsets: Optional[Sequence[float]] = None
+                     ) -> Tuple[Prediction, np.ndarray, np.ndarray]:
+    """Every frame's regressed pose, retrieval key and roll phase [N] (a model exported with the retrieval
+    outputs, see model.DescribedEPoseNet). The key is the network's descriptor [N, D] or, given
+    ``appearance_offsets`` (deg), the roll-canonical thumbnails at those offsets [N, O, D]."""
     poses, descriptors, phases = [], [], []
     for batch in batches(model, dataset, batch_size, frames):
         values = model.run(batch)
         if DESCRIPTOR_OUTPUT not in values:
             raise ValueError("this model file has no descriptor output (exported before retrieval); export it again")
         poses.append(model.regression(values))
-        descriptors.append(values[DESCRIPTOR_OUTPUT])
+        descriptors.append(values[DESCRIPTOR_OUTPUT] if appearance_offsets is None else
+                           canonical_thumbnails(batch, values[PHASE_OUTPUT], appearance_offsets))
         phases.append(values[PHASE_OUTPUT])
     if not poses:
         raise ValueError("no frames to describe")

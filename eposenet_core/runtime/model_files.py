@@ -113,7 +113,9 @@ def export_metadata(payload: Dict[str, Any], file_format: str = "checkpoint",
         # factors turning exp(log_scale) into per-axis standard deviations, fitted on the validation split
         "uncertainty_calibration": payload.get("uncertainty_calibration"),
         # the retrieval database's size and fitted fusion rule (the data itself is a separate entry)
-        "retrieval": None if retrieval is None else {"frames": len(retrieval), "fusion": retrieval.fusion.to_dict()},
+        "retrieval": None if retrieval is None else {
+            "frames": len(retrieval), "keys": retrieval.keys, "fusion": retrieval.fusion.to_dict(),
+            **({} if retrieval.widening is None else {"sigma_widening": retrieval.widening.to_dict()})},
     }
 
 

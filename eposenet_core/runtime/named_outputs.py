@@ -36,7 +36,7 @@ class NamedOutputModel:
         values = self.run(batch)
         regression = self.regression(values)
         if self.refine and self.can_refine(values):
-            return self.retrieval.refine(regression, values[DESCRIPTOR_OUTPUT], values[PHASE_OUTPUT])
+            return self.retrieval.refine(regression, self.query_keys(values, batch), values[PHASE_OUTPUT])
         return regression
 
     def predict_variants(self, batch: np.ndarray) -> Dict[str, Prediction]:
@@ -45,11 +45,16 @@ class NamedOutputModel:
         regression = self.regression(values)
         variants = {REGRESSION: regression}
         if self.can_refine(values):
-            descriptor, phase = values[DESCRIPTOR_OUTPUT], values[PHASE_OUTPUT]
-            positions, quaternions = self.retrieval.lookup(descriptor, phase, 1)
+            keys, phase = self.query_keys(values, batch), values[PHASE_OUTPUT]
+            positions, quaternions = self.retrieval.lookup(keys, phase, 1)
             variants[LOOKUP] = Prediction(positions, quaternions, regression.sigma)
-            variants[REFINED] = self.retrieval.refine(regression, descriptor, phase)
+            variants[REFINED] = self.retrieval.refine(regression, keys, phase)
         return variants
+
+    def query_keys(self, values: Dict[str, np.ndarray], batch: np.ndarray) -> np.ndarray:
+        """The retrieval keys [B, O, D] of a batch the network answered with ``values``."""
+        assert self.retrieval is not None
+        return self.retrieval.query_keys(values[DESCRIPTOR_OUTPUT], values[PHASE_OUTPUT], batch)
 
     def can_refine(self, values: Dict[str, np.ndarray]) -> bool:
         return self.retrieval is not None and DESCRIPTOR_OUTPUT in values and PHASE_OUTPUT in values

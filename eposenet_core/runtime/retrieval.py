@@ -1,15 +1,21 @@
-"""Retrieval-refined pose: look the frame up among the training frames in the model's own descriptors and
-fuse the neighbours' poses with the regressed one. numpy only: the node runs it beside onnxruntime.
+"""Retrieval-refined pose: look the frame up among the training frames and fuse the neighbours' poses
+with the regressed one. numpy (and OpenCV) only: the node runs it beside onnxruntime.
 
-The exported network returns, besides the pose, a descriptor and a roll phase
-(:class:`eposenet_core.models.epose_net.DescribedEPoseNet`). For the equivariant head the
-descriptor is its roll-invariant vector and the phase its roll angle theta,
-so a frame is found whatever the camera roll; since the head answers
-``R0(invariant) @ Rz(-theta)``, a neighbour with the query's invariant
-features has the query's orientation once rolled by ``theta_n - theta_q``,
-exactly for the group's rotations. Other heads give their pooled features and
-a zero phase (no roll correction). See docs/retrieval.md for the fusion rule
-and the benchmark behind its defaults.
+The database compares one of two kinds of key (``keys``):
+
+- ``appearance`` (the default): the roll-canonical thumbnail of the network's
+  input crop (:mod:`eposenet_core.runtime.appearance`), which the roll phase
+  makes roll-invariant, searched over a few phase offsets at the query;
+- ``learned``: the network's own descriptor
+  (:class:`eposenet_core.models.epose_net.DescribedEPoseNet`), for the
+  equivariant head its roll-invariant vector.
+
+Since the equivariant head answers ``R0(invariant) @ Rz(-theta)``, a
+neighbour that looks like the query once both are rolled to their phases has
+the query's orientation once rolled by ``theta_n - theta_q`` (minus the
+winning offset), exactly for the group's rotations. Heads without a phase give
+0 (no roll correction). See docs/retrieval.md for the fusion rule and the
+benchmark behind its defaults.
 """
 from __future__ import annotations
 
@@ -21,12 +27,16 @@ from typing import Dict, Optional, Sequence, Tuple
 import numpy as np
 
 from .. import geometry
+from .appearance import QUERY_OFFSETS_DEG, canonical_thumbnails
+from .disagreement import SigmaWidening, disagreement
 from .vocabulary import Prediction
 
 RETRIEVAL_KEY = "eposenet_retrieval"  # ONNX metadata entry (and TorchScript extra file) holding the database
 PROJECTED_DIMS = 128  # whitened PCA dimensions kept: 100k frames then take 25 MB as float16
 NEIGHBOUR_CHOICES = (1, 2, 4, 8, 16)
 WEIGHT_GRID = np.round(np.linspace(0.0, 1.0, 11), 2)
+APPEARANCE, LEARNED = "appearance", "learned"
+KEY_KINDS = (APPEARANCE, LEARNED)
 
 
 @dataclass(frozen=True)
@@ -62,15 +72,18 @@ def mean_quaternion(q: np.ndarray) -> np.ndarray:
 
 @dataclass
 class RetrievalDatabase:
-    """Training frames as (whitened, unit-norm) descriptors with their poses and roll phases."""
+    """Training frames as projected unit-norm keys with their poses and roll phases."""
 
-    mean: np.ndarray          # [D] descriptor mean of the training frames
-    projection: np.ndarray    # [D, P] whitening PCA
+    mean: np.ndarray          # [D] key mean of the training frames (0 for appearance keys)
+    projection: np.ndarray    # [D, P] PCA (whitening for learned keys)
     descriptors: np.ndarray   # [M, P] float16, unit norm
     positions: np.ndarray     # [M, 3]
     quaternions: np.ndarray   # [M, 4]
     phases: np.ndarray        # [M] roll phase [rad]
     fusion: Fusion = Fusion()
+    keys: str = LEARNED       # what the descriptors are: KEY_KINDS
+    query_offsets_deg: Tuple[float, ...] = (0.0,)  # phase offsets a query is keyed at; the best match wins
+    widening: Optional[SigmaWidening] = None  # the refined pose's sigma (models with uncertainty)
 
     def __post_init__(self) -> None:
         # the similarity runs on a float32 copy: converting the float16 store on every frame would cost
@@ -79,21 +92,34 @@ class RetrievalDatabase:
 
     @classmethod
     def build(cls, descriptors: np.ndarray, phases: np.ndarray, positions: np.ndarray, quaternions: np.ndarray,
-              dims: int = PROJECTED_DIMS) -> "RetrievalDatabase":
-        """A database of raw network descriptors [M, D]: whitened so that no dimension (the bright
-        zero-frequency ones, say) dominates the similarity, and cut to ``dims`` principal directions."""
+              dims: int = PROJECTED_DIMS, keys: str = LEARNED) -> "RetrievalDatabase":
+        """A database of raw keys [M, D] cut to ``dims`` principal directions. Learned descriptors are
+        centred and whitened, so that no dimension (the bright zero-frequency ones, say) dominates the
+        similarity; appearance keys are only rotated onto their principal directions, which keeps their
+        inner products, the thumbnail correlation."""
+        if keys not in KEY_KINDS:
+            raise ValueError(f"unknown retrieval keys {keys!r} (one of {', '.join(KEY_KINDS)})")
         raw = np.asarray(descriptors, dtype=np.float64)
         if raw.ndim != 2 or len(raw) == 0:
             raise ValueError("a retrieval database needs descriptors [frames, dims] of at least one frame")
-        mean = raw.mean(axis=0)
+        mean = raw.mean(axis=0) if keys == LEARNED else np.zeros(raw.shape[1])
         _, singular, vt = np.linalg.svd(raw - mean, full_matrices=False)
         keep = max(1, min(dims, int(np.sum(singular > 1e-6 * max(singular[0], 1e-12)))))
-        spread = singular[:keep] / np.sqrt(max(len(raw) - 1, 1))
+        spread = singular[:keep] / np.sqrt(max(len(raw) - 1, 1)) if keys == LEARNED else np.ones(keep)
         projection = (vt[:keep].T / np.maximum(spread, 1e-12)).astype(np.float32)
+        offsets = tuple(float(o) for o in QUERY_OFFSETS_DEG) if keys == APPEARANCE else (0.0,)
         database = cls(mean.astype(np.float32), projection, np.zeros((0, keep), np.float16),
-                       np.zeros((0, 3), np.float32), np.zeros((0, 4), np.float32), np.zeros(0, np.float32))
+                       np.zeros((0, 3), np.float32), np.zeros((0, 4), np.float32), np.zeros(0, np.float32),
+                       keys=keys, query_offsets_deg=offsets)
         database.add(raw, phases, positions, quaternions)
         return database
+
+    def query_keys(self, descriptors: np.ndarray, phases: np.ndarray, batch: np.ndarray) -> np.ndarray:
+        """Raw keys [B, O, D] of query frames at each of the database's offsets, from the network's
+        descriptors [B, D], roll phases [B] and input crops [B, 3, S, S]."""
+        if self.keys == APPEARANCE:
+            return canonical_thumbnails(batch, phases, self.query_offsets_deg)
+        return np.asarray(descriptors)[:, None, :]
 
     def add(self, descriptors: np.ndarray, phases: np.ndarray, positions: np.ndarray,
             quaternions: np.ndarray) -> None:
@@ -114,39 +140,65 @@ class RetrievalDatabase:
                                       self.quaternions, self.phases))
 
     def project(self, descriptors: np.ndarray) -> np.ndarray:
-        """Whitened unit-norm descriptors [B, P] of raw network descriptors [B, D]."""
-        z = (np.asarray(descriptors, np.float32) - self.mean) @ self.projection
-        return z / np.maximum(np.linalg.norm(z, axis=1, keepdims=True), 1e-12)
+        """Projected unit-norm keys [..., P] of raw keys [..., D]."""
+        raw = np.asarray(descriptors, np.float32)
+        # one 2-D product: numpy's stacked matmul does not reach BLAS and costs several times more
+        z = ((raw.reshape(-1, raw.shape[-1]) - self.mean) @ self.projection).reshape(*raw.shape[:-1], -1)
+        return z / np.maximum(np.linalg.norm(z, axis=-1, keepdims=True), 1e-12)
 
-    def neighbours(self, descriptors: np.ndarray, k: int) -> Tuple[np.ndarray, np.ndarray]:
-        """(indices [B, k], cosine similarities [B, k]) of the ``k`` most similar training frames, best first."""
+    def neighbours(self, queries: np.ndarray, k: int) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(indices [B, k], cosine similarities [B, k], winning offsets [B, k] in deg) of the ``k`` training
+        frames most similar to raw query keys [B, D] or [B, O, D] (O offsets, of which the best counts)."""
+        queries = np.asarray(queries)
+        if queries.ndim == 2:
+            queries = queries[:, None, :]
         k = max(1, min(int(k), len(self)))
-        similarity = self.project(descriptors) @ self._matrix.T
+        projected = self.project(queries)
+        per_offset = (projected.reshape(-1, projected.shape[-1]) @ self._matrix.T).reshape(
+            len(queries), queries.shape[1], -1)  # [B, O, M]
+        best_offset = np.argmax(per_offset, axis=1)
+        similarity = np.take_along_axis(per_offset, best_offset[:, None, :], axis=1)[:, 0]
         top = np.argpartition(-similarity, k - 1, axis=1)[:, :k]
         order = np.argsort(-np.take_along_axis(similarity, top, axis=1), axis=1)
         top = np.take_along_axis(top, order, axis=1)
-        return top, np.take_along_axis(similarity, top, axis=1)
+        if queries.shape[1] == len(self.query_offsets_deg):
+            offsets = np.asarray(self.query_offsets_deg, np.float64)
+        elif queries.shape[1] == 1:
+            offsets = np.zeros(1)  # a query keyed at its phase alone
+        else:
+            raise ValueError(f"query keys at {queries.shape[1]} offsets; this database searches "
+                             f"{len(self.query_offsets_deg)}")
+        return (top, np.take_along_axis(similarity, top, axis=1),
+                offsets[np.take_along_axis(best_offset, top, axis=1)])
 
-    def lookup(self, descriptors: np.ndarray, phases: np.ndarray, k: int) -> Tuple[np.ndarray, np.ndarray]:
+    def lookup(self, queries: np.ndarray, phases: np.ndarray, k: int) -> Tuple[np.ndarray, np.ndarray]:
         """The retrieved pose: mean position [B, 3] of the ``k`` nearest frames and the mean of their
-        orientations, each rolled by its phase minus the query's [B, 4]."""
-        top, _ = self.neighbours(descriptors, k)
+        orientations, each rolled by its phase minus the query's (plus the winning offset) [B, 4]."""
+        top, _, offsets = self.neighbours(queries, k)
+        query_phase = np.asarray(phases, np.float64)[:, None] + np.radians(offsets)
         rolled = roll_quaternions(self.quaternions[top].astype(np.float64),
-                                  self.phases[top].astype(np.float64) - np.asarray(phases, np.float64)[:, None])
+                                  self.phases[top].astype(np.float64) - query_phase)
         return self.positions[top].astype(np.float64).mean(axis=1), mean_quaternion(rolled)
 
-    def refine(self, regression: Prediction, descriptors: np.ndarray, phases: np.ndarray,
+    def refine(self, regression: Prediction, queries: np.ndarray, phases: np.ndarray,
                fusion: Optional[Fusion] = None) -> Prediction:
-        """The regressed poses fused with the retrieved ones by ``fusion`` (default: the fitted rule)."""
+        """The regressed poses fused with the retrieved ones by ``fusion`` (default: the fitted rule); with a
+        widening and a regression with sigma, the sigma widened by their disagreement (runtime/disagreement.py)."""
         fusion = fusion or self.fusion
-        positions, quaternions = self.lookup(descriptors, phases, fusion.neighbours)
-        return fuse(regression, positions, quaternions, fusion)
+        positions, quaternions = self.lookup(queries, phases, fusion.neighbours)
+        refined = fuse(regression, positions, quaternions, fusion)
+        if self.widening is None or regression.sigma is None:
+            return refined
+        sigma = self.widening.widened(regression.sigma, disagreement(regression, positions, quaternions))
+        return Prediction(refined.position, refined.quaternion, sigma)
 
     def to_text(self) -> str:
         """The database as base64 text (a compressed npz), for an ONNX metadata entry."""
         buffer = io.BytesIO()
         np.savez_compressed(buffer, mean=self.mean, projection=self.projection, descriptors=self.descriptors,
                             positions=self.positions, quaternions=self.quaternions, phases=self.phases,
+                            keys=np.array(self.keys), query_offsets_deg=np.asarray(self.query_offsets_deg, np.float64),
+                            **({} if self.widening is None else {"widening": self.widening.to_array()}),
                             fusion=np.array([self.fusion.neighbours, self.fusion.position_weight,
                                              self.fusion.orientation_weight], np.float64))
         return base64.b64encode(buffer.getvalue()).decode("ascii")
@@ -158,12 +210,18 @@ class RetrievalDatabase:
             with np.load(io.BytesIO(base64.b64decode(text.encode("ascii"), validate=True))) as data:
                 parts = {key: data[key] for key in data.files}
             neighbours, position_weight, orientation_weight = parts.pop("fusion").tolist()
-            database = cls(**parts, fusion=Fusion(int(neighbours), position_weight, orientation_weight))
+            keys = str(parts.pop("keys", LEARNED))  # files from before appearance keys hold learned ones
+            offsets = tuple(float(o) for o in parts.pop("query_offsets_deg", (0.0,)))
+            widening = SigmaWidening.from_array(parts.pop("widening")) if "widening" in parts else None
+            database = cls(**parts, fusion=Fusion(int(neighbours), position_weight, orientation_weight),
+                           keys=keys, query_offsets_deg=offsets, widening=widening)
         except Exception as exc:  # base64, zip and key errors alike: the entry is not a database
             raise ValueError(f"the retrieval data in the model file is damaged ({type(exc).__name__})") from exc
         if not (len(database.descriptors) == len(database.positions) == len(database.quaternions)
-                == len(database.phases)) or database.projection.shape[1] != database.descriptors.shape[1]:
-            raise ValueError("the retrieval data in the model file is inconsistent (frame counts or dimensions)")
+                == len(database.phases)) or database.projection.shape[1] != database.descriptors.shape[1] \
+                or database.keys not in KEY_KINDS:
+            raise ValueError("the retrieval data in the model file is inconsistent (frame counts, dimensions or key "
+                             "kind)")
         return database
 
 
@@ -175,7 +233,7 @@ def fuse(regression: Prediction, positions: np.ndarray, quaternions: np.ndarray,
     return Prediction(position, quaternion, regression.sigma)
 
 
-def fit_fusion(database: RetrievalDatabase, regression: Prediction, descriptors: np.ndarray, phases: np.ndarray,
+def fit_fusion(database: RetrievalDatabase, regression: Prediction, queries: np.ndarray, phases: np.ndarray,
                positions_gt: np.ndarray, quaternions_gt: np.ndarray,
                neighbour_choices: Sequence[int] = NEIGHBOUR_CHOICES) -> Tuple[Fusion, Dict[str, float]]:
     """The fusion rule that best answers held-out frames, and its validation medians.
@@ -187,7 +245,7 @@ def fit_fusion(database: RetrievalDatabase, regression: Prediction, descriptors:
     base = _medians(regression.position, regression.quaternion, positions_gt, quaternions_gt)
     best: Optional[Tuple[float, Fusion, Dict[str, float]]] = None
     for k in sorted({min(k, len(database)) for k in neighbour_choices}):
-        looked_t, looked_q = database.lookup(descriptors, phases, k)
+        looked_t, looked_q = database.lookup(queries, phases, k)
         w_t = min(WEIGHT_GRID, key=lambda w: np.median(geometry.position_error(
             regression.position + w * (looked_t - regression.position), positions_gt)))
         w_q = min(WEIGHT_GRID, key=lambda w: np.median(geometry.orientation_error_deg(

@@ -1,0 +1,58 @@
+"""The refined pose's sigma: widened by the regression-retrieval disagreement, calibrated, stored, refused broken."""
+import numpy as np
+import pytest
+
+from eposenet_core.runtime.disagreement import SigmaWidening, disagreement, fit_widening
+from eposenet_core.runtime.retrieval import Fusion, RetrievalDatabase
+from eposenet_core.runtime.uncertainty import chi3_radius, coverage, gaussian_nll
+from eposenet_core.runtime.vocabulary import Prediction
+
+
+def gaussian_errors(scale: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Norms of isotropic 3-D Gaussian errors of per-frame ``scale``."""
+    return np.linalg.norm(rng.normal(size=(len(scale), 3)), axis=1) * scale
+
+
+def test_a_known_disagreement_weight_is_found_and_covers_its_level():
+    rng = np.random.default_rng(0)
+    frames = 4000
+    sigma = np.full((frames, 2), 0.1)
+    spread = rng.exponential(0.5, size=(frames, 2))  # most frames agree, a few disagree a lot
+    truth = np.sqrt(sigma ** 2 + (2.0 * spread) ** 2)  # weight 2 on both axes
+    errors = np.stack([gaussian_errors(truth[:, a], rng) for a in (0, 1)], axis=1)
+    widening = fit_widening(sigma, spread, errors)
+    assert widening.position_weight == 2.0 and widening.orientation_weight == 2.0
+    assert widening.position_factor == pytest.approx(1.0, abs=0.08)
+    fresh = np.stack([gaussian_errors(truth[:, a], rng) for a in (0, 1)], axis=1)
+    widened = widening.widened(sigma, spread)
+    assert coverage(fresh[:, 0], widened[:, 0], chi3_radius(0.95)) == pytest.approx(0.95, abs=0.015)
+    # the check can fail: the network's sigma alone, rescaled to the same level, fits the errors worse
+    unwidened = SigmaWidening(0.0, 0.0, widening.position_factor, widening.orientation_factor, frames)
+    assert gaussian_nll(fresh[:, 0], unwidened.widened(sigma, spread)[:, 0]) > \
+        gaussian_nll(fresh[:, 0], widened[:, 0]) + 0.3
+
+
+def test_the_refined_sigma_is_the_hand_computed_widening():
+    raw = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.2]])
+    positions = np.array([[3.0, 4.0, 0.0], [9.0, 9.0, 9.0], [-9.0, 0.0, 0.0]])
+    yaw = np.radians([30.0, 0.0, 0.0])
+    quats = np.stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)], axis=1)
+    database = RetrievalDatabase.build(raw, np.zeros(3), positions, quats)
+    database.widening = SigmaWidening(0.5, 2.0, 1.5, 3.0, 40)
+    regression = Prediction(np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0, 0.0]]), np.array([[0.2, 0.05]]))
+    refined = database.refine(regression, np.array([[0.9, 0.1]]), np.zeros(1), Fusion(1, 0.5, 0.5))
+    # the neighbour is frame 0, 5 m and 30 deg from the regression
+    expected = [1.5 * np.hypot(0.2, 0.5 * 5.0), 3.0 * np.hypot(0.05, 2.0 * np.radians(30.0))]
+    assert np.allclose(refined.sigma[0], expected)
+    assert np.allclose(disagreement(regression, positions[:1], quats[:1])[0], [5.0, np.radians(30.0)])
+    database.widening = None  # a file without a widening keeps the regression's sigma
+    assert np.allclose(database.refine(regression, np.array([[0.9, 0.1]]), np.zeros(1)).sigma, [[0.2, 0.05]])
+
+
+def test_the_widening_survives_the_file_and_a_broken_one_is_refused():
+    database = RetrievalDatabase.build(np.eye(3), np.zeros(3), np.zeros((3, 3)), np.tile([1.0, 0, 0, 0], (3, 1)))
+    database.widening = SigmaWidening(0.25, 4.0, 1.2, 0.9, 37)
+    assert RetrievalDatabase.from_text(database.to_text()).widening == database.widening
+    for broken in ([-1.0, 1.0, 1.0, 1.0, 37, 0.95], [1.0, 1.0, 0.0, 1.0, 37, 0.95], [np.nan, 1.0, 1.0, 1.0, 37, 0.95]):
+        with pytest.raises(ValueError, match="not finite and positive"):
+            SigmaWidening.from_array(np.array(broken))
