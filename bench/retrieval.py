@@ -1,12 +1,14 @@
 """Benchmark: the retrieval-refined pose against the regression, the lookups and the baselines a user would pick.
 
 Every model is trained once per seed under the converged protocol with the
-trainer's default validation split (whole held-out loops). For each run the
-database and the fusion rule are built exactly as ``eposenet-export`` builds
-them (training frames described by the run's best checkpoint, fusion fitted
-on its validation frames, which then join the database), and each test frame
-gets three answers: the regression, the lookup of the nearest frame in the
-model's own descriptors, and the refined pose. The test frames follow
+trainer's default validation split (whole held-out loops). For each run and
+each kind of retrieval key (appearance: the input crop's thumbnail turned
+upright by the roll phase, the export default; learned: the network's own
+descriptor) the database and the fusion rule are built exactly as
+``eposenet-export --retrieval`` builds them (training frames keyed by the
+run's best checkpoint, fusion fitted on its validation frames, which then
+join the database), and each test frame gets the regression and, per key
+kind, the lookup of the nearest frame and the refined pose. The test frames follow
 trajectories the training never took, with the training roll (+/-10 deg) and
 with +/-180 deg roll. The 16x12 thumbnail lookup and the mean pose are beside
 every table. Differences are paired by seed and frame where they share
@@ -37,10 +39,14 @@ from eposenet_core.evaluation.inference import predict_variants_dataset  # noqa:
 from eposenet_core.evaluation.metrics import PoseErrors  # noqa: E402
 from eposenet_core.runtime.model_files import load_torch_model  # noqa: E402
 from eposenet_core.runtime.named_outputs import LOOKUP, REFINED, REGRESSION  # noqa: E402
+from eposenet_core.runtime.retrieval import APPEARANCE, LEARNED  # noqa: E402
 from eposenet_core.evaluation.training_descriptors import build_database  # noqa: E402
 
 Errors = Tuple[np.ndarray, np.ndarray]
-ANSWERS = {REGRESSION: "regression", LOOKUP: "lookup in its own descriptors", REFINED: "retrieval-refined"}
+LEARNED_LOOKUP, LEARNED_REFINED = f"{LEARNED}_{LOOKUP}", f"{LEARNED}_{REFINED}"
+ANSWERS = {REGRESSION: "regression", LEARNED_LOOKUP: "lookup in its own descriptors",
+           LEARNED_REFINED: "refined by its own descriptors", LOOKUP: "lookup in roll-canonical thumbnails",
+           REFINED: "retrieval-refined (the export default)"}
 ROLLS = (("roll10", "test roll +/-10 deg (as trained)"), ("roll180", "test roll +/-180 deg"))
 
 
@@ -55,16 +61,18 @@ def add_options(parser) -> None:
 
 
 def run_answers(run: Path, tests: Dict[str, SyntheticDataset]) -> Tuple[Dict[str, Dict[str, PoseErrors]], Dict]:
-    """Per test set, the errors of each answer of the run's best checkpoint, and the fitted fusion."""
+    """Per test set, the errors of each answer of the run's best checkpoint (both key kinds), and the fitted
+    fusion of the default (appearance) keys."""
     checkpoint = run / "best.ckpt"
     splits = load_splits(run_options(load_checkpoint(checkpoint)))
     model = load_torch_model(checkpoint)
-    model.retrieval, report = build_database(model, splits.train, splits.val)
-    answers = {}
-    for name, test in tests.items():
-        variants = predict_variants_dataset(model, test)
-        answers[name] = {k: PoseErrors.between(p.position, p.quaternion, test.positions, test.quaternions)
-                         for k, p in variants.items()}
+    answers: Dict[str, Dict[str, PoseErrors]] = {name: {} for name in tests}
+    for keys, prefix in ((LEARNED, f"{LEARNED}_"), (APPEARANCE, "")):
+        model.retrieval, report = build_database(model, splits.train, splits.val, keys)
+        for name, test in tests.items():
+            for k, p in predict_variants_dataset(model, test).items():
+                key = k if k == REGRESSION else prefix + k
+                answers[name][key] = PoseErrors.between(p.position, p.quaternion, test.positions, test.quaternions)
     return answers, {**model.retrieval.fusion.to_dict(), **report}
 
 
@@ -114,8 +122,10 @@ def main() -> int:
             return np.tile(thumb.position_m, (count, 1)), np.tile(thumb.orientation_deg, (count, 1))
 
         claims = [("n8_eq", REFINED, "thumbnail", None), ("n8_eq", REFINED, "n8_eq", REGRESSION),
-                  ("n8_eq", REFINED, "n8_eq", LOOKUP), ("n8_eq", REGRESSION, "thumbnail", None),
-                  ("resnet18", REFINED, "thumbnail", None), ("n1", REFINED, "thumbnail", None)]
+                  ("n8_eq", REFINED, "n8_eq", LEARNED_REFINED), ("n8_eq", LOOKUP, "thumbnail", None),
+                  ("n8_eq", REGRESSION, "thumbnail", None), ("n8_eq", LEARNED_REFINED, "thumbnail", None),
+                  ("resnet18", REFINED, "thumbnail", None), ("n1", REFINED, "thumbnail", None),
+                  ("n8_eq", REFINED, "resnet18", REFINED)]
         for a, ka, b, kb in claims:
             first = answers[a][roll][ka]
             second = thumbnails_for(a) if b == "thumbnail" else answers[b][roll][kb]
