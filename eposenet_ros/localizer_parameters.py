@@ -65,7 +65,7 @@ DESCRIPTIONS = {
     "max_image_pixels": _descriptor("frames with more pixels are rejected", integer=(1, 2**31 - 1)),
     "num_threads": _descriptor("CPU threads of the inference runtime (0: its default)", integer=(0, 256)),
     "refine_pose": _descriptor("answer the retrieval-refined pose when the model file carries retrieval data "
-                               "(eposenet-export --retrieval); false: the regressed pose"),
+                               "(eposenet-export's default); false: the regressed pose"),
     "position_variance": _descriptor("diagonal position variance of pose_with_covariance [m^2] for models "
                                      "without per-frame uncertainty", number=True),
     "orientation_variance": _descriptor("diagonal orientation variance of pose_with_covariance [rad^2] for "

@@ -15,7 +15,7 @@ import torch
 from cli_harness import run_command
 from tiny_runs import TINY_ARGS, final_parameters, max_difference, train
 
-from eposenet_core.runtime.checkpoint import load_checkpoint
+from eposenet_core.runtime.checkpoint import load_checkpoint, save_checkpoint
 
 
 def save_as_version_1(path: Path, payload) -> None:
@@ -98,7 +98,7 @@ def test_export_cli_writes_an_onnx_model_that_runs_without_torch_and_matches(tmp
     from eposenet_core.runtime.model_files import model_from_checkpoint
 
     model_file = tmp_path / "model.onnx"
-    result = run_command("export", [uninterrupted, "-o", model_file, "--retrieval"])
+    result = run_command("export", [uninterrupted, "-o", model_file])  # with retrieval data, the default
     assert result.returncode == 0, result.stderr
     assert "max abs difference to the checkpoint" in result.stdout
     x = np.random.default_rng(1).random((3, 3, 17, 17), dtype=np.float32)
@@ -119,9 +119,19 @@ def test_export_cli_writes_an_onnx_model_that_runs_without_torch_and_matches(tmp
     assert np.abs(np.load(tmp_path / "q.npy") - q_ref.numpy()).max() < 1e-4
 
 
+def test_export_without_the_training_data_says_to_pass_no_retrieval(tmp_path, uninterrupted):
+    payload = load_checkpoint(uninterrupted / "last.ckpt")
+    moved = tmp_path / "moved.ckpt"
+    save_checkpoint(moved, {**payload, "args": {**payload["args"], "data": str(tmp_path / "gone")}})
+    result = run_command("export", [moved, "-o", tmp_path / "model.onnx"])
+    assert result.returncode == 2 and result.stderr.strip().count("\n") == 0
+    assert "--no-retrieval" in result.stderr and not (tmp_path / "model.onnx").exists()
+    assert run_command("export", [moved, "-o", tmp_path / "model.onnx", "--no-retrieval"]).returncode == 0
+
+
 def test_eval_gives_the_same_errors_on_the_onnx_file_and_the_checkpoint(tmp_path, uninterrupted):
     model_file = tmp_path / "model.onnx"
-    assert run_command("export", [uninterrupted, "-o", model_file, "--retrieval"]).returncode == 0
+    assert run_command("export", [uninterrupted, "-o", model_file]).returncode == 0
     summaries = []
     for model in (uninterrupted, model_file):
         out = tmp_path / f"eval-{model.name}"

@@ -185,7 +185,7 @@ def test_the_ema_model_is_what_is_validated_saved_and_exported(tmp_path):
     save_checkpoint(raw, {**payload, "model": payload["training_model"]})
     assert abs(val_median(raw) - logged) > 1e-4
     model_file = tmp_path / "model.onnx"
-    export = run_command("export", [run / "last.ckpt", "-o", model_file])
+    export = run_command("export", [run / "last.ckpt", "-o", model_file, "--no-retrieval"])  # the weights alone
     assert export.returncode == 0, export.stderr
     x = np.random.default_rng(0).random((2, 3, 17, 17), dtype=np.float32)
     exported = load_pose_model(model_file).predict(x).position

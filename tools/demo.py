@@ -1,8 +1,9 @@
 """`make demo`: the whole product on a fresh machine, in one command.
 
 Generates the synthetic scene's training and test bags, trains E-PoseNet on
-the CPU, exports it, starts the localizer node, replays the test bag live
-through it and prints the error table beside the mean-pose baseline. Every
+the CPU, exports it (with its retrieval data), starts the localizer node,
+replays the test bag live through it and prints the error table beside the
+mean-pose baseline. Every
 artefact lands in one output folder, named at the end.
 """
 from __future__ import annotations
@@ -45,20 +46,18 @@ def main() -> int:
           "--epochs", str(args.epochs), "--time-budget", str(args.time_budget), "--seed", str(args.seed),
           *TRAIN_SETTINGS], start)
     # the run folder means best.ckpt, chosen on frames held out of the training bag, never the test bag
-    step("3/6 exporting the escnn model to ONNX (the node runs it with onnxruntime, without torch)",
-         [BIN / "eposenet-export", run, "-o", model], start, stdout=subprocess.DEVNULL)
+    step("3/6 exporting the escnn model to ONNX with its retrieval data (the node runs it with onnxruntime, "
+         "without torch)", [BIN / "eposenet-export", run, "-o", model], start, stdout=subprocess.DEVNULL)
     env = dict(os.environ, ROS_DOMAIN_ID=os.environ.get("ROS_DOMAIN_ID", "42"),
                ROS_AUTOMATIC_DISCOVERY_RANGE=os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"))
     step("4/6 starting the localizer node and replaying the test bag live through it over DDS",
          [BIN / "replay", bags / "test", "--image-topic", "/camera/image_raw", "--gt-topic", "/ground_truth/pose",
           "--out", replay, "--live", "--model", model, "--rate", "2", "--mean-pose-from", bags / "train"],
          start, env=env)
-    # the same run with the retrieval data, offline: regression, lookup and refined pose side by side
-    refined = args.out / "model_retrieval.onnx"
-    step("5/6 exporting it with --retrieval and evaluating its three answers beside the baselines",
-         [BIN / "eposenet-export", run, "-o", refined, "--retrieval"], start, stdout=subprocess.DEVNULL)
-    subprocess.run([str(BIN / "eposenet-eval"), str(refined), str(bags / "test"), "--out", str(args.out / "eval"),
-                    "--train-data", str(bags / "train")], check=True)
+    # the same file offline: regression, lookup and refined pose side by side
+    step("5/6 evaluating the file's three answers beside the baselines",
+         [BIN / "eposenet-eval", model, bags / "test", "--out", args.out / "eval", "--train-data", bags / "train"],
+         start)
     summary = json.loads((args.out / "summary.json").read_text())
     baseline = summary["mean_pose_baseline"]
     ratio = summary["median_position_m"] / baseline["median_position_m"]
@@ -69,8 +68,8 @@ def main() -> int:
     print(f"  frames sent {summary['frames_sent']}, localized {summary['frames_localized']}, "
           f"dropped {summary['frames_dropped']}")
     print(f"  everything is in {args.out.resolve()}/: bags/ (train, test), run/ (checkpoints, log, curves.png), "
-          f"model.onnx, replay/ (estimates bag), summary.json, errors.csv, trajectory.png, error_cdf.png, "
-          f"model_retrieval.onnx and eval/ (its three answers)")
+          f"model.onnx, replay/ (estimates bag), summary.json, errors.csv, trajectory.png, error_cdf.png "
+          f"and eval/ (its three answers)")
     return 0
 
 

@@ -4,9 +4,9 @@ The default is ONNX (graph and weights only, run by onnxruntime without torch;
 also what TensorRT and OpenVINO take); ``--format torchscript`` writes a
 TorchScript file instead, which is code and loads only where allowed. Either
 carries its preprocessing and metadata (group order, head, input size,
-normalisation, training data) and, with ``--retrieval``, the training frames'
-descriptors with the fusion rule fitted on the validation frames, so the file
-answers the retrieval-refined pose (docs/retrieval.md). The file is
+normalisation, training data) and, unless ``--no-retrieval``, the training
+frames' retrieval keys with the fusion rule fitted on the validation frames,
+so the file answers the retrieval-refined pose (docs/retrieval.md). The file is
 checked against the checkpoint's own predictions before it is kept: the
 largest difference is printed.
 """
@@ -39,13 +39,14 @@ WRITERS = {"onnx": save_onnx, "torchscript": save_torchscript}
 def run_database(payload: Dict[str, Any], model, preprocessing, keys: str = APPEARANCE) -> RetrievalDatabase:
     """The retrieval database (of ``keys``) of the run behind ``payload``, from the training data it records."""
     if "args" not in payload:
-        raise ValueError("this checkpoint does not record its training data, which --retrieval needs")
+        raise ValueError("this checkpoint does not record its training data, which retrieval needs; export "
+                         "with --no-retrieval")
     options = run_options(payload)
     try:
         splits = load_splits(options)
     except (FileNotFoundError, NotADirectoryError) as exc:
-        raise FileNotFoundError(f"--retrieval needs the run's training data ({options.data}): {exc}; "
-                                "export without --retrieval, or put the data back") from exc
+        raise FileNotFoundError(f"retrieval needs the run's training data ({options.data}): {exc}; "
+                                "export with --no-retrieval, or put the data back") from exc
     dense = TorchPoseModel(model.export(), preprocessing, export_metadata(payload))
     database, _ = build_database(dense, splits.train, splits.val, keys)
     return database
@@ -74,13 +75,12 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser.add_argument("checkpoint", type=Path, help="checkpoint file or run folder (its best checkpoint)")
     parser.add_argument("-o", "--output", type=Path, required=True, help="file to write (model.onnx)")
     parser.add_argument("--format", choices=sorted(WRITERS), default="onnx")
-    parser.add_argument("--retrieval", action="store_true",
-                        help="also store the training frames' descriptors and a fusion rule fitted on the "
-                        "validation frames, so the file answers the retrieval-refined pose (needs the run's "
-                        "training data where it was; off by default: bench/RESULTS.md did not find it better "
-                        "than the default model's regression, see docs/retrieval.md)")
+    parser.add_argument("--retrieval", action=argparse.BooleanOptionalAction, default=True,
+                        help="store the training frames' retrieval keys and a fusion rule fitted on the validation "
+                        "frames, so the file answers the retrieval-refined pose (needs the run's training data "
+                        "where it was; --no-retrieval writes the regression alone; docs/retrieval.md)")
     parser.add_argument("--retrieval-keys", choices=KEY_KINDS, default=APPEARANCE,
-                        help="with --retrieval, what frames are compared by: 'appearance', the input crop's "
+                        help="what retrieval compares frames by: 'appearance', the input crop's "
                         "thumbnail turned upright by the roll phase; 'learned', the network's descriptor "
                         "(docs/retrieval.md)")
     args = parser.parse_args(argv)
