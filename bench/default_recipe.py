@@ -7,9 +7,10 @@ what ``eposenet-export RUN`` exports, is tested. The default E-PoseNet (N=8,
 equivariant head) and the paper's MLP head on the same backbone run under the
 default length and under the 30 epochs that were the default before it, so the
 table shows both what the default length buys and what each head learns in a
-short run. Prints and writes the table beside the lookup baselines, seed-paired
-differences, and both heads' validation curves against optimiser steps
-(bench/default_recipe_curves.png).
+short run; both heads at the default length also answer retrieval-refined (appearance
+keys, as ``eposenet-export --retrieval`` builds them). Prints and writes the table
+beside the lookup baselines, seed-paired differences, and both heads'
+validation curves against optimiser steps (bench/default_recipe_curves.png).
 """
 from __future__ import annotations
 
@@ -19,19 +20,24 @@ import time
 from pathlib import Path
 from typing import Dict, List, NamedTuple, Tuple
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import cpu_seconds, save_json, seed_errors, seed_runs, start_sweep  # noqa: E402
+from retrieval import run_answers, stacked  # noqa: E402
 from models import Model  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
-from seed_tables import compare_pairs, seed_table  # noqa: E402
+from seed_tables import compare, compare_pairs, seed_table  # noqa: E402
 from stats import mean_std  # noqa: E402
 
 from eposenet_core.data.datasets.synthetic import SyntheticDataset  # noqa: E402
 from eposenet_core.runtime.checkpoint import load_checkpoint  # noqa: E402
-from eposenet_core.evaluation.baselines import baseline_rows  # noqa: E402
+from eposenet_core.evaluation.baselines import baseline_rows, nearest_neighbour_errors  # noqa: E402
+from eposenet_core.runtime.named_outputs import REFINED  # noqa: E402
 
 BENCH = Path(__file__).resolve().parent
 SHORT = ("--epochs", "30")  # the default length before this benchmark
+REFINED_VARIANTS = ("default", "mlp")  # also answered retrieval-refined, as eposenet-export --retrieval builds it
 
 
 class Variant(NamedTuple):
@@ -65,7 +71,6 @@ def curves(path: Path, runs: Dict[str, List[Path]], title: str) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     fig, axes = plt.subplots(1, 2, figsize=(10.0, 3.8), dpi=100)
     for name, folders in runs.items():
@@ -96,15 +101,28 @@ def main() -> int:
                                        [seed], args.resume)
     train_set, test = SyntheticDataset(protocol.spec, "train"), SyntheticDataset(protocol.spec, "test")
     errors = {name: seed_errors(out, variant.key, protocol, seeds, test) for name, variant in chosen.items()}
+    labels = {n: v.label for n, v in chosen.items()}
+    for name in REFINED_VARIANTS:  # the pose a file exported with --retrieval answers
+        answers = [run_answers(out / f"{chosen[name].key}_s{s}", {"test": test})[0]["test"][REFINED] for s in seeds]
+        errors[f"{name}_refined"] = stacked(answers)
+        labels[f"{name}_refined"] = f"{chosen[name].label}, retrieval-refined"
+        timings[f"{name}_refined"] = timings[name]
     baselines = dict(baseline_rows(train_set, test))
-    table = seed_table([(v.label, errors[n], timings[n]) for n, v in chosen.items()], baselines)
+    table = seed_table([(labels[n], errors[n], timings[n]) for n in errors], baselines)
     findings, figures = compare_pairs((("default", "mlp"), ("default", "default_30"), ("mlp", "mlp_30"),
-                                       ("default_30", "mlp_30")), {n: v.label for n, v in chosen.items()}, errors)
-    spread = {n: [mean_std(errors[n][0])[1], mean_std(errors[n][1])[1]] for n in chosen}
-    curves(BENCH / "default_recipe_curves.png", {v.label: [out / f"{v.key}_s{s}" for s in seeds]
+                                       ("default_30", "mlp_30"), ("default_refined", "default"),
+                                       ("default_refined", "mlp_refined"), ("default_refined", "mlp")), labels, errors)
+    thumb = nearest_neighbour_errors(train_set, test)
+    thumbs = np.tile(thumb.position_m, (len(seeds), 1)), np.tile(thumb.orientation_deg, (len(seeds), 1))
+    for name in ("default", *[f"{n}_refined" for n in REFINED_VARIANTS]):
+        line, figures[f"{name}_minus_thumbnail"] = compare(f"{labels[name]} minus the 16x12 thumbnail lookup",
+                                                           errors[name], thumbs, paired_seeds=True)
+        findings.append(line)
+    spread = {n: [mean_std(errors[n][0])[1], mean_std(errors[n][1])[1]] for n in errors}
+    curves(BENCH / "default_recipe_curves.png", {v.label: [out / f"{v.key}_s{seed}" for seed in seeds]
                                                  for v in chosen.values()},
            f"{protocol.name} protocol, mean of {len(seeds)} seeds")
-    cpu = cpu_seconds([t for ts in timings.values() for t in ts])
+    cpu = cpu_seconds([t for name in chosen for t in timings[name]])
     body = "\n".join([
         "## The trainer's defaults on an untuned scene (`bench/default_recipe.py`)", "",
         f"Machine: {machine()}  ", f"Command: `{command_line()}`  ",
@@ -117,9 +135,10 @@ def main() -> int:
     print(table)
     print("\n".join(findings))
     write_section("default_recipe", body)
-    means = {n: [mean_std(errors[n][0])[0], mean_std(errors[n][1])[0]] for n in chosen}
+    means = {n: [mean_std(errors[n][0])[0], mean_std(errors[n][1])[0]] for n in errors}
     save_json("default_recipe", {"protocol": protocol.name, "seeds": seeds, "cpu_s": cpu, "intervals": figures,
-                                 "labels": {n: v.label for n, v in chosen.items()}, "timings": timings, "means": means,
+                                 "labels": {**labels, "thumbnail": "the 16x12 thumbnail lookup"}, "timings": timings,
+                                 "means": means,
                                  "seed_sd": spread, "baselines": baselines})
     return 0
 

@@ -1,6 +1,9 @@
 """Benchmark: end-to-end latency of the localizer node in its own process, against the bare model.
 
-The same untrained N=8 model is exported to ONNX and to TorchScript. For each
+The same untrained N=8 model is exported to ONNX, to ONNX with a retrieval
+database (the refined pose, ``--refine-frames`` training frames of random
+descriptors and poses: the lookup's cost does not depend on what they hold)
+and to TorchScript. For each
 runtime the node starts in its own process (time to its first pose is
 measured), rgb8 frames are published at a fixed rate over Fast DDS, and per
 answered frame the receipt time minus the image stamp (set at publish time)
@@ -34,16 +37,21 @@ from sensor_msgs.msg import Image
 from eposenet_core.models.epose_net import EPoseNet, ModelConfig
 from eposenet_core.runtime.model_files import model_state, save_onnx, save_torchscript
 from eposenet_core.runtime.loader import load_pose_model
+from eposenet_core.runtime.retrieval import Fusion, RetrievalDatabase
+from eposenet_core.runtime.vocabulary import DESCRIPTOR_OUTPUT
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from results_md import command_line, machine, write_section  # noqa: E402
 from runtimes import cpu_neighbour  # noqa: E402
 
 RUNTIMES = {"onnxruntime": ("model.onnx", save_onnx), "TorchScript": ("model.pt", save_torchscript)}
+REFINED = "onnxruntime, retrieval-refined"
+FUSION = Fusion(neighbours=4, position_weight=0.5, orientation_weight=0.5)  # the most neighbours export fits often
 
 
-def make_models(folder: Path, width: float, crop: int) -> dict:
-    """The same untrained N=8 model as an ONNX and a TorchScript file."""
+def make_models(folder: Path, width: float, crop: int, refine_frames: int) -> dict:
+    """The same untrained N=8 model as an ONNX file, an ONNX file with a retrieval database of
+    ``refine_frames`` frames, and a TorchScript file."""
     torch.manual_seed(0)
     config = ModelConfig(group_order=8, width=width)
     payload = {"model_config": config.to_dict(), "model": model_state(EPoseNet(config)),
@@ -52,6 +60,16 @@ def make_models(folder: Path, width: float, crop: int) -> dict:
     for runtime, (name, save) in RUNTIMES.items():
         save(payload, folder / name)
         paths[runtime] = folder / name
+    probe = np.zeros((1, 3, crop, crop), np.float32)
+    dims = load_pose_model(paths["onnxruntime"]).run(probe)[DESCRIPTOR_OUTPUT].shape[1]
+    rng = np.random.default_rng(0)
+    quaternions = rng.normal(size=(refine_frames, 4))
+    database = RetrievalDatabase.build(rng.normal(size=(refine_frames, dims)),
+                                       rng.uniform(-np.pi, np.pi, refine_frames), rng.normal(size=(refine_frames, 3)),
+                                       quaternions / np.linalg.norm(quaternions, axis=1, keepdims=True))
+    database.fusion = FUSION
+    paths[REFINED] = folder / "refined.onnx"
+    save_onnx(payload, paths[REFINED], database)
     return paths
 
 
@@ -155,9 +173,11 @@ def main() -> int:
     parser.add_argument("--frame-size", type=int, nargs=2, default=[320, 240], metavar=("W", "H"))
     parser.add_argument("--node-threads", type=int, default=1,
                         help="the node's num_threads, also used for the bare forward times")
+    parser.add_argument("--refine-frames", type=int, default=1000,
+                        help="training frames in the refined model's retrieval database")
     args = parser.parse_args()
     start_all = time.perf_counter()
-    models = make_models(Path(tempfile.mkdtemp()), args.width, args.crop)
+    models = make_models(Path(tempfile.mkdtemp()), args.width, args.crop, args.refine_frames)
     w, h = args.frame_size
     frame = Image(height=h, width=w, encoding="rgb8", step=3 * w)
     frame.data = np.random.default_rng(0).integers(0, 256, size=h * w * 3, dtype=np.uint8).tobytes()
@@ -180,6 +200,11 @@ def main() -> int:
                         f"(target <= 1.3: {'met' if p50_ratio <= 1.3 else 'NOT met'}); at 2x capacity "
                         f"{above['received']}/{above['sent']} localized, p95 ratio {p95_ratio:.2f} (target <= 2: "
                         f"{'met' if p95_ratio <= 2 else 'NOT met'})")
+    for condition in dict.fromkeys(condition for condition, _ in results):
+        if (condition, REFINED) in results:
+            ratio = results[(condition, REFINED)]["below"]["p50"] / results[(condition, "onnxruntime")]["below"]["p50"]
+            verdicts.append(f"- {condition}: node p50 with refinement ({args.refine_frames} frames) / without, "
+                            f"both onnxruntime = {ratio:.2f} (target <= 1.1: {'met' if ratio <= 1.1 else 'NOT met'})")
     sizes = {name: package_mb(name) for name in ("onnxruntime", "torch")}
     verdicts.append(f"- installed size of the runtime beside numpy/OpenCV/rclpy: onnxruntime "
                     f"{sizes['onnxruntime']:.0f} MB, torch {sizes['torch']:.0f} MB (CPU build; a CUDA build adds "

@@ -83,9 +83,18 @@ def main() -> int:
     if recipe:
         lines += sweep_lines("The trainer's defaults", recipe, "on a scene no default was tuned on",
                              pair_rows(recipe))
-        sd = recipe["seed_sd"]["default"]
-        lines.append(f"  - For scale: {lookup_for_scale(recipe, 'default')}; its seed-to-seed sd {sd[0]:.3f} m / "
-                     f"{sd[1]:.2f} deg.")
+        for name in ("default", "default_refined"):
+            if name in recipe["seed_sd"]:
+                sd = recipe["seed_sd"][name]
+                lines.append(f"  - For scale: {lookup_for_scale(recipe, name)}; its seed-to-seed sd {sd[0]:.3f} m / "
+                             f"{sd[1]:.2f} deg.")
+    rec = load("recipe")
+    if rec:
+        options = {"ema": "--ema 0.99", "jitter": "--colour-jitter 0.3"}
+        tests = {"clean": "test frames", "lighting": "under the lighting shift"}
+        lines += sweep_lines("Training recipe", rec, "each option minus the plain recipe",
+                             [(f"{options[o]}, {answer}, {tests[t]}", [("", key)])
+                              for key in rec["intervals"] for o, t, answer in [key.split(":")]])
     t = load("train_synthetic")
     if t and "intervals" in t:
         lines += sweep_lines("Accuracy", t, "E-PoseNet against each baseline and its variants against each other",
@@ -120,6 +129,15 @@ def main() -> int:
                      f"most confident frames' median error {f['position_confident_half_ratio']:.2f}x all frames' "
                      f"(target <= 0.7); AUROC against an unseen scene {f['position_auroc_unseen']:.2f} "
                      "(target >= 0.9).")
+        if "refined_figures" in u:
+            r = {k: float(np.mean(v)) for k, v in u["refined_figures"].items()}
+            lines.append(f"  - Retrieval-refined, sigma widened by the regression-retrieval disagreement: position "
+                         f"inside the 95% ball {r['position_coverage_95']:.2f}, NLL {r['position_nll']:.2f} vs "
+                         f"{r['position_nll_constant']:.2f} for the best constant; AUROC against an unseen scene "
+                         f"{r['position_auroc_unseen']:.2f} / {r['orientation_auroc_unseen']:.2f} (position / "
+                         f"orientation), against the lighting shift {r['lighting_position_auroc']:.2f} / "
+                         f"{r['lighting_orientation_auroc']:.2f}; inside the 95% ball under lighting "
+                         f"{r['lighting_position_coverage_95']:.2f}.")
     roll = load("roll_augmentation")
     if roll and "intervals" in roll:
         iv = roll["intervals"]

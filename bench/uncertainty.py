@@ -25,20 +25,24 @@ import dataclasses
 import sys
 import time
 from pathlib import Path
+from typing import Dict, List, Tuple
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import cpu_seconds, predict, save_json, seed_runs, start_sweep  # noqa: E402
+from common import cpu_seconds, save_json, seed_runs, start_sweep  # noqa: E402
 from eposenet_core.runtime.checkpoint import load_checkpoint  # noqa: E402
 from models import Model  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
 
-from eposenet_core.data.datasets.base import held_out_split  # noqa: E402
+from eposenet_core.commands.train import load_splits, run_options  # noqa: E402
+from eposenet_core.evaluation.inference import predict_dataset  # noqa: E402
+from eposenet_core.evaluation.training_descriptors import build_database  # noqa: E402
+from eposenet_core.runtime.loader import load_pose_model  # noqa: E402
+from eposenet_core.runtime.model_files import load_torch_model  # noqa: E402
 from eposenet_core.data.datasets.synthetic import SyntheticDataset  # noqa: E402
 from eposenet_core.data.scene_shifts import SHIFTS, ShiftedDataset  # noqa: E402
 from eposenet_core.evaluation.metrics import PoseErrors  # noqa: E402
-from eposenet_core.training.trainer import VALIDATION_FRACTION  # noqa: E402
 from eposenet_core.runtime.uncertainty import (CHI3_COVERAGE, DEFAULT_LEVEL, auroc, chi3_radius,  # noqa: E402
                                               coverage, fit_factor, gaussian_nll)
 
@@ -51,15 +55,34 @@ def options(parser) -> None:
                         help="scene seed of the scene the model never trained on")
 
 
-def frame_figures(run: Path, checkpoint: str, dataset) -> dict:
+def frame_figures(model, factors: np.ndarray, dataset) -> dict:
     """Per-frame errors (position m, orientation rad), calibrated sigmas and the raw scales behind them (sigma
-    over the checkpoint's factors) of a run on ``dataset``."""
-    prediction = predict(run, dataset, checkpoint)
+    over the calibration ``factors``) of a model's answers on ``dataset``."""
+    prediction = predict_dataset(model, dataset)
     errors = PoseErrors.between(prediction.position, prediction.quaternion, dataset.positions, dataset.quaternions)
-    calibration = load_checkpoint(run / checkpoint)["uncertainty_calibration"]
-    factors = np.array([calibration["position"], calibration["orientation"]])
     return {"errors": np.stack([errors.position_m, np.radians(errors.orientation_deg)], axis=1),
             "sigma": prediction.sigma, "raw": prediction.sigma / factors}
+
+
+def answerers(run: Path, checkpoint: str) -> Dict[str, Tuple[object, object, np.ndarray]]:
+    """Per answer, (model for the validation frames, model for the rest, calibration factors): the regression
+    with the checkpoint's calibration, and the retrieval-refined pose (appearance keys) with its sigma widened
+    by the disagreement, built as ``eposenet-export --retrieval`` builds it; its validation frames are
+    answered before they join the database, as the widening was fitted."""
+    calibration = load_checkpoint(run / checkpoint)["uncertainty_calibration"]
+    regression = load_pose_model(run / checkpoint)
+    refined = load_torch_model(run / checkpoint)
+    splits = load_splits(run_options(load_checkpoint(run / checkpoint)))
+    database, _ = build_database(refined, splits.train, splits.val)
+    before = len(splits.train)
+    refined_val = load_torch_model(run / checkpoint)
+    refined_val.retrieval = dataclasses.replace(
+        database, descriptors=database.descriptors[:before], positions=database.positions[:before],
+        quaternions=database.quaternions[:before], phases=database.phases[:before])
+    refined.retrieval = database
+    widening = database.widening
+    return {"regression": (regression, regression, np.array([calibration["position"], calibration["orientation"]])),
+            "refined": (refined_val, refined, np.array([widening.position_factor, widening.orientation_factor]))}
 
 
 def shift_figures(test: dict, shifted: dict, name: str) -> dict:
@@ -102,6 +125,29 @@ def mean_std(values) -> str:
     return f"{values.mean():.3f} +/- {std:.3f}"
 
 
+ANSWERS = {"regression": "regression", "refined": "retrieval-refined, sigma widened by the disagreement"}
+
+
+def answer_figures(run: Path, checkpoint: str, tests: Dict[str, object]) -> Dict[str, Dict[str, float]]:
+    """Every figure of one seed's model, per answer."""
+    out = {}
+    splits = load_splits(run_options(load_checkpoint(run / checkpoint)))
+    for answer, (val_model, model, factors) in answerers(run, checkpoint).items():
+        frames = {name: frame_figures(model, factors, dataset) for name, dataset in tests.items()}
+        figures = seed_figures(frame_figures(val_model, factors, splits.val), frames["test"], frames["unseen"])
+        for name in SHIFTS:
+            figures.update(shift_figures(frames["test"], frames[name], name))
+        figures.update(shift_figures(frames["test"], frames["unseen"], "unseen scene"))
+        out[answer] = figures
+    return out
+
+
+def cells(figures: Dict[str, Dict[str, List[float]]], key: str) -> str:
+    """'position | orientation' of both answers for a figure key with '{axis}' in it."""
+    axes = ("position", "orientation")
+    return " | ".join(mean_std(figures[a][key.format(axis=axis)]) for a in ANSWERS for axis in axes)
+
+
 def main() -> int:
     args, out, protocol, start = start_sweep(__doc__, options)
     seeds = list(range(args.seeds))
@@ -109,71 +155,65 @@ def main() -> int:
     key = f"{model.key}_uncertainty"
     timings = seed_runs(out, key, protocol, [*model.options, "--uncertainty"], seeds, args.resume)
     spec = protocol.spec
-    _, val = held_out_split(SyntheticDataset(spec, "train"), VALIDATION_FRACTION)
     test = SyntheticDataset(spec, "test")
     unseen = SyntheticDataset(dataclasses.replace(spec, seed=args.unseen_scene_seed), "test")
-    per_seed = []
-    shifted = {name: ShiftedDataset(test, name) for name in SHIFTS}
-    for s in seeds:
-        run = out / f"{key}_s{s}"
-        clean, unseen_figures = (frame_figures(run, protocol.checkpoint, d) for d in (test, unseen))
-        figures = seed_figures(frame_figures(run, protocol.checkpoint, val), clean, unseen_figures)
-        for name, dataset in shifted.items():
-            figures.update(shift_figures(clean, frame_figures(run, protocol.checkpoint, dataset), name))
-        figures.update(shift_figures(clean, unseen_figures, "unseen scene"))
-        per_seed.append(figures)
-    figures = {k: [f[k] for f in per_seed] for k in per_seed[0]}
-    rows = ["| figure | position | orientation | target |", "|---|---|---|---|"]
+    tests = {"test": test, "unseen": unseen, **{name: ShiftedDataset(test, name) for name in SHIFTS}}
+    per_seed = [answer_figures(out / f"{key}_s{s}", protocol.checkpoint, tests) for s in seeds]
+    val_frames = len(load_splits(run_options(load_checkpoint(out / f"{key}_s0" / protocol.checkpoint))).val)
+    figures = {a: {k: [f[a][k] for f in per_seed] for k in per_seed[0][a]} for a in ANSWERS}
+    rows = ["| figure | regression: position | orientation | refined: position | orientation | target |",
+            "|---|---|---|---|---|---|"]
     for prefix, method in (("", "conformal (default)"), ("ml_", "maximum likelihood")):
         for k, nominal in [*CHI3_COVERAGE.items(), (95, DEFAULT_LEVEL)]:
             ball = "95% ball (2.80 sigma)" if k == 95 else f"{k}-sigma ball"
-            rows.append(f"| {method}: inside the {ball} | {mean_std(figures[f'{prefix}position_coverage_{k}'])} | "
-                        f"{mean_std(figures[f'{prefix}orientation_coverage_{k}'])} | {nominal:.3f} +/- 0.05 |")
-        rows.append(f"| {method}: NLL, per-frame sigma | {mean_std(figures[f'{prefix}position_nll'])} | "
-                    f"{mean_std(figures[f'{prefix}orientation_nll'])} | below the constant's |")
-    rows += [
-             f"| NLL, best constant sigma (fitted on validation) | {mean_std(figures['position_nll_constant'])} | "
-             f"{mean_std(figures['orientation_nll_constant'])} | - |",
-             f"| median error of the 50% most confident / all | "
-             f"{mean_std(figures['position_confident_half_ratio'])} | "
-             f"{mean_std(figures['orientation_confident_half_ratio'])} | <= 0.7 |",
-             f"| AUROC, unseen scene vs test frames | {mean_std(figures['position_auroc_unseen'])} | "
-             f"{mean_std(figures['orientation_auroc_unseen'])} | >= 0.9 |",
-             f"| unseen scene inside the 2-sigma ball | {mean_std(figures['position_unseen_coverage_2'])} | "
-             f"{mean_std(figures['orientation_unseen_coverage_2'])} | - |"]
-    shift_rows = ["| shift | median error, x the clean test frames' | inside the 95% ball | AUROC of sigma, shifted vs "
-                  "clean |", "|---|---|---|---|"]
+            rows.append(f"| {method}: inside the {ball} | {cells(figures, prefix + '{axis}_coverage_' + str(k))} | "
+                        f"{nominal:.3f} +/- 0.05 |")
+        rows.append(f"| {method}: NLL, per-frame sigma | {cells(figures, prefix + '{axis}_nll')} | below the "
+                    "constant's |")
+    rows += [f"| NLL, best constant sigma (fitted on validation) | {cells(figures, '{axis}_nll_constant')} | - |",
+             f"| median error of the 50% most confident / all | {cells(figures, '{axis}_confident_half_ratio')} | "
+             "<= 0.7 |",
+             f"| AUROC, unseen scene vs test frames | {cells(figures, '{axis}_auroc_unseen')} | >= 0.9 |",
+             f"| unseen scene inside the 2-sigma ball | {cells(figures, '{axis}_unseen_coverage_2')} | - |"]
+    shift_rows = ["| shift | answer | median error, x the clean test frames' | inside the 95% ball | AUROC of sigma, "
+                  "shifted vs clean |", "|---|---|---|---|---|"]
     for name in [*SHIFTS, "unseen scene"]:
-        cells = [" / ".join(mean_std(figures[f"{name}_{axis}_{what}"]) for axis, _, _ in AXES)
-                 for what in ("error_ratio", "coverage_95", "auroc")]
-        shift_rows.append(f"| {name} | {' | '.join(cells)} |")
+        for answer in ANSWERS:
+            row = [" / ".join(mean_std(figures[answer][f"{name}_{axis}_{what}"]) for axis, _, _ in AXES)
+                   for what in ("error_ratio", "coverage_95", "auroc")]
+            shift_rows.append(f"| {name} | {answer} | {' | '.join(row)} |")
     n = len(seeds)
     checks = []
-    for name in ("position", "orientation"):
-        cov = sum(all(abs(f[f"{name}_coverage_{k}"] - v) <= 0.05 for k, v in CHI3_COVERAGE.items()) for f in per_seed)
-        gate = sum(abs(f[f"{name}_coverage_95"] - DEFAULT_LEVEL) <= 0.05 for f in per_seed)
-        nll = sum(f[f"{name}_nll"] < f[f"{name}_nll_constant"] for f in per_seed)
-        half = sum(f[f"{name}_confident_half_ratio"] <= 0.7 for f in per_seed)
-        roc = sum(f[f"{name}_auroc_unseen"] >= 0.9 for f in per_seed)
-        checks.append(f"- {name}: coverage within 5 points at 1, 2 and 3 sigma in {cov} of {n} seeds, and at the 95% "
-                      f"ball in {gate} of {n}; NLL below "
-                      f"the constant's in {nll} of {n}; confident half at most 0.7x in {half} of {n}; AUROC at "
-                      f"least 0.9 in {roc} of {n}.")
+    for answer, label in ANSWERS.items():
+        for name in ("position", "orientation"):
+            seeds_ = [f[answer] for f in per_seed]
+            cov = sum(all(abs(f[f"{name}_coverage_{k}"] - v) <= 0.05 for k, v in CHI3_COVERAGE.items())
+                      for f in seeds_)
+            gate = sum(abs(f[f"{name}_coverage_95"] - DEFAULT_LEVEL) <= 0.05 for f in seeds_)
+            nll = sum(f[f"{name}_nll"] < f[f"{name}_nll_constant"] for f in seeds_)
+            half = sum(f[f"{name}_confident_half_ratio"] <= 0.7 for f in seeds_)
+            roc = sum(f[f"{name}_auroc_unseen"] >= 0.9 for f in seeds_)
+            checks.append(f"- {label}, {name}: coverage within 5 points at 1, 2 and 3 sigma in {cov} of {n} seeds, "
+                          f"and at the 95% ball in {gate} of {n}; NLL below the constant's in {nll} of {n}; "
+                          f"confident half at most 0.7x in {half} of {n}; AUROC at least 0.9 in {roc} of {n}.")
     cpu = cpu_seconds(timings)
     body = "\n".join([
         "## Per-frame uncertainty (`bench/uncertainty.py`)", "", f"Machine: {machine()}  ",
         f"Command: `{command_line()}`  ",
         f"Model: {model.label}, trained with `--uncertainty`. Protocol: {protocol.about}. Seeds {seeds}; "
-        f"calibrated on {len(val)} validation frames, tested on {len(test)} test frames and on {len(unseen)} test "
-        f"frames of scene seed {args.unseen_scene_seed} (never trained on). Training CPU time {cpu:.0f} s; wall "
-        f"time {time.perf_counter() - start:.0f} s.", "",
-        "Cells: mean +/- std over seeds. Nominal coverage is that of a 3-D isotropic Gaussian "
+        f"calibrated on the run's {val_frames} validation frames, tested on {len(test)} test frames and on "
+        f"{len(unseen)} test frames of scene seed {args.unseen_scene_seed} (never trained on). Two answers of each "
+        "trained model: its regression with the checkpoint's sigma, and the retrieval-refined pose (appearance "
+        "keys) whose sigma is widened by the regression-retrieval disagreement and calibrated again "
+        f"(runtime/disagreement.py). Training CPU time {cpu:.0f} s; wall time {time.perf_counter() - start:.0f} s.",
+        "", "Cells: mean +/- std over seeds. Nominal coverage is that of a 3-D isotropic Gaussian "
         "(the error norm inside k sigma).", "", *rows, "", *checks, "",
         "Under shifts (cells: position / orientation, mean +/- std over seeds; the 95% ball of the clean test "
         "frames' calibration; target: coverage falls by less than the error grows):", "", *shift_rows])
     print(body)
     write_section("uncertainty", body)
-    save_json("uncertainty", {"protocol": protocol.name, "seeds": seeds, "cpu_s": cpu, "figures": figures})
+    save_json("uncertainty", {"protocol": protocol.name, "seeds": seeds, "cpu_s": cpu,
+                              "figures": figures["regression"], "refined_figures": figures["refined"]})
     return 0
 
 
