@@ -67,6 +67,27 @@ def test_tiny_synthetic_run_beats_the_mean_pose(tmp_path):
     assert np.isfinite(summary["mean_position_m"])
 
 
+def test_the_default_export_of_a_short_run_answers_orientation_within_30_deg(tmp_path):
+    """The default head's regression has not learned orientation after 16 epochs on 216 frames (about 70 deg
+    here, bench/RESULTS.md "The trainer's defaults"); the file export writes by default answers the
+    retrieval-refined pose, whose orientation comes from the neighbours rolled to the query."""
+    run, model_file, out = tmp_path / "learn", tmp_path / "model.onnx", tmp_path / "eval"
+    data = ["--scene-seed", "0", "--synthetic-size", "64", "48", "--train-frames", "240", "--test-frames", "40"]
+    args = [*data, "--image-size", "36", "--crop-size", "33", "--width", "0.25", "--mlp-dims", "64", "128",
+            "--batch-size", "16", "--lr", "2e-3", "--epochs", "16", "--quiet", "--val-split", "tail", "--workers", "0"]
+    assert train([*args, "--out", str(run)]).returncode == 0
+    assert run_command("export", [run, "-o", model_file]).returncode == 0
+    result = run_command("evaluate", [model_file, "--out", out, *data])
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    print(result.stdout)
+    assert summary["answer"] == "refined" and summary["median_orientation_deg"] < 30.0
+    assert summary["median_position_m"] < 0.7 * summary["mean_pose_baseline"]["median_position_m"]
+    # the check can fail: the same file's regression alone (what --no-retrieval exports) is still far off;
+    # once the default head learns orientation this fast, this line goes and the bound tightens
+    assert summary["variants"]["regression"]["median_orientation_deg"] > 30.0
+
+
 def test_train_fraction_keeps_evenly_spaced_frames():
     from eposenet_core.commands.train import build_parser, load_splits
 
