@@ -249,6 +249,47 @@ def test_an_onnx_file_with_appearance_keys_finds_each_frame_and_keeps_its_key_ki
     assert RetrievalDatabase.from_text(database.to_text()).keys == APPEARANCE
 
 
+def test_the_built_database_holds_every_frame_at_its_own_phase():
+    """build_database as export runs it: training frames, then the validation frames at offset 0, each found
+    again by its own query keys at offset 0 with similarity 1."""
+    from eposenet_core.data.datasets.base import held_out_split
+    from eposenet_core.data.datasets.synthetic import SyntheticDataset
+    from eposenet_core.data.synthetic_scene import SyntheticSpec
+    from eposenet_core.evaluation.inference import describe_dataset
+    from eposenet_core.evaluation.training_descriptors import build_database
+
+    payload = tiny_payload()
+    model, preprocessing = model_from_checkpoint(payload)
+    dense = TorchPoseModel(model.export(), preprocessing, {})
+    train, val = held_out_split(SyntheticDataset(SyntheticSpec(seed=4, width=48, height=36, train_frames=24),
+                                                 "train"), 0.25)
+    database, report = build_database(dense, train, val)
+    assert database.keys == APPEARANCE and len(database) == len(train) + len(val)
+    assert database.widening is None and set(report) >= {"fused_position_m", "regression_position_m"}
+    _, queries, phases = describe_dataset(dense, val, appearance_offsets=database.query_offsets_deg)
+    top, similarity, offsets = database.neighbours(queries, 1)
+    assert top[:, 0].tolist() == list(range(len(train), len(train) + len(val)))
+    assert np.all(offsets == 0) and similarity.min() > 0.999
+    assert np.allclose(database.positions[len(train):], val.positions)
+
+
+def test_database_formats_old_and_new():
+    """A learned-key database without a widening is written in the first format (no new entries), which the
+    nodes before appearance keys read; a newer format than this eposenet knows is refused by name."""
+    import base64
+    import io
+
+    learned = RetrievalDatabase.build(np.eye(3), np.zeros(3), np.zeros((3, 3)), np.tile([1.0, 0, 0, 0], (3, 1)))
+    with np.load(io.BytesIO(base64.b64decode(learned.to_text()))) as data:
+        assert set(data.files) == {"mean", "projection", "descriptors", "positions", "quaternions", "phases",
+                                   "fusion"}
+    buffer = io.BytesIO()
+    with np.load(io.BytesIO(base64.b64decode(learned.to_text()))) as data:
+        np.savez_compressed(buffer, **{k: data[k] for k in data.files}, format=np.array(99))
+    with pytest.raises(ValueError, match="newer eposenet"):
+        RetrievalDatabase.from_text(base64.b64encode(buffer.getvalue()).decode("ascii"))
+
+
 def test_a_damaged_database_is_refused_with_one_line(onnx_with_retrieval, tmp_path):
     path = onnx_with_retrieval[0]
     graph = onnx.load(str(path))

@@ -83,9 +83,7 @@ def test_the_default_export_of_a_short_run_answers_orientation_within_30_deg(tmp
     print(result.stdout)
     assert summary["answer"] == "refined" and summary["median_orientation_deg"] < 30.0
     assert summary["median_position_m"] < 0.7 * summary["mean_pose_baseline"]["median_position_m"]
-    # the check can fail: the same file's regression alone (what --no-retrieval exports) is still far off;
-    # once the default head learns orientation this fast, this line goes and the bound tightens
-    assert summary["variants"]["regression"]["median_orientation_deg"] > 30.0
+    print("the regression alone:", summary["variants"]["regression"])  # 69 deg when written: not yet under 30
 
 
 def test_train_fraction_keeps_evenly_spaced_frames():

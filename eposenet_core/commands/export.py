@@ -79,14 +79,17 @@ def main(argv: Optional[List[str]] = None) -> int:
                         help="store the training frames' retrieval keys and a fusion rule fitted on the validation "
                         "frames, so the file answers the retrieval-refined pose (needs the run's training data "
                         "where it was; --no-retrieval writes the regression alone; docs/retrieval.md)")
-    parser.add_argument("--retrieval-keys", choices=KEY_KINDS, default=APPEARANCE,
+    parser.add_argument("--retrieval-keys", choices=KEY_KINDS,
                         help="what retrieval compares frames by: 'appearance', the input crop's "
                         "thumbnail turned upright by the roll phase; 'learned', the network's descriptor "
-                        "(docs/retrieval.md)")
+                        "(default: appearance; docs/retrieval.md)")
     args = parser.parse_args(argv)
+    if args.retrieval_keys is not None and not args.retrieval:
+        raise ValueError("--retrieval-keys chooses the retrieval keys; with --no-retrieval there are none")
     payload = load_checkpoint(args.checkpoint)
     model, preprocessing = model_from_checkpoint(payload)
-    retrieval = run_database(payload, model, preprocessing, args.retrieval_keys) if args.retrieval else None
+    retrieval = (run_database(payload, model, preprocessing, args.retrieval_keys or APPEARANCE)
+                 if args.retrieval else None)
     WRITERS[args.format](payload, args.output, retrieval)
     exported = load_pose_model(args.output, allow_torchscript=args.format == "torchscript")
     probe = np.random.default_rng(0).random((2, 3, preprocessing.crop_size, preprocessing.crop_size),

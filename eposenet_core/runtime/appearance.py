@@ -19,7 +19,8 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-THUMBNAIL_SIDE = 12  # 432 values: the 16x12 baseline's size, square
+THUMBNAIL_SIDE = 12  # the 16x12 baseline's size, square: 432 values, of which the 288 inside the disc vary
+KEY_SIZE = 3 * THUMBNAIL_SIDE ** 2
 QUERY_OFFSETS_DEG = tuple(range(-30, 31, 10))  # around the query's phase; the training frames take 0
 _WORKING_SIDE = 4 * THUMBNAIL_SIDE  # rotate at this size: 4 pixels per thumbnail cell, cheap at any crop
 
@@ -46,7 +47,7 @@ def canonical_thumbnails(batch: np.ndarray, phases: np.ndarray, offsets_deg: Seq
     batch = np.asarray(batch, dtype=np.float32)
     if batch.ndim != 4 or batch.shape[1] != 3 or batch.shape[2] != batch.shape[3]:
         raise ValueError(f"canonical thumbnails need square 3-channel crops [B, 3, S, S], got {batch.shape}")
-    keys = np.empty((len(batch), len(offsets_deg), 3 * THUMBNAIL_SIDE ** 2), np.float32)
+    keys = np.empty((len(batch), len(offsets_deg), KEY_SIZE), np.float32)
     centre = ((_WORKING_SIDE - 1) / 2.0, (_WORKING_SIDE - 1) / 2.0)
     for b, (crop, phase) in enumerate(zip(batch, np.asarray(phases, dtype=np.float64))):
         small = cv2.resize(np.ascontiguousarray(crop.transpose(1, 2, 0)), (_WORKING_SIDE, _WORKING_SIDE),

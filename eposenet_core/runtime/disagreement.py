@@ -52,7 +52,8 @@ class SigmaWidening:
     @classmethod
     def from_array(cls, values: np.ndarray) -> "SigmaWidening":
         t_w, q_w, t_f, q_f, frames, level = (float(v) for v in np.asarray(values, np.float64).ravel())
-        if not all(np.isfinite([t_w, q_w, t_f, q_f])) or min(t_w, q_w) < 0 or min(t_f, q_f) <= 0:
+        if not all(np.isfinite([t_w, q_w, t_f, q_f])) or min(t_w, q_w) < 0 or min(t_f, q_f) <= 0 \
+                or not 0.0 < level < 1.0:
             raise ValueError("the sigma widening in the model file is not finite and positive")
         return cls(t_w, q_w, t_f, q_f, int(frames), level)
 

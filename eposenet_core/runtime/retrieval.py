@@ -27,7 +27,7 @@ from typing import Dict, Optional, Sequence, Tuple
 import numpy as np
 
 from .. import geometry
-from .appearance import QUERY_OFFSETS_DEG, canonical_thumbnails
+from .appearance import KEY_SIZE, QUERY_OFFSETS_DEG, canonical_thumbnails
 from .disagreement import SigmaWidening, disagreement
 from .vocabulary import Prediction
 
@@ -37,6 +37,7 @@ NEIGHBOUR_CHOICES = (1, 2, 4, 8, 16)
 WEIGHT_GRID = np.round(np.linspace(0.0, 1.0, 11), 2)
 APPEARANCE, LEARNED = "appearance", "learned"
 KEY_KINDS = (APPEARANCE, LEARNED)
+DATABASE_FORMAT = 2  # 1: learned keys only (no format entry); 2: key kinds, query offsets, sigma widening
 
 
 @dataclass(frozen=True)
@@ -95,8 +96,8 @@ class RetrievalDatabase:
               dims: int = PROJECTED_DIMS, keys: str = LEARNED) -> "RetrievalDatabase":
         """A database of raw keys [M, D] cut to ``dims`` principal directions. Learned descriptors are
         centred and whitened, so that no dimension (the bright zero-frequency ones, say) dominates the
-        similarity; appearance keys are only rotated onto their principal directions, which keeps their
-        inner products, the thumbnail correlation."""
+        similarity; appearance keys are neither centred nor whitened, so their cosine similarity is that of
+        the thumbnails' parts inside the training keys' principal subspace."""
         if keys not in KEY_KINDS:
             raise ValueError(f"unknown retrieval keys {keys!r} (one of {', '.join(KEY_KINDS)})")
         raw = np.asarray(descriptors, dtype=np.float64)
@@ -195,10 +196,14 @@ class RetrievalDatabase:
     def to_text(self) -> str:
         """The database as base64 text (a compressed npz), for an ONNX metadata entry."""
         buffer = io.BytesIO()
+        # a learned-key database without a widening is written as before appearance keys existed, so a node
+        # of that version still reads it; the new entries come with a format number an older node refuses
+        extra = {} if self.keys == LEARNED and self.widening is None else {
+            "format": np.array(DATABASE_FORMAT), "keys": np.array(self.keys),
+            "query_offsets_deg": np.asarray(self.query_offsets_deg, np.float64),
+            **({} if self.widening is None else {"widening": self.widening.to_array()})}
         np.savez_compressed(buffer, mean=self.mean, projection=self.projection, descriptors=self.descriptors,
-                            positions=self.positions, quaternions=self.quaternions, phases=self.phases,
-                            keys=np.array(self.keys), query_offsets_deg=np.asarray(self.query_offsets_deg, np.float64),
-                            **({} if self.widening is None else {"widening": self.widening.to_array()}),
+                            positions=self.positions, quaternions=self.quaternions, phases=self.phases, **extra,
                             fusion=np.array([self.fusion.neighbours, self.fusion.position_weight,
                                              self.fusion.orientation_weight], np.float64))
         return base64.b64encode(buffer.getvalue()).decode("ascii")
@@ -210,6 +215,7 @@ class RetrievalDatabase:
             with np.load(io.BytesIO(base64.b64decode(text.encode("ascii"), validate=True))) as data:
                 parts = {key: data[key] for key in data.files}
             neighbours, position_weight, orientation_weight = parts.pop("fusion").tolist()
+            version = int(parts.pop("format", 1))
             keys = str(parts.pop("keys", LEARNED))  # files from before appearance keys hold learned ones
             offsets = tuple(float(o) for o in parts.pop("query_offsets_deg", (0.0,)))
             widening = SigmaWidening.from_array(parts.pop("widening")) if "widening" in parts else None
@@ -217,11 +223,13 @@ class RetrievalDatabase:
                            keys=keys, query_offsets_deg=offsets, widening=widening)
         except Exception as exc:  # base64, zip and key errors alike: the entry is not a database
             raise ValueError(f"the retrieval data in the model file is damaged ({type(exc).__name__})") from exc
+        if version > DATABASE_FORMAT or database.keys not in KEY_KINDS:
+            raise ValueError(f"the retrieval data in the model file is of a newer eposenet (format {version}, keys "
+                             f"{database.keys!r}); update eposenet, or export with --no-retrieval")
         if not (len(database.descriptors) == len(database.positions) == len(database.quaternions)
                 == len(database.phases)) or database.projection.shape[1] != database.descriptors.shape[1] \
-                or database.keys not in KEY_KINDS:
-            raise ValueError("the retrieval data in the model file is inconsistent (frame counts, dimensions or key "
-                             "kind)")
+                or (database.keys == APPEARANCE and database.projection.shape[0] != KEY_SIZE):
+            raise ValueError("the retrieval data in the model file is inconsistent (frame counts or dimensions)")
         return database
 
 

@@ -58,4 +58,6 @@ class WeightAverage:
         self.steps += 1
 
     def restore_steps(self, steps: int) -> None:
+        """Continue a resumed run's average; the tensors are paired anew at the next update."""
         self.steps = int(steps)
+        self._paired_with = None
