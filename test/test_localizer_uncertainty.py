@@ -106,12 +106,14 @@ def test_the_seed_is_published_once_and_only_when_confident(uncertain_model):
         graph.close()
 
 
-def test_a_seed_needs_a_model_with_uncertainty(tiny_model):
+@pytest.mark.parametrize("name,value,match", [("initialpose_topic", "/initialpose", "--uncertainty"),
+                                              ("gate_max_position_sigma", 0.5, "gate_max_position_sigma")])
+def test_a_seed_or_a_gate_needs_a_model_with_uncertainty(tiny_model, name, value, match):
     graph = Graph()
     try:
-        with pytest.raises(StartupError, match="--uncertainty"):
+        with pytest.raises(StartupError, match=match):
             Localizer(context=graph.context, parameter_overrides=[
-                Parameter("model_path", value=str(tiny_model)), Parameter("initialpose_topic", value="/initialpose")])
+                Parameter("model_path", value=str(tiny_model)), Parameter(name, value=value)])
     finally:
         graph.close()
 
@@ -246,14 +248,4 @@ def test_the_gate_keeps_lost_frames_off_pose_counts_them_and_never_seeds_from_th
         assert wait_until(gated_count)
     finally:
         node.close()
-        graph.close()
-
-
-def test_a_gate_needs_a_model_with_uncertainty(tiny_model):
-    graph = Graph()
-    try:
-        with pytest.raises(StartupError, match="gate_max_position_sigma"):
-            Localizer(context=graph.context, parameter_overrides=[
-                Parameter("model_path", value=str(tiny_model)), Parameter("gate_max_position_sigma", value=0.5)])
-    finally:
         graph.close()

@@ -4,8 +4,8 @@ MODEL is a checkpoint, a run folder (its best checkpoint) or an exported
 model; DATA is any dataset format (default: the synthetic scene). The table
 shows the regressed pose and, for a model file with retrieval data, the
 lookup in the file's retrieval keys and the refined pose (the node's
-answer); when the training split is available, the mean-training-pose and thumbnail-lookup
-baselines are beside them.
+answer); when the training split is available, the mean-training-pose and
+thumbnail-lookup baselines are beside them.
 """
 from __future__ import annotations
 

@@ -7,7 +7,6 @@ from typing import Dict, Tuple
 
 import numpy as np
 
-from .. import geometry
 from ..data.datasets.base import PoseDataset
 from .inference import describe_dataset
 from ..runtime.named_outputs import NamedOutputModel
@@ -53,8 +52,7 @@ def fitted_widening(database: RetrievalDatabase, regression: Prediction, keys: n
     """The sigma widening of the refined pose, fitted on the validation frames (not yet in the database)."""
     positions, quaternions = database.lookup(keys, phases, database.fusion.neighbours)
     refined = fuse(regression, positions, quaternions, database.fusion)
-    errors = np.stack([geometry.position_error(refined.position, val.positions),
-                       np.radians(geometry.orientation_error_deg(refined.quaternion, val.quaternions))], axis=1)
+    errors = disagreement(refined, val.positions, val.quaternions)  # the refined pose's distance to the truth
     widening = fit_widening(regression.sigma, disagreement(regression, positions, quaternions), errors)
     LOG.info("sigma of the refined pose fitted on validation: disagreement weights %.3g (position) and %.3g "
              "(orientation), factors %.3g and %.3g", widening.position_weight, widening.orientation_weight,
