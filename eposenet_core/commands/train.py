@@ -35,6 +35,7 @@ from ..runtime.preprocessing import is_exact_size, nearest_exact_sizes
 from ..runtime.uncertainty import CALIBRATIONS, calibration_warning
 from ..training.schedule import DEFAULT_STEPS, MIN_DEFAULT_EPOCHS, SCHEDULES
 from ..training.config import TrainConfig
+from ..training.loss import INITIAL_S_Q, INITIAL_S_T, LIKELIHOODS
 from ..training.run_state import restore_from
 from ..training.trainer import VALIDATION_FRACTION, Splits, Trainer, default_head
 
@@ -108,8 +109,14 @@ def build_parser() -> argparse.ArgumentParser:
                         help="with --uncertainty: how the validation frames calibrate sigma; 'conformal' puts 95%% "
                         "of them inside the 95%% ball (the level a Mahalanobis gate uses, docs/node.md), 'ml' "
                         "fits a Gaussian by maximum likelihood")
-    parser.add_argument("--s-t", type=float, default=0.0, help="initial learned position weight st")
-    parser.add_argument("--s-q", type=float, default=-3.0, help="initial learned orientation weight sq")
+    parser.add_argument("--likelihood", choices=LIKELIHOODS, default=LIKELIHOODS[0],
+                        help="the form of the learned-weights loss's terms: 'laplace' (L exp(-s) + s, the paper's) "
+                        "or 'gaussian' (0.5 (L exp(-s))^2 + s, lighter tails); with --uncertainty it is the "
+                        "per-frame likelihood the scales are fitted by")
+    parser.add_argument("--s-t", type=float, default=INITIAL_S_T, help="initial learned position weight st "
+                        "(with --uncertainty: the per-frame log-scales' starting value)")
+    parser.add_argument("--s-q", type=float, default=INITIAL_S_Q, help="initial learned orientation weight sq "
+                        "(the paper's -3 fits mostly orientation in a run of the default length; see docs)")
     parser.add_argument("--no-standardize-positions", dest="standardize_positions", action="store_false",
                         help="regress raw world positions instead of positions standardised by the training set")
     parser.add_argument("--seed", type=int, default=0)

@@ -76,9 +76,16 @@ class PoseOutput(torch.nn.Module):
         with torch.no_grad():
             self.orientation.bias.copy_(torch.tensor([1.0, 0.0, 0.0, 0.0]))
             if isinstance(self.log_scale, torch.nn.Linear):
-                # the trainer's global defaults s_t = 0, s_q = -3, with small per-frame deviations at first
+                # small per-frame deviations at first around the trainer's initial (s_t, s_q), which it sets
+                # with initial_log_scales
                 self.log_scale.weight.mul_(0.01)
-                self.log_scale.bias.copy_(torch.tensor([0.0, -3.0]))
+                self.log_scale.bias.zero_()
+
+    def initial_log_scales(self, s_t: float, s_q: float) -> None:
+        """Start the per-frame log-scales (models with uncertainty) at the trainer's ``--s-t`` and ``--s-q``."""
+        if isinstance(self.log_scale, torch.nn.Linear):
+            with torch.no_grad():
+                self.log_scale.bias.copy_(torch.tensor([float(s_t), float(s_q)]))
 
     def outputs(self, z: torch.Tensor, position: torch.Tensor, quaternion: torch.Tensor) -> HeadOutput:
         """(position, quaternion) or, with uncertainty, (position, quaternion, log-scales from ``z``)."""

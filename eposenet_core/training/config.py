@@ -50,6 +50,7 @@ class TrainConfig:
     head: str
     uncertainty: bool
     calibration: str
+    likelihood: str
     standardize_positions: bool
     # optimisation
     batch_size: int

@@ -121,12 +121,14 @@ class Trainer:
         else:
             self.position_mean, self.position_scale = np.zeros(3), np.ones(3)
         self.model.set_position_statistics(self.position_mean, self.position_scale)
+        self.model.head.initial_log_scales(config.s_t, config.s_q)
         if dist_ctx.enabled and config.sync_bn:
             synchronize_batch_norm(self.model)
         self.model.to(self.device)
         # with --ema the average is what is validated, saved as "model" and exported
         self.average = WeightAverage(self.model, config.ema) if config.ema else None
-        self.criterion = LearnedWeightsLoss(config.s_t, config.s_q, per_frame=config.uncertainty).to(self.device)
+        self.criterion = LearnedWeightsLoss(config.s_t, config.s_q, per_frame=config.uncertainty,
+                                            likelihood=config.likelihood).to(self.device)
         self.objective: torch.nn.Module = PoseObjective(self.model, self.criterion)
         self.optimizer = torch.optim.Adam([*self.model.parameters(), *self.criterion.parameters()], lr=config.lr,
                                           betas=(0.9, 0.999), eps=1e-5, weight_decay=config.weight_decay)
