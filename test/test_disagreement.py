@@ -1,4 +1,5 @@
-"""The refined pose's sigma: widened by the regression-retrieval disagreement, calibrated, stored, refused broken."""
+"""The refined pose's sigma: widened by the regression-retrieval disagreement and the frame's dissimilarity to the
+training frames, calibrated, stored, refused broken."""
 import numpy as np
 import pytest
 
@@ -32,17 +33,41 @@ def test_a_known_disagreement_weight_is_found_and_covers_its_level():
         gaussian_nll(fresh[:, 0], widened[:, 0]) + 0.3
 
 
+def test_a_known_dissimilarity_weight_is_found_beside_the_disagreement():
+    """Errors that grow with how unlike the training frames a frame looks: the fit finds that weight (4 m and
+    4 rad per unit of dissimilarity) beside the disagreement's (1), and without the term it fits worse."""
+    rng = np.random.default_rng(1)
+    frames = 4000
+    sigma = np.full((frames, 2), 0.1)
+    spread = rng.exponential(0.3, size=(frames, 2))
+    unlike = rng.uniform(0.0, 0.5, size=frames)
+    truth = np.sqrt(sigma ** 2 + spread ** 2 + (4.0 * unlike[:, None]) ** 2)
+    errors = np.stack([gaussian_errors(truth[:, a], rng) for a in (0, 1)], axis=1)
+    widening = fit_widening(sigma, spread, errors, unlike)
+    assert (widening.position_weight, widening.position_dissimilarity_weight) == (1.0, 4.0)
+    assert (widening.orientation_weight, widening.orientation_dissimilarity_weight) == (1.0, 4.0)
+    fresh = np.stack([gaussian_errors(truth[:, a], rng) for a in (0, 1)], axis=1)
+    without = fit_widening(sigma, spread, errors)
+    assert without.position_dissimilarity_weight == 0.0
+    assert gaussian_nll(fresh[:, 0], without.widened(sigma, spread)[:, 0]) > \
+        gaussian_nll(fresh[:, 0], widening.widened(sigma, spread, unlike)[:, 0]) + 0.1
+
+
 def test_the_refined_sigma_is_the_hand_computed_widening():
     raw = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.2]])
     positions = np.array([[3.0, 4.0, 0.0], [9.0, 9.0, 9.0], [-9.0, 0.0, 0.0]])
     yaw = np.radians([30.0, 0.0, 0.0])
     quats = np.stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)], axis=1)
     database = RetrievalDatabase.build(raw, np.zeros(3), positions, quats)
-    database.widening = SigmaWidening(0.5, 2.0, 1.5, 3.0, 40)
+    database.widening = SigmaWidening(0.5, 2.0, 1.5, 3.0, 40, 0.95, 40.0, 10.0)
     regression = Prediction(np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0, 0.0]]), np.array([[0.2, 0.05]]))
     refined = database.refine(regression, np.array([[0.9, 0.1]]), np.zeros(1), Fusion(1, 0.5, 0.5))
-    # the neighbour is frame 0, 5 m and 30 deg from the regression
-    expected = [1.5 * np.hypot(0.2, 0.5 * 5.0), 3.0 * np.hypot(0.05, 2.0 * np.radians(30.0))]
+    # the neighbour is frame 0, 5 m and 30 deg from the regression, and the query looks like it up to
+    # its similarity
+    unlike = 1.0 - database.neighbours(np.array([[0.9, 0.1]]), 1)[1][0, 0]
+    assert 0.001 < unlike < 0.5
+    expected = [1.5 * np.sqrt(0.2 ** 2 + (0.5 * 5.0) ** 2 + (40.0 * unlike) ** 2),
+                3.0 * np.sqrt(0.05 ** 2 + (2.0 * np.radians(30.0)) ** 2 + (10.0 * unlike) ** 2)]
     assert np.allclose(refined.sigma[0], expected)
     assert np.allclose(disagreement(regression, positions[:1], quats[:1])[0], [5.0, np.radians(30.0)])
     database.widening = None  # a file without a widening keeps the regression's sigma
@@ -51,8 +76,11 @@ def test_the_refined_sigma_is_the_hand_computed_widening():
 
 def test_the_widening_survives_the_file_and_a_broken_one_is_refused():
     database = RetrievalDatabase.build(np.eye(3), np.zeros(3), np.zeros((3, 3)), np.tile([1.0, 0, 0, 0], (3, 1)))
-    database.widening = SigmaWidening(0.25, 4.0, 1.2, 0.9, 37)
+    database.widening = SigmaWidening(0.25, 4.0, 1.2, 0.9, 37, 0.95, 2.0, 0.5)
     assert RetrievalDatabase.from_text(database.to_text()).widening == database.widening
+    # six numbers: written before the dissimilarity term, which then weighs nothing
+    assert SigmaWidening.from_array(np.array([0.25, 4.0, 1.2, 0.9, 37, 0.95])) == SigmaWidening(0.25, 4.0, 1.2,
+                                                                                                0.9, 37)
     for broken in ([-1.0, 1.0, 1.0, 1.0, 37, 0.95], [1.0, 1.0, 0.0, 1.0, 37, 0.95], [np.nan, 1.0, 1.0, 1.0, 37, 0.95]):
         with pytest.raises(ValueError, match="not finite and positive"):
             SigmaWidening.from_array(np.array(broken))

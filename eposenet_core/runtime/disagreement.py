@@ -1,26 +1,31 @@
 """The covariance of a retrieval-refined pose: the regression's sigma widened by how far the regression and
-the retrieved neighbours disagree, calibrated on the validation frames.
+the retrieved neighbours disagree and by how unlike any training frame the frame looks, calibrated on the
+validation frames.
 
 A frame like the training frames is answered alike by the regression and by
-the neighbours it is found to look like; a frame from elsewhere (another
-place, other light, bench/uncertainty.py) mostly is not, while the network's
-own sigma may not notice. Per axis (position in m, orientation in rad)::
+the neighbours it is found to look like, and looks like one of them; a frame
+from elsewhere (another place, other light, bench/uncertainty.py) mostly
+does neither, while the network's own sigma may not notice. Per axis
+(position in m, orientation in rad)::
 
-    sigma = factor * sqrt(sigma_regression^2 + (weight * disagreement)^2)
+    sigma = factor * sqrt(sigma_regression^2 + (weight * disagreement)^2
+                          + (dissimilarity_weight * (1 - similarity))^2)
 
 with ``disagreement`` the distance between the regressed and the looked-up
-position (the angle between the orientations). On the validation frames,
-answered with only the training frames in the database as a deployment
-frame is, each axis's weight is the one on a grid with the lowest Gaussian
-negative log-likelihood once its factor puts the level's share of the
-refined errors inside the level's ball (split conformal, as the checkpoint's
-own calibration: runtime/uncertainty.py). Weight 0 keeps the network's
-sigma, rescaled for the refined pose. See docs/node.md, "Covariance".
+position (the angle between the orientations) and ``similarity`` the cosine
+similarity of the frame's key to its nearest training frame's. On the
+validation frames, answered with only the training frames in the database as
+a deployment frame is, each axis's pair of weights is the one on a grid with
+the lowest Gaussian negative log-likelihood once its factor puts the level's
+share of the refined errors inside the level's ball (split conformal, as the
+checkpoint's own calibration: runtime/uncertainty.py). Weights 0 keep the
+network's sigma, rescaled for the refined pose. See docs/node.md,
+"Covariance".
 """
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Dict
+from typing import Dict, Optional
 
 import numpy as np
 
@@ -33,7 +38,8 @@ WEIGHT_GRID = (0.0, 0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
 
 @dataclass(frozen=True)
 class SigmaWidening:
-    """Per-axis disagreement weights and calibration factors of the refined pose's sigma."""
+    """Per-axis disagreement and dissimilarity weights and calibration factors of the refined pose's sigma
+    (files from before the dissimilarity term have its weights 0)."""
 
     position_weight: float
     orientation_weight: float
@@ -41,27 +47,38 @@ class SigmaWidening:
     orientation_factor: float
     frames: int
     level: float = DEFAULT_LEVEL
+    position_dissimilarity_weight: float = 0.0
+    orientation_dissimilarity_weight: float = 0.0
 
     def to_dict(self) -> Dict[str, float]:
         return asdict(self)
 
     def to_array(self) -> np.ndarray:
         return np.array([self.position_weight, self.orientation_weight, self.position_factor,
-                         self.orientation_factor, self.frames, self.level], np.float64)
+                         self.orientation_factor, self.frames, self.level, self.position_dissimilarity_weight,
+                         self.orientation_dissimilarity_weight], np.float64)
 
     @classmethod
     def from_array(cls, values: np.ndarray) -> "SigmaWidening":
-        t_w, q_w, t_f, q_f, frames, level = (float(v) for v in np.asarray(values, np.float64).ravel())
-        if not all(np.isfinite([t_w, q_w, t_f, q_f])) or min(t_w, q_w) < 0 or min(t_f, q_f) <= 0 \
-                or not 0.0 < level < 1.0:
+        values = [float(v) for v in np.asarray(values, np.float64).ravel()]
+        if len(values) == 6:  # written before the dissimilarity term
+            values += [0.0, 0.0]
+        t_w, q_w, t_f, q_f, frames, level, t_v, q_v = values
+        if not all(np.isfinite([t_w, q_w, t_f, q_f, t_v, q_v])) or min(t_w, q_w, t_v, q_v) < 0 \
+                or min(t_f, q_f) <= 0 or not 0.0 < level < 1.0:
             raise ValueError("the sigma widening in the model file is not finite and positive")
-        return cls(t_w, q_w, t_f, q_f, int(frames), level)
+        return cls(t_w, q_w, t_f, q_f, int(frames), level, t_v, q_v)
 
-    def widened(self, sigma: np.ndarray, disagreement_: np.ndarray) -> np.ndarray:
-        """Sigma [B, 2] of the refined pose from the regression's sigma and the disagreement [B, 2]."""
+    def widened(self, sigma: np.ndarray, disagreement_: np.ndarray,
+                dissimilarity: Optional[np.ndarray] = None) -> np.ndarray:
+        """Sigma [B, 2] of the refined pose from the regression's sigma, the disagreement [B, 2] and the
+        dissimilarity [B] (1 - the nearest training frame's similarity; None: 0)."""
         weights = np.array([self.position_weight, self.orientation_weight])
+        unlike = np.array([self.position_dissimilarity_weight, self.orientation_dissimilarity_weight])
         factors = np.array([self.position_factor, self.orientation_factor])
-        return factors * np.sqrt(np.asarray(sigma, np.float64) ** 2 + (weights * disagreement_) ** 2)
+        dissimilarity = np.zeros(len(sigma)) if dissimilarity is None else np.asarray(dissimilarity, np.float64)
+        return factors * np.sqrt(np.asarray(sigma, np.float64) ** 2 + (weights * disagreement_) ** 2
+                                 + (unlike * dissimilarity[:, None]) ** 2)
 
 
 def disagreement(regression: Prediction, positions: np.ndarray, quaternions: np.ndarray) -> np.ndarray:
@@ -71,16 +88,22 @@ def disagreement(regression: Prediction, positions: np.ndarray, quaternions: np.
 
 
 def fit_widening(sigma: np.ndarray, disagreement_: np.ndarray, errors: np.ndarray,
-                 level: float = DEFAULT_LEVEL) -> SigmaWidening:
-    """The widening that best fits the refined pose's validation ``errors`` [B, 2] (m, rad)."""
+                 dissimilarity: Optional[np.ndarray] = None, level: float = DEFAULT_LEVEL) -> SigmaWidening:
+    """The widening that best fits the refined pose's validation ``errors`` [B, 2] (m, rad); without
+    ``dissimilarity`` [B] its weights stay 0."""
+    unlike = np.zeros(len(errors)) if dissimilarity is None else np.asarray(dissimilarity, np.float64)
+    unlike_grid = (0.0,) if dissimilarity is None else WEIGHT_GRID
     fitted = []
     for axis in (0, 1):
         best = None
         for weight in WEIGHT_GRID:
-            raw = np.sqrt(sigma[:, axis] ** 2 + (weight * disagreement_[:, axis]) ** 2)
-            factor = conformal_factor(errors[:, axis], raw, level)
-            nll = gaussian_nll(errors[:, axis], factor * raw)
-            if best is None or nll < best[0]:
-                best = (nll, weight, factor)
+            for unlike_weight in unlike_grid:
+                raw = np.sqrt(sigma[:, axis] ** 2 + (weight * disagreement_[:, axis]) ** 2
+                              + (unlike_weight * unlike) ** 2)
+                factor = conformal_factor(errors[:, axis], raw, level)
+                nll = gaussian_nll(errors[:, axis], factor * raw)
+                if best is None or nll < best[0]:
+                    best = (nll, weight, factor, unlike_weight)
         fitted.append(best)
-    return SigmaWidening(fitted[0][1], fitted[1][1], fitted[0][2], fitted[1][2], int(len(errors)), level)
+    return SigmaWidening(fitted[0][1], fitted[1][1], fitted[0][2], fitted[1][2], int(len(errors)), level,
+                         fitted[0][3], fitted[1][3])
