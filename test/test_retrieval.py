@@ -164,6 +164,31 @@ def test_fused_pose_equals_the_hand_computed_fusion():
                        regression.position)
 
 
+def test_neighbours_weighed_by_similarity_at_the_fitted_temperature():
+    """At a temperature the K neighbours' weights are a softmax of their similarities (by hand for two); the
+    plain mean (temperature 0) would put the answer half-way, and a fit on frames lying a quarter of the way
+    between two training frames chooses a temperature."""
+    angles = np.radians([0.0, 10.0, 90.0])
+    raw = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    positions = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [5.0, 5.0, 5.0]])
+    quats = np.tile([1.0, 0.0, 0.0, 0.0], (3, 1))
+    database = RetrievalDatabase.build(raw, np.zeros(3), positions, quats)
+    query = np.array([[np.cos(np.radians(2.5)), np.sin(np.radians(2.5))]])
+    _, similarity, _ = database.neighbours(query, 2)
+    weight_1 = 1.0 / (1.0 + np.exp((similarity[0, 0] - similarity[0, 1]) / 0.002))  # frame 1, the farther
+    looked_t, _ = database.lookup(query, np.zeros(1), 2, temperature=0.002)
+    assert np.allclose(looked_t[0], [weight_1, 0.0, 0.0]) and 0.0 < weight_1 < 0.5
+    assert np.allclose(database.lookup(query, np.zeros(1), 2)[0][0], [0.5, 0.0, 0.0])
+    # validation frames a quarter of the way from frame 0 to frame 1, and three quarters
+    quarter = np.radians([2.5, 7.5])
+    queries = np.stack([np.cos(quarter), np.sin(quarter)], axis=1)
+    regression = Prediction(np.full((2, 3), 3.0), np.tile([1.0, 0.0, 0.0, 0.0], (2, 1)))
+    fusion, report = fit_fusion(database, regression, queries, np.zeros(2), np.array([[0.25, 0, 0], [0.75, 0, 0]]),
+                                regression.quaternion)
+    assert fusion.neighbours >= 2 and fusion.temperature > 0 and fusion.position_weight == 1.0
+    assert report["fused_position_m"] < 0.25  # what the nearest frame or the plain mean of two would err
+
+
 def test_fit_fusion_trusts_what_answers_the_held_out_frames():
     rng = np.random.default_rng(1)
     train_desc = rng.normal(size=(40, 8))
@@ -182,6 +207,19 @@ def test_fit_fusion_trusts_what_answers_the_held_out_frames():
     exact = Prediction(train_t[pick], train_q[pick])
     fusion, _ = fit_fusion(database, exact, rng.normal(size=(15, 8)), np.zeros(15), train_t[pick], train_q[pick])
     assert fusion.position_weight == 0.0 and fusion.orientation_weight == 0.0
+
+
+def test_fit_fusion_weighs_regression_and_lookup_by_their_validation_errors():
+    """A lookup half a metre off and a regression a metre off the other way: the lookup's weight is the
+    inverse-variance one, 1 / (1 + 0.5^2) = 0.8 (the fused median over the grid would take 0.7, where these
+    two errors happen to cancel), and the fused pose errs less than either."""
+    truth = np.array([[0.0, 0.0, 0.0], [3.0, 0.0, 0.0], [0.0, 3.0, 0.0], [3.0, 3.0, 0.0], [6.0, 0.0, 0.0]])
+    identity = np.tile([1.0, 0.0, 0.0, 0.0], (5, 1))
+    database = RetrievalDatabase.build(np.eye(5), np.zeros(5), truth + [0.5, 0.0, 0.0], identity)
+    regression = Prediction(truth - [1.0, 0.0, 0.0], identity)
+    fusion, report = fit_fusion(database, regression, np.eye(5), np.zeros(5), truth, identity, neighbour_choices=(1,))
+    assert (fusion.neighbours, fusion.position_weight, fusion.orientation_weight) == (1, 0.8, 0.0)
+    assert abs(report["fused_position_m"] - 0.2) < 1e-6
 
 
 def test_mean_quaternion_ignores_the_sign():
@@ -287,6 +325,32 @@ def test_database_formats_old_and_new():
     with np.load(io.BytesIO(base64.b64decode(learned.to_text()))) as data:
         np.savez_compressed(buffer, **{k: data[k] for k in data.files}, format=np.array(99))
     with pytest.raises(ValueError, match="newer eposenet"):
+        RetrievalDatabase.from_text(base64.b64encode(buffer.getvalue()).decode("ascii"))
+
+
+def test_a_database_of_format_2_with_12_px_keys_still_answers():
+    """Files exported before the 16 px keys and the fusion temperature hold 12 px appearance keys and a fusion
+    of three numbers: they are read as such, and their queries are keyed at 12 px."""
+    import base64
+    import io
+
+    x = smooth_images(4).numpy()
+    old = RetrievalDatabase.build(canonical_thumbnails(x, np.zeros(4), side=12)[:, 0], np.zeros(4),
+                                  np.arange(12.0).reshape(4, 3), np.tile([1.0, 0, 0, 0], (4, 1)), keys=APPEARANCE)
+    buffer = io.BytesIO()
+    with np.load(io.BytesIO(base64.b64decode(old.to_text()))) as data:
+        parts = {k: data[k] for k in data.files}
+    parts.update(format=np.array(2), fusion=parts["fusion"][:3])
+    np.savez_compressed(buffer, **parts)
+    database = RetrievalDatabase.from_text(base64.b64encode(buffer.getvalue()).decode("ascii"))
+    assert database.fusion == Fusion(1, 1.0, 1.0, 0.0)
+    queries = database.query_keys(None, np.zeros(4), x)
+    assert queries.shape == (4, len(QUERY_OFFSETS_DEG), 3 * 12 * 12)
+    assert database.neighbours(queries, 1)[0][:, 0].tolist() == [0, 1, 2, 3]
+    parts.update(projection=parts["projection"][:-1])  # 431 rows: no square thumbnail's key
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **parts)
+    with pytest.raises(ValueError, match="inconsistent"):
         RetrievalDatabase.from_text(base64.b64encode(buffer.getvalue()).decode("ascii"))
 
 

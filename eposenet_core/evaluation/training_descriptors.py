@@ -39,9 +39,10 @@ def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset
         database.widening = fitted_widening(database, val_regression, val_keys, val_phases, val)
     at_phase = val_keys[:, database.query_offsets_deg.index(0.0)] if appearance else val_keys
     database.add(at_phase, val_phases, val.positions, val.quaternions)
-    LOG.info("fusion fitted on validation: %d neighbour(s), position weight %.1f, orientation weight %.1f "
-             "(validation median %.3f m / %.2f deg, regression alone %.3f m / %.2f deg)",
-             database.fusion.neighbours, database.fusion.position_weight, database.fusion.orientation_weight,
+    LOG.info("fusion fitted on validation: %d neighbour(s) at temperature %g, position weight %.1f, orientation "
+             "weight %.1f (validation median %.3f m / %.2f deg, regression alone %.3f m / %.2f deg)",
+             database.fusion.neighbours, database.fusion.temperature, database.fusion.position_weight,
+             database.fusion.orientation_weight,
              report["fused_position_m"], report["fused_orientation_deg"], report["regression_position_m"],
              report["regression_orientation_deg"])
     return database, report
@@ -50,11 +51,13 @@ def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset
 def fitted_widening(database: RetrievalDatabase, regression: Prediction, keys: np.ndarray, phases: np.ndarray,
                     val: PoseDataset) -> SigmaWidening:
     """The sigma widening of the refined pose, fitted on the validation frames (not yet in the database)."""
-    positions, quaternions = database.lookup(keys, phases, database.fusion.neighbours)
+    positions, quaternions, similarity = database.looked_up(keys, phases)
     refined = fuse(regression, positions, quaternions, database.fusion)
     errors = disagreement(refined, val.positions, val.quaternions)  # the refined pose's distance to the truth
-    widening = fit_widening(regression.sigma, disagreement(regression, positions, quaternions), errors)
+    widening = fit_widening(regression.sigma, disagreement(regression, positions, quaternions), errors,
+                            1.0 - similarity)
     LOG.info("sigma of the refined pose fitted on validation: disagreement weights %.3g (position) and %.3g "
-             "(orientation), factors %.3g and %.3g", widening.position_weight, widening.orientation_weight,
-             widening.position_factor, widening.orientation_factor)
+             "(orientation), dissimilarity weights %.3g and %.3g, factors %.3g and %.3g", widening.position_weight,
+             widening.orientation_weight, widening.position_dissimilarity_weight,
+             widening.orientation_dissimilarity_weight, widening.position_factor, widening.orientation_factor)
     return widening

@@ -14,32 +14,46 @@ the key is the upright crop's thumbnail. See docs/retrieval.md.
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from functools import lru_cache
+from typing import Sequence, Tuple
 
 import cv2
 import numpy as np
 
-THUMBNAIL_SIDE = 12  # the 16x12 baseline's size, square: 432 values, of which the 288 inside the disc vary
-KEY_SIZE = 3 * THUMBNAIL_SIDE ** 2
+# new databases' thumbnail side (the 16x12 baseline's width): bench/retrieval.py found it ahead of 12, which
+# databases of format 2 hold and still answer with; 20 was no better
+THUMBNAIL_SIDE = 16
 QUERY_OFFSETS_DEG = tuple(range(-30, 31, 10))  # around the query's phase; the training frames take 0
-_WORKING_SIDE = 4 * THUMBNAIL_SIDE  # rotate at this size: 4 pixels per thumbnail cell, cheap at any crop
+_CELL_PIXELS = 4  # rotate at 4 pixels per thumbnail cell: cheap at any crop, smooth enough for the area filter
 
 
-def _disc(side: int) -> np.ndarray:
-    centre = (side - 1) / 2.0
-    rows, cols = np.mgrid[:side, :side]
-    return ((rows - centre) ** 2 + (cols - centre) ** 2 <= (side / 2.0) ** 2).astype(np.float32)[..., None]
+def key_size(side: int) -> int:
+    """Values in the key of a ``side`` x ``side`` colour thumbnail."""
+    return 3 * side * side
 
 
-_DISC = _disc(_WORKING_SIDE)
-# the thumbnail cells wholly inside the disc: only they enter the key, so the disc's edge, common to every
-# frame, adds nothing to the similarity
-_INSIDE = np.repeat(cv2.resize(_DISC, (THUMBNAIL_SIDE, THUMBNAIL_SIDE), interpolation=cv2.INTER_AREA) > 0.999,
-                    3).ravel()
+def side_of(size: int) -> int:
+    """The thumbnail side whose key has ``size`` values (ValueError when none has)."""
+    side = int(round(math.sqrt(size / 3.0)))
+    if side < 2 or key_size(side) != size:
+        raise ValueError(f"{size} values are not the key of a square colour thumbnail")
+    return side
 
 
-def canonical_thumbnails(batch: np.ndarray, phases: np.ndarray, offsets_deg: Sequence[float] = (0.0,)
-                         ) -> np.ndarray:
+@lru_cache(maxsize=4)
+def _masks(side: int) -> Tuple[np.ndarray, np.ndarray]:
+    """(inscribed disc at the working size [W, W, 1], which key values lie in thumbnail cells wholly inside it):
+    only those enter the key, so the disc's edge, common to every frame, adds nothing to the similarity."""
+    working = _CELL_PIXELS * side
+    centre = (working - 1) / 2.0
+    rows, cols = np.mgrid[:working, :working]
+    disc = ((rows - centre) ** 2 + (cols - centre) ** 2 <= (working / 2.0) ** 2).astype(np.float32)[..., None]
+    inside = np.repeat(cv2.resize(disc, (side, side), interpolation=cv2.INTER_AREA) > 0.999, 3).ravel()
+    return disc, inside
+
+
+def canonical_thumbnails(batch: np.ndarray, phases: np.ndarray, offsets_deg: Sequence[float] = (0.0,),
+                         side: int = THUMBNAIL_SIDE) -> np.ndarray:
     """Keys [B, O, 3 * side^2] of network input crops ``batch`` [B, 3, S, S] (float) with roll phases
     ``phases`` [B] (rad): each crop rotated counter-clockwise by its phase plus each offset (deg), masked
     to the inscribed disc, shrunk to a thumbnail whose cells inside the disc are made zero-mean and
@@ -47,16 +61,18 @@ def canonical_thumbnails(batch: np.ndarray, phases: np.ndarray, offsets_deg: Seq
     batch = np.asarray(batch, dtype=np.float32)
     if batch.ndim != 4 or batch.shape[1] != 3 or batch.shape[2] != batch.shape[3]:
         raise ValueError(f"canonical thumbnails need square 3-channel crops [B, 3, S, S], got {batch.shape}")
-    keys = np.empty((len(batch), len(offsets_deg), KEY_SIZE), np.float32)
-    centre = ((_WORKING_SIDE - 1) / 2.0, (_WORKING_SIDE - 1) / 2.0)
+    disc, inside = _masks(side)
+    working = disc.shape[0]
+    keys = np.empty((len(batch), len(offsets_deg), key_size(side)), np.float32)
+    centre = ((working - 1) / 2.0, (working - 1) / 2.0)
     for b, (crop, phase) in enumerate(zip(batch, np.asarray(phases, dtype=np.float64))):
-        small = cv2.resize(np.ascontiguousarray(crop.transpose(1, 2, 0)), (_WORKING_SIDE, _WORKING_SIDE),
+        small = cv2.resize(np.ascontiguousarray(crop.transpose(1, 2, 0)), (working, working),
                            interpolation=cv2.INTER_AREA)
         for o, offset in enumerate(offsets_deg):
             turn = cv2.getRotationMatrix2D(centre, math.degrees(phase) + float(offset), 1.0)
-            turned = cv2.warpAffine(small, turn, (_WORKING_SIDE, _WORKING_SIDE), flags=cv2.INTER_LINEAR,
-                                    borderMode=cv2.BORDER_CONSTANT, borderValue=0) * _DISC
-            keys[b, o] = cv2.resize(turned, (THUMBNAIL_SIDE, THUMBNAIL_SIDE), interpolation=cv2.INTER_AREA).ravel()
-    keys -= keys[..., _INSIDE].mean(axis=2, keepdims=True)
-    keys[..., ~_INSIDE] = 0.0
+            turned = cv2.warpAffine(small, turn, (working, working), flags=cv2.INTER_LINEAR,
+                                    borderMode=cv2.BORDER_CONSTANT, borderValue=0) * disc
+            keys[b, o] = cv2.resize(turned, (side, side), interpolation=cv2.INTER_AREA).ravel()
+    keys -= keys[..., inside].mean(axis=2, keepdims=True)
+    keys[..., ~inside] = 0.0
     return keys / np.maximum(np.linalg.norm(keys, axis=2, keepdims=True), 1e-6)

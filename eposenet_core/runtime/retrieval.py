@@ -21,37 +21,44 @@ from __future__ import annotations
 
 import base64
 import io
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Dict, Optional, Sequence, Tuple
 
 import numpy as np
 
 from .. import geometry
-from .appearance import KEY_SIZE, QUERY_OFFSETS_DEG, canonical_thumbnails
+from .appearance import QUERY_OFFSETS_DEG, canonical_thumbnails, side_of
 from .disagreement import SigmaWidening, disagreement
 from .vocabulary import Prediction
 
 RETRIEVAL_KEY = "eposenet_retrieval"  # ONNX metadata entry (and TorchScript extra file) holding the database
 PROJECTED_DIMS = 128  # whitened PCA dimensions kept: 100k frames then take 25 MB as float16
 NEIGHBOUR_CHOICES = (1, 2, 4, 8, 16)
+# softmax temperatures of the neighbours' weights (cosine similarity units); 0: their plain mean
+TEMPERATURE_CHOICES = (0.0, 0.005, 0.01, 0.02, 0.05)
 WEIGHT_GRID = np.round(np.linspace(0.0, 1.0, 11), 2)
 APPEARANCE, LEARNED = "appearance", "learned"
 KEY_KINDS = (APPEARANCE, LEARNED)
-DATABASE_FORMAT = 2  # 1: learned keys only (no format entry); 2: key kinds, query offsets, sigma widening
+# 1: learned keys only (no format entry); 2: key kinds, query offsets, sigma widening, 12 px appearance keys;
+# 3: the fusion's temperature, appearance keys of any thumbnail side
+DATABASE_FORMAT = 3
 
 
 @dataclass(frozen=True)
 class Fusion:
     """The fusion rule's parameters, fitted on the validation frames (:func:`fit_fusion`).
 
-    The retrieved pose is the mean of the ``neighbours`` most similar training frames (orientations rolled
-    to the query's phase); the answer moves from the regressed pose towards it by ``position_weight``
-    (linearly) and ``orientation_weight`` (along the shortest arc): 0 is the regression, 1 the lookup.
+    The retrieved pose is the weighted mean of the ``neighbours`` most similar training frames
+    (orientations rolled to the query's phase), weighted by a softmax of their similarities at
+    ``temperature`` (0: equal weights); the answer moves from the regressed pose towards it by
+    ``position_weight`` (linearly) and ``orientation_weight`` (along the shortest arc): 0 is the regression,
+    1 the lookup.
     """
 
     neighbours: int = 1
     position_weight: float = 1.0
     orientation_weight: float = 1.0
+    temperature: float = 0.0
 
     def to_dict(self) -> Dict[str, float]:
         return asdict(self)
@@ -64,10 +71,12 @@ def roll_quaternions(q: np.ndarray, angle: np.ndarray) -> np.ndarray:
     return geometry.quaternion_multiply(q, roll)
 
 
-def mean_quaternion(q: np.ndarray) -> np.ndarray:
-    """Chordal mean [..., 4] of quaternions [..., K, 4]: sign-aligned to the first, summed, normalised."""
+def mean_quaternion(q: np.ndarray, weights: Optional[np.ndarray] = None) -> np.ndarray:
+    """Chordal mean [..., 4] of quaternions [..., K, 4], weighted by ``weights`` [..., K] (default equal):
+    sign-aligned to the first, summed, normalised."""
     signs = np.sign(np.sum(q * q[..., :1, :], axis=-1, keepdims=True))
-    total = np.sum(q * np.where(signs == 0, 1.0, signs), axis=-2)
+    weights = np.ones(q.shape[:-1]) if weights is None else np.asarray(weights, np.float64)
+    total = np.sum(q * np.where(signs == 0, 1.0, signs) * weights[..., None], axis=-2)
     return geometry.canonical_quaternion(total / np.linalg.norm(total, axis=-1, keepdims=True))
 
 
@@ -119,7 +128,7 @@ class RetrievalDatabase:
         """Raw keys [B, O, D] of query frames at each of the database's offsets, from the network's
         descriptors [B, D], roll phases [B] and input crops [B, 3, S, S]."""
         if self.keys == APPEARANCE:
-            return canonical_thumbnails(batch, phases, self.query_offsets_deg)
+            return canonical_thumbnails(batch, phases, self.query_offsets_deg, side_of(self.projection.shape[0]))
         return np.asarray(descriptors)[:, None, :]
 
     def add(self, descriptors: np.ndarray, phases: np.ndarray, positions: np.ndarray,
@@ -172,40 +181,62 @@ class RetrievalDatabase:
         return (top, np.take_along_axis(similarity, top, axis=1),
                 offsets[np.take_along_axis(best_offset, top, axis=1)])
 
-    def lookup(self, queries: np.ndarray, phases: np.ndarray, k: int) -> Tuple[np.ndarray, np.ndarray]:
-        """The retrieved pose: mean position [B, 3] of the ``k`` nearest frames and the mean of their
-        orientations, each rolled by its phase minus the query's (plus the winning offset) [B, 4]."""
-        top, _, offsets = self.neighbours(queries, k)
+    def lookup(self, queries: np.ndarray, phases: np.ndarray, k: int, temperature: float = 0.0
+               ) -> Tuple[np.ndarray, np.ndarray]:
+        """The retrieved pose: weighted mean position [B, 3] of the ``k`` nearest frames and weighted mean of
+        their orientations, each rolled by its phase minus the query's (plus the winning offset) [B, 4]. The
+        weights are a softmax of the similarities at ``temperature``; 0 weighs the ``k`` alike."""
+        positions, quaternions, _ = self.lookup_with_similarity(queries, phases, k, temperature)
+        return positions, quaternions
+
+    def lookup_with_similarity(self, queries: np.ndarray, phases: np.ndarray, k: int, temperature: float = 0.0
+                               ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`lookup` and the nearest frame's similarity [B] (how like a training frame the query looks)."""
+        top, similarity, offsets = self.neighbours(queries, k)
+        weights = (np.ones_like(similarity, dtype=np.float64) if temperature <= 0 else
+                   np.exp((similarity.astype(np.float64) - similarity[:, :1]) / temperature))
+        weights /= weights.sum(axis=1, keepdims=True)
         query_phase = np.asarray(phases, np.float64)[:, None] + np.radians(offsets)
         rolled = roll_quaternions(self.quaternions[top].astype(np.float64),
                                   self.phases[top].astype(np.float64) - query_phase)
-        return self.positions[top].astype(np.float64).mean(axis=1), mean_quaternion(rolled)
+        positions = np.einsum("bk,bkd->bd", weights, self.positions[top].astype(np.float64))
+        return positions, mean_quaternion(rolled, weights), similarity[:, 0].astype(np.float64)
+
+    def looked_up(self, queries: np.ndarray, phases: np.ndarray, fusion: Optional[Fusion] = None
+                  ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`lookup_with_similarity` with the neighbours and temperature of ``fusion`` (default: the
+        fitted rule)."""
+        fusion = fusion or self.fusion
+        return self.lookup_with_similarity(queries, phases, fusion.neighbours, fusion.temperature)
 
     def refine(self, regression: Prediction, queries: np.ndarray, phases: np.ndarray,
                fusion: Optional[Fusion] = None) -> Prediction:
         """The regressed poses fused with the retrieved ones by ``fusion`` (default: the fitted rule); with a
-        widening and a regression with sigma, the sigma widened by their disagreement (runtime/disagreement.py)."""
+        widening and a regression with sigma, the sigma widened by their disagreement and by the frame's
+        dissimilarity to its nearest training frame (runtime/disagreement.py)."""
         fusion = fusion or self.fusion
-        positions, quaternions = self.lookup(queries, phases, fusion.neighbours)
+        positions, quaternions, similarity = self.looked_up(queries, phases, fusion)
         refined = fuse(regression, positions, quaternions, fusion)
         if self.widening is None or regression.sigma is None:
             return refined
-        sigma = self.widening.widened(regression.sigma, disagreement(regression, positions, quaternions))
+        sigma = self.widening.widened(regression.sigma, disagreement(regression, positions, quaternions),
+                                      1.0 - similarity)
         return Prediction(refined.position, refined.quaternion, sigma)
 
     def to_text(self) -> str:
         """The database as base64 text (a compressed npz), for an ONNX metadata entry."""
         buffer = io.BytesIO()
-        # a learned-key database without a widening is written as before appearance keys existed, so a node
-        # of that version still reads it; the new entries come with a format number an older node refuses
-        extra = {} if self.keys == LEARNED and self.widening is None else {
+        # a learned-key database without a widening or temperature is written as before appearance keys
+        # existed, so a node of that version still reads it; the new entries come with a format number
+        legacy = self.keys == LEARNED and self.widening is None and self.fusion.temperature == 0
+        fusion = [self.fusion.neighbours, self.fusion.position_weight, self.fusion.orientation_weight]
+        extra = {} if legacy else {
             "format": np.array(DATABASE_FORMAT), "keys": np.array(self.keys),
             "query_offsets_deg": np.asarray(self.query_offsets_deg, np.float64),
             **({} if self.widening is None else {"widening": self.widening.to_array()})}
         np.savez_compressed(buffer, mean=self.mean, projection=self.projection, descriptors=self.descriptors,
                             positions=self.positions, quaternions=self.quaternions, phases=self.phases, **extra,
-                            fusion=np.array([self.fusion.neighbours, self.fusion.position_weight,
-                                             self.fusion.orientation_weight], np.float64))
+                            fusion=np.array(fusion if legacy else [*fusion, self.fusion.temperature], np.float64))
         return base64.b64encode(buffer.getvalue()).decode("ascii")
 
     @classmethod
@@ -214,22 +245,31 @@ class RetrievalDatabase:
         try:
             with np.load(io.BytesIO(base64.b64decode(text.encode("ascii"), validate=True))) as data:
                 parts = {key: data[key] for key in data.files}
-            neighbours, position_weight, orientation_weight = parts.pop("fusion").tolist()
             version = int(parts.pop("format", 1))
             keys = str(parts.pop("keys", LEARNED))  # files from before appearance keys hold learned ones
-            offsets = tuple(float(o) for o in parts.pop("query_offsets_deg", (0.0,)))
-            widening = SigmaWidening.from_array(parts.pop("widening")) if "widening" in parts else None
-            database = cls(**parts, fusion=Fusion(int(neighbours), position_weight, orientation_weight),
-                           keys=keys, query_offsets_deg=offsets, widening=widening)
         except Exception as exc:  # base64, zip and key errors alike: the entry is not a database
             raise ValueError(f"the retrieval data in the model file is damaged ({type(exc).__name__})") from exc
-        if version > DATABASE_FORMAT or database.keys not in KEY_KINDS:
+        if version > DATABASE_FORMAT or keys not in KEY_KINDS:
             raise ValueError(f"the retrieval data in the model file is of a newer eposenet (format {version}, keys "
-                             f"{database.keys!r}); update eposenet, or export with --no-retrieval")
+                             f"{keys!r}); update eposenet, or export with --no-retrieval")
+        try:
+            fusion = Fusion(*[float(v) for v in parts.pop("fusion").tolist()])  # formats 1-2: no temperature
+            offsets = tuple(float(o) for o in parts.pop("query_offsets_deg", (0.0,)))
+            widening = SigmaWidening.from_array(parts.pop("widening")) if "widening" in parts else None
+            database = cls(**parts, fusion=replace(fusion, neighbours=int(fusion.neighbours)), keys=keys,
+                           query_offsets_deg=offsets, widening=widening)
+        except Exception as exc:
+            raise ValueError(f"the retrieval data in the model file is damaged ({type(exc).__name__})") from exc
         if not (len(database.descriptors) == len(database.positions) == len(database.quaternions)
-                == len(database.phases)) or database.projection.shape[1] != database.descriptors.shape[1] \
-                or (database.keys == APPEARANCE and database.projection.shape[0] != KEY_SIZE):
+                == len(database.phases)) or database.projection.shape[1] != database.descriptors.shape[1]:
             raise ValueError("the retrieval data in the model file is inconsistent (frame counts or dimensions)")
+        if keys == APPEARANCE:
+            try:
+                side_of(database.projection.shape[0])
+            except ValueError as exc:
+                raise ValueError(f"the retrieval data in the model file is inconsistent ({exc})") from None
+        if not database.fusion.temperature >= 0:
+            raise ValueError("the retrieval data in the model file is inconsistent (a negative fusion temperature)")
         return database
 
 
@@ -243,31 +283,41 @@ def fuse(regression: Prediction, positions: np.ndarray, quaternions: np.ndarray,
 
 def fit_fusion(database: RetrievalDatabase, regression: Prediction, queries: np.ndarray, phases: np.ndarray,
                positions_gt: np.ndarray, quaternions_gt: np.ndarray,
-               neighbour_choices: Sequence[int] = NEIGHBOUR_CHOICES) -> Tuple[Fusion, Dict[str, float]]:
+               neighbour_choices: Sequence[int] = NEIGHBOUR_CHOICES,
+               temperature_choices: Sequence[float] = TEMPERATURE_CHOICES) -> Tuple[Fusion, Dict[str, float]]:
     """The fusion rule that best answers held-out frames, and its validation medians.
 
-    For each neighbour count the two weights are chosen on the grid by the median position and the median
-    orientation error; the count is then chosen by the sum of both medians, each relative to the
-    regression's, so neither unit dominates. The regression itself (weights 0) is always a candidate.
+    For each neighbour count and temperature, each weight is the inverse-variance one of two independent
+    estimates, ``m_regression^2 / (m_regression^2 + m_lookup^2)`` with m the validation median error of each
+    (rounded to the weight grid): one ratio of medians, where choosing the weight by the fused median over a
+    grid followed the noise of a few dozen frames (bench/RESULTS.md, "Retrieval-refined pose"). The count and
+    temperature are then chosen by the sum of the fused pose's two medians, each relative to the
+    regression's, so neither unit dominates (ties go to fewer neighbours and the lower temperature). The
+    regression alone (weights 0) wins when nothing beats it.
     """
     base = _medians(regression.position, regression.quaternion, positions_gt, quaternions_gt)
-    best: Optional[Tuple[float, Fusion, Dict[str, float]]] = None
-    for k in sorted({min(k, len(database)) for k in neighbour_choices}):
-        looked_t, looked_q = database.lookup(queries, phases, k)
-        w_t = min(WEIGHT_GRID, key=lambda w: np.median(geometry.position_error(
-            regression.position + w * (looked_t - regression.position), positions_gt)))
-        w_q = min(WEIGHT_GRID, key=lambda w: np.median(geometry.orientation_error_deg(
-            geometry.slerp(regression.quaternion, looked_q, np.full(len(looked_q), w)), quaternions_gt)))
-        fusion = Fusion(k, float(w_t), float(w_q))
+    best: Tuple[float, Fusion, Dict[str, float]] = (2.0, Fusion(1, 0.0, 0.0), base)
+    counts = sorted({min(k, len(database)) for k in neighbour_choices})
+    for k, temperature in [(k, t) for k in counts for t in sorted(set(temperature_choices)) if k > 1 or t == 0]:
+        looked_t, looked_q = database.lookup(queries, phases, k, temperature)
+        looked = _medians(looked_t, looked_q, positions_gt, quaternions_gt)
+        w_t, w_q = (_inverse_variance_weight(base[key], looked[key]) for key in ("position_m", "orientation_deg"))
+        fusion = Fusion(k, w_t, w_q, float(temperature))
         fused = fuse(regression, looked_t, looked_q, fusion)
         medians = _medians(fused.position, fused.quaternion, positions_gt, quaternions_gt)
         score = (medians["position_m"] / max(base["position_m"], 1e-9)
                  + medians["orientation_deg"] / max(base["orientation_deg"], 1e-9))
-        if best is None or score < best[0]:
+        if score < best[0]:
             best = (score, fusion, medians)
-    assert best is not None
     return best[1], {**{f"fused_{k}": v for k, v in best[2].items()},
                      **{f"regression_{k}": v for k, v in base.items()}}
+
+
+def _inverse_variance_weight(regression_error: float, lookup_error: float) -> float:
+    """The lookup's weight on the grid: regression_error^2 / (regression_error^2 + lookup_error^2)."""
+    a, b = regression_error ** 2, lookup_error ** 2
+    weight = a / (a + b) if a + b > 0 else 0.0
+    return float(WEIGHT_GRID[np.argmin(np.abs(WEIGHT_GRID - weight))])
 
 
 def _medians(positions, quaternions, positions_gt, quaternions_gt) -> Dict[str, float]:
