@@ -35,17 +35,16 @@ def fresh(path: Path) -> Path:
 def train(run: Path, settings: Sequence[str], *extra: str, reuse: bool = True) -> Dict:
     """Run eposenet-train into ``run``; return training statistics from its log.
 
-    With ``reuse``, a run that finished before with the same trainer command (its ``timing.json``
-    records it) is not trained again: its statistics are read back. Benchmarks share runs this way
-    and a sweep killed half-way resumes from the runs it finished.
+    With ``reuse``, a run that finished before (its ``timing.json`` says so) with the configuration these
+    options give today is not trained again: its statistics are read back. Benchmarks share runs this way,
+    a sweep killed half-way resumes from the runs it finished, and a run made before a trainer default
+    changed is trained anew.
     """
     options = ["--quiet", *settings, *extra]
     timing_file = run / "timing.json"
-    if reuse and timing_file.exists():
-        timing = json.loads(timing_file.read_text())
-        if timing.get("options") == options:  # runs from before options were recorded are trained anew
-            print(f"reusing the finished run {run}", flush=True)
-            return {**timing, **_progress(run)}
+    if reuse and timing_file.exists() and same_config(run, options):
+        print(f"reusing the finished run {run}", flush=True)
+        return {**json.loads(timing_file.read_text()), **_progress(run)}
     if run.exists():
         shutil.rmtree(run)  # unfinished, made otherwise, or not to be reused: start it over
     cmd = [sys.executable, "-m", "eposenet_core.commands.train", "--out", str(run), *options]
@@ -59,6 +58,28 @@ def train(run: Path, settings: Sequence[str], *extra: str, reuse: bool = True) -
               "options": options}
     timing_file.write_text(json.dumps(timing) + "\n")
     return timing
+
+
+# trainer options that say where and how fast a run goes, not what it learns
+_PLACE_OPTIONS = ("out", "quiet", "device", "num_threads", "workers", "cache_dir", "dist_timeout")
+
+
+def same_config(run: Path, options: Sequence[str]) -> bool:
+    """Whether ``run``'s last checkpoint was trained with what ``options`` mean to today's trainer (its
+    defaults included; options it resolves itself, such as the default --epochs, are not compared)."""
+    from eposenet_core.commands.train import build_parser
+
+    checkpoint = run / "last.ckpt"
+    if not checkpoint.exists():
+        return False
+    stored = load_checkpoint(checkpoint).get("args") or {}
+    wanted = vars(build_parser().parse_args(list(options)))
+
+    def plain(value):
+        return list(value) if isinstance(value, (tuple, list)) else value
+
+    return all(plain(stored.get(key)) == plain(value) for key, value in wanted.items()
+               if value is not None and key not in _PLACE_OPTIONS)
 
 
 def _progress(run: Path) -> Dict[str, float]:

@@ -3,18 +3,21 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import List
+from typing import List, Tuple
 
 
 @dataclass(frozen=True)
 class Model:
-    """One trainer configuration: backbone, group order, head, kernel choice and width."""
+    """One trainer configuration: backbone, group order, head, kernel choice and width, and any further
+    trainer options (``extra``, named ``tag`` in the run folder)."""
 
     group_order: int = 8
     head: str = "equivariant"
     width: float = 0.25
     backbone: str = "escnn"
     kernels: str = "resnet"
+    extra: Tuple[str, ...] = ()
+    tag: str = ""
 
     @property
     def key(self) -> str:
@@ -22,7 +25,7 @@ class Model:
         parts = ["resnet18" if self.backbone == "resnet18" else f"n{self.group_order}_{self.head}"]
         if self.kernels != "resnet":
             parts.append(self.kernels)
-        return "_".join(parts + [f"w{self.width:.4g}"])
+        return "_".join(parts + [f"w{self.width:.4g}"] + ([self.tag] if self.tag else []))
 
     @property
     def options(self) -> List[str]:
@@ -30,15 +33,16 @@ class Model:
         opts = ["--backbone", self.backbone, "--width", f"{self.width:.4g}", "--head", self.head]
         if self.backbone == "escnn":
             opts += ["--group-order", str(self.group_order), "--kernels", self.kernels]
-        return opts
+        return opts + list(self.extra)
 
     @property
     def label(self) -> str:
+        extra = f", {' '.join(self.extra)}" if self.extra else ""
         if self.backbone == "resnet18":
-            return f"torchvision ResNet18, width {self.width:.3g}"
+            return f"torchvision ResNet18, width {self.width:.3g}{extra}"
         name = "E-PoseNet" if self.group_order > 1 else "escnn classical basis"
         kernels = ", e2wrn 5x5 kernels" if self.kernels == "e2wrn" else ""
-        return f"{name} N={self.group_order}, {self.head} head{kernels}, width {self.width:.3g}"
+        return f"{name} N={self.group_order}, {self.head} head{kernels}, width {self.width:.3g}{extra}"
 
 
 def parameter_matched(group_order: int, base_width: float, **kwargs) -> Model:

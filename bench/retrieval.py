@@ -1,7 +1,10 @@
 """Benchmark: the retrieval-refined pose against the regression, the lookups and the baselines a user would pick.
 
 Every model is trained once per seed under the converged protocol with the
-trainer's default validation split (whole held-out loops). For each run and
+trainer's default validation split (whole held-out loops): the default model,
+the same under the paper's initial orientation weight (``--s-q -3``, the
+trainer's default before issue 19), and N=1 and ResNet18 at the trainer's
+defaults. For each run and
 each kind of retrieval key (appearance: the input crop's thumbnail turned
 upright by the roll phase, the export default; learned: the network's own
 descriptor) the database and the fusion rule are built exactly as
@@ -51,13 +54,20 @@ ROLLS = (("roll10", "test roll +/-10 deg (as trained)"), ("roll180", "test roll 
 
 
 def models(width: float) -> Dict[str, Model]:
-    return {"n8_eq": Model(8, "equivariant", width), "n1": Model(1, "mlp", width),
-            "resnet18": Model(1, "mlp", width, backbone="resnet18")}
+    """The trainer's default model, the same under the paper's initial orientation weight (the default
+    before issue 19), and the baselines at the trainer's defaults."""
+    return {"n8_eq": Model(8, "equivariant", width),
+            "n8_eq_paper": Model(8, "equivariant", width, extra=("--s-q", "-3"), tag="sq-3"),
+            "n1": Model(1, "mlp", width), "resnet18": Model(1, "mlp", width, backbone="resnet18")}
+
+
+HEADLINE = ("n8_eq", "n8_eq_paper")  # trained with --seeds; the baselines with --baseline-seeds
 
 
 def add_options(parser) -> None:
     parser.add_argument("--baseline-seeds", type=int, default=3,
-                        help="seeds of N=1 and ResNet18 (the default model takes --seeds)")
+                        help="seeds of N=1 and ResNet18 (the default model, with either initial weight, takes "
+                        "--seeds)")
 
 
 def run_answers(run: Path, tests: Dict[str, SyntheticDataset]) -> Tuple[Dict[str, Dict[str, PoseErrors]], Dict]:
@@ -93,12 +103,15 @@ def table(rows: List[Tuple[str, Errors]], baselines: Dict[str, Dict[str, float]]
 def main() -> int:
     args, out, protocol, start = start_sweep(__doc__, add_options)
     chosen = models(protocol.width)
-    seeds = {name: list(range(args.seeds if name == "n8_eq" else min(args.seeds, args.baseline_seeds)))
+    seeds = {name: list(range(args.seeds if name in HEADLINE else min(args.seeds, args.baseline_seeds)))
              for name in chosen}
     timings: Dict[str, List[Dict]] = {name: [] for name in chosen}
-    for seed in range(max(len(s) for s in seeds.values())):  # seed-major, so an interrupted sweep is even
+    # the headline models first, each seed of one before the next model; then the baselines seed-major
+    for name in HEADLINE:
+        timings[name] += seed_runs(out, chosen[name].key, protocol, chosen[name].options, seeds[name], args.resume)
+    for seed in range(max(len(s) for s in seeds.values())):
         for name, model in chosen.items():
-            if seed in seeds[name]:
+            if name not in HEADLINE and seed in seeds[name]:
                 timings[name] += seed_runs(out, model.key, protocol, model.options, [seed], args.resume)
     train_set = SyntheticDataset(protocol.spec, "train")
     tests = {roll: SyntheticDataset(replace(protocol.spec, test_roll_deg=deg), "test")
@@ -125,7 +138,8 @@ def main() -> int:
                   ("n8_eq", REFINED, "n8_eq", LEARNED_REFINED), ("n8_eq", LOOKUP, "thumbnail", None),
                   ("n8_eq", REGRESSION, "thumbnail", None), ("n8_eq", LEARNED_REFINED, "thumbnail", None),
                   ("resnet18", REFINED, "thumbnail", None), ("n1", REFINED, "thumbnail", None),
-                  ("n8_eq", REFINED, "resnet18", REFINED)]
+                  ("n8_eq", REFINED, "resnet18", REFINED), ("n8_eq", REGRESSION, "n8_eq_paper", REGRESSION),
+                  ("n8_eq", REFINED, "n8_eq_paper", REFINED), ("n8_eq_paper", REFINED, "thumbnail", None)]
         for a, ka, b, kb in claims:
             first = answers[a][roll][ka]
             second = thumbnails_for(a) if b == "thumbnail" else answers[b][roll][kb]

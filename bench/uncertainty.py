@@ -17,7 +17,9 @@ a Mahalanobis gate uses. Under each named shift of the test frames
 (eposenet_core/data/scene_shifts.py: lighting, occluders, motion blur) and
 on the unseen scene it reports how much the error grows, how coverage at the
 95% ball holds, and the AUROC with which sigma tells the shifted frames from
-the clean ones.
+the clean ones. The same model trained with the Gaussian likelihood
+(``--likelihood gaussian``) instead of the default Laplace-form one is set
+beside it in the main figures.
 """
 from __future__ import annotations
 
@@ -148,17 +150,41 @@ def cells(figures: Dict[str, Dict[str, List[float]]], key: str) -> str:
     return " | ".join(mean_std(figures[a][key.format(axis=axis)]) for a in ANSWERS for axis in axes)
 
 
+# the likelihoods compared: trainer options beyond --uncertainty, and the run-folder suffix
+LIKELIHOODS = {"laplace": ((), "uncertainty"), "gaussian": (("--likelihood", "gaussian"), "uncertainty_gaussian")}
+LIKELIHOOD_ROWS = (("coverage_1", "inside the 1-sigma ball"), ("coverage_2", "inside the 2-sigma ball"),
+                   ("coverage_3", "inside the 3-sigma ball"), ("coverage_95", "inside the 95% ball"),
+                   ("nll", "NLL (constant's: next row)"), ("nll_constant", "NLL, best constant sigma"),
+                   ("confident_half_ratio", "confident half / all"), ("auroc_unseen", "AUROC, unseen scene"))
+
+
+def likelihood_table(per_likelihood: Dict[str, List[Dict]]) -> List[str]:
+    """The main figures of both likelihoods, both answers (position / orientation)."""
+    rows = ["| figure | " + " | ".join(f"{lk}: {a}" for lk in per_likelihood for a in ANSWERS) + " |",
+            "|---|" + "---|" * (len(per_likelihood) * len(ANSWERS))]
+    for key, label in LIKELIHOOD_ROWS:
+        rows.append(f"| {label} | " + " | ".join(
+            " / ".join(mean_std([f[a][f"{axis}_{key}"] for f in per_seed]) for axis, _, _ in AXES)
+            for per_seed in per_likelihood.values() for a in ANSWERS) + " |")
+    return rows
+
+
 def main() -> int:
     args, out, protocol, start = start_sweep(__doc__, options)
     seeds = list(range(args.seeds))
     model = Model(8, "equivariant", protocol.width)
-    key = f"{model.key}_uncertainty"
-    timings = seed_runs(out, key, protocol, [*model.options, "--uncertainty"], seeds, args.resume)
+    keys = {name: f"{model.key}_{suffix}" for name, (_, suffix) in LIKELIHOODS.items()}
+    timings = [t for name, (extra, _) in LIKELIHOODS.items()
+               for t in seed_runs(out, keys[name], protocol, [*model.options, "--uncertainty", *extra], seeds,
+                                  args.resume)]
+    key = keys["laplace"]
     spec = protocol.spec
     test = SyntheticDataset(spec, "test")
     unseen = SyntheticDataset(dataclasses.replace(spec, seed=args.unseen_scene_seed), "test")
     tests = {"test": test, "unseen": unseen, **{name: ShiftedDataset(test, name) for name in SHIFTS}}
-    per_seed = [answer_figures(out / f"{key}_s{s}", protocol.checkpoint, tests) for s in seeds]
+    per_likelihood = {name: [answer_figures(out / f"{k}_s{s}", protocol.checkpoint, tests) for s in seeds]
+                      for name, k in keys.items()}
+    per_seed = per_likelihood["laplace"]
     val_frames = len(load_splits(run_options(load_checkpoint(out / f"{key}_s0" / protocol.checkpoint))).val)
     figures = {a: {k: [f[a][k] for f in per_seed] for k in per_seed[0][a]} for a in ANSWERS}
     rows = ["| figure | regression: position | orientation | refined: position | orientation | target |",
@@ -209,11 +235,17 @@ def main() -> int:
         "", "Cells: mean +/- std over seeds. Nominal coverage is that of a 3-D isotropic Gaussian "
         "(the error norm inside k sigma).", "", *rows, "", *checks, "",
         "Under shifts (cells: position / orientation, mean +/- std over seeds; the 95% ball of the clean test "
-        "frames' calibration; target: coverage falls by less than the error grows):", "", *shift_rows])
+        "frames' calibration; target: coverage falls by less than the error grows):", "", *shift_rows, "",
+        "The likelihood the scales are trained by (`--likelihood`; laplace, the default, is the table above; "
+        "conformal calibration; cells: position / orientation, mean +/- std over seeds):", "",
+        *likelihood_table(per_likelihood)])
     print(body)
     write_section("uncertainty", body)
+    gaussian = {a: {k: [f[a][k] for f in per_likelihood["gaussian"]] for k in per_seed[0][a]} for a in ANSWERS}
     save_json("uncertainty", {"protocol": protocol.name, "seeds": seeds, "cpu_s": cpu,
-                              "figures": figures["regression"], "refined_figures": figures["refined"]})
+                              "figures": figures["regression"], "refined_figures": figures["refined"],
+                              "gaussian_figures": gaussian["regression"],
+                              "gaussian_refined_figures": gaussian["refined"]})
     return 0
 
 
