@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import resource
 import shutil
@@ -66,14 +67,16 @@ _PLACE_OPTIONS = ("out", "quiet", "device", "num_threads", "workers", "cache_dir
 
 def same_config(run: Path, options: Sequence[str]) -> bool:
     """Whether ``run``'s last checkpoint was trained with what ``options`` mean to today's trainer (its
-    defaults included; options it resolves itself, such as the default --epochs, are not compared)."""
-    from eposenet_core.commands.train import build_parser
+    defaults included; options it resolves itself, such as the default --epochs, are not compared). The
+    checkpoint's options are read as the trainer reads them to resume: an option added since takes its
+    default, which is what the run did without it (runtime/migration.py)."""
+    from eposenet_core.commands.train import parse_run_args, run_options
 
     checkpoint = run / "last.ckpt"
     if not checkpoint.exists():
         return False
-    stored = load_checkpoint(checkpoint).get("args") or {}
-    wanted = vars(build_parser().parse_args(list(options)))
+    stored = dataclasses.asdict(run_options(load_checkpoint(checkpoint)))
+    wanted = dataclasses.asdict(parse_run_args([*options, "--out", str(run)]))
 
     def plain(value):
         return list(value) if isinstance(value, (tuple, list)) else value
