@@ -139,7 +139,8 @@ def main() -> int:
                   ("n8_eq", REGRESSION, "thumbnail", None), ("n8_eq", LEARNED_REFINED, "thumbnail", None),
                   ("resnet18", REFINED, "thumbnail", None), ("n1", REFINED, "thumbnail", None),
                   ("n8_eq", REFINED, "resnet18", REFINED), ("n8_eq", REGRESSION, "n8_eq_paper", REGRESSION),
-                  ("n8_eq", REFINED, "n8_eq_paper", REFINED), ("n8_eq_paper", REFINED, "thumbnail", None)]
+                  ("n8_eq", REFINED, "n8_eq_paper", REFINED), ("n8_eq_paper", REFINED, "thumbnail", None),
+                  ("n8_eq", REFINED, "n1", REFINED), ("n8_eq", REGRESSION, "n1", REGRESSION)]
         for a, ka, b, kb in claims:
             first = answers[a][roll][ka]
             second = thumbnails_for(a) if b == "thumbnail" else answers[b][roll][kb]
