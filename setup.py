@@ -30,6 +30,8 @@ setup(
         # the node's runtime for exported models (no torch needed there) and the export itself
         "onnxruntime>=1.17",
         "onnx>=1.16",
+        # the nearest-neighbour search of retrieval databases past numpy's budget (runtime/nearest.py)
+        "faiss-cpu>=1.8",
         "ml_dtypes<0.6",  # the last releases that build against numpy < 2, which escnn's lie_learn needs
     ],
     extras_require={

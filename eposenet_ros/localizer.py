@@ -131,11 +131,13 @@ class LocalizerLogic:
         worker.start()
         self.slot = slot
         self._closers.append(lambda: self._stop_worker(slot, worker))
+        retrieval = getattr(self.estimator.model, "retrieval", None)
         self.node.get_logger().info(
             f"localizing with {p['model_path']} ({describe_model(meta)}, "
             f"input {meta.get('input_size')}, device {self.estimator.device}); images on "
             f"{self.node.resolve_topic_name('image')} and {self.compressed_topic}; "
             f"publishing in frame '{self.frame_id}'"
+            + (f"; refined by {retrieval.describe()}" if retrieval is not None and p["refine_pose"] else "")
             + (f"; seeding {p['initialpose_topic']} once" if self.seed else ""))
 
     def _stop_worker(self, slot: LatestFrameSlot, worker: threading.Thread) -> None:

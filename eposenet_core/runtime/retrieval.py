@@ -27,6 +27,7 @@ from typing import Dict, Optional, Sequence, Tuple
 import numpy as np
 
 from .. import geometry
+from . import nearest
 from .appearance import QUERY_OFFSETS_DEG, canonical_thumbnails, side_of
 from .disagreement import SigmaWidening, disagreement
 from .vocabulary import Prediction
@@ -96,9 +97,33 @@ class RetrievalDatabase:
     widening: Optional[SigmaWidening] = None  # the refined pose's sigma (models with uncertainty)
 
     def __post_init__(self) -> None:
-        # the similarity runs on a float32 copy: converting the float16 store on every frame would cost
-        # more than the product itself
-        self._matrix = np.asarray(self.descriptors, np.float32)
+        # the exact similarity runs on a float32 copy: converting the float16 store on every frame would
+        # cost more than the product itself
+        self.reindex()
+
+    def reindex(self, exact_limit: Optional[int] = None) -> None:
+        """Choose the search (runtime/nearest.py): exact up to ``exact_limit`` frames (default
+        :data:`nearest.EXACT_LIMIT`), over a float32 copy of the keys, or an HNSW graph past it, whose
+        candidates are rescored from the float16 keys (the graph holds its own float32 copy)."""
+        matrix = np.asarray(self.descriptors, np.float32)
+        self._search = nearest.search_for(matrix, exact_limit)
+        self._matrix = None if self._search.approximate else matrix
+
+    @property
+    def search(self) -> "nearest.ExactSearch | nearest.HnswSearch":
+        """The search that proposes the frames a query is compared with."""
+        return self._search
+
+    @property
+    def approximate(self) -> bool:
+        """Whether neighbours come from an approximate (HNSW) search, rescored exactly."""
+        return self._search.approximate
+
+    def describe(self) -> str:
+        """One phrase for logs: how many frames, which keys, which search."""
+        search = (f"HNSW search, graph built in {self.search.build_seconds:.1f} s" if self.approximate
+                  else "exact search")
+        return f"retrieval over {len(self):,} training frames ({self.keys} keys, {search})"
 
     @classmethod
     def build(cls, descriptors: np.ndarray, phases: np.ndarray, positions: np.ndarray, quaternions: np.ndarray,
@@ -138,16 +163,17 @@ class RetrievalDatabase:
         self.positions = np.concatenate([self.positions, np.asarray(positions, np.float32)])
         self.quaternions = np.concatenate([self.quaternions, np.asarray(quaternions, np.float32)])
         self.phases = np.concatenate([self.phases, np.asarray(phases, np.float32)])
-        self._matrix = self.descriptors.astype(np.float32)
+        self.reindex()
 
     def __len__(self) -> int:
         return len(self.descriptors)
 
     @property
     def memory_bytes(self) -> int:
-        """What the database holds in memory (its float32 similarity matrix included)."""
-        return sum(a.nbytes for a in (self.mean, self.projection, self.descriptors, self._matrix, self.positions,
-                                      self.quaternions, self.phases))
+        """What the database holds in memory (its float32 similarity matrix and search graph included)."""
+        return self._search.memory_bytes + sum(a.nbytes for a in (
+            self.mean, self.projection, self.descriptors, self.positions, self.quaternions, self.phases,
+            *([] if self._matrix is None else [self._matrix])))
 
     def project(self, descriptors: np.ndarray) -> np.ndarray:
         """Projected unit-norm keys [..., P] of raw keys [..., D]."""
@@ -158,19 +184,26 @@ class RetrievalDatabase:
 
     def neighbours(self, queries: np.ndarray, k: int) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(indices [B, k], cosine similarities [B, k], winning offsets [B, k] in deg) of the ``k`` training
-        frames most similar to raw query keys [B, D] or [B, O, D] (O offsets, of which the best counts)."""
+        frames most similar to raw query keys [B, D] or [B, O, D] (O offsets, of which the best counts). Past
+        the exact search's limit the frames compared are the HNSW graph's candidates (runtime/nearest.py)."""
         queries = np.asarray(queries)
         if queries.ndim == 2:
             queries = queries[:, None, :]
         k = max(1, min(int(k), len(self)))
         projected = self.project(queries)
-        per_offset = (projected.reshape(-1, projected.shape[-1]) @ self._matrix.T).reshape(
-            len(queries), queries.shape[1], -1)  # [B, O, M]
+        candidates = self._search.candidates(projected, k)  # [B, C] frame indices, -1 padding; None: all
+        if candidates is None:
+            per_offset = (projected.reshape(-1, projected.shape[-1]) @ self._matrix.T).reshape(
+                len(queries), queries.shape[1], -1)  # [B, O, M]
+        else:
+            compared = self.descriptors[np.maximum(candidates, 0)].astype(np.float32)  # [B, C, P]
+            per_offset = np.where(candidates[:, None, :] >= 0,
+                                  np.matmul(projected, compared.transpose(0, 2, 1)), -np.inf)  # [B, O, C]
         best_offset = np.argmax(per_offset, axis=1)
         similarity = np.take_along_axis(per_offset, best_offset[:, None, :], axis=1)[:, 0]
         top = np.argpartition(-similarity, k - 1, axis=1)[:, :k]
         order = np.argsort(-np.take_along_axis(similarity, top, axis=1), axis=1)
-        top = np.take_along_axis(top, order, axis=1)
+        top = np.take_along_axis(top, order, axis=1)  # positions among the frames compared
         if queries.shape[1] == len(self.query_offsets_deg):
             offsets = np.asarray(self.query_offsets_deg, np.float64)
         elif queries.shape[1] == 1:
@@ -178,7 +211,8 @@ class RetrievalDatabase:
         else:
             raise ValueError(f"query keys at {queries.shape[1]} offsets; this database searches "
                              f"{len(self.query_offsets_deg)}")
-        return (top, np.take_along_axis(similarity, top, axis=1),
+        frames = top if candidates is None else np.take_along_axis(candidates, top, axis=1)
+        return (frames, np.take_along_axis(similarity, top, axis=1),
                 offsets[np.take_along_axis(best_offset, top, axis=1)])
 
     def lookup(self, queries: np.ndarray, phases: np.ndarray, k: int, temperature: float = 0.0
