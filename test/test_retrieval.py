@@ -4,6 +4,7 @@ import numpy as np
 import onnx
 import pytest
 import torch
+from random_models import SIDE, random_model
 
 from eposenet_core import geometry
 from eposenet_core.models.epose_net import EPoseNet, ModelConfig
@@ -30,18 +31,6 @@ from eposenet_core.runtime.retrieval import (
 )
 from eposenet_core.data.roll_augmentation import rolled_quaternion
 from eposenet_core.runtime.appearance import QUERY_OFFSETS_DEG, canonical_thumbnails
-
-SIDE = 65  # 1 mod 32: rot90 is exact through every stride
-
-
-def random_model(group_order: int, head: str = "equivariant") -> EPoseNet:
-    torch.manual_seed(group_order)
-    model = EPoseNet(ModelConfig(group_order=group_order, width=0.25, mlp_dims=(32, 32), head=head))
-    model.train()
-    with torch.no_grad():  # non-trivial BatchNorm statistics
-        for _ in range(2):
-            model(torch.rand(4, 3, SIDE, SIDE))
-    return model.eval()
 
 
 def describe(model: EPoseNet, x: torch.Tensor):

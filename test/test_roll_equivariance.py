@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import torch
 from cli_harness import run_command
+from random_models import SIDE, random_model
 
 from eposenet_core import geometry
 from eposenet_core.models.epose_net import EPoseNet, ModelConfig
@@ -12,7 +13,6 @@ from eposenet_core.runtime.model_files import load_torch_model
 from eposenet_core.data.roll_augmentation import rolled_quaternion
 from eposenet_core.data.synthetic_scene import Intrinsics, SyntheticScene, camera_rotation
 
-SIDE = 65  # 1 mod 32: rot90 is exact through every stride
 ROLL_90 = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # Rz(+90 deg)
 
 
@@ -36,17 +36,6 @@ def rolled_pose_errors(regressor, x: torch.Tensor, quarter_turns: int):
     expected = np.stack([rolled_quaternion(v, 90.0 * quarter_turns) for v in q.double().numpy()])
     orientation = float(geometry.orientation_error_deg(q_rot.double().numpy(), expected).max())
     return position, orientation
-
-
-def random_model(group_order: int, head: str) -> EPoseNet:
-    torch.manual_seed(group_order)
-    model = EPoseNet(ModelConfig(group_order=group_order, width=0.25, mlp_dims=(32, 32), head=head))
-    model.set_position_statistics([1.0, -2.0, 0.5], [2.0, 1.0, 0.5])
-    model.train()
-    with torch.no_grad():  # non-trivial BatchNorm statistics
-        for _ in range(2):
-            model(torch.rand(4, 3, SIDE, SIDE))
-    return model.eval()
 
 
 @pytest.mark.parametrize("group_order", [4, 8])

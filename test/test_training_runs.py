@@ -1,5 +1,5 @@
-"""The trainer on runs of its own: checkpoint safety, learning beyond the mean pose, the schedule, the stop
-rules, validation data and the weight average."""
+"""The trainer on runs of its own: checkpoint safety, a short run's default answer beyond the mean pose, the
+schedule, the stop rules, validation data and the weight average."""
 import json
 import os
 import pickle
@@ -44,46 +44,50 @@ def test_atomic_save_keeps_the_previous_file_when_writing_fails(tmp_path):
     assert not list(tmp_path.glob("*.tmp"))
 
 
-def test_tiny_synthetic_run_beats_the_mean_pose(tmp_path):
-    run = tmp_path / "learn"
-    args = ["--scene-seed", "0", "--synthetic-size", "64", "48", "--train-frames", "240", "--test-frames", "40",
-            "--image-size", "36", "--crop-size", "33", "--width", "0.25", "--mlp-dims", "64", "128",
-            "--batch-size", "16", "--lr", "2e-3", "--lr-schedule", "cosine", "--epochs", "16", "--quiet",
-            "--head", "mlp",  # the equivariant head learns its roll phase first and needs more than 16 epochs
-            # a whole held-out loop (the default split) picks checkpoints for a route 12 epochs do not reach
+SHORT_DATA = ["--scene-seed", "0", "--synthetic-size", "64", "48", "--train-frames", "240", "--test-frames", "40"]
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    """8 epochs of the default model (equivariant head) on 216 frames, shared by the learning tests: the one
+    training run long enough to learn, so it is made once."""
+    run = tmp_path_factory.mktemp("short") / "learn"
+    args = [*SHORT_DATA, "--image-size", "36", "--crop-size", "33", "--width", "0.25", "--mlp-dims", "64", "128",
+            "--batch-size", "16", "--lr", "2e-3", "--epochs", "8", "--quiet",
+            # a whole held-out loop (the default split) picks checkpoints for a route 8 epochs do not reach
             "--val-split", "tail", "--workers", "0"]
     assert train([*args, "--out", str(run)]).returncode == 0
+    return run
+
+
+def test_evaluating_a_run_folder_answers_its_regression_and_writes_every_report(short_run, tmp_path):
+    """A run folder is evaluated from its best checkpoint (the regression: a checkpoint carries no retrieval
+    data). That the regression learns is test_overfit's; that the default answer beats the mean pose on new
+    frames is the next test's, since 8 epochs leave this head's regression near the mean pose."""
     out = tmp_path / "eval"
-    result = run_command("evaluate", [run, "--out", out, *args[:9]])
+    result = run_command("evaluate", [short_run, "--out", out, *SHORT_DATA])
     assert result.returncode == 0, result.stderr
     summary = json.loads((out / "summary.json").read_text())
-    baseline = summary["mean_pose_baseline"]
-    print(result.stdout)
-    assert summary["n_frames"] == 40
-    assert summary["median_position_m"] < 0.7 * baseline["median_position_m"]
-    assert summary["median_orientation_deg"] < 0.7 * baseline["median_orientation_deg"]
+    assert summary["n_frames"] == 40 and summary["answer"] == "regression"
     for name in ("errors.csv", "trajectory.png", "error_cdf.png"):
         assert (out / name).is_file()
-    assert np.isfinite(summary["mean_position_m"])
+    assert len((out / "errors.csv").read_text().splitlines()) == 41  # a header and a row per frame
+    assert np.isfinite(summary["mean_position_m"]) and np.isfinite(summary["mean_orientation_deg"])
 
 
-def test_the_default_export_of_a_short_run_answers_orientation_within_30_deg(tmp_path):
-    """The default head's regression has not learned orientation after 16 epochs on 216 frames (about 70 deg
+def test_the_default_export_of_a_short_run_answers_orientation_within_30_deg(short_run, tmp_path):
+    """The default head's regression has not learned orientation after 8 epochs on 216 frames (about 70 deg
     here, bench/RESULTS.md "The trainer's defaults"); the file export writes by default answers the
     retrieval-refined pose, whose orientation comes from the neighbours rolled to the query."""
-    run, model_file, out = tmp_path / "learn", tmp_path / "model.onnx", tmp_path / "eval"
-    data = ["--scene-seed", "0", "--synthetic-size", "64", "48", "--train-frames", "240", "--test-frames", "40"]
-    args = [*data, "--image-size", "36", "--crop-size", "33", "--width", "0.25", "--mlp-dims", "64", "128",
-            "--batch-size", "16", "--lr", "2e-3", "--epochs", "16", "--quiet", "--val-split", "tail", "--workers", "0"]
-    assert train([*args, "--out", str(run)]).returncode == 0
-    assert run_command("export", [run, "-o", model_file]).returncode == 0
-    result = run_command("evaluate", [model_file, "--out", out, *data])
+    model_file, out = tmp_path / "model.onnx", tmp_path / "eval"
+    assert run_command("export", [short_run, "-o", model_file]).returncode == 0
+    result = run_command("evaluate", [model_file, "--out", out, *SHORT_DATA])
     assert result.returncode == 0, result.stderr
     summary = json.loads((out / "summary.json").read_text())
     print(result.stdout)
     assert summary["answer"] == "refined" and summary["median_orientation_deg"] < 30.0
     assert summary["median_position_m"] < 0.7 * summary["mean_pose_baseline"]["median_position_m"]
-    print("the regression alone:", summary["variants"]["regression"])  # 69 deg when written: not yet under 30
+    print("the regression alone:", summary["variants"]["regression"])  # 70 deg when written: not yet under 30
 
 
 def test_train_fraction_keeps_evenly_spaced_frames():

@@ -13,6 +13,7 @@ where test sequences are separate recordings of the same space.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import List, Tuple
 
 import cv2
@@ -108,6 +109,8 @@ class SyntheticScene:
         self.textures = np.stack([_texture(rng) for _ in range(6 * len(boxes))])
         # Per-face brightness gives shading cues beyond the textures themselves.
         self.shade = rng.uniform(0.75, 1.0, size=6 * len(boxes))
+        for array in (self.textures, self.shade):
+            array.setflags(write=False)  # scene_of() shares one scene between datasets
 
     def render(self, intrinsics: Intrinsics, position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
         """RGB uint8 image (height, width, 3) seen from a camera-to-world pose."""
@@ -155,6 +158,13 @@ class SyntheticScene:
         fog = 1.0 / (1.0 + 0.04 * best_t)
         colour *= (self.shade[best_face] * (0.6 + 0.4 * fog))[:, None]
         return np.clip(colour, 0, 255).astype(np.uint8).reshape(intrinsics.height, intrinsics.width, 3)
+
+
+@lru_cache(maxsize=8)
+def scene_of(seed: int) -> SyntheticScene:
+    """The room of ``seed``, built once per process: its textures take about a second, and a run or an
+    evaluation opens several splits of the same room."""
+    return SyntheticScene(seed)
 
 
 @dataclass(frozen=True)

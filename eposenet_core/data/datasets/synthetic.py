@@ -6,7 +6,7 @@ from typing import Dict
 import numpy as np
 
 from ... import geometry
-from ..synthetic_scene import SyntheticScene, SyntheticSpec, split_loop_ids, split_poses
+from ..synthetic_scene import SyntheticSpec, scene_of, split_loop_ids, split_poses
 from .base import PoseDataset
 
 
@@ -16,7 +16,7 @@ class SyntheticDataset(PoseDataset):
     def __init__(self, spec: SyntheticSpec = SyntheticSpec(), split: str = "train"):
         self.spec = spec
         self.split = split
-        self.scene = SyntheticScene(spec.seed)
+        self.scene = scene_of(spec.seed)
         self.positions, self.quaternions = split_poses(spec, split)
         self.sequence_ids = split_loop_ids(spec, split)
         self._cache: Dict[int, np.ndarray] = {}
