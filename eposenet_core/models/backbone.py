@@ -13,6 +13,8 @@ import torch
 from escnn import gspaces
 from escnn import nn as enn
 
+from .basis_hashing import keep_basis_hashes
+
 RESNET18_CHANNELS = (64, 128, 256, 512)
 RESNET18_BLOCKS = (2, 2, 2, 2)
 STEM_CHANNELS = 64
@@ -104,6 +106,7 @@ def build_backbone(group_order: int = 8, width: float = 1.0, kernels: str = "res
         raise ValueError(f"group order N must be >= 1, got {group_order}")
     if width <= 0:
         raise ValueError(f"width multiplier must be > 0, got {width}")
+    keep_basis_hashes()
     kernel_size, conv_kwargs = conv_options(kernels, group_order)
     gspace = gspaces.rot2dOnR2(N=group_order)
     in_type = enn.FieldType(gspace, 3 * [gspace.trivial_repr])
