@@ -66,8 +66,8 @@ def canonical_thumbnails(batch: np.ndarray, phases: np.ndarray, offsets_deg: Seq
     keys = np.empty((len(batch), len(offsets_deg), key_size(side)), np.float32)
     centre = ((working - 1) / 2.0, (working - 1) / 2.0)
     for b, (crop, phase) in enumerate(zip(batch, np.asarray(phases, dtype=np.float64))):
-        small = cv2.resize(np.ascontiguousarray(crop.transpose(1, 2, 0)), (working, working),
-                           interpolation=cv2.INTER_AREA)
+        # merging the channel planes costs less than a contiguous copy of the transposed crop
+        small = cv2.resize(cv2.merge(list(crop)), (working, working), interpolation=cv2.INTER_AREA)
         for o, offset in enumerate(offsets_deg):
             turn = cv2.getRotationMatrix2D(centre, math.degrees(phase) + float(offset), 1.0)
             turned = cv2.warpAffine(small, turn, (working, working), flags=cv2.INTER_LINEAR,
