@@ -9,10 +9,14 @@ from eposenet_core.models.epose_net import EPoseNet, ModelConfig
 SIDE = 65  # 1 mod 32: rot90 is exact through every stride
 
 
-@lru_cache(maxsize=None)
 def random_model(group_order: int, head: str = "equivariant") -> EPoseNet:
     """A width-0.25 model in eval mode with position statistics and BatchNorm statistics of random images.
     Shared: callers must not train or modify it."""
+    return _built(group_order, head)
+
+
+@lru_cache(maxsize=None)
+def _built(group_order: int, head: str) -> EPoseNet:
     generator = torch.Generator().manual_seed(group_order)
     torch.manual_seed(group_order)
     model = EPoseNet(ModelConfig(group_order=group_order, width=0.25, mlp_dims=(32, 32), head=head))

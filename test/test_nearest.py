@@ -21,8 +21,8 @@ def trajectory_keys(t: np.ndarray, dims: int) -> np.ndarray:
     return np.cos(np.asarray(t)[..., None] * frequencies + shifts)
 
 
-def recall(similarity: np.ndarray, exact: np.ndarray) -> float:
-    """The fraction of queries whose K neighbours are the exact K (by similarity: tied frames may swap)."""
+def all_found(similarity: np.ndarray, exact: np.ndarray) -> float:
+    """The fraction of queries whose K neighbours are all the exact K (by similarity: tied frames may swap)."""
     return float(np.mean(np.all(np.isclose(similarity, exact, rtol=0.0, atol=1e-6), axis=1)))
 
 
@@ -50,16 +50,33 @@ def searches():
 def test_the_graph_answers_the_exact_neighbours_at_their_offsets(searches):
     (graph, (top, similarity, offsets)), (exact, (top_x, similarity_x, offsets_x)), _, true_offset, _ = searches
     assert graph and not exact
-    assert recall(similarity, similarity_x) >= 0.95
+    assert all_found(similarity, similarity_x) >= 0.95
     found = top == top_x
+    assert found.mean() >= 0.95  # the frames themselves, not only their similarities
     # candidates are rescored exactly: what the graph finds has the exact similarity and winning offset
     assert np.allclose(similarity[found], similarity_x[found], rtol=0.0, atol=1e-6)
     assert np.array_equal(offsets[found], offsets_x[found])
     assert np.array_equal(offsets_x[:, 0], np.asarray(QUERY_OFFSETS_DEG, float)[true_offset])
 
 
+def test_each_answered_frame_has_the_similarity_and_offset_it_is_answered_with(searches):
+    """The graph's candidates map back to frame indices: recomputed from those frames' stored keys, the best
+    similarity over the query's offsets and its offset are the ones returned."""
+    (_, (top, similarity, offsets)), _, loaded, _, queries = searches
+    projected = loaded.project(queries)  # [Q, O, P]
+    keys = loaded.descriptors[top].astype(np.float32)  # [Q, K, P]
+    per_offset = np.einsum("qop,qkp->qko", projected, keys)
+    assert np.allclose(per_offset.max(axis=2), similarity, rtol=0.0, atol=1e-5)
+    best = np.asarray(QUERY_OFFSETS_DEG, float)[per_offset.argmax(axis=2)]
+    assert np.mean(best == offsets) >= 0.99  # ties between offsets aside
+    # the check can fail: the same similarities answered for other frames do not hold
+    shuffled = loaded.descriptors[(top + 1) % FRAMES].astype(np.float32)
+    assert not np.allclose(np.einsum("qop,qkp->qko", projected, shuffled).max(axis=2), similarity, atol=1e-5)
+
+
 def test_a_graph_searched_too_narrowly_misses_neighbours(searches, monkeypatch):
-    """The check above can fail: one candidate per key from a one-wide search loses most of the K."""
+    """The check above can fail: four candidates per key (K) from a search four wide, on a graph built two
+    wide, miss some of the K for more than a tenth of the queries."""
     _, (_, (_, similarity_x, _)), _, _, queries = searches
     rng = np.random.default_rng(1)
     monkeypatch.setattr(nearest, "EXACT_LIMIT", LIMIT)
@@ -70,7 +87,7 @@ def test_a_graph_searched_too_narrowly_misses_neighbours(searches, monkeypatch):
     t = np.sort(rng.uniform(0, 1, FRAMES))
     narrow = RetrievalDatabase.build(trajectory_keys(t, key_size(8)), np.zeros(FRAMES), rng.normal(size=(FRAMES, 3)),
                                      np.tile([1.0, 0.0, 0.0, 0.0], (FRAMES, 1)), keys=APPEARANCE)
-    assert recall(narrow.neighbours(queries, K)[1], similarity_x) < 0.9
+    assert all_found(narrow.neighbours(queries, K)[1], similarity_x) < 0.9
 
 
 def test_a_database_past_the_limit_is_searched_by_graph_after_loading(searches):

@@ -62,13 +62,14 @@ def short_run(tmp_path_factory):
 
 def test_evaluating_a_run_folder_answers_its_regression_and_writes_every_report(short_run, tmp_path):
     """A run folder is evaluated from its best checkpoint (the regression: a checkpoint carries no retrieval
-    data). That the regression learns is test_overfit's; that the default answer beats the mean pose on new
-    frames is the next test's, since 8 epochs leave this head's regression near the mean pose."""
+    data), and the trainer has learned: the regression's position is below the mean pose's on new frames
+    (0.80x when written; 8 epochs are short for this head, hence the loose bound), every report written."""
     out = tmp_path / "eval"
     result = run_command("evaluate", [short_run, "--out", out, *SHORT_DATA])
     assert result.returncode == 0, result.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["n_frames"] == 40 and summary["answer"] == "regression"
+    assert summary["median_position_m"] < 0.9 * summary["mean_pose_baseline"]["median_position_m"]
     for name in ("errors.csv", "trajectory.png", "error_cdf.png"):
         assert (out / name).is_file()
     assert len((out / "errors.csv").read_text().splitlines()) == 41  # a header and a row per frame

@@ -1,11 +1,11 @@
 """escnn's kernel bases keep the hash they first compute.
 
-escnn's kernel bases are torch Modules, and their ``__hash__`` walks all of
-their content. torch hashes every child module each time it walks a model:
-``train()``, ``eval()``, ``state_dict()``, the dense ``export()``. A C_8
-ResNet18 then spends a tenth of a second or more hashing on each mode switch,
-and training switches modes several times an epoch. The bases do not change
-once built, so each one computes its hash once and keeps it
+torch hashes every child module each time it walks a model: ``train()``,
+``eval()``, ``state_dict()``, the dense ``export()``. escnn's basis-expansion
+modules hash their kernel basis, and a basis's ``__hash__`` walks all of its
+content. A C_8 ResNet18 then spends a tenth of a second or more hashing on each
+walk, and training walks the model several times an epoch. The bases do not
+change once built, so each one computes its hash once and keeps it
 (docs/architecture.md, "escnn").
 """
 from __future__ import annotations

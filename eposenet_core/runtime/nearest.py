@@ -41,24 +41,37 @@ class HnswSearch:
 
     approximate = True
 
-    def __init__(self, matrix: np.ndarray):
-        import faiss  # only past EXACT_LIMIT: small databases (and the tests of the rest) never load it
-
+    def __init__(self, matrix: np.ndarray) -> None:
+        try:
+            import faiss  # only past EXACT_LIMIT: small databases (and the tests of the rest) never load it
+        except ImportError as exc:
+            raise ImportError(f"a retrieval database of {len(matrix):,} frames is searched with faiss; install "
+                              "faiss-cpu (setup.py lists it)") from exc
+        self._faiss = faiss
         start = time.perf_counter()
         self._index = faiss.IndexHNSWFlat(matrix.shape[1], HNSW_LINKS, faiss.METRIC_INNER_PRODUCT)
         self._index.hnsw.efConstruction = HNSW_BUILD_BREADTH
         self._index.add(np.ascontiguousarray(matrix, np.float32))
         self.build_seconds = time.perf_counter() - start
-        self.memory_bytes = int(faiss.serialize_index(self._index).nbytes)
 
-    def candidates(self, keys: np.ndarray, k: int) -> np.ndarray:
+    @property
+    def memory_bytes(self) -> int:
+        """What the graph holds (its serialised size: a copy, so asked for only when reported)."""
+        return int(self._faiss.serialize_index(self._index).nbytes)
+
+    def candidates(self, keys: np.ndarray, k: int) -> Optional[np.ndarray]:
         """Frame indices [B, C] proposed for query keys [B, O, P] (the union over the O offsets, padded with
-        -1); at least ``k`` per key when the database holds that many."""
+        -1), or None (compare with all frames) when the graph finds fewer than ``k`` for some query."""
         batch, offsets, dims = keys.shape
         wanted = max(int(k), CANDIDATES)
-        self._index.hnsw.efSearch = max(wanted, HNSW_MIN_BREADTH, HNSW_SEARCH_BUDGET // offsets)
-        _, found = self._index.search(np.ascontiguousarray(keys.reshape(-1, dims), np.float32), wanted)
+        # per call, not on the shared index: two threads may search at once
+        breadth = self._faiss.SearchParametersHNSW(efSearch=max(wanted, HNSW_MIN_BREADTH,
+                                                                HNSW_SEARCH_BUDGET // max(offsets, 1)))
+        _, found = self._index.search(np.ascontiguousarray(keys.reshape(-1, dims), np.float32), wanted,
+                                      params=breadth)
         rows = [np.unique(row[row >= 0]) for row in found.reshape(batch, offsets * wanted)]
+        if not rows or min(len(row) for row in rows) < k:
+            return None
         padded = np.full((batch, max(len(row) for row in rows)), -1, np.int64)
         for i, row in enumerate(rows):
             padded[i, :len(row)] = row

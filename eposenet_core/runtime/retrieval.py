@@ -40,6 +40,7 @@ TEMPERATURE_CHOICES = (0.0, 0.005, 0.01, 0.02, 0.05)
 WEIGHT_GRID = np.round(np.linspace(0.0, 1.0, 11), 2)
 APPEARANCE, LEARNED = "appearance", "learned"
 KEY_KINDS = (APPEARANCE, LEARNED)
+_STORED_ARRAYS = ("mean", "projection", "descriptors", "positions", "quaternions", "phases")
 # 1: learned keys only (no format entry); 2: key kinds, query offsets, sigma widening, 12 px appearance keys;
 # 3: the fusion's temperature, appearance keys of any thumbnail side
 DATABASE_FORMAT = 3
@@ -290,21 +291,24 @@ class RetrievalDatabase:
             fusion = Fusion(*[float(v) for v in parts.pop("fusion").tolist()])  # formats 1-2: no temperature
             offsets = tuple(float(o) for o in parts.pop("query_offsets_deg", (0.0,)))
             widening = SigmaWidening.from_array(parts.pop("widening")) if "widening" in parts else None
-            database = cls(**parts, fusion=replace(fusion, neighbours=int(fusion.neighbours)), keys=keys,
-                           query_offsets_deg=offsets, widening=widening)
+            arrays = {name: parts.pop(name) for name in _STORED_ARRAYS}
+            if parts:
+                raise KeyError(", ".join(sorted(parts)))
         except Exception as exc:
             raise ValueError(f"the retrieval data in the model file is damaged ({type(exc).__name__})") from exc
-        if not (len(database.descriptors) == len(database.positions) == len(database.quaternions)
-                == len(database.phases)) or database.projection.shape[1] != database.descriptors.shape[1]:
+        if not (len(arrays["descriptors"]) == len(arrays["positions"]) == len(arrays["quaternions"])
+                == len(arrays["phases"])) or arrays["projection"].shape[1] != arrays["descriptors"].shape[1]:
             raise ValueError("the retrieval data in the model file is inconsistent (frame counts or dimensions)")
         if keys == APPEARANCE:
             try:
-                side_of(database.projection.shape[0])
+                side_of(arrays["projection"].shape[0])
             except ValueError as exc:
                 raise ValueError(f"the retrieval data in the model file is inconsistent ({exc})") from None
-        if not database.fusion.temperature >= 0:
+        if not fusion.temperature >= 0:
             raise ValueError("the retrieval data in the model file is inconsistent (a negative fusion temperature)")
-        return database
+        # checked first: building the search (a graph past nearest.EXACT_LIMIT frames) is the costly part
+        return cls(**arrays, fusion=replace(fusion, neighbours=int(fusion.neighbours)), keys=keys,
+                   query_offsets_deg=offsets, widening=widening)
 
 
 def fuse(regression: Prediction, positions: np.ndarray, quaternions: np.ndarray, fusion: Fusion) -> Prediction:
