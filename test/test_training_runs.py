@@ -18,10 +18,10 @@ class Exploit:
         return (os.system, ("touch EXPLOITED",))
 
 
-def test_tampered_checkpoint_is_refused_without_running_its_code(tmp_path):
+def test_tampered_checkpoint_is_refused_without_running_its_code(tmp_path, monkeypatch):
     path = tmp_path / "evil.ckpt"
     torch.save({"kind": "eposenet-checkpoint", "version": 1, "payload": Exploit()}, path)
-    os.chdir(tmp_path)
+    monkeypatch.chdir(tmp_path)  # restored after the test: the modules after it keep the repository folder
     with pytest.raises(CheckpointError, match="not a readable checkpoint"):
         load_checkpoint(path)
     assert not (tmp_path / "EXPLOITED").exists()
