@@ -11,15 +11,6 @@ if "PYTEST_XDIST_WORKER_COUNT" in os.environ:
 
 from eposenet_core.data.synthetic_scene import SyntheticSpec
 
-# The longest modules first: `--dist loadscope` hands modules to the workers in collection order, and a long
-# module collected last (alphabetically, test_training*) leaves the other worker idle at the end.
-LONGEST_FIRST = ("test_training_runs.py", "test_distributed.py", "test_training.py")
-
-
-def pytest_collection_modifyitems(config, items):
-    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
-    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: the rest keep their order
-
 TINY = SyntheticSpec(seed=3, width=32, height=24, train_frames=12, test_frames=6)
 
 
