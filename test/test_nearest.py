@@ -97,6 +97,22 @@ def test_a_database_past_the_limit_is_searched_by_graph_after_loading(searches):
     assert np.array_equal(loaded.neighbours(queries, K)[0][:, 0], top[:, 0])
 
 
+class GraphThatFindsNothing:
+    def search(self, keys, k, params=None):
+        return np.zeros((len(keys), k), np.float32), np.full((len(keys), k), -1, np.int64)
+
+
+def test_queries_the_graph_cannot_answer_fall_back_to_the_exact_search(searches, monkeypatch):
+    """When the graph finds fewer than K frames for a query, every frame is compared (from the float16 keys,
+    as an approximate database keeps no float32 copy), and the answer is the exact search's."""
+    _, (_, (top_x, similarity_x, offsets_x)), loaded, _, queries = searches
+    monkeypatch.setattr(loaded.search, "_index", GraphThatFindsNothing())
+    assert loaded.search.candidates(loaded.project(queries), K) is None
+    top, similarity, offsets = loaded.neighbours(queries, K)
+    assert np.allclose(similarity, similarity_x, rtol=0.0, atol=1e-6) and np.array_equal(offsets, offsets_x)
+    assert np.mean(top == top_x) >= 0.95  # tied frames aside
+
+
 def test_a_small_database_never_loads_faiss():
     code = ("import sys, numpy as np\n"
             "from eposenet_core.runtime.retrieval import RetrievalDatabase\n"

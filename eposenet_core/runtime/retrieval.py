@@ -193,8 +193,9 @@ class RetrievalDatabase:
         k = max(1, min(int(k), len(self)))
         projected = self.project(queries)
         candidates = self._search.candidates(projected, k)  # [B, C] frame indices, -1 padding; None: all
-        if candidates is None:
-            per_offset = (projected.reshape(-1, projected.shape[-1]) @ self._matrix.T).reshape(
+        if candidates is None:  # the exact search, or a graph that found too few (its keys: float16 only)
+            matrix = self._matrix if self._matrix is not None else self.descriptors.astype(np.float32)
+            per_offset = (projected.reshape(-1, projected.shape[-1]) @ matrix.T).reshape(
                 len(queries), queries.shape[1], -1)  # [B, O, M]
         else:
             compared = self.descriptors[np.maximum(candidates, 0)].astype(np.float32)  # [B, C, P]
