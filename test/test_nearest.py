@@ -1,6 +1,7 @@
 """Past the exact search's limit the retrieval database searches a faiss HNSW graph: it must answer the
 neighbours the exact product answers, offsets included, survive the model file, and small databases must
 never load faiss."""
+import os
 import subprocess
 import sys
 
@@ -121,3 +122,22 @@ def test_a_small_database_never_loads_faiss():
             "print('faiss' in sys.modules, db.approximate)\n")
     assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           check=True).stdout.split() == ["False", "False"]
+
+
+def test_a_model_loaded_with_num_threads_limits_the_graph_search_to_them():
+    code = ("import faiss, numpy as np\n"
+            "from eposenet_core.runtime import nearest\n"
+            "from eposenet_core.runtime.retrieval import RetrievalDatabase\n"
+            "nearest.EXACT_LIMIT = 8\n"
+            "keys = np.random.default_rng(0).normal(size=(32, 6))\n"
+            "poses = np.zeros((32, 3)), np.tile([1.0, 0, 0, 0], (32, 1))\n"
+            "build = lambda: RetrievalDatabase.build(keys, np.zeros(32), *poses)\n"
+            "print(build().approximate, faiss.omp_get_max_threads())\n"
+            "nearest.limit_threads(1)\n"
+            "print(faiss.omp_get_max_threads())\n"
+            "faiss.omp_set_num_threads(3)\n"
+            "print(build().approximate, faiss.omp_get_max_threads())\n")
+    # OMP_NUM_THREADS=3: without the limit faiss would take three threads, whatever this machine's cores
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env={**os.environ, "OMP_NUM_THREADS": "3"}).stdout.split()
+    assert out == ["True", "3", "1", "True", "1"]

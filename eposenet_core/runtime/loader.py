@@ -20,6 +20,7 @@ from typing import Any, Dict, Protocol
 
 import numpy as np
 
+from . import nearest
 from .vocabulary import Prediction
 from .preprocessing import Preprocessing
 
@@ -64,8 +65,11 @@ def load_pose_model(path: Path, device: str = "cpu", allow_torchscript: bool = F
                     num_threads: int = 0) -> PoseModel:
     """The model at ``path`` (ONNX file, checkpoint, run folder, or allowed TorchScript file) on ``device``.
 
-    ``num_threads`` > 0 sets the CPU threads of the runtime that runs it (onnxruntime or torch).
+    ``num_threads`` > 0 sets the CPU threads of the runtime that runs it (onnxruntime or torch) and of the
+    retrieval graph search of databases past the exact limit (faiss).
     """
+    if num_threads:
+        nearest.limit_threads(num_threads)
     if is_onnx(path):
         from .onnx_runner import OnnxPoseModel
 

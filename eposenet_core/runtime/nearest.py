@@ -7,6 +7,7 @@ the graph's settings come from bench/retrieval_cost.py (docs/retrieval.md, "Larg
 """
 from __future__ import annotations
 
+import sys
 import time
 from typing import Optional
 
@@ -22,6 +23,16 @@ HNSW_BUILD_BREADTH = 80   # candidate list while inserting (efConstruction)
 HNSW_SEARCH_BUDGET = 256
 HNSW_MIN_BREADTH = 64
 CANDIDATES = 32           # frames proposed per query key, at least the largest neighbour count
+_threads = 0              # faiss's OpenMP threads, set by limit_threads (0: OpenMP's default, every core)
+
+
+def limit_threads(count: int) -> None:
+    """Build and search graphs on ``count`` OpenMP threads (a model loaded with ``num_threads``, the node's
+    parameter), so faiss does not take every core of a robot; process-wide, as OpenMP's setting is."""
+    global _threads
+    _threads = int(count)
+    if _threads and "faiss" in sys.modules:  # a graph built before keeps the library loaded
+        sys.modules["faiss"].omp_set_num_threads(_threads)
 
 
 class ExactSearch:
@@ -48,6 +59,8 @@ class HnswSearch:
             raise ImportError(f"a retrieval database of {len(matrix):,} frames is searched with faiss; install "
                               "faiss-cpu (setup.py lists it)") from exc
         self._faiss = faiss
+        if _threads:
+            faiss.omp_set_num_threads(_threads)
         start = time.perf_counter()
         self._index = faiss.IndexHNSWFlat(matrix.shape[1], HNSW_LINKS, faiss.METRIC_INNER_PRODUCT)
         self._index.hnsw.efConstruction = HNSW_BUILD_BREADTH
