@@ -88,6 +88,10 @@ def main() -> int:
                 sd = recipe["seed_sd"][name]
                 lines.append(f"  - For scale: {lookup_for_scale(recipe, name)}; its seed-to-seed sd {sd[0]:.3f} m / "
                              f"{sd[1]:.2f} deg.")
+    short = load("short_run")
+    if short:
+        lines += sweep_lines("Both heads in a 40-epoch run", short, "at the sizes of issue 19's new-user trial",
+                             pair_rows(short))
     rec = load("recipe")
     if rec:
         options = {"ema": "--ema 0.99", "jitter": "--colour-jitter 0.3"}

@@ -1,0 +1,79 @@
+"""Benchmark: what each head learns in a 40-epoch run at the sizes of issue 19's new-user trial.
+
+Both heads of E-PoseNet N=8, the default equivariant head and the paper's mlp head, train 40 epochs with
+the trainer's defaults and only the sizes that trial used on 2 CPU cores (128 px images, 97 px crops,
+width 0.5; 300 frames of synthetic scene 11, which no default was tuned on); best.ckpt, what
+``eposenet-export RUN`` exports, is tested. Prints and writes the table beside the lookup baselines, the
+seed-paired difference of the heads, and both heads' validation curves against optimiser steps
+(bench/short_run_curves.png). bench/default_recipe.py runs the same comparison at 68 px and width 0.25.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import cpu_seconds, save_json, seed_errors, seed_runs, start_sweep  # noqa: E402
+from default_recipe import curves  # noqa: E402
+from models import Model  # noqa: E402
+from results_md import command_line, machine, write_section  # noqa: E402
+from seed_tables import compare, compare_pairs, seed_table  # noqa: E402
+from stats import mean_std  # noqa: E402
+
+from eposenet_core.data.datasets.synthetic import SyntheticDataset  # noqa: E402
+from eposenet_core.evaluation.baselines import baseline_rows, nearest_neighbour_errors  # noqa: E402
+
+BENCH = Path(__file__).resolve().parent
+EPOCHS = 40  # the length of the issue's trial
+
+
+def main() -> int:
+    args, out, protocol, start = start_sweep(__doc__, default_protocol="new_user_wide")
+    seeds = list(range(args.seeds))
+    length = ("--epochs", str(EPOCHS))
+    models = {"default": Model(8, "equivariant", protocol.width, extra=length, tag=f"e{EPOCHS}"),
+              "mlp": Model(8, "mlp", protocol.width, extra=length, tag=f"e{EPOCHS}")}
+    timings = {name: [] for name in models}
+    for seed in seeds:  # seed-major: an interrupted sweep resumes with both heads at the same seeds
+        for name, model in models.items():
+            timings[name] += seed_runs(out, model.key, protocol, model.options, [seed], args.resume)
+    train_set, test = SyntheticDataset(protocol.spec, "train"), SyntheticDataset(protocol.spec, "test")
+    errors = {name: seed_errors(out, model.key, protocol, seeds, test) for name, model in models.items()}
+    labels = {name: model.label for name, model in models.items()}
+    baselines = dict(baseline_rows(train_set, test))
+    table = seed_table([(labels[n], errors[n], timings[n]) for n in errors], baselines)
+    findings, figures = compare_pairs((("default", "mlp"),), labels, errors)
+    thumb = nearest_neighbour_errors(train_set, test)
+    thumbs = np.tile(thumb.position_m, (len(seeds), 1)), np.tile(thumb.orientation_deg, (len(seeds), 1))
+    for name in models:
+        line, figures[f"{name}_minus_thumbnail"] = compare(f"{labels[name]} minus the 16x12 thumbnail lookup",
+                                                           errors[name], thumbs, paired_seeds=True)
+        findings.append(line)
+    curves(BENCH / "short_run_curves.png", {labels[n]: [out / f"{m.key}_s{seed}" for seed in seeds]
+                                            for n, m in models.items()},
+           f"{protocol.name} protocol, {EPOCHS} epochs, mean of {len(seeds)} seeds")
+    cpu = cpu_seconds([t for name in models for t in timings[name]])
+    body = "\n".join([
+        "## Both heads in a 40-epoch run (`bench/short_run.py`)", "",
+        f"Machine: {machine()}  ", f"Command: `{command_line()}`  ",
+        f"Protocol: {protocol.about}; {EPOCHS} epochs. Seeds {seeds}; {len(train_set)} frames in the training "
+        f"split, {len(test)} test frames. Total training CPU time {cpu:.0f} s; wall time "
+        f"{time.perf_counter() - start:.0f} s.", "",
+        "Cells: mean +/- std over seeds of each run's median error on the test frames.", "", table, "",
+        "Differences (first minus second; negative: the first has the lower error), 95% intervals as in the "
+        "accuracy section:", "", *findings, "", "![validation curves](short_run_curves.png)"])
+    print(table)
+    print("\n".join(findings))
+    write_section("short_run", body)
+    save_json("short_run", {"protocol": protocol.name, "seeds": seeds, "cpu_s": cpu, "intervals": figures,
+                            "labels": {**labels, "thumbnail": "the 16x12 thumbnail lookup"}, "timings": timings,
+                            "means": {n: [mean_std(errors[n][0])[0], mean_std(errors[n][1])[0]] for n in errors},
+                            "baselines": baselines})
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
