@@ -8,7 +8,7 @@
     frame_id: map                  # header.frame_id of the published poses
     image_qos: sensor_data         # sensor_data (best effort; matches any publisher) | reliable
     max_image_pixels: 16777216     # larger frames are rejected (4096 x 4096)
-    num_threads: 0                 # CPU threads of the inference runtime (onnxruntime or torch); 0: its default
+    num_threads: 0                 # CPU threads of onnxruntime or torch, and of faiss past 10k frames; 0: default
     refine_pose: true              # the retrieval-refined pose when the model file carries retrieval data
     position_variance: 0.25        # m^2, diagonal of pose_with_covariance (x, y, z), for models without --uncertainty
     orientation_variance: 0.03     # rad^2, the same for roll, pitch, yaw
