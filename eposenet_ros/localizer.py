@@ -61,6 +61,7 @@ class LocalizerLogic:
         opened before it raises (a managed node's configure that fails keeps nothing).
         """
         self.node = node
+        self._publishing = threading.Lock()
         self.accepting = accepting
         self.slot: Optional[LatestFrameSlot] = None
         self._closers: List[Callable[[], None]] = []
@@ -76,6 +77,9 @@ class LocalizerLogic:
                                            p["allow_torchscript"], p["num_threads"], p["refine_pose"])
         except (CheckpointError, ValueError, OSError) as exc:
             raise StartupError(f"cannot load model_path '{p['model_path']}': {exc}") from exc
+        except ImportError as exc:  # a checkpoint on a robot without torch
+            raise StartupError(f"cannot load model_path '{p['model_path']}': {exc}; export an ONNX file, which "
+                               "onnxruntime runs without torch") from exc
         self._closers.append(lambda: setattr(self, "estimator", None))
         meta = self.estimator.model.metadata
         self.frame_id = p["frame_id"]
@@ -92,6 +96,10 @@ class LocalizerLogic:
                 raise StartupError("initialpose_topic needs a model trained with --uncertainty: a fixed covariance "
                                    "says nothing about which frame is good enough to seed from")
             self.seed = InitialPoseSeed(p["initialpose_max_position_sigma"], p["initialpose_max_orientation_sigma"])
+            if self.mounting is None and self.tf_mounting is None:
+                self.node.get_logger().warning(
+                    f"{p['initialpose_topic']} will be seeded with the camera's optical-frame pose: AMCL reads it "
+                    "as the robot base's; give camera_mounting or mounting_from_tf (docs/node.md, 'Mounting')")
         self.gate = ConfidenceGate(p["gate_max_position_sigma"], p["gate_max_orientation_sigma"])
         if self.gate.enabled and not meta.get("uncertainty"):
             raise StartupError("gate_max_position_sigma / gate_max_orientation_sigma need a model trained with "
@@ -148,9 +156,15 @@ class LocalizerLogic:
             self.node.get_logger().error(f"the inference worker did not finish its frame within "
                                          f"{WORKER_JOIN_S:g} s; it stops after it")
 
+    def set_accepting(self, accepting: bool) -> None:
+        """Start or stop answering frames. It waits for a frame being published, so a managed node
+        deactivates between frames and never spends the one-shot seed on a publisher already down."""
+        with self._publishing:
+            self.accepting = accepting
+
     def close(self) -> None:
         """Stop the worker, close the topics and release the model, newest first (safe to call twice)."""
-        self.accepting = False
+        self.set_accepting(False)
         closers, self._closers = self._closers, []
         for close in reversed(closers):
             close()
@@ -182,30 +196,31 @@ class LocalizerLogic:
                            f"{str(exc).splitlines()[0][:300] if str(exc) else ''}")
 
     def _publish(self, header: Any, estimate: PoseEstimate) -> None:
-        if not self.accepting:  # deactivated while this frame was in flight: its pose (and seed) would be lost
-            return
-        position, quaternion = estimate.position, estimate.quaternion
-        # a model trained with --uncertainty gives each frame its own calibrated covariance
-        covariance = self.covariance if estimate.sigma is None else covariance_6x6(estimate.sigma)
-        mounting = self.mounting if self.tf_mounting is None else self.tf_mounting.mounting_for(header.frame_id)
-        if mounting is not None:
-            covariance = mounting.base_covariance(covariance, quaternion)
-            position, quaternion = mounting.base_pose(position, quaternion)
-        pose, with_cov = pose_messages(header.stamp, self.frame_id, position, quaternion, covariance)
-        confident = self.gate.passes(estimate.sigma)
-        if confident:
-            self.pose_pub.publish(pose)
-        else:
-            self.stats.frame_gated()
-        self.pose_cov_pub.publish(with_cov)
-        if confident and self.seed is not None and self.seed.take(estimate.sigma):
-            self.seed_pub.publish(with_cov)
-            self.node.get_logger().info(f"seeded {self.seed_pub.topic_name}: position sigma "
-                                        f"{estimate.sigma[0]:.3f} m, orientation sigma "
-                                        f"{np.degrees(estimate.sigma[1]):.2f} deg")
-        stamp_ns = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
-        latency = (self.node.get_clock().now().nanoseconds - stamp_ns) / 1e9
-        self.stats.frame_processed(estimate.inference_s, latency)
+        with self._publishing:  # set_accepting waits for this frame, so its pose and seed meet live publishers
+            if not self.accepting:  # deactivated while this frame was in flight: its pose (and seed) would be lost
+                return
+            position, quaternion = estimate.position, estimate.quaternion
+            # a model trained with --uncertainty gives each frame its own calibrated covariance
+            covariance = self.covariance if estimate.sigma is None else covariance_6x6(estimate.sigma)
+            mounting = self.mounting if self.tf_mounting is None else self.tf_mounting.mounting_for(header.frame_id)
+            if mounting is not None:
+                covariance = mounting.base_covariance(covariance, quaternion)
+                position, quaternion = mounting.base_pose(position, quaternion)
+            pose, with_cov = pose_messages(header.stamp, self.frame_id, position, quaternion, covariance)
+            confident = self.gate.passes(estimate.sigma)
+            if confident:
+                self.pose_pub.publish(pose)
+            else:
+                self.stats.frame_gated()
+            self.pose_cov_pub.publish(with_cov)
+            if confident and self.seed is not None and self.seed.take(estimate.sigma):
+                self.seed_pub.publish(with_cov)
+                self.node.get_logger().info(f"seeded {self.seed_pub.topic_name}: position sigma "
+                                            f"{estimate.sigma[0]:.3f} m, orientation sigma "
+                                            f"{np.degrees(estimate.sigma[1]):.2f} deg")
+            stamp_ns = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
+            latency = (self.node.get_clock().now().nanoseconds - stamp_ns) / 1e9
+            self.stats.frame_processed(estimate.inference_s, latency)
 
     def _warn(self, reason: str, text: str) -> None:
         now = time.monotonic()
@@ -240,6 +255,12 @@ class Localizer(Node):
         declare_parameters(self)
         self.logic: Optional[LocalizerLogic] = LocalizerLogic(self, read_settings(self), self.create_publisher,
                                                               self.destroy_publisher)
+
+    def set_accepting(self, accepting: bool) -> None:
+        """Start or stop answering frames. It waits for a frame being published, so a managed node
+        deactivates between frames and never spends the one-shot seed on a publisher already down."""
+        with self._publishing:
+            self.accepting = accepting
 
     def close(self) -> None:
         """Stop the worker, close the topics and destroy the node."""

@@ -10,7 +10,9 @@ from typing import Any, Dict, Optional
 
 import numpy as np
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
+from rclpy.exceptions import InvalidTopicNameException
 from rclpy.node import Node
+from rclpy.validate_topic_name import validate_topic_name
 
 from eposenet_core.runtime.devices import DEVICE_HELP, parse_device
 from eposenet_core.runtime.mounting import Mounting
@@ -137,6 +139,12 @@ def read_settings(node: Node) -> LocalizerSettings:
         raise StartupError(str(exc)) from exc
     if mounting is not None and p["mounting_from_tf"]:
         raise StartupError("give camera_mounting or mounting_from_tf, not both")
+    if p["initialpose_topic"]:
+        try:
+            validate_topic_name(p["initialpose_topic"])
+        except InvalidTopicNameException as exc:
+            raise StartupError(f"parameter initialpose_topic '{p['initialpose_topic']}' is not a topic name: "
+                               f"{str(exc).splitlines()[0].rstrip(':')}") from exc
     uses_base = mounting is not None or p["mounting_from_tf"]
     base_frame = p["base_frame"] or ("base_link" if uses_base else "")
     covariance = np.diag([p["position_variance"]] * 3 + [p["orientation_variance"]] * 3)

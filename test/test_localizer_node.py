@@ -86,6 +86,16 @@ def test_every_encoding_gives_a_pose_with_the_input_stamp(localizer):
         assert graph.send_and_wait(msg, compressed=True).header.frame_id == "test_map"
 
 
+def test_the_camera_is_subscribed_best_effort_by_default(localizer):
+    """A camera driver publishes sensor data best effort; a reliable subscription would match none of it
+    (the test peer publishes reliable, which either would match)."""
+    from rclpy.qos import ReliabilityPolicy
+    graph, node = localizer
+    for topic in ("/image", "/image/compressed"):
+        (info,) = node.get_subscriptions_info_by_topic(topic)
+        assert info.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
+
+
 def test_same_picture_in_any_colour_encoding_gives_the_same_pose(localizer):
     graph, _ = localizer
     poses = [pose_vector(graph.send_and_wait(image_message(PICTURE, 3_000_000_000 + i, enc)))
@@ -383,6 +393,26 @@ def test_camera_mounting_publishes_the_base_pose_and_its_covariance(tiny_model):
         assert np.abs(covariance[:3, 3:]).max() > 1e-3  # the lever arm couples position and orientation
     finally:
         node.close()
+        graph.close()
+
+
+def test_a_bad_seed_topic_or_a_checkpoint_without_torch_is_a_startup_error(tiny_model, monkeypatch):
+    """rclpy's own exceptions for these would end the node with a traceback instead of one line."""
+    import eposenet_ros.localizer as localizer
+    from eposenet_ros.localizer import StartupError
+    graph = Graph()
+    try:
+        with pytest.raises(StartupError, match="initialpose_topic '/initialpose/' is not a topic name"):
+            Localizer(context=graph.context, parameter_overrides=[
+                Parameter("model_path", value=str(tiny_model)), Parameter("initialpose_topic", value="/initialpose/")])
+
+        def without_torch(*args):
+            raise ModuleNotFoundError("No module named 'torch'")
+
+        monkeypatch.setattr(localizer, "PoseEstimator", without_torch)
+        with pytest.raises(StartupError, match="No module named 'torch'; export an ONNX file"):
+            Localizer(context=graph.context, parameter_overrides=[Parameter("model_path", value="run/best.ckpt")])
+    finally:
         graph.close()
 
 

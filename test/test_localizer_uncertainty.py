@@ -209,17 +209,19 @@ def test_a_model_whose_calibration_is_missing_or_broken_is_refused_in_one_line(t
     assert "\n" not in str(refused.value)
 
 
-def test_the_gate_keeps_lost_frames_off_pose_counts_them_and_never_seeds_from_them(uncertain_model):
-    """A position gate between the frames' sigmas: the least confident frame (sent first) goes out only on
-    pose_with_covariance, /diagnostics counts it, and the seed, which would take any frame here, comes from the
-    next one; a frame below the gate is on both topics."""
-    from diagnostic_msgs.msg import DiagnosticArray
+@pytest.mark.parametrize("axis", [0, 1], ids=["position", "orientation"])
+def test_the_gate_keeps_lost_frames_off_pose_counts_them_and_never_seeds_from_them(uncertain_model, axis):
+    """A gate on one sigma between the frames' values: the least confident frame (sent first) goes out only on
+    pose_with_covariance, /diagnostics counts it and turns WARN, and the seed, which would take any frame here,
+    comes from the next one; a frame below the gate is on both topics."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
     model = load_pose_model(uncertain_model)
     sigmas = [model.predict(model.preprocessing.for_inference(f)).sigma[0] for f in FRAMES]
-    order = sorted(range(3), key=lambda k: -sigmas[k][0])
-    gate = float(sigmas[order[0]][0] + sigmas[order[1]][0]) / 2  # only the least confident frame is above it
-    graph, node = start(uncertain_model, gate_max_position_sigma=gate, initialpose_topic="/initialpose",
+    order = sorted(range(3), key=lambda k: -sigmas[k][axis])
+    gate = float(sigmas[order[0]][axis] + sigmas[order[1]][axis]) / 2  # only the least confident frame is above it
+    name = ("gate_max_position_sigma", "gate_max_orientation_sigma")[axis]
+    graph, node = start(uncertain_model, **{name: gate}, initialpose_topic="/initialpose",
                         initialpose_max_position_sigma=1e6, initialpose_max_orientation_sigma=10.0)
     try:
         seeds = record(graph, "/initialpose", durable=True)
@@ -238,14 +240,16 @@ def test_the_gate_keeps_lost_frames_off_pose_counts_them_and_never_seeds_from_th
         assert sorted(p.header.stamp.nanosec % 10 for p in graph.poses) == sorted(order[1:])
         assert len(seeds) == 1 and seeds[0].header.stamp.nanosec % 10 == order[1]
 
-        def gated_count():
+        def lost_reported():
             for array in diagnostics:
-                values = {v.key: v.value for status in array.status for v in status.values}
-                if values.get("frames_gated") == "1":
-                    return True
+                for status in array.status:
+                    values = {v.key: v.value for v in status.values}
+                    if values.get("frames_gated") == "1" and status.level == DiagnosticStatus.WARN \
+                            and "lost: 1 frames above the gate" in status.message:
+                        return True
             return False
 
-        assert wait_until(gated_count)
+        assert wait_until(lost_reported)
     finally:
         node.close()
         graph.close()

@@ -1,4 +1,5 @@
 """The managed (lifecycle) localizer driven by lifecycle_msgs ChangeState calls from another node."""
+import threading
 import time
 
 import numpy as np
@@ -122,5 +123,58 @@ def test_an_inactive_node_handles_no_frame_and_keeps_its_seed_for_the_active_one
         assert wait_until(lambda: len(seeds) == 1)
         assert seeds[0].header.stamp.nanosec == 2 and node.logic.stats.processed == 1
     finally:
+        node.close()
+        graph.close()
+
+
+def test_a_node_deactivated_while_it_publishes_a_frame_sends_that_frames_seed_first(uncertain_model):
+    """Deactivation waits for the frame being published: the seed that frame takes goes out while the
+    publishers are up, instead of being spent on a lifecycle publisher already down and never sent."""
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    graph = Graph()
+    node = graph.add(ManagedLocalizer(context=graph.context, parameter_overrides=[
+        Parameter("model_path", value=str(uncertain_model)), Parameter("initialpose_topic", value="/initialpose"),
+        Parameter("initialpose_max_position_sigma", value=1e6),
+        Parameter("initialpose_max_orientation_sigma", value=10.0)]))
+    seeds = []
+    graph.node.create_subscription(PoseWithCovarianceStamped, "/initialpose", seeds.append, QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    entered, release = threading.Event(), threading.Event()
+
+    class HeldGate:
+        """The node's gate, holding the frame after the node checked it is active and before the seed."""
+
+        def __init__(self, gate):
+            self.gate, self.enabled = gate, gate.enabled
+
+        def passes(self, sigma):
+            entered.set()
+            release.wait(20.0)
+            return self.gate.passes(sigma)
+
+    try:
+        assert transition(graph, Transition.TRANSITION_CONFIGURE)
+        assert transition(graph, Transition.TRANSITION_ACTIVATE)
+        graph.wait_for_subscriber()
+        node.logic.gate = HeldGate(node.logic.gate)
+        for _ in range(20):  # a best-effort subscription may miss the first frames after discovery
+            graph.image_pub.publish(image_message(PICTURE, 32_000_000_001))
+            if entered.wait(1.0):
+                break
+        assert entered.is_set()
+        deactivated = []
+        deactivating = threading.Thread(target=lambda: deactivated.append(
+            transition(graph, Transition.TRANSITION_DEACTIVATE)))
+        deactivating.start()
+        time.sleep(0.5)  # the deactivation is under way while the frame is held
+        release.set()
+        deactivating.join(30.0)
+        assert deactivated == [True]
+        assert wait_until(lambda: len(seeds) == 1, timeout=5.0)
+        assert (seeds[0].header.stamp.sec, seeds[0].header.stamp.nanosec) == (32, 1)
+    finally:
+        release.set()
         node.close()
         graph.close()
