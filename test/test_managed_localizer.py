@@ -40,6 +40,22 @@ def unanswered(graph, stamp_ns, wait=1.5):
     return not any(p.header.stamp.sec * 10**9 + p.header.stamp.nanosec == stamp_ns for p in graph.poses)
 
 
+def seeding_node(model):
+    """A graph with a managed localizer that seeds /initialpose from any frame, and the seeds it receives."""
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    graph = Graph()
+    node = graph.add(ManagedLocalizer(context=graph.context, parameter_overrides=[
+        Parameter("model_path", value=str(model)), Parameter("initialpose_topic", value="/initialpose"),
+        Parameter("initialpose_max_position_sigma", value=1e6),
+        Parameter("initialpose_max_orientation_sigma", value=10.0)]))
+    seeds = []
+    graph.node.create_subscription(PoseWithCovarianceStamped, "/initialpose", seeds.append, QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    return graph, node, seeds
+
+
 def test_frames_are_answered_only_while_active(tiny_model, tmp_path):
     graph = Graph()
     node = graph.add(ManagedLocalizer(context=graph.context, parameter_overrides=[
@@ -102,17 +118,7 @@ def test_a_failed_configure_leaves_the_node_unconfigured_and_holds_nothing(tiny_
 def test_an_inactive_node_handles_no_frame_and_keeps_its_seed_for_the_active_one(uncertain_model):
     """The lifecycle publisher would drop an inactive node's poses anyway; the node itself must not localize
     (its counters stay at zero) nor spend the one-shot seed on frames it was not asked to answer."""
-    from geometry_msgs.msg import PoseWithCovarianceStamped
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-
-    graph = Graph()
-    node = graph.add(ManagedLocalizer(context=graph.context, parameter_overrides=[
-        Parameter("model_path", value=str(uncertain_model)), Parameter("initialpose_topic", value="/initialpose"),
-        Parameter("initialpose_max_position_sigma", value=1e6),
-        Parameter("initialpose_max_orientation_sigma", value=10.0)]))
-    seeds = []
-    graph.node.create_subscription(PoseWithCovarianceStamped, "/initialpose", seeds.append, QoSProfile(
-        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    graph, node, seeds = seeding_node(uncertain_model)
     try:
         assert transition(graph, Transition.TRANSITION_CONFIGURE)
         graph.wait_for_subscriber()
@@ -130,17 +136,7 @@ def test_an_inactive_node_handles_no_frame_and_keeps_its_seed_for_the_active_one
 def test_a_node_deactivated_while_it_publishes_a_frame_sends_that_frames_seed_first(uncertain_model):
     """Deactivation waits for the frame being published: the seed that frame takes goes out while the
     publishers are up, instead of being spent on a lifecycle publisher already down and never sent."""
-    from geometry_msgs.msg import PoseWithCovarianceStamped
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-
-    graph = Graph()
-    node = graph.add(ManagedLocalizer(context=graph.context, parameter_overrides=[
-        Parameter("model_path", value=str(uncertain_model)), Parameter("initialpose_topic", value="/initialpose"),
-        Parameter("initialpose_max_position_sigma", value=1e6),
-        Parameter("initialpose_max_orientation_sigma", value=10.0)]))
-    seeds = []
-    graph.node.create_subscription(PoseWithCovarianceStamped, "/initialpose", seeds.append, QoSProfile(
-        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    graph, node, seeds = seeding_node(uncertain_model)
     entered, release = threading.Event(), threading.Event()
 
     class HeldGate:
