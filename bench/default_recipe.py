@@ -26,8 +26,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import cpu_seconds, save_json, seed_errors, seed_runs, start_sweep  # noqa: E402
 from retrieval import run_answers, stacked  # noqa: E402
 from models import Model  # noqa: E402
-from results_md import command_line, machine, write_section  # noqa: E402
-from seed_tables import compare, compare_pairs, seed_table  # noqa: E402
+from results_md import write_section  # noqa: E402
+from seed_tables import compare, compare_pairs, seed_table, sweep_section  # noqa: E402
 from stats import mean_std  # noqa: E402
 
 from eposenet_core.data.datasets.synthetic import SyntheticDataset  # noqa: E402
@@ -123,15 +123,11 @@ def main() -> int:
                                                  for v in chosen.values()},
            f"{protocol.name} protocol, mean of {len(seeds)} seeds")
     cpu = cpu_seconds([t for name in chosen for t in timings[name]])
-    body = "\n".join([
-        "## The trainer's defaults on an untuned scene (`bench/default_recipe.py`)", "",
-        f"Machine: {machine()}  ", f"Command: `{command_line()}`  ",
+    body = sweep_section(
+        "## The trainer's defaults on an untuned scene (`bench/default_recipe.py`)",
         f"Protocol: {protocol.about}. Seeds {seeds}; {len(train_set)} frames in the training split, {len(test)} "
-        f"test frames. Total training CPU time {cpu:.0f} s; wall time {time.perf_counter() - start:.0f} s.", "",
-        "Cells: mean +/- std over seeds of each run's median error on the test frames (the std is the "
-        "seed-to-seed spread a user meets).", "", table, "",
-        "Differences (first minus second; negative: the first has the lower error), 95% intervals as in the "
-        "accuracy section:", "", *findings, "", "![validation curves](default_recipe_curves.png)"])
+        f"test frames. Total training CPU time {cpu:.0f} s; wall time {time.perf_counter() - start:.0f} s.",
+        table, findings, "default_recipe_curves.png")
     print(table)
     print("\n".join(findings))
     write_section("default_recipe", body)

@@ -6,6 +6,7 @@ from typing import Dict, List, Sequence, Tuple
 import numpy as np
 
 from common import cpu_seconds
+from results_md import command_line, machine
 from stats import difference, interval_text, mean_std, verdict
 
 Errors = Tuple[np.ndarray, np.ndarray]  # position [m], orientation [deg]; each [seeds, frames]
@@ -57,3 +58,14 @@ def compare(claim: str, a: Errors, b: Errors, paired_seeds: bool = False) -> Tup
     (``paired_seeds``: seed k of both is one trained model, see stats.bootstrap)."""
     figures = {what: list(difference(a[axis], b[axis], paired_seeds=paired_seeds)) for axis, _, what, _ in AXES}
     return f"- {claim}: " + verdicts_text(figures), figures
+
+
+def sweep_section(title: str, protocol: str, table: str, findings: Sequence[str], figure: str) -> str:
+    """A seed sweep's RESULTS.md section: its machine and command, ``protocol`` (a sentence or more), the table of
+    per-seed medians, the differences ``compare`` found and the validation curves in ``figure``."""
+    return "\n".join([
+        title, "", f"Machine: {machine()}  ", f"Command: `{command_line()}`  ", protocol, "",
+        "Cells: mean +/- std over seeds of each run's median error on the test frames (the std is the "
+        "seed-to-seed spread a user meets).", "", table, "",
+        "Differences (first minus second; negative: the first has the lower error), 95% intervals as in the "
+        "accuracy section:", "", *findings, "", f"![validation curves]({figure})"])

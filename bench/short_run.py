@@ -19,8 +19,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import cpu_seconds, save_json, seed_errors, seed_runs, start_sweep  # noqa: E402
 from default_recipe import curves  # noqa: E402
 from models import Model  # noqa: E402
-from results_md import command_line, machine, write_section  # noqa: E402
-from seed_tables import compare, compare_pairs, seed_table  # noqa: E402
+from results_md import write_section  # noqa: E402
+from seed_tables import compare, compare_pairs, seed_table, sweep_section  # noqa: E402
 from stats import mean_std  # noqa: E402
 
 from eposenet_core.data.datasets.synthetic import SyntheticDataset  # noqa: E402
@@ -56,15 +56,11 @@ def main() -> int:
                                             for n, m in models.items()},
            f"{protocol.name} protocol, {EPOCHS} epochs, mean of {len(seeds)} seeds")
     cpu = cpu_seconds([t for name in models for t in timings[name]])
-    body = "\n".join([
-        "## Both heads in a 40-epoch run (`bench/short_run.py`)", "",
-        f"Machine: {machine()}  ", f"Command: `{command_line()}`  ",
+    body = sweep_section(
+        "## Both heads in a 40-epoch run (`bench/short_run.py`)",
         f"Protocol: {protocol.about}; {EPOCHS} epochs. Seeds {seeds}; {len(train_set)} frames in the training "
         f"split, {len(test)} test frames. Total training CPU time {cpu:.0f} s; wall time "
-        f"{time.perf_counter() - start:.0f} s.", "",
-        "Cells: mean +/- std over seeds of each run's median error on the test frames.", "", table, "",
-        "Differences (first minus second; negative: the first has the lower error), 95% intervals as in the "
-        "accuracy section:", "", *findings, "", "![validation curves](short_run_curves.png)"])
+        f"{time.perf_counter() - start:.0f} s.", table, findings, "short_run_curves.png")
     print(table)
     print("\n".join(findings))
     write_section("short_run", body)
