@@ -396,6 +396,26 @@ def test_camera_mounting_publishes_the_base_pose_and_its_covariance(tiny_model):
         graph.close()
 
 
+@pytest.mark.parametrize("name,value,error,match", [
+    ("image_qos", "fast", "StartupError", "image_qos must be sensor_data or reliable"),
+    ("num_threads", "many", "ParameterException", "num_threads"),
+    ("num_threads", 300, "ParameterException", "num_threads"),
+])
+def test_bad_parameters_stop_the_start(tiny_model, name, value, error, match):
+    """The node's own checks raise StartupError, rclpy's type and range checks a ParameterException: the
+    two kinds run_node reports in one line (test_localizer_process runs one of each as a process)."""
+    import rclpy.exceptions
+    from eposenet_ros.localizer import StartupError
+    kind = StartupError if error == "StartupError" else rclpy.exceptions.ParameterException
+    graph = Graph()
+    try:
+        with pytest.raises(kind, match=match):
+            Localizer(context=graph.context, parameter_overrides=[
+                Parameter("model_path", value=str(tiny_model)), Parameter(name, value=value)])
+    finally:
+        graph.close()
+
+
 def test_a_bad_seed_topic_or_a_checkpoint_without_torch_is_a_startup_error(tiny_model, monkeypatch):
     """rclpy's own exceptions for these would end the node with a traceback instead of one line."""
     import eposenet_ros.localizer as localizer

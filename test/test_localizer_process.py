@@ -74,11 +74,11 @@ def test_node_answers_over_dds_with_torch_unimportable(tiny_model, tmp_path):
         graph.close()
 
 
+# one case for each kind of start-up error run_node turns into a line (the node's own checks, rclpy's
+# parameter checks); test_localizer_node checks more of each kind in-process
 @pytest.mark.parametrize("args,expected", [
     (["-p", "model_path:=/nonexistent/model.pt"], "cannot load model_path"),
-    (["-p", "image_qos:=fast"], "image_qos must be"),
     (["-p", "max_image_pixels:=0"], "bad parameter"),
-    (["-p", "num_threads:=many"], "bad parameter"),
 ])
 def test_startup_errors_are_one_line_and_non_zero(tiny_model, args, expected):
     cmd = [str(VENV_BIN / "localizer"), "--ros-args", "-p", f"model_path:={tiny_model}", *args]
