@@ -59,6 +59,15 @@ class DenseBasicBlock(torch.nn.Module):
         return torch.relu(y + self.shortcut(x))
 
 
+def equivariant_conv(in_type: enn.FieldType, out_type: enn.FieldType, kernel_size: int, **kwargs) -> enn.R2Conv:
+    """A bias-free R2Conv with escnn's generalised He initialisation, its per-weight variances cached per basis:
+    computing them was a third of building a model, which every checkpoint load does again. The weights are
+    drawn exactly as R2Conv's own initialisation draws them (docs/architecture.md, "escnn")."""
+    conv = enn.R2Conv(in_type, out_type, kernel_size, bias=False, initialize=False, **kwargs)
+    enn.init.generalized_he_init(conv.weights.data, conv.basisexpansion, cache=True)
+    return conv
+
+
 class EquivariantBasicBlock(enn.EquivariantModule):
     """ResNet basic block (two k x k convolutions, k odd, and a residual) on regular fields."""
 
@@ -67,16 +76,16 @@ class EquivariantBasicBlock(enn.EquivariantModule):
         super().__init__()
         self.in_type, self.out_type = in_type, out_type
         pad = kernel_size // 2
-        self.conv1 = enn.R2Conv(in_type, out_type, kernel_size, stride=stride, padding=pad, bias=False, **conv_kwargs)
+        self.conv1 = equivariant_conv(in_type, out_type, kernel_size, stride=stride, padding=pad, **conv_kwargs)
         self.bn1 = enn.InnerBatchNorm(out_type)
         self.relu1 = enn.ReLU(out_type, inplace=True)
-        self.conv2 = enn.R2Conv(out_type, out_type, kernel_size, padding=pad, bias=False, **conv_kwargs)
+        self.conv2 = equivariant_conv(out_type, out_type, kernel_size, padding=pad, **conv_kwargs)
         self.bn2 = enn.InnerBatchNorm(out_type)
         self.relu2 = enn.ReLU(out_type, inplace=True)
         self.shortcut: Optional[enn.SequentialModule] = None
         if stride != 1 or in_type != out_type:
             self.shortcut = enn.SequentialModule(
-                enn.R2Conv(in_type, out_type, 1, stride=stride, bias=False, **conv_kwargs),
+                equivariant_conv(in_type, out_type, 1, stride=stride, **conv_kwargs),
                 enn.InnerBatchNorm(out_type),
             )
 
@@ -112,7 +121,7 @@ def build_backbone(group_order: int = 8, width: float = 1.0, kernels: str = "res
     in_type = enn.FieldType(gspace, 3 * [gspace.trivial_repr])
     stem_type = regular_fields(gspace, scaled_channels(STEM_CHANNELS, width))
     layers: List[enn.EquivariantModule] = [
-        enn.R2Conv(in_type, stem_type, 7, stride=2, padding=3, bias=False, **conv_kwargs),
+        equivariant_conv(in_type, stem_type, 7, stride=2, padding=3, **conv_kwargs),
         enn.InnerBatchNorm(stem_type),
         enn.ReLU(stem_type, inplace=True),
         enn.PointwiseMaxPool(stem_type, kernel_size=3, stride=2, padding=1),
