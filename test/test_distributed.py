@@ -1,29 +1,16 @@
-"""torchrun + DistributedDataParallel on CPU (gloo, 2 processes): sharding, first-step equality, failure."""
+"""torchrun + DistributedDataParallel on CPU (gloo, 2 processes): sharding, first-step equality, resume
+(a rank that dies: test_distributed_failure.py)."""
 import os
-import signal
 import subprocess
-import sys
-import time
-from pathlib import Path
 
 import pytest
 import torch
 from cli_harness import run_command
+from distributed_harness import TINY, TORCHRUN
 
 from eposenet_core.runtime.checkpoint import load_checkpoint
 from eposenet_core.training.distributed import DistributedBatchNorm, shard_indices, synchronize_batch_norm
 from eposenet_core.models.epose_net import EPoseNet, ModelConfig
-
-TORCHRUN = str(Path(sys.executable).parent / "torchrun")
-# 24 frames in 8 loops, the last of each held out for validation (--val-split tail), and a global batch of 8:
-# the first epoch is two optimiser steps, each split evenly over two processes.
-TINY = ["--val-split", "tail", "--scene-seed", "3", "--synthetic-size", "40", "24", "--train-frames", "24",
-        "--test-frames", "6",
-        "--image-size", "24", "--crop-size", "17", "--width", "0.125", "--mlp-dims", "16", "16",
-        "--batch-size", "8", "--lr", "1e-3", "--quiet", "--num-threads", "1",
-        # the paper's head: the equivariant head's atan2 turns the reduction-order noise of two processes
-        # into ~1e-4 after two steps, which would hide the sync-BN check below
-        "--head", "mlp"]
 
 
 def single(out, *extra):
@@ -117,26 +104,6 @@ def test_resume_a_two_process_run_with_one_process(runs, tmp_path):
     result = run_command("train", ["--resume", run, "--epochs", "2"])
     assert result.returncode == 0, result.stderr
     assert load_checkpoint(run / "last.ckpt")["epoch"] == 2
-
-
-def test_killing_one_rank_ends_the_whole_run_with_an_error(tmp_path):
-    out = tmp_path / "killed"
-    cmd = [TORCHRUN, "--standalone", "--nproc_per_node=2", "-m", "eposenet_core.commands.train", *TINY,
-           "--out", str(out), "--epochs", "50", "--dist-timeout", "60"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            env=dict(os.environ, OMP_NUM_THREADS="1"))
-    deadline = time.time() + 240
-    while time.time() < deadline and not (out / "last.ckpt").exists():
-        time.sleep(0.2)
-    assert (out / "last.ckpt").exists(), "training never reached its first checkpoint"
-    workers = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()
-    assert len(workers) == 2
-    os.kill(int(workers[-1]), signal.SIGKILL)
-    started = time.time()
-    output, _ = proc.communicate(timeout=180)
-    assert proc.returncode != 0
-    assert time.time() - started < 120
-    assert "Signal 9 (SIGKILL)" in output or "exitcode" in output
 
 
 def test_seed_studies_do_not_share_shuffles():

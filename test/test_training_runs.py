@@ -198,20 +198,22 @@ def test_the_ema_model_is_what_is_validated_saved_and_exported(tmp_path):
     assert max_difference(payload["model"], payload["training_model"]) > 1e-4
     splits = load_splits(run_options(payload))
 
-    def val_median(checkpoint):
-        prediction = predict_dataset(load_pose_model(checkpoint), splits.val)
+    def val_median(model):
+        prediction = predict_dataset(model, splits.val)
         return PoseErrors.between(prediction.position, prediction.quaternion, splits.val.positions,
                                   splits.val.quaternions).summary()["median_position_m"]
 
     logged = json.loads((run / "log.json").read_text())[-1]["val_median_position_m"]
-    assert val_median(run / "last.ckpt") == pytest.approx(logged, abs=1e-6)
+    saved = load_torch_model(run / "last.ckpt")
+    assert val_median(saved) == pytest.approx(logged, abs=1e-6)
     raw = tmp_path / "raw.ckpt"  # the same run's raw weights validate differently: the check can fail
     save_checkpoint(raw, {**payload, "model": payload["training_model"]})
-    assert abs(val_median(raw) - logged) > 1e-4
+    raw_model = load_torch_model(raw)
+    assert abs(val_median(raw_model) - logged) > 1e-4
     model_file = tmp_path / "model.onnx"
     export = run_command("export", [run / "last.ckpt", "-o", model_file, "--no-retrieval"])  # the weights alone
     assert export.returncode == 0, export.stderr
     x = np.random.default_rng(0).random((2, 3, 17, 17), dtype=np.float32)
     exported = load_pose_model(model_file).predict(x).position
-    assert np.abs(exported - load_torch_model(run / "last.ckpt").predict(x).position).max() < 1e-4
-    assert np.abs(exported - load_torch_model(raw).predict(x).position).max() > 1e-4
+    assert np.abs(exported - saved.predict(x).position).max() < 1e-4
+    assert np.abs(exported - raw_model.predict(x).position).max() > 1e-4
