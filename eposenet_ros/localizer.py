@@ -256,12 +256,6 @@ class Localizer(Node):
         self.logic: Optional[LocalizerLogic] = LocalizerLogic(self, read_settings(self), self.create_publisher,
                                                               self.destroy_publisher)
 
-    def set_accepting(self, accepting: bool) -> None:
-        """Start or stop answering frames. It waits for a frame being published, so a managed node
-        deactivates between frames and never spends the one-shot seed on a publisher already down."""
-        with self._publishing:
-            self.accepting = accepting
-
     def close(self) -> None:
         """Stop the worker, close the topics and destroy the node."""
         if self.logic is not None:

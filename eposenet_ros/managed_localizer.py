@@ -37,11 +37,14 @@ class ManagedLocalizer(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
-        self.logic.set_accepting(True)
-        return super().on_activate(state)
+        # publishers up first and frames answered after, so no pose or seed meets a publisher still down
+        result = super().on_activate(state)
+        if result == TransitionCallbackReturn.SUCCESS:
+            self.logic.set_accepting(True)
+        return result
 
     def on_deactivate(self, state: State) -> TransitionCallbackReturn:
-        self.logic.set_accepting(False)
+        self.logic.set_accepting(False)  # waits for a frame being published, then the publishers go down
         return super().on_deactivate(state)
 
     def on_cleanup(self, state: State) -> TransitionCallbackReturn:

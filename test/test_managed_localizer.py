@@ -68,6 +68,10 @@ def test_frames_are_answered_only_while_active(tiny_model, tmp_path):
         assert node.logic.estimator is not None
         graph.wait_for_subscriber()
         assert unanswered(graph, 30_000_000_001)
+        # the publishers are up whenever frames are answered: activated before, deactivated after
+        switches, set_accepting = [], node.logic.set_accepting
+        node.logic.set_accepting = lambda on: (switches.append((on, node.logic.pose_pub.is_activated)),
+                                               set_accepting(on))
 
         assert transition(graph, Transition.TRANSITION_ACTIVATE)
         assert state(graph) == State.PRIMARY_STATE_ACTIVE
@@ -76,6 +80,7 @@ def test_frames_are_answered_only_while_active(tiny_model, tmp_path):
 
         assert transition(graph, Transition.TRANSITION_DEACTIVATE)
         assert unanswered(graph, 30_000_000_003)
+        assert switches == [(True, True), (False, True)]
 
         assert transition(graph, Transition.TRANSITION_CLEANUP)
         assert state(graph) == State.PRIMARY_STATE_UNCONFIGURED
