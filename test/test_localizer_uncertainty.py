@@ -209,21 +209,23 @@ def test_a_model_whose_calibration_is_missing_or_broken_is_refused_in_one_line(t
     assert "\n" not in str(refused.value)
 
 
-@pytest.mark.parametrize("axis", [0, 1], ids=["position", "orientation"])
-def test_the_gate_keeps_lost_frames_off_pose_counts_them_and_never_seeds_from_them(uncertain_model, axis):
-    """A gate on one sigma between the frames' values: the least confident frame (sent first) goes out only on
+def test_the_gate_keeps_lost_frames_off_pose_counts_them_and_never_seeds_from_them(uncertain_model):
+    """A position gate between the frames' sigmas: the least confident frame (sent first) goes out only on
     pose_with_covariance, /diagnostics counts it and turns WARN, and the seed, which would take any frame here,
-    comes from the next one; a frame below the gate is on both topics."""
+    comes from the next one; a frame below the gate is on both topics. The orientation gate, set above every
+    frame's sigma, must reach the gate as itself (ConfidenceGate's own tests cover what each limit does)."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
     model = load_pose_model(uncertain_model)
     sigmas = [model.predict(model.preprocessing.for_inference(f)).sigma[0] for f in FRAMES]
-    order = sorted(range(3), key=lambda k: -sigmas[k][axis])
-    gate = float(sigmas[order[0]][axis] + sigmas[order[1]][axis]) / 2  # only the least confident frame is above it
-    name = ("gate_max_position_sigma", "gate_max_orientation_sigma")[axis]
-    graph, node = start(uncertain_model, **{name: gate}, initialpose_topic="/initialpose",
-                        initialpose_max_position_sigma=1e6, initialpose_max_orientation_sigma=10.0)
+    order = sorted(range(3), key=lambda k: -sigmas[k][0])
+    gate = float(sigmas[order[0]][0] + sigmas[order[1]][0]) / 2  # only the least confident frame is above it
+    orientation_gate = 2.0 * max(float(s[1]) for s in sigmas)
+    graph, node = start(uncertain_model, gate_max_position_sigma=gate, gate_max_orientation_sigma=orientation_gate,
+                        initialpose_topic="/initialpose", initialpose_max_position_sigma=1e6,
+                        initialpose_max_orientation_sigma=10.0)
     try:
+        assert (node.logic.gate.max_position_sigma, node.logic.gate.max_orientation_sigma) == (gate, orientation_gate)
         seeds = record(graph, "/initialpose", durable=True)
         with_cov = record(graph, "/pose_with_covariance")
         diagnostics = []
