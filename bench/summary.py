@@ -128,7 +128,10 @@ def main() -> int:
                      f"{f['position_coverage_1']:.2f} / "
                      f"{f['position_coverage_2']:.2f} / {f['position_coverage_3']:.2f} (nominal 0.20 / 0.74 / 0.97)"
                      + (f", inside the 95% ball {f['position_coverage_95']:.2f} (maximum likelihood "
-                        f"{f['ml_position_coverage_95']:.2f})" if "position_coverage_95" in f else "") + "; "
+                        f"{f['ml_position_coverage_95']:.2f})" if "position_coverage_95" in f else "")
+                     + (f"; the best factor fitted on the test frames themselves still misses one of the 1/2/3 sigma "
+                        f"levels by {f['position_best_gap']:.3f} (target 0.05)" if "position_best_gap" in f else "")
+                     + "; "
                      f"NLL {f['position_nll']:.2f} vs {f['position_nll_constant']:.2f} for the best constant; the 50% "
                      f"most confident frames' median error {f['position_confident_half_ratio']:.2f}x all frames' "
                      f"(target <= 0.7); AUROC against an unseen scene {f['position_auroc_unseen']:.2f} "

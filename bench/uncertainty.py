@@ -34,6 +34,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import cpu_seconds, save_json, seed_runs, start_sweep  # noqa: E402
 from eposenet_core.runtime.checkpoint import load_checkpoint  # noqa: E402
+from calibration_bounds import best_gap, error_shape, shaped_errors  # noqa: E402
 from models import Model  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
 
@@ -45,8 +46,9 @@ from eposenet_core.runtime.model_files import load_torch_model  # noqa: E402
 from eposenet_core.data.datasets.synthetic import SyntheticDataset  # noqa: E402
 from eposenet_core.data.scene_shifts import SHIFTS, ShiftedDataset  # noqa: E402
 from eposenet_core.evaluation.metrics import PoseErrors  # noqa: E402
+from eposenet_core import geometry  # noqa: E402
 from eposenet_core.runtime.uncertainty import (CHI3_COVERAGE, DEFAULT_LEVEL, auroc, chi3_radius,  # noqa: E402
-                                              coverage, fit_factor, gaussian_nll)
+                                              conformal_factor, coverage, fit_factor, gaussian_nll)
 
 UNSEEN_SCENE_SEED = 7
 AXES = (("position", 0, "m"), ("orientation", 1, "rad"))
@@ -57,13 +59,41 @@ def options(parser) -> None:
                         help="scene seed of the scene the model never trained on")
 
 
+def rotation_vectors(quaternion: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """[B, 3] map-frame rotation vectors [rad] of the error rotations q * conj(q_true)."""
+    error = geometry.quaternion_multiply(quaternion, geometry.quaternion_conjugate(truth))
+    sine = np.linalg.norm(error[:, 1:], axis=1, keepdims=True)
+    angle = 2.0 * np.arctan2(sine, error[:, :1])
+    return np.where(sine > 0, error[:, 1:] * angle / np.maximum(sine, 1e-300), 0.0)
+
+
 def frame_figures(model, factors: np.ndarray, dataset) -> dict:
-    """Per-frame errors (position m, orientation rad), calibrated sigmas and the raw scales behind them (sigma
-    over the calibration ``factors``) of a model's answers on ``dataset``."""
+    """Per-frame errors (position m, orientation rad) and their map-frame vectors, calibrated sigmas and the
+    raw scales behind them (sigma over the calibration ``factors``) of a model's answers on ``dataset``."""
     prediction = predict_dataset(model, dataset)
     errors = PoseErrors.between(prediction.position, prediction.quaternion, dataset.positions, dataset.quaternions)
     return {"errors": np.stack([errors.position_m, np.radians(errors.orientation_deg)], axis=1),
+            "vectors": (prediction.position - dataset.positions,
+                        rotation_vectors(prediction.quaternion, dataset.quaternions)),
             "sigma": prediction.sigma, "raw": prediction.sigma / factors}
+
+
+def shape_figures(val: dict, test: dict) -> dict:
+    """Per axis: the coverage of an anisotropic covariance whose 3x3 shape and conformal factor are fitted on
+    ``val``, and the bounds of :func:`best_gap` on the test frames, isotropic and with their own shape."""
+    out = {}
+    for name, axis, _ in AXES:
+        val_raw, raw = val["raw"][:, axis], test["raw"][:, axis]
+        shape = error_shape(val["vectors"][axis], val_raw)
+        factor = conformal_factor(shaped_errors(val["vectors"][axis], val_raw, shape), np.ones(len(val_raw)))
+        distances = shaped_errors(test["vectors"][axis], raw, shape) / factor
+        for k in CHI3_COVERAGE:
+            out[f"shaped_{name}_coverage_{k}"] = coverage(distances, np.ones(len(distances)), k)
+        out[f"shaped_{name}_coverage_95"] = coverage(distances, np.ones(len(distances)), chi3_radius(DEFAULT_LEVEL))
+        out[f"{name}_best_gap"] = best_gap(test["errors"][:, axis] / raw)
+        own = error_shape(test["vectors"][axis], raw)
+        out[f"{name}_shaped_best_gap"] = best_gap(shaped_errors(test["vectors"][axis], raw, own))
+    return out
 
 
 def answerers(run: Path, checkpoint: str) -> Dict[str, Tuple[object, object, np.ndarray]]:
@@ -136,7 +166,8 @@ def answer_figures(run: Path, checkpoint: str, tests: Dict[str, object]) -> Dict
     splits = load_splits(run_options(load_checkpoint(run / checkpoint)))
     for answer, (val_model, model, factors) in answerers(run, checkpoint).items():
         frames = {name: frame_figures(model, factors, dataset) for name, dataset in tests.items()}
-        figures = seed_figures(frame_figures(val_model, factors, splits.val), frames["test"], frames["unseen"])
+        val = frame_figures(val_model, factors, splits.val)
+        figures = {**seed_figures(val, frames["test"], frames["unseen"]), **shape_figures(val, frames["test"])}
         for name in SHIFTS:
             figures.update(shift_figures(frames["test"], frames[name], name))
         figures.update(shift_figures(frames["test"], frames["unseen"], "unseen scene"))
@@ -196,7 +227,14 @@ def main() -> int:
                         f"{nominal:.3f} +/- 0.05 |")
         rows.append(f"| {method}: NLL, per-frame sigma | {cells(figures, prefix + '{axis}_nll')} | below the "
                     "constant's |")
-    rows += [f"| NLL, best constant sigma (fitted on validation) | {cells(figures, '{axis}_nll_constant')} | - |",
+    for k, nominal in [*CHI3_COVERAGE.items(), (95, DEFAULT_LEVEL)]:
+        ellipsoid = "95% ellipsoid" if k == 95 else f"{k}-sigma ellipsoid"
+        rows.append(f"| 3x3 shape fitted on validation, conformal: inside the {ellipsoid} | "
+                    f"{cells(figures, 'shaped_{axis}_coverage_' + str(k))} | {nominal:.3f} +/- 0.05 |")
+    rows += [f"| bound: largest gap to nominal at 1/2/3 sigma of the best factor fitted on the test frames | "
+             f"{cells(figures, '{axis}_best_gap')} | <= 0.05 |",
+             f"| bound, with the test frames' own 3x3 shape | {cells(figures, '{axis}_shaped_best_gap')} | <= 0.05 |",
+             f"| NLL, best constant sigma (fitted on validation) | {cells(figures, '{axis}_nll_constant')} | - |",
              f"| median error of the 50% most confident / all | {cells(figures, '{axis}_confident_half_ratio')} | "
              "<= 0.7 |",
              f"| AUROC, unseen scene vs test frames | {cells(figures, '{axis}_auroc_unseen')} | >= 0.9 |",
@@ -219,8 +257,13 @@ def main() -> int:
             nll = sum(f[f"{name}_nll"] < f[f"{name}_nll_constant"] for f in seeds_)
             half = sum(f[f"{name}_confident_half_ratio"] <= 0.7 for f in seeds_)
             roc = sum(f[f"{name}_auroc_unseen"] >= 0.9 for f in seeds_)
-            checks.append(f"- {label}, {name}: coverage within 5 points at 1, 2 and 3 sigma in {cov} of {n} seeds, "
-                          f"and at the 95% ball in {gate} of {n}; NLL below the constant's in {nll} of {n}; "
+            shaped = sum(all(abs(f[f"shaped_{name}_coverage_{k}"] - v) <= 0.05 for k, v in CHI3_COVERAGE.items())
+                         for f in seeds_)
+            reachable = [sum(f[f"{name}_{bound}"] <= 0.05 for f in seeds_) for bound in ("best_gap", "shaped_best_gap")]
+            checks.append(f"- {label}, {name}: coverage within 5 points at 1, 2 and 3 sigma in {cov} of {n} seeds "
+                          f"({shaped} of {n} with the fitted 3x3 shape), and at the 95% ball in {gate} of {n}; "
+                          f"reachable at all by one factor fitted on the test frames in {reachable[0]} of {n} "
+                          f"({reachable[1]} of {n} with their own shape); NLL below the constant's in {nll} of {n}; "
                           f"confident half at most 0.7x in {half} of {n}; AUROC at least 0.9 in {roc} of {n}.")
     cpu = cpu_seconds(timings)
     body = "\n".join([
@@ -233,7 +276,11 @@ def main() -> int:
         "keys) whose sigma is widened by the regression-retrieval disagreement and calibrated again "
         f"(runtime/disagreement.py). Training CPU time {cpu:.0f} s; wall time {time.perf_counter() - start:.0f} s.",
         "", "Cells: mean +/- std over seeds. Nominal coverage is that of a 3-D isotropic Gaussian "
-        "(the error norm inside k sigma).", "", *rows, "", *checks, "",
+        "(the error norm inside k sigma). The 3x3-shape rows publish sigma^2 times a map-frame shape (trace 3) "
+        "fitted with the factor on the validation frames, and count the Mahalanobis norm inside k. The bound rows "
+        "ask whether any calibration factor could meet the 5-point target: they fit it on the test frames "
+        "themselves, to the smallest largest gap at 1, 2 and 3 sigma (a bound no calibration reaches, since it "
+        "never sees those frames).", "", *rows, "", *checks, "",
         "Under shifts (cells: position / orientation, mean +/- std over seeds; the 95% ball of the clean test "
         "frames' calibration; target: coverage falls by less than the error grows):", "", *shift_rows, "",
         "The likelihood the scales are trained by (`--likelihood`; laplace, the default, is the table above; "
