@@ -6,7 +6,9 @@ put the nominal share of a Gaussian's frames inside the 1-, 2- and 3-sigma
 balls at once depends only on the shape of the errors over their scales. The
 bound fits that factor on the evaluated frames themselves, so no calibration
 (which never sees them) does better. A 3x3 map-frame shape of the error
-vectors is the one other degree of freedom a published covariance has.
+vectors is the one other degree of freedom a published covariance has. How
+far a sigma's ranking can shrink the error of the confident half is bounded by
+ranking the frames by their own errors.
 """
 from __future__ import annotations
 
@@ -39,3 +41,10 @@ def error_shape(vectors: np.ndarray, raw: np.ndarray) -> np.ndarray:
 def shaped_errors(vectors: np.ndarray, raw: np.ndarray, shape: np.ndarray) -> np.ndarray:
     """Mahalanobis norms of error ``vectors`` under ``shape`` times the squared raw scales."""
     return np.sqrt(np.einsum("bi,ij,bj->b", vectors, np.linalg.inv(shape), vectors)) / raw
+
+
+def confident_half_ratio(errors: np.ndarray, scores: np.ndarray) -> float:
+    """Median error of the frames whose score is at most the median score, over the median error of all;
+    ``scores`` = ``errors`` gives the bound no sigma beats."""
+    errors, scores = np.asarray(errors, np.float64), np.asarray(scores, np.float64)
+    return float(np.median(errors[scores <= np.median(scores)]) / np.median(errors))

@@ -134,8 +134,10 @@ def main() -> int:
                      + "; "
                      f"NLL {f['position_nll']:.2f} vs {f['position_nll_constant']:.2f} for the best constant; the 50% "
                      f"most confident frames' median error {f['position_confident_half_ratio']:.2f}x all frames' "
-                     f"(target <= 0.7); AUROC against an unseen scene {f['position_auroc_unseen']:.2f} "
-                     "(target >= 0.9).")
+                     f"(target <= 0.7"
+                     + (f"; ranked by their own errors {f['position_confident_half_bound']:.2f}x"
+                        if "position_confident_half_bound" in f else "")
+                     + f"); AUROC against an unseen scene {f['position_auroc_unseen']:.2f} (target >= 0.9).")
         if "refined_figures" in u:
             r = {k: float(np.mean(v)) for k, v in u["refined_figures"].items()}
             lines.append(f"  - Retrieval-refined, sigma widened by the regression-retrieval disagreement: position "

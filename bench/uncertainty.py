@@ -34,7 +34,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import cpu_seconds, save_json, seed_runs, start_sweep  # noqa: E402
 from eposenet_core.runtime.checkpoint import load_checkpoint  # noqa: E402
-from calibration_bounds import best_gap, error_shape, shaped_errors  # noqa: E402
+from calibration_bounds import best_gap, confident_half_ratio, error_shape, shaped_errors  # noqa: E402
 from models import Model  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
 
@@ -144,8 +144,8 @@ def seed_figures(val: dict, test: dict, unseen: dict) -> dict:
             out[f"{prefix}{name}_coverage_95"] = coverage(e, sigma, radius)
             out[f"{prefix}{name}_nll"] = gaussian_nll(e, sigma)
         out[f"{name}_nll_constant"] = gaussian_nll(e, np.full_like(e, constant))
-        confident = s <= np.median(s)
-        out[f"{name}_confident_half_ratio"] = float(np.median(e[confident]) / np.median(e))
+        out[f"{name}_confident_half_ratio"] = confident_half_ratio(e, s)
+        out[f"{name}_confident_half_bound"] = confident_half_ratio(e, e)
         out[f"{name}_auroc_unseen"] = auroc(s, unseen["sigma"][:, axis])
         out[f"{name}_unseen_coverage_2"] = coverage(unseen["errors"][:, axis], unseen["sigma"][:, axis], 2)
     return out
@@ -237,6 +237,8 @@ def main() -> int:
              f"| NLL, best constant sigma (fitted on validation) | {cells(figures, '{axis}_nll_constant')} | - |",
              f"| median error of the 50% most confident / all | {cells(figures, '{axis}_confident_half_ratio')} | "
              "<= 0.7 |",
+             f"| bound: the same with the frames ranked by their own error | "
+             f"{cells(figures, '{axis}_confident_half_bound')} | <= 0.7 |",
              f"| AUROC, unseen scene vs test frames | {cells(figures, '{axis}_auroc_unseen')} | >= 0.9 |",
              f"| unseen scene inside the 2-sigma ball | {cells(figures, '{axis}_unseen_coverage_2')} | - |"]
     shift_rows = ["| shift | answer | median error, x the clean test frames' | inside the 95% ball | AUROC of sigma, "
@@ -256,6 +258,7 @@ def main() -> int:
             gate = sum(abs(f[f"{name}_coverage_95"] - DEFAULT_LEVEL) <= 0.05 for f in seeds_)
             nll = sum(f[f"{name}_nll"] < f[f"{name}_nll_constant"] for f in seeds_)
             half = sum(f[f"{name}_confident_half_ratio"] <= 0.7 for f in seeds_)
+            half_bound = sum(f[f"{name}_confident_half_bound"] <= 0.7 for f in seeds_)
             roc = sum(f[f"{name}_auroc_unseen"] >= 0.9 for f in seeds_)
             shaped = sum(all(abs(f[f"shaped_{name}_coverage_{k}"] - v) <= 0.05 for k, v in CHI3_COVERAGE.items())
                          for f in seeds_)
@@ -264,7 +267,8 @@ def main() -> int:
                           f"({shaped} of {n} with the fitted 3x3 shape), and at the 95% ball in {gate} of {n}; "
                           f"reachable at all by one factor fitted on the test frames in {reachable[0]} of {n} "
                           f"({reachable[1]} of {n} with their own shape); NLL below the constant's in {nll} of {n}; "
-                          f"confident half at most 0.7x in {half} of {n}; AUROC at least 0.9 in {roc} of {n}.")
+                          f"confident half at most 0.7x in {half} of {n} (ranked by the errors themselves: "
+                          f"{half_bound} of {n}); AUROC at least 0.9 in {roc} of {n}.")
     cpu = cpu_seconds(timings)
     body = "\n".join([
         "## Per-frame uncertainty (`bench/uncertainty.py`)", "", f"Machine: {machine()}  ",
@@ -280,7 +284,8 @@ def main() -> int:
         "fitted with the factor on the validation frames, and count the Mahalanobis norm inside k. The bound rows "
         "ask whether any calibration factor could meet the 5-point target: they fit it on the test frames "
         "themselves, to the smallest largest gap at 1, 2 and 3 sigma (a bound no calibration reaches, since it "
-        "never sees those frames).", "", *rows, "", *checks, "",
+        "never sees those frames); the confident half's bound ranks the frames by their own error, which no sigma "
+        "beats.", "", *rows, "", *checks, "",
         "Under shifts (cells: position / orientation, mean +/- std over seeds; the 95% ball of the clean test "
         "frames' calibration; target: coverage falls by less than the error grows):", "", *shift_rows, "",
         "The likelihood the scales are trained by (`--likelihood`; laplace, the default, is the table above; "

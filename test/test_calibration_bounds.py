@@ -6,7 +6,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
 
-from calibration_bounds import best_gap, error_shape, largest_gap, shaped_errors  # noqa: E402
+from calibration_bounds import best_gap, confident_half_ratio, error_shape, largest_gap, shaped_errors  # noqa: E402
 
 RNG = np.random.default_rng(3)
 FRAMES = 1500
@@ -39,3 +39,11 @@ def test_a_fitted_shape_calibrates_anisotropic_errors_that_a_ball_cannot():
     assert np.allclose(np.diag(shape), 3.0 * np.array([9.0, 1.0, 0.04]) / 10.04, rtol=0.1)
     assert best_gap(shaped_errors(vectors, SCALES, shape)) < 0.03
     assert best_gap(shaped_errors(vectors, SCALES, np.diag([0.04, 1.0, 9.0]))) > 0.05  # the wrong shape fails
+
+
+def test_the_confident_half_bound_is_the_best_ranking():
+    errors = np.abs(RNG.normal(size=FRAMES))  # half-normal: q25 / q50 = 0.319 / 0.674
+    assert abs(confident_half_ratio(errors, errors) - 0.319 / 0.674) < 0.05
+    assert abs(confident_half_ratio(errors, RNG.random(FRAMES)) - 1.0) < 0.1  # an uninformative score
+    assert all(confident_half_ratio(errors, errors) <= confident_half_ratio(errors, errors + RNG.normal(0, w, FRAMES))
+               for w in (0.1, 0.5, 2.0))
