@@ -35,6 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import cpu_seconds, save_json, seed_runs, start_sweep  # noqa: E402
 from eposenet_core.runtime.checkpoint import load_checkpoint  # noqa: E402
 from calibration_bounds import best_gap, confident_half_ratio, error_shape, shaped_errors  # noqa: E402
+from error_vectors import map_frame_errors  # noqa: E402
 from models import Model  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
 
@@ -46,7 +47,6 @@ from eposenet_core.runtime.model_files import load_torch_model  # noqa: E402
 from eposenet_core.data.datasets.synthetic import SyntheticDataset  # noqa: E402
 from eposenet_core.data.scene_shifts import SHIFTS, ShiftedDataset  # noqa: E402
 from eposenet_core.evaluation.metrics import PoseErrors  # noqa: E402
-from eposenet_core import geometry  # noqa: E402
 from eposenet_core.runtime.uncertainty import (CHI3_COVERAGE, DEFAULT_LEVEL, auroc, chi3_radius,  # noqa: E402
                                               conformal_factor, coverage, fit_factor, gaussian_nll)
 
@@ -59,14 +59,6 @@ def options(parser) -> None:
                         help="scene seed of the scene the model never trained on")
 
 
-def rotation_vectors(quaternion: np.ndarray, truth: np.ndarray) -> np.ndarray:
-    """[B, 3] map-frame rotation vectors [rad] of the error rotations q * conj(q_true)."""
-    error = geometry.quaternion_multiply(quaternion, geometry.quaternion_conjugate(truth))
-    sine = np.linalg.norm(error[:, 1:], axis=1, keepdims=True)
-    angle = 2.0 * np.arctan2(sine, error[:, :1])
-    return np.where(sine > 0, error[:, 1:] * angle / np.maximum(sine, 1e-300), 0.0)
-
-
 def frame_figures(model, factors: np.ndarray, dataset) -> dict:
     """Per-frame errors (position m, orientation rad) and their map-frame vectors, calibrated sigmas and the
     raw scales behind them (sigma over the calibration ``factors``) of a model's answers on ``dataset``."""
@@ -74,7 +66,7 @@ def frame_figures(model, factors: np.ndarray, dataset) -> dict:
     errors = PoseErrors.between(prediction.position, prediction.quaternion, dataset.positions, dataset.quaternions)
     return {"errors": np.stack([errors.position_m, np.radians(errors.orientation_deg)], axis=1),
             "vectors": (prediction.position - dataset.positions,
-                        rotation_vectors(prediction.quaternion, dataset.quaternions)),
+                        map_frame_errors(prediction.quaternion, dataset.quaternions)),
             "sigma": prediction.sigma, "raw": prediction.sigma / factors}
 
 
