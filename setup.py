@@ -32,6 +32,8 @@ setup(
         "onnx>=1.16",
         # the nearest-neighbour search of retrieval databases past numpy's budget (runtime/nearest.py)
         "faiss-cpu>=1.8",
+        # bounds numpy's BLAS threads to the node's num_threads (runtime/threads.py)
+        "threadpoolctl>=3.1",
         "ml_dtypes<0.6",  # the last releases that build against numpy < 2, which escnn's lie_learn needs
     ],
     extras_require={

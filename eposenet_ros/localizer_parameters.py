@@ -65,8 +65,9 @@ DESCRIPTIONS = {
     "frame_id": _descriptor("frame_id of the published poses (the map frame)"),
     "image_qos": _descriptor("camera subscription QoS: sensor_data (best effort) or reliable"),
     "max_image_pixels": _descriptor("frames with more pixels are rejected", integer=(1, 2**31 - 1)),
-    "num_threads": _descriptor("CPU threads of the inference runtime and of the retrieval graph search past "
-                               "10,000 frames (0: their default)", integer=(0, 256)),
+    "num_threads": _descriptor("CPU threads of the inference runtime and, for the node's process, of image "
+                               "resizing (OpenCV) and of the retrieval search (numpy's BLAS; faiss past 10,000 "
+                               "frames) (0: each library's default, every core)", integer=(0, 256)),
     "refine_pose": _descriptor("answer the retrieval-refined pose when the model file carries retrieval data "
                                "(eposenet-export's default); false: the regressed pose"),
     "position_variance": _descriptor("diagonal position variance of pose_with_covariance [m^2] for models "

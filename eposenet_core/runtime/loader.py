@@ -20,7 +20,7 @@ from typing import Any, Dict, Protocol
 
 import numpy as np
 
-from . import nearest
+from . import threads
 from .vocabulary import Prediction
 from .preprocessing import Preprocessing
 
@@ -65,11 +65,12 @@ def load_pose_model(path: Path, device: str = "cpu", allow_torchscript: bool = F
                     num_threads: int = 0) -> PoseModel:
     """The model at ``path`` (ONNX file, checkpoint, run folder, or allowed TorchScript file) on ``device``.
 
-    ``num_threads`` > 0 sets the CPU threads of the runtime that runs it (onnxruntime or torch) and of the
-    retrieval graph search of databases past the exact limit (faiss).
+    ``num_threads`` > 0 sets the CPU threads of the runtime that runs it (onnxruntime or torch) and, for the
+    whole process, those of image resizing (OpenCV) and of the retrieval search (numpy's BLAS, faiss):
+    runtime/threads.py.
     """
     if num_threads:
-        nearest.limit_threads(num_threads)
+        threads.limit_cpu_threads(num_threads)
     if is_onnx(path):
         from .onnx_runner import OnnxPoseModel
 
