@@ -46,7 +46,7 @@ def test_the_initial_weights_are_the_ones_asked_for(tmp_path, uncertainty):
     if uncertainty:
         assert trainer.model.head.log_scale.bias.tolist() == [0.5, -2.0]
     else:
-        assert (float(trainer.criterion.s_t), float(trainer.criterion.s_q)) == (0.5, -2.0)
+        assert (float(trainer.criterion.s_t.detach()), float(trainer.criterion.s_q.detach())) == (0.5, -2.0)
 
 
 @pytest.mark.parametrize("likelihood, scale", [("laplace", 2.0), ("gaussian", np.sqrt(5.0))])
