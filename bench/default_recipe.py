@@ -27,6 +27,7 @@ from common import cpu_seconds, save_json, seed_errors, seed_runs, start_sweep  
 from retrieval import run_answers, stacked  # noqa: E402
 from models import Model  # noqa: E402
 from results_md import write_section  # noqa: E402
+from roll_split import roll_section  # noqa: E402
 from seed_tables import compare, compare_pairs, seed_table, sweep_section  # noqa: E402
 from stats import mean_std  # noqa: E402
 
@@ -128,8 +129,11 @@ def main() -> int:
         f"Protocol: {protocol.about}. Seeds {seeds}; {len(train_set)} frames in the training split, {len(test)} "
         f"test frames. Total training CPU time {cpu:.0f} s; wall time {time.perf_counter() - start:.0f} s.",
         table, findings, "default_recipe_curves.png")
+    split = roll_section(out, {v.label: v.key for v in chosen.values()}, seeds, protocol.checkpoint, test)
+    body += "\n\n" + split
     print(table)
     print("\n".join(findings))
+    print(split)
     write_section("default_recipe", body)
     means = {n: [mean_std(errors[n][0])[0], mean_std(errors[n][1])[0]] for n in errors}
     save_json("default_recipe", {"protocol": protocol.name, "seeds": seeds, "cpu_s": cpu, "intervals": figures,
