@@ -13,14 +13,15 @@ from typing import Dict, List, Tuple
 
 import numpy as np
 
-from common import predict
 from error_vectors import camera_frame_errors
 
 from eposenet_core.commands.train import load_splits, run_options
 from eposenet_core.data.datasets import PoseDataset
 from eposenet_core.data.synthetic_scene import camera_roll
+from eposenet_core.evaluation.inference import predict_dataset
 from eposenet_core.geometry import quaternion_to_matrix
 from eposenet_core.runtime.checkpoint import load_checkpoint
+from eposenet_core.runtime.loader import load_pose_model
 
 INTRO = ("Where the orientation error lies (best.ckpt; medians over frames of the camera-frame error rotation's "
          "component about the optical axis, roll, and about the image axes, tilt; mean +/- std over seeds). The "
@@ -51,8 +52,9 @@ def roll_section(out: Path, runs: Dict[str, str], seeds: List[int], checkpoint: 
         for seed in seeds:
             run = out / f"{key}_s{seed}"
             splits = load_splits(run_options(load_checkpoint(run / checkpoint)))
-            cells.append([value for dataset in (splits.val, test)
-                          for value in roll_and_tilt(predict(run, dataset, checkpoint)[1], dataset.quaternions)])
+            model = load_pose_model(run / checkpoint)  # once for both sets
+            cells.append([value for dataset in (splits.val, test) for value in
+                          roll_and_tilt(predict_dataset(model, dataset).quaternion, dataset.quaternions)])
             mean_roll = rolls(splits.train).mean()
             constant.append([float(np.median(np.abs(rolls(d) - mean_roll))) for d in (splits.val, test)])
         cells = np.array(cells)
