@@ -37,7 +37,7 @@ from ..training.schedule import DEFAULT_STEPS, MIN_DEFAULT_EPOCHS, SCHEDULES
 from ..training.config import TrainConfig
 from ..training.loss import INITIAL_S_Q, INITIAL_S_T, LIKELIHOODS
 from ..training.run_state import restore_from
-from ..training.trainer import VALIDATION_FRACTION, Splits, Trainer, default_head
+from ..training.trainer import VALIDATION_FRACTION, Splits, Trainer, default_head, default_phase_jitter
 
 LOG = logging.getLogger("eposenet.train")
 
@@ -98,6 +98,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--roll-augment", type=float, default=0.0, metavar="DEG",
                         help="rotate each training crop by a random angle within +/-DEG about its centre "
                         "and roll its ground-truth orientation to match (0: off)")
+    parser.add_argument("--phase-jitter", type=float, metavar="DEG",
+                        help="turn the equivariant head's roll phase by a random angle within +/-DEG for every "
+                        "training frame, so the position it learns does not depend on a phase a few degrees off "
+                        "(default: 180/N for the equivariant head, 0 for the mlp head; docs/model.md)")
     parser.add_argument("--colour-jitter", type=float, default=0.0, metavar="S",
                         help="jitter each training crop's brightness, contrast and saturation by a factor within "
                         "1 +/- S and its hue by up to S x 90 deg (0: off; docs/training.md)")
@@ -181,6 +185,10 @@ def validate_args(args: TrainConfig) -> None:
         raise ValueError("--head equivariant needs --group-order >= 2 (N=1 has no rotation for the pose to follow)")
     if not 0 <= args.roll_augment <= 180:
         raise ValueError("--roll-augment must be in [0, 180] degrees")
+    if not 0 <= args.phase_jitter <= 180:
+        raise ValueError("--phase-jitter must be in [0, 180] degrees")
+    if args.phase_jitter and args.head != "equivariant":
+        raise ValueError("--phase-jitter turns the equivariant head's roll phase: it needs --head equivariant")
     if not 0 <= args.colour_jitter <= 1:
         raise ValueError("--colour-jitter must be in [0, 1]")
     if args.plateau_patience < 0:
@@ -216,6 +224,8 @@ def parse_run_args(argv: Optional[List[str]]) -> TrainConfig:
             args.group_order = 1
         if args.head is None:
             args.head = default_head(args.group_order)
+        if args.phase_jitter is None:
+            args.phase_jitter = default_phase_jitter(args.head, args.group_order)
         return TrainConfig.from_namespace(args)
     changes = {key: getattr(args, key) for key in given | ({"data"} if args.data is not None else set())}
     stored = run_options(load_checkpoint(Path(args.resume) / LAST_NAME))

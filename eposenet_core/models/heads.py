@@ -123,6 +123,12 @@ class EquivariantHead(PoseOutput):
 
     Rotating the input image by a multiple of 360/N degrees leaves the position
     unchanged and rolls the orientation by the same angle about the optical axis.
+
+    ``phase_jitter`` (rad, 0: off; set by the trainer from ``--phase-jitter``) adds a random angle within
+    +/- it to the roll phase of every training frame, in the rotation back and in the roll of the
+    orientation alike: the MLP then sees the invariant vector turned as a rolled camera's would be and must
+    answer the same position, so a phase a few degrees off at test time does not move the position
+    (docs/model.md#phase-jitter). Evaluation and export never jitter.
     """
 
     def __init__(self, fields: int, group_order: int, mlp_dims: Sequence[int], uncertainty: bool = False):
@@ -131,6 +137,7 @@ class EquivariantHead(PoseOutput):
             raise ValueError("the equivariant head needs group order N >= 2 (N=1 has no rotation to follow)")
         self.fields = fields
         self.group_order = group_order
+        self.phase_jitter = 0.0
         frequencies = torch.arange(group_order // 2 + 1, dtype=torch.float64)
         channel = torch.arange(group_order, dtype=torch.float64)
         angle = 2.0 * math.pi * channel[:, None] * frequencies[None, :] / group_order
@@ -162,6 +169,8 @@ class EquivariantHead(PoseOutput):
         real = fields @ self.dft_real
         imag = fields @ self.dft_imag
         theta = self.roll_phase(real, imag)
+        if self.training and self.phase_jitter > 0:
+            theta = theta + self.phase_jitter * (2.0 * torch.rand_like(theta) - 1.0)
         # Rotate every frequency back by m * theta: exactly invariant under the group's rotations.
         turn = theta[:, None, None] * self.frequencies
         cos, sin = torch.cos(turn), torch.sin(turn)

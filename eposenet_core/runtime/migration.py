@@ -21,6 +21,9 @@ Version 2 had one way to calibrate per-frame sigmas, maximum likelihood: its
 ``args`` get ``calibration: ml`` (a resumed run keeps calibrating as it did)
 and its calibration the ``method`` it was fitted with.
 
+Version 3 had no phase jitter: its ``args`` get ``phase_jitter: 0`` (what it trained with), so a resumed
+run goes on without it and a benchmark does not take it for a run of today's default.
+
 Each step that changes how a resumed run behaves leaves a sentence in
 ``payload["migrated"]``, which ``eposenet-train --resume`` logs.
 """
@@ -29,7 +32,7 @@ from __future__ import annotations
 import math
 from typing import Any, Dict, List
 
-CHECKPOINT_VERSION = 3
+CHECKPOINT_VERSION = 4
 SCORE_KEY = "val_score"  # the selection score of a log row (training/selection.py)
 _MODEL_DEFAULTS = {"head": "mlp", "backbone": "escnn", "kernels": "resnet", "uncertainty": False}
 
@@ -45,6 +48,8 @@ def migrate(payload: Dict[str, Any]) -> Dict[str, Any]:
         _from_version_1(payload, notes)
     if version <= 2:
         _from_version_2(payload)
+    if version <= 3 and payload.get("args") is not None:
+        payload["args"].setdefault("phase_jitter", 0.0)
     payload["migrated"] = notes
     payload["version"] = CHECKPOINT_VERSION
     return payload

@@ -60,6 +60,7 @@ class TrainConfig:
     weight_decay: float
     ema: float
     roll_augment: float
+    phase_jitter: float
     colour_jitter: float
     s_t: float
     s_q: float

@@ -7,6 +7,7 @@ epoch), so a resumed run repeats exactly what an uninterrupted one would do.
 from __future__ import annotations
 
 import logging
+import math
 import random
 import sys
 import time
@@ -52,6 +53,13 @@ def default_head(group_order: int) -> str:
     """The roll-equivariant head wherever there is a rotation group: bench/roll_augmentation.py found
     no cost to it within the training roll range and a large gain beyond it."""
     return "equivariant" if group_order > 1 else "mlp"
+
+
+def default_phase_jitter(head: str, group_order: int) -> float:
+    """Half the group's step, 180/N deg, for the equivariant head (0 for the mlp head): the widest gap between
+    the rotations the head follows exactly. bench/retrieval.py found it lowering the default model's error
+    and its spread over seeds (docs/model.md#phase-jitter)."""
+    return 180.0 / group_order if head == "equivariant" else 0.0
 
 
 def default_workers(device: torch.device) -> int:
@@ -111,6 +119,8 @@ class Trainer:
                                         head=config.head, backbone=config.backbone, kernels=config.kernels,
                                         uncertainty=config.uncertainty)
         self.model = EPoseNet(self.model_config)
+        if config.phase_jitter:
+            self.model.head.phase_jitter = math.radians(config.phase_jitter)
         if config.pretrained is not None and config.resume is None:
             self.model.backbone.load_pretrained(config.pretrained)
             LOG.info("backbone initialised from %s", config.pretrained)
