@@ -2,9 +2,9 @@
 
 Every model is trained once per seed under the converged protocol with the
 trainer's default validation split (whole held-out loops): the default model,
-the same under the paper's initial orientation weight (``--s-q -3``, the
-trainer's default before issue 19), and N=1 and ResNet18 at the trainer's
-defaults. For each run and
+the same without the head's phase jitter (``--phase-jitter 0``, the trainer's
+default recipe before it), and N=1 and ResNet18 at the trainer's defaults.
+For each run and
 each kind of retrieval key (appearance: the input crop's thumbnail turned
 upright by the roll phase, the export default; learned: the network's own
 descriptor) the database and the fusion rule are built exactly as
@@ -54,14 +54,14 @@ ROLLS = (("roll10", "test roll +/-10 deg (as trained)"), ("roll180", "test roll 
 
 
 def models(width: float) -> Dict[str, Model]:
-    """The trainer's default model, the same under the paper's initial orientation weight (the default
-    before issue 19), and the baselines at the trainer's defaults."""
+    """The trainer's default model, the same without phase jitter (the default before it), and the baselines
+    at the trainer's defaults."""
     return {"n8_eq": Model(8, "equivariant", width),
-            "n8_eq_paper": Model(8, "equivariant", width, extra=("--s-q", "-3"), tag="sq-3"),
+            "n8_eq_pj0": Model(8, "equivariant", width, extra=("--phase-jitter", "0"), tag="pj0"),
             "n1": Model(1, "mlp", width), "resnet18": Model(1, "mlp", width, backbone="resnet18")}
 
 
-HEADLINE = ("n8_eq", "n8_eq_paper")  # trained with --seeds; the baselines with --baseline-seeds
+HEADLINE = ("n8_eq", "n8_eq_pj0")  # trained with --seeds; the baselines with --baseline-seeds
 
 
 def add_options(parser) -> None:
@@ -138,8 +138,8 @@ def main() -> int:
                   ("n8_eq", REFINED, "n8_eq", LEARNED_REFINED), ("n8_eq", LOOKUP, "thumbnail", None),
                   ("n8_eq", REGRESSION, "thumbnail", None), ("n8_eq", LEARNED_REFINED, "thumbnail", None),
                   ("resnet18", REFINED, "thumbnail", None), ("n1", REFINED, "thumbnail", None),
-                  ("n8_eq", REFINED, "resnet18", REFINED), ("n8_eq", REGRESSION, "n8_eq_paper", REGRESSION),
-                  ("n8_eq", REFINED, "n8_eq_paper", REFINED), ("n8_eq_paper", REFINED, "thumbnail", None),
+                  ("n8_eq", REFINED, "resnet18", REFINED), ("n8_eq", REGRESSION, "n8_eq_pj0", REGRESSION),
+                  ("n8_eq", REFINED, "n8_eq_pj0", REFINED), ("n8_eq_pj0", REFINED, "thumbnail", None),
                   ("n8_eq", REFINED, "n1", REFINED), ("n8_eq", REGRESSION, "n1", REGRESSION)]
         for a, ka, b, kb in claims:
             first = answers[a][roll][ka]

@@ -6,7 +6,9 @@ import pytest
 import torch
 
 from eposenet_core.commands.train import parse_run_args, validate_args
+from eposenet_core.runtime.checkpoint import load_checkpoint
 from eposenet_core.models.heads import EquivariantHead
+from tiny_runs import TINY_ARGS, final_parameters, max_difference, train
 
 FIELDS, ORDER = 3, 8
 
@@ -63,3 +65,14 @@ def test_the_default_is_half_the_groups_step_for_the_equivariant_head_only(tmp_p
         validate_args(parse_run_args([*out, "--head", "mlp", "--phase-jitter", "10"]))
     with pytest.raises(ValueError, match=r"must be in \[0, 180\]"):
         validate_args(parse_run_args([*out, "--phase-jitter", "-1"]))
+
+
+def test_the_trainer_jitters_the_head_it_trains(tmp_path):
+    """Two runs of one seed differ by the jitter alone, and each checkpoint records what it trained with."""
+    common = [*TINY_ARGS, "--group-order", "4", "--epochs", "1", "--seed", "0"]
+    assert train([*common, "--out", str(tmp_path / "jitter")]).returncode == 0
+    assert train([*common, "--out", str(tmp_path / "plain"), "--phase-jitter", "0"]).returncode == 0
+    jittered, plain = final_parameters(tmp_path / "jitter"), final_parameters(tmp_path / "plain")
+    assert max_difference(jittered, plain) > 1e-6
+    assert load_checkpoint(tmp_path / "jitter" / "last.ckpt")["args"]["phase_jitter"] == 45.0
+    assert load_checkpoint(tmp_path / "plain" / "last.ckpt")["args"]["phase_jitter"] == 0.0
