@@ -57,8 +57,8 @@ def default_head(group_order: int) -> str:
 
 def default_phase_jitter(head: str, group_order: int) -> float:
     """Half the group's step, 180/N deg, for the equivariant head (0 for the mlp head): the widest gap between
-    the rotations the head follows exactly. bench/retrieval.py found it lowering the default model's error
-    and its spread over seeds (docs/model.md#phase-jitter)."""
+    the rotations the head follows exactly. bench/retrieval.py found it halving the default model's
+    seed-to-seed spread (docs/model.md#phase-jitter)."""
     return 180.0 / group_order if head == "equivariant" else 0.0
 
 
