@@ -37,12 +37,13 @@ INTRO = ("Where the orientation error lies (best.ckpt; medians over frames of th
 
 
 def wrapped_deg(angles: np.ndarray) -> np.ndarray:
+    """Angles [deg] wrapped into [-180, 180), so a difference across the wrap is small."""
     return (angles + 180.0) % 360.0 - 180.0
 
 
 def phase_reading(train_roll: np.ndarray, train_phase: np.ndarray, roll: np.ndarray, phase: np.ndarray
                   ) -> Tuple[float, float]:
-    """Median roll error [deg] of reading the roll as a constant minus the phase (the constant the training
+    """Median roll error [deg] of reading the roll as a constant minus the phase (the constant: the training
     frames' circular mean of roll + phase), and the phase's standard deviation [deg] about its circular mean."""
     offset = np.degrees(np.angle(np.exp(1j * np.radians(train_roll + train_phase)).mean()))
     centre = np.degrees(np.angle(np.exp(1j * np.radians(phase)).mean()))
@@ -63,7 +64,7 @@ def rolls(dataset: PoseDataset) -> np.ndarray:
 def roll_section(out: Path, runs: Dict[str, str], seeds: List[int], checkpoint: str, test: PoseDataset) -> str:
     """Where each model's orientation error lies (``runs``: label to run-folder key), on its runs' validation
     frames and on the test frames, beside a constant roll (the training frames' mean) that reads nothing from
-    the image."""
+    the image; for the equivariant head also the roll its phase alone reads (:func:`phase_reading`)."""
     rows = ["| answer | validation: roll [deg] | validation: tilt [deg] | test: roll [deg] | test: tilt [deg] "
             "| test: theta alone, roll [deg] | test: spread of theta [deg] |", "|---|---|---|---|---|---|---|"]
     constant = []
