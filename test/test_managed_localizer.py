@@ -131,8 +131,9 @@ def test_an_inactive_node_handles_no_frame_and_keeps_its_seed_for_the_active_one
         assert node.logic.stats.received == 0 and node.logic.stats.processed == 0 and not node.logic.seed.sent
         assert transition(graph, Transition.TRANSITION_ACTIVATE)
         graph.send_and_wait(image_message(PICTURE, 31_000_000_002))
-        assert wait_until(lambda: len(seeds) == 1)
-        assert seeds[0].header.stamp.nanosec == 2 and node.logic.stats.processed == 1
+        # the seed goes out before the frame is counted (eposenet_ros/localizer.py): wait for both
+        assert wait_until(lambda: len(seeds) == 1 and node.logic.stats.processed == 1)
+        assert seeds[0].header.stamp.nanosec == 2
     finally:
         node.close()
         graph.close()
