@@ -1,10 +1,11 @@
 """Benchmark: what each head learns in a 40-epoch run at the sizes of issue 19's new-user trial.
 
-Both heads of E-PoseNet N=8, the default equivariant head and the paper's mlp head, train 40 epochs with
+Both heads of E-PoseNet N=8, the default equivariant head and the paper's mlp head, each with the default
+kernels and with escnn's e2wrn kernel choice (``--kernels e2wrn``), train 40 epochs with
 the trainer's defaults and only the sizes that trial used on 2 CPU cores (128 px images, 97 px crops,
 width 0.5; 300 frames of synthetic scene 11, which no default was tuned on); best.ckpt, what
 ``eposenet-export RUN`` exports, is tested. Prints and writes the table beside the lookup baselines, the
-seed-paired difference of the heads, and both heads' validation curves against optimiser steps
+seed-paired differences, and every model' validation curves against optimiser steps
 (bench/short_run_curves.png). bench/default_recipe.py runs the same comparison at 68 px and width 0.25.
 """
 from __future__ import annotations
@@ -36,7 +37,9 @@ def main() -> int:
     seeds = list(range(args.seeds))
     length = ("--epochs", str(EPOCHS))
     models = {"default": Model(8, "equivariant", protocol.width, extra=length, tag=f"e{EPOCHS}"),
-              "mlp": Model(8, "mlp", protocol.width, extra=length, tag=f"e{EPOCHS}")}
+              "mlp": Model(8, "mlp", protocol.width, extra=length, tag=f"e{EPOCHS}"),
+              "e2wrn": Model(8, "equivariant", protocol.width, kernels="e2wrn", extra=length, tag=f"e{EPOCHS}"),
+              "mlp_e2wrn": Model(8, "mlp", protocol.width, kernels="e2wrn", extra=length, tag=f"e{EPOCHS}")}
     timings = {name: [] for name in models}
     for seed in seeds:  # seed-major: an interrupted sweep resumes with both heads at the same seeds
         for name, model in models.items():
@@ -46,7 +49,8 @@ def main() -> int:
     labels = {name: model.label for name, model in models.items()}
     baselines = dict(baseline_rows(train_set, test))
     table = seed_table([(labels[n], errors[n], timings[n]) for n in errors], baselines)
-    findings, figures = compare_pairs((("default", "mlp"),), labels, errors)
+    findings, figures = compare_pairs((("default", "mlp"), ("e2wrn", "mlp"), ("e2wrn", "mlp_e2wrn"),
+                                       ("e2wrn", "default")), labels, errors)
     thumb = nearest_neighbour_errors(train_set, test)
     thumbs = np.tile(thumb.position_m, (len(seeds), 1)), np.tile(thumb.orientation_deg, (len(seeds), 1))
     for name in models:
