@@ -68,6 +68,7 @@ def roll_section(out: Path, runs: Dict[str, str], seeds: List[int], checkpoint: 
     rows = ["| answer | validation: roll [deg] | validation: tilt [deg] | test: roll [deg] | test: tilt [deg] "
             "| test: theta alone, roll [deg] | test: spread of theta [deg] |", "|---|---|---|---|---|---|---|"]
     constant = []
+    test_rolls = rolls(test)
     for label, key in runs.items():
         cells, reading = [], []
         for seed in seeds:
@@ -78,10 +79,10 @@ def roll_section(out: Path, runs: Dict[str, str], seeds: List[int], checkpoint: 
                        (("train", splits.train), ("val", splits.val), ("test", test))}
             cells.append([value for name, dataset in (("val", splits.val), ("test", test)) for value in
                           roll_and_tilt(answers[name][0].quaternion, dataset.quaternions)])
-            mean_roll = rolls(splits.train).mean()
-            constant.append([float(np.median(np.abs(rolls(d) - mean_roll))) for d in (splits.val, test)])
+            train_rolls = rolls(splits.train)
+            constant.append([float(np.median(np.abs(r - train_rolls.mean()))) for r in (rolls(splits.val), test_rolls)])
             if np.any(answers["test"][2]):  # the mlp head's phase is 0: it reads no roll
-                reading.append(phase_reading(rolls(splits.train), np.degrees(answers["train"][2]), rolls(test),
+                reading.append(phase_reading(train_rolls, np.degrees(answers["train"][2]), test_rolls,
                                              np.degrees(answers["test"][2])))
         cells = np.array(cells)
         spread = zip(cells.mean(0), cells.std(0, ddof=1))
@@ -90,5 +91,5 @@ def roll_section(out: Path, runs: Dict[str, str], seeds: List[int], checkpoint: 
         rows.append(f"| {label} | " + " | ".join(f"{m:.2f} +/- {sd:.2f}" for m, sd in spread) + f" | {phase} |")
     val_roll, test_roll = np.array(constant).mean(0)
     rows.append(f"| the training frames' mean roll, whatever the image | {val_roll:.2f} | - | {test_roll:.2f} | - "
-                f"| - | {rolls(test).std():.2f} (the camera's roll) |")
+                f"| - | {test_rolls.std():.2f} (the camera's roll) |")
     return "\n".join([INTRO, "", *rows])

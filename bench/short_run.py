@@ -5,7 +5,7 @@ kernels and with escnn's e2wrn kernel choice (``--kernels e2wrn``), train 40 epo
 the trainer's defaults and only the sizes that trial used on 2 CPU cores (128 px images, 97 px crops,
 width 0.5; 300 frames of synthetic scene 11, which no default was tuned on); best.ckpt, what
 ``eposenet-export RUN`` exports, is tested. Prints and writes the table beside the lookup baselines, the
-seed-paired differences, and every model' validation curves against optimiser steps
+seed-paired differences, and every model's validation curves against optimiser steps
 (bench/short_run_curves.png). bench/default_recipe.py runs the same comparison at 68 px and width 0.25.
 """
 from __future__ import annotations
@@ -41,7 +41,7 @@ def main() -> int:
               "e2wrn": Model(8, "equivariant", protocol.width, kernels="e2wrn", extra=length, tag=f"e{EPOCHS}"),
               "mlp_e2wrn": Model(8, "mlp", protocol.width, kernels="e2wrn", extra=length, tag=f"e{EPOCHS}")}
     timings = {name: [] for name in models}
-    for seed in seeds:  # seed-major: an interrupted sweep resumes with both heads at the same seeds
+    for seed in seeds:  # seed-major: an interrupted sweep resumes with every model at the same seeds
         for name, model in models.items():
             timings[name] += seed_runs(out, model.key, protocol, model.options, [seed], args.resume)
     train_set, test = SyntheticDataset(protocol.spec, "train"), SyntheticDataset(protocol.spec, "test")
