@@ -52,7 +52,9 @@ def main() -> int:
     args, out, protocol, start = start_sweep(__doc__)
     seeds = list(range(args.seeds))
     w = protocol.width
-    models = {"N=8 equivariant": Model(8, "equivariant", w), "N=8 mlp": Model(8, "mlp", w),
+    # N=8 with 3x3 kernels, as this sweep was run before e2wrn's 5x5 kernels became the default
+    models = {"N=8 equivariant": Model(8, "equivariant", w, kernels="resnet"),
+              "N=8 mlp": Model(8, "mlp", w, kernels="resnet"),
               "N=1": Model(1, "mlp", w), "ResNet18": Model(1, "mlp", w, backbone="resnet18")}
     runs = {(name, f): run_key(m, f) for name, m in models.items() for f in FRACTIONS}
     timings = {key: [] for key in runs.values()}

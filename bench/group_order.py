@@ -34,8 +34,9 @@ def sweeps(width: float):
     """(sweep name, {N: model}): parameters fixed from width/2 (so N=4 is the channel sweep's N=4), and
     channels fixed at ``width``."""
     head = {n: "equivariant" if n > 1 else "mlp" for n in ORDERS}
-    return {"parameters fixed": {n: parameter_matched(n, width / 2) for n in ORDERS},
-            "channels fixed": {n: Model(n, head[n], width) for n in ORDERS}}
+    # 3x3 kernels at every N: the sweep compares groups, not kernel sizes (e2wrn's 5x5 is the default for N > 4)
+    return {"parameters fixed": {n: parameter_matched(n, width / 2, kernels="resnet") for n in ORDERS},
+            "channels fixed": {n: Model(n, head[n], width, kernels="resnet") for n in ORDERS}}
 
 
 def trainable(model: Model) -> int:

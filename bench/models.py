@@ -3,28 +3,37 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import List, Tuple
+from typing import List, Optional, Tuple
+
+from eposenet_core.training.trainer import default_kernels
 
 
 @dataclass(frozen=True)
 class Model:
-    """One trainer configuration: backbone, group order, head, kernel choice and width, and any further
-    trainer options (``extra``, named ``tag`` in the run folder)."""
+    """One trainer configuration: backbone, group order, head, kernel choice (None: the trainer's default for
+    the group order) and width, and any further trainer options (``extra``, named ``tag`` in the run folder)."""
 
     group_order: int = 8
     head: str = "equivariant"
     width: float = 0.25
     backbone: str = "escnn"
-    kernels: str = "resnet"
+    kernels: Optional[str] = None
     extra: Tuple[str, ...] = ()
     tag: str = ""
+
+    @property
+    def kernel_choice(self) -> str:
+        """The block convolutions this model trains with (ResNet18's own for the torchvision backbone)."""
+        if self.backbone != "escnn":
+            return "resnet"
+        return self.kernels or default_kernels(self.group_order)
 
     @property
     def key(self) -> str:
         """Run-folder name: equal configurations share the same runs across benchmarks."""
         parts = ["resnet18" if self.backbone == "resnet18" else f"n{self.group_order}_{self.head}"]
-        if self.kernels != "resnet":
-            parts.append(self.kernels)
+        if self.kernel_choice != "resnet":
+            parts.append(self.kernel_choice)
         return "_".join(parts + [f"w{self.width:.4g}"] + ([self.tag] if self.tag else []))
 
     @property
@@ -32,7 +41,7 @@ class Model:
         """Trainer options selecting this model (after the protocol's settings, so they win)."""
         opts = ["--backbone", self.backbone, "--width", f"{self.width:.4g}", "--head", self.head]
         if self.backbone == "escnn":
-            opts += ["--group-order", str(self.group_order), "--kernels", self.kernels]
+            opts += ["--group-order", str(self.group_order), "--kernels", self.kernel_choice]
         return opts + list(self.extra)
 
     @property
@@ -41,7 +50,9 @@ class Model:
         if self.backbone == "resnet18":
             return f"torchvision ResNet18, width {self.width:.3g}{extra}"
         name = "E-PoseNet" if self.group_order > 1 else "escnn classical basis"
-        kernels = ", e2wrn 5x5 kernels" if self.kernels == "e2wrn" else ""
+        # where the choice changes the kernel size (N > 4), the label names it
+        kernels = {"e2wrn": ", e2wrn 5x5 kernels", "resnet": ", 3x3 kernels"}[self.kernel_choice] \
+            if self.group_order > 4 else ""
         return f"{name} N={self.group_order}, {self.head} head{kernels}, width {self.width:.3g}{extra}"
 
 

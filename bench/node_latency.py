@@ -1,6 +1,6 @@
 """Benchmark: end-to-end latency of the localizer node in its own process, against the bare model.
 
-The same untrained N=8 model is exported to ONNX, to ONNX with a retrieval
+The same untrained N=8 model (the trainer's default kernels) is exported to ONNX, to ONNX with a retrieval
 database (the refined pose, ``--refine-frames`` training frames of random
 descriptors and poses: the lookup's cost does not depend on what they hold)
 and to TorchScript. For each
@@ -39,6 +39,7 @@ from eposenet_core.runtime.model_files import model_state, save_onnx, save_torch
 from eposenet_core.runtime.loader import load_pose_model
 from eposenet_core.runtime.retrieval import Fusion, RetrievalDatabase
 from eposenet_core.runtime.vocabulary import DESCRIPTOR_OUTPUT
+from eposenet_core.training.trainer import default_kernels
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from results_md import command_line, machine, write_section  # noqa: E402
@@ -53,7 +54,7 @@ def make_models(folder: Path, width: float, crop: int, refine_frames: int) -> di
     """The same untrained N=8 model as an ONNX file, an ONNX file with a retrieval database of
     ``refine_frames`` frames, and a TorchScript file."""
     torch.manual_seed(0)
-    config = ModelConfig(group_order=8, width=width)
+    config = ModelConfig(group_order=8, width=width, kernels=default_kernels(8))
     payload = {"model_config": config.to_dict(), "model": model_state(EPoseNet(config)),
                "preprocessing": {"image_size": crop + crop // 7, "crop_size": crop}}
     paths = {}
@@ -211,7 +212,8 @@ def main() -> int:
                     "several GB)")
     body = "\n".join(["## Localizer latency (`bench/node_latency.py`)", "", f"Machine: {machine()}  ",
                       f"Command: `{command_line()}`  ",
-                      f"Model: untrained N=8 width {args.width} at {args.crop} px, the same weights in both files; "
+                      f"Model: untrained N=8 (e2wrn 5x5 kernels, the trainer's default) width {args.width} at "
+                      f"{args.crop} px, the same weights in both files; "
                       f"frames {w}x{h} rgb8, {args.seconds:.0f} s per rate at 0.5x and 2x capacity; node threads "
                       f"{args.node_threads} (bare forward measured with the same); the publisher is the benchmark "
                       f"process and shares the 2 cores with the node (and the neighbour, when there is one); wall "

@@ -41,7 +41,8 @@ ANSWERS = {REGRESSION: "regression", REFINED: "retrieval-refined"}
 
 def main() -> int:
     args, out, protocol, start = start_sweep(__doc__)
-    model = Model(8, "equivariant", protocol.width)
+    # 3x3 kernels: the options were measured on the default model before e2wrn's 5x5 kernels became the default
+    model = Model(8, "equivariant", protocol.width, kernels="resnet")
     seeds = list(range(args.seeds))
     timings: Dict[str, List[Dict]] = {name: [] for name in OPTIONS}
     for seed in seeds:  # seed-major, so an interrupted sweep is even

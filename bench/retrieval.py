@@ -54,14 +54,15 @@ ROLLS = (("roll10", "test roll +/-10 deg (as trained)"), ("roll180", "test roll 
 
 
 def models(width: float) -> Dict[str, Model]:
-    """The trainer's default model, the same without phase jitter (the default before it), and the baselines
-    at the trainer's defaults."""
+    """The trainer's default model; with 3x3 kernels (the default before e2wrn's 5x5), with and without phase
+    jitter (the default before it); and the baselines at the trainer's defaults."""
     return {"n8_eq": Model(8, "equivariant", width),
-            "n8_eq_pj0": Model(8, "equivariant", width, extra=("--phase-jitter", "0"), tag="pj0"),
+            "n8_eq_3x3": Model(8, "equivariant", width, kernels="resnet"),
+            "n8_eq_pj0": Model(8, "equivariant", width, kernels="resnet", extra=("--phase-jitter", "0"), tag="pj0"),
             "n1": Model(1, "mlp", width), "resnet18": Model(1, "mlp", width, backbone="resnet18")}
 
 
-HEADLINE = ("n8_eq", "n8_eq_pj0")  # trained with --seeds; the baselines with --baseline-seeds
+HEADLINE = ("n8_eq", "n8_eq_3x3", "n8_eq_pj0")  # trained with --seeds; the baselines with --baseline-seeds
 
 
 def add_options(parser) -> None:
@@ -138,8 +139,9 @@ def main() -> int:
                   ("n8_eq", REFINED, "n8_eq", LEARNED_REFINED), ("n8_eq", LOOKUP, "thumbnail", None),
                   ("n8_eq", REGRESSION, "thumbnail", None), ("n8_eq", LEARNED_REFINED, "thumbnail", None),
                   ("resnet18", REFINED, "thumbnail", None), ("n1", REFINED, "thumbnail", None),
-                  ("n8_eq", REFINED, "resnet18", REFINED), ("n8_eq", REGRESSION, "n8_eq_pj0", REGRESSION),
-                  ("n8_eq", REFINED, "n8_eq_pj0", REFINED), ("n8_eq_pj0", REFINED, "thumbnail", None),
+                  ("n8_eq", REFINED, "resnet18", REFINED), ("n8_eq", REGRESSION, "n8_eq_3x3", REGRESSION),
+                  ("n8_eq", REFINED, "n8_eq_3x3", REFINED), ("n8_eq_3x3", REFINED, "thumbnail", None),
+                  ("n8_eq_3x3", REGRESSION, "n8_eq_pj0", REGRESSION), ("n8_eq_3x3", REFINED, "n8_eq_pj0", REFINED),
                   ("n8_eq", REFINED, "n1", REFINED), ("n8_eq", REGRESSION, "n1", REGRESSION)]
         for a, ka, b, kb in claims:
             first = answers[a][roll][ka]

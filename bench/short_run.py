@@ -38,8 +38,8 @@ def main() -> int:
     length = ("--epochs", str(EPOCHS))
     models = {"default": Model(8, "equivariant", protocol.width, extra=length, tag=f"e{EPOCHS}"),
               "mlp": Model(8, "mlp", protocol.width, extra=length, tag=f"e{EPOCHS}"),
-              "e2wrn": Model(8, "equivariant", protocol.width, kernels="e2wrn", extra=length, tag=f"e{EPOCHS}"),
-              "mlp_e2wrn": Model(8, "mlp", protocol.width, kernels="e2wrn", extra=length, tag=f"e{EPOCHS}")}
+              "3x3": Model(8, "equivariant", protocol.width, kernels="resnet", extra=length, tag=f"e{EPOCHS}"),
+              "mlp_3x3": Model(8, "mlp", protocol.width, kernels="resnet", extra=length, tag=f"e{EPOCHS}")}
     timings = {name: [] for name in models}
     for seed in seeds:  # seed-major: an interrupted sweep resumes with every model at the same seeds
         for name, model in models.items():
@@ -49,8 +49,8 @@ def main() -> int:
     labels = {name: model.label for name, model in models.items()}
     baselines = dict(baseline_rows(train_set, test))
     table = seed_table([(labels[n], errors[n], timings[n]) for n in errors], baselines)
-    findings, figures = compare_pairs((("default", "mlp"), ("e2wrn", "mlp"), ("e2wrn", "mlp_e2wrn"),
-                                       ("e2wrn", "default")), labels, errors)
+    findings, figures = compare_pairs((("default", "mlp"), ("default", "mlp_3x3"), ("default", "3x3"),
+                                       ("3x3", "mlp_3x3")), labels, errors)
     thumb = nearest_neighbour_errors(train_set, test)
     thumbs = np.tile(thumb.position_m, (len(seeds), 1)), np.tile(thumb.orientation_deg, (len(seeds), 1))
     for name in models:

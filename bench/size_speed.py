@@ -1,8 +1,9 @@
 """Benchmark: model size and speed. Trainable (escnn) and exported dense parameters; batch-1 CPU
-forward latency at 225 px of the exported N=8 model, the escnn N=8 model in eval mode and the
-exported N=1 model, as ratios measured in one interleaved run; the exported N=8 model under
-onnxruntime, TorchScript and eager torch at the same thread count, idle and beside a CPU-bound
-neighbour process; training images/s of N=8 vs N=1."""
+forward latency at 225 px of the exported N=8 model with the trainer's default kernels (e2wrn's 5x5) and
+with 3x3 kernels, the escnn N=8 model in eval mode and the exported N=1 model, as ratios measured in one
+interleaved run; the default exported N=8 model under onnxruntime, TorchScript and eager torch at the same
+thread count, idle and beside a CPU-bound neighbour process; training images/s of N=8 vs N=1 (3x3 kernels,
+the paper's comparison)."""
 from __future__ import annotations
 
 import argparse
@@ -20,6 +21,9 @@ from runtimes import cpu_neighbour, runtime_callables  # noqa: E402
 
 from eposenet_core.training.loss import LearnedWeightsLoss  # noqa: E402
 from eposenet_core.models.epose_net import EPoseNet, ModelConfig, parameter_report  # noqa: E402
+from eposenet_core.training.trainer import default_kernels  # noqa: E402
+
+DEFAULT_N8 = "exported N=8, e2wrn 5x5 kernels (the default)"
 
 
 def latency_ms(models, size: int, repeats: int, numpy_input: bool = False):
@@ -86,20 +90,24 @@ def main() -> int:
     args = parser.parse_args()
     start = time.perf_counter()
     torch.set_num_threads(args.threads)
+    # the paper's claims compare N=8 and N=1 at one kernel size (3x3); the trainer's default N=8 has e2wrn's 5x5
     reports = {n: parameter_report(ModelConfig(group_order=n)) for n in (8, 1)}
+    default_kernels_report = parameter_report(ModelConfig(group_order=8, kernels=default_kernels(8)))
     torch.manual_seed(0)
     c8, n1 = EPoseNet(ModelConfig(group_order=8)).eval(), EPoseNet(ModelConfig(group_order=1)).eval()
-    models = {"exported N=8": c8.export(), "escnn N=8 (eval mode)": c8, "exported N=1": n1.export()}
+    default8 = EPoseNet(ModelConfig(group_order=8, kernels=default_kernels(8))).eval()
+    models = {DEFAULT_N8: default8.export(), "exported N=8, 3x3 kernels": c8.export(),
+              "escnn N=8 (eval mode), 3x3 kernels": c8, "exported N=1": n1.export()}
     lat = latency_ms(models, args.size, args.repeats)
-    runtime_rows, runtime_figures = runtime_table(models["exported N=8"], args.size, args.repeats, args.threads)
+    runtime_rows, runtime_figures = runtime_table(models[DEFAULT_N8], args.size, args.repeats, args.threads)
     rates = {(n, w, s): training_rate(n, w, s, args.train_batch if s == args.size else 32, args.train_steps)
              for n in (8, 1) for (w, s) in ((1.0, args.size), (0.5, 65))}
-    params = ["| | N=8 | N=1 | N=8 / N=1 |", "|---|---|---|---|"]
+    params = ["| | N=8, 3x3 kernels | N=1 | N=8 / N=1 | N=8, e2wrn 5x5 kernels (default) |", "|---|---|---|---|---|"]
     for key, label in (("backbone_trainable", "backbone, trainable (escnn)"),
                        ("backbone_exported", "backbone, exported dense"),
                        ("model_trainable", "whole model, trainable"), ("model_exported", "whole model, exported")):
         a, b = getattr(reports[8], key), getattr(reports[1], key)
-        params.append(f"| {label} | {a:,} | {b:,} | {a / b:.3f} |")
+        params.append(f"| {label} | {a:,} | {b:,} | {a / b:.3f} | {getattr(default_kernels_report, key):,} |")
     base = lat["exported N=1"]
     speed = ["| model (batch 1, %d px) | forward ms | / exported N=1 |" % args.size, "|---|---|---|"]
     speed += [f"| {name} | {ms:.1f} | {ms / base:.2f} |" for name, ms in lat.items()]
@@ -113,7 +121,8 @@ def main() -> int:
                       *train_rows])
     print(body)
     write_section("size_speed", body)
-    save_json("size_speed", {"params": {str(n): vars(r) for n, r in reports.items()}, "latency_ms": lat,
+    save_json("size_speed", {"params": {**{str(n): vars(r) for n, r in reports.items()},
+                                        "8_default_kernels": vars(default_kernels_report)}, "latency_ms": lat,
                              "runtimes": runtime_figures,
                              "train_images_per_s": {f"n{n}_w{w}_s{s}": r for (n, w, s), r in rates.items()}})
     return 0

@@ -168,9 +168,12 @@ def main() -> int:
         tr = s["train_images_per_s"]
         lines.append(f"- **About 1/N of the parameters** {held(ratio < 0.2)}: backbone {ratio:.3f} of N=1's "
                      f"trainable parameters, identical exported size.")
-        lines.append(f"- **Similar inference cost** {held(lat['exported N=8'] / lat['exported N=1'] < 1.2)}: "
-                     f"exported N=8 {lat['exported N=8']:.1f} ms vs N=1 {lat['exported N=1']:.1f} ms at batch 1; the "
-                     f"escnn model in eval mode takes {lat['escnn N=8 (eval mode)']:.1f} ms.")
+        n8, default8 = lat["exported N=8, 3x3 kernels"], lat["exported N=8, e2wrn 5x5 kernels (the default)"]
+        lines.append(f"- **Similar inference cost** {held(n8 / lat['exported N=1'] < 1.2)}: "
+                     f"exported N=8 {n8:.1f} ms vs N=1 {lat['exported N=1']:.1f} ms at batch 1 (both 3x3 kernels); "
+                     f"the escnn model in eval mode takes {lat['escnn N=8 (eval mode), 3x3 kernels']:.1f} ms. The "
+                     f"trainer's default N=8, with e2wrn's 5x5 kernels, takes {default8:.1f} ms "
+                     f"({default8 / n8:.2f}x the 3x3 model).")
         key8 = next(k for k in tr if k.startswith("n8_w1.0"))
         key1 = key8.replace("n8", "n1")
         speed = tr[key8] / tr[key1]

@@ -30,9 +30,9 @@ BENCH = Path(__file__).resolve().parent
 def models(width: float):
     return {
         "n8_eq": Model(8, "equivariant", width),
-        "n8_mlp": Model(8, "mlp", width),
-        "n8_eq_pm": parameter_matched(8, width),
-        "n8_eq_e2wrn": Model(8, "equivariant", width, kernels="e2wrn"),
+        "n8_eq_3x3": Model(8, "equivariant", width, kernels="resnet"),
+        "n8_mlp_3x3": Model(8, "mlp", width, kernels="resnet"),
+        "n8_eq_pm_3x3": parameter_matched(8, width, kernels="resnet"),
         "n1": Model(1, "mlp", width),
         "resnet18": Model(1, "mlp", width, backbone="resnet18"),
     }
@@ -51,8 +51,8 @@ def main() -> int:
     errors = {name: seed_errors(out, model.key, protocol, seeds, test) for name, model in chosen.items()}
     baselines = dict(baseline_rows(train_set, test))
     table = seed_table([(m.label, errors[n], timings[n]) for n, m in chosen.items()], baselines)
-    claims = [("n8_eq", "n1"), ("n8_eq", "resnet18"), ("n8_mlp", "n1"), ("n8_mlp", "resnet18"),
-              ("n8_eq_pm", "n1"), ("n8_eq_pm", "resnet18"), ("n8_eq_e2wrn", "n8_eq"), ("n8_eq", "n8_mlp")]
+    claims = [("n8_eq", "n1"), ("n8_eq", "resnet18"), ("n8_eq", "n8_eq_3x3"), ("n8_eq_3x3", "n1"),
+              ("n8_mlp_3x3", "n1"), ("n8_eq_pm_3x3", "n1"), ("n8_eq_3x3", "n8_mlp_3x3")]
     findings, figures = compare_pairs(claims, {n: m.label for n, m in chosen.items()}, errors)
     validation_curves(BENCH / "validation_curves.png", {chosen[n].label: out / f"{chosen[n].key}_s0" for n in chosen},
                       f"{protocol.name} protocol, seed 0")

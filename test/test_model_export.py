@@ -95,14 +95,17 @@ def test_exported_model_runs_without_escnn(tmp_path):
     assert out.stdout.strip() == "(1, 3) (1, 4)"
 
 
-@pytest.mark.parametrize("group_order,head", [(1, "mlp"), (8, "mlp"), (8, "equivariant"), (4, "equivariant")])
-def test_onnx_export_equals_the_escnn_model(tmp_path, group_order, head):
+@pytest.mark.parametrize("group_order,head,kernels", [
+    (1, "mlp", "resnet"), (8, "mlp", "resnet"), (8, "equivariant", "resnet"), (8, "equivariant", "e2wrn"),
+    (4, "equivariant", "resnet")])
+def test_onnx_export_equals_the_escnn_model(tmp_path, group_order, head, kernels):
     """eposenet-export's ONNX file, run by onnxruntime, against the escnn model in eval mode."""
     from eposenet_core.runtime.model_files import model_state, save_onnx
     from eposenet_core.runtime.loader import load_pose_model
 
     torch.manual_seed(group_order)
-    config = ModelConfig(group_order=group_order, head=head, width=0.125, mlp_dims=(64, 64))  # N=1 builds in seconds
+    config = ModelConfig(group_order=group_order, head=head, width=0.125, mlp_dims=(64, 64),  # N=1 builds in seconds
+                         kernels=kernels)
     model = EPoseNet(config)
     model.set_position_statistics([1.0, 2.0, 3.0], [0.5, 2.0, 1.0])
     model.train()
@@ -123,3 +126,18 @@ def test_onnx_export_equals_the_escnn_model(tmp_path, group_order, head):
     if head == "equivariant":  # the deployed file keeps the roll equivariance
         t_rot = onnx_model.predict(np.ascontiguousarray(np.rot90(x, 1, axes=(2, 3)))).position
         assert np.abs(t_rot - t).max() < 1e-4 * np.abs(t).max()
+
+
+def test_the_export_check_weighs_the_descriptor_against_its_magnitude():
+    """float32 rounding of a descriptor with entries in the tens (3e-4 on 80, as a trained N=8 model with 5x5
+    kernels gave) passes the export check; a descriptor a thousandth off, or 3e-4 off at entries below 1,
+    does not."""
+    from eposenet_core.commands.export import TOLERANCE, descriptor_difference
+
+    expected = np.random.default_rng(0).normal(size=(2, 256)).astype(np.float32)
+    large = expected * (80.0 / np.abs(expected).max())
+    assert descriptor_difference(large, large + 3e-4) < TOLERANCE
+    assert descriptor_difference(large, large * 1.001) > TOLERANCE
+    small = expected * (0.5 / np.abs(expected).max())
+    assert descriptor_difference(small, small + 3e-4) > TOLERANCE
+    assert descriptor_difference(small, small + 1e-6) < TOLERANCE

@@ -58,3 +58,15 @@ def test_dataloader_workers_default_to_zero_on_the_cpu_and_two_on_a_gpu(tmp_path
 
     assert parse_run_args(["--out", str(tmp_path)]).workers is None
     assert default_workers(torch.device("cpu")) == 0 and default_workers(torch.device("cuda", 0)) == 2
+
+
+def test_the_kernels_default_to_e2wrn_where_the_group_has_45_degree_rotations(tmp_path):
+    """5x5 block convolutions for N > 4 (bench/short_run.py), 3x3 below and for the torchvision backbone;
+    a given --kernels is kept."""
+    def kernels(*options: str) -> str:
+        return parse_run_args(["--out", str(tmp_path), *options]).kernels
+
+    assert kernels() == "e2wrn" and kernels("--group-order", "16") == "e2wrn"
+    assert kernels("--group-order", "4") == "resnet" and kernels("--group-order", "1") == "resnet"
+    assert kernels("--backbone", "resnet18") == "resnet"
+    assert kernels("--kernels", "resnet") == "resnet" and kernels("--group-order", "4", "--kernels", "e2wrn") == "e2wrn"

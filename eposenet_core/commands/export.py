@@ -52,8 +52,14 @@ def run_database(payload: Dict[str, Any], model, preprocessing, keys: str = APPE
     return database
 
 
+def descriptor_difference(expected: np.ndarray, got: np.ndarray) -> float:
+    """Largest difference of two descriptors relative to their largest magnitude (at least 1): a trained
+    model's entries grow to tens, and float32's rounding grows with them."""
+    return float(np.abs(expected - got).max()) / max(1.0, float(np.abs(expected).max()))
+
+
 def largest_difference(model, exported, probe: np.ndarray) -> float:
-    """Largest difference between the checkpoint's pose (and sigma, and descriptor) and the file's."""
+    """Largest difference between the checkpoint's pose (and sigma, descriptor and phase) and the file's."""
     with torch.no_grad():
         reference = [v.numpy() for v in model(torch.from_numpy(probe))]
         dense = [v.numpy() for v in model.export()(torch.from_numpy(probe))]
@@ -64,7 +70,7 @@ def largest_difference(model, exported, probe: np.ndarray) -> float:
         expected.append(calibrated_sigma(reference[2], exported.metadata.get("uncertainty_calibration")))
     diffs = [float(np.abs(e - g).max()) for e, g in zip(expected, got)]
     described = dict(zip(names_of_outputs(len(dense)), dense))
-    diffs.append(float(np.abs(described[DESCRIPTOR_OUTPUT] - values[DESCRIPTOR_OUTPUT]).max()))
+    diffs.append(descriptor_difference(described[DESCRIPTOR_OUTPUT], values[DESCRIPTOR_OUTPUT]))
     turn = described[PHASE_OUTPUT] - values[PHASE_OUTPUT]
     diffs.append(float(np.abs(np.angle(np.exp(1j * turn))).max()))
     return max(diffs)

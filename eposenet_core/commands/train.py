@@ -37,7 +37,8 @@ from ..training.schedule import DEFAULT_STEPS, MIN_DEFAULT_EPOCHS, SCHEDULES
 from ..training.config import TrainConfig
 from ..training.loss import INITIAL_S_Q, INITIAL_S_T, LIKELIHOODS
 from ..training.run_state import restore_from
-from ..training.trainer import VALIDATION_FRACTION, Splits, Trainer, default_head, default_phase_jitter
+from ..training.trainer import (VALIDATION_FRACTION, Splits, Trainer, default_head, default_kernels,
+                                default_phase_jitter)
 
 LOG = logging.getLogger("eposenet.train")
 
@@ -83,9 +84,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--backbone", choices=BACKBONES, default="escnn",
                         help="'escnn': the C_N-equivariant ResNet18; 'resnet18': torchvision's ResNet18 "
                         "(plain Conv2d, full kernels), the classical baseline a user would pick")
-    parser.add_argument("--kernels", choices=KERNELS, default="resnet",
+    parser.add_argument("--kernels", choices=KERNELS,
                         help="escnn block convolutions: 'resnet' 3x3, or 'e2wrn' (escnn's examples/e2wrn.py: "
-                        "5x5 for N > 4, sigma=None, frequencies_cutoff 3r)")
+                        "5x5 for N > 4, sigma=None, frequencies_cutoff 3r), which learns faster at N=8 and costs "
+                        "more per frame on the robot (default: e2wrn for N > 4, resnet otherwise; docs/model.md)")
     parser.add_argument("--pretrained", type=Path, metavar="FILE",
                         help="with --backbone resnet18 (width 1): start from this ImageNet ResNet18 state dict "
                         "(torchvision's keys; nothing is downloaded)")
@@ -226,6 +228,8 @@ def parse_run_args(argv: Optional[List[str]]) -> TrainConfig:
             args.head = default_head(args.group_order)
         if args.phase_jitter is None:
             args.phase_jitter = default_phase_jitter(args.head, args.group_order)
+        if args.kernels is None:
+            args.kernels = default_kernels(args.group_order) if args.backbone == "escnn" else "resnet"
         return TrainConfig.from_namespace(args)
     changes = {key: getattr(args, key) for key in given | ({"data"} if args.data is not None else set())}
     stored = run_options(load_checkpoint(Path(args.resume) / LAST_NAME))

@@ -62,6 +62,13 @@ def default_phase_jitter(head: str, group_order: int) -> float:
     return 180.0 / group_order if head == "equivariant" else 0.0
 
 
+def default_kernels(group_order: int) -> str:
+    """escnn's e2wrn choice, 5x5 block convolutions, where the group has 45-degree rotations (N > 4), else
+    ResNet18's 3x3: bench/short_run.py and bench/train_synthetic.py found the 5x5 kernels learning orientation
+    and position faster at N=8, at a higher training and inference cost (docs/model.md#kernels)."""
+    return "e2wrn" if group_order > 4 else "resnet"
+
+
 def default_workers(device: torch.device) -> int:
     """DataLoader workers when --workers is not given: decoding happens once, into the frame cache, and
     workers only crop and batch; two keep a GPU fed, while on the CPU they take cores from training."""
