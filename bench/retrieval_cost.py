@@ -8,7 +8,7 @@ invariant coefficients = 576 dimensions, whitened and cut to 128). Per
 database size: the time of one frame's refinement (keying, projection,
 similarity to every frame, top-K, fusion) at batch 1,
 as a median over repeated calls, beside the bare batch-1 forward of an
-untrained exported N=8 model at 225 px in onnxruntime, measured in the same
+untrained exported N=8 model (default kernels) at 225 px in onnxruntime, measured in the same
 run (the ratio is what the node pays on top of inference); the database's size
 in the model file and in memory. Past 1k frames each size is searched both
 ways: the exact product and the faiss HNSW graph that databases past
@@ -33,6 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from results_md import command_line, machine, write_section  # noqa: E402
 
 from eposenet_core.models.epose_net import EPoseNet, ModelConfig  # noqa: E402
+from eposenet_core.training.trainer import default_kernels  # noqa: E402
 from eposenet_core.runtime.model_files import model_state, save_onnx  # noqa: E402
 from eposenet_core.runtime.loader import load_pose_model  # noqa: E402
 from eposenet_core.runtime.vocabulary import Prediction  # noqa: E402
@@ -56,9 +57,9 @@ def median_ms(call, runs: int) -> float:
 
 
 def forward_ms(runs: int) -> float:
-    """Batch-1 forward of the exported default-width N=8 model at 225 px in onnxruntime."""
+    """Batch-1 forward of the exported default N=8 model (default width and kernels) at 225 px in onnxruntime."""
     torch.manual_seed(0)
-    config = ModelConfig(group_order=8, width=1.0, head="equivariant")
+    config = ModelConfig(group_order=8, width=1.0, head="equivariant", kernels=default_kernels(8))
     payload = {"model_config": config.to_dict(), "model": model_state(EPoseNet(config)),
                "preprocessing": {"image_size": 256, "crop_size": 225}}
     with tempfile.TemporaryDirectory() as folder:
