@@ -8,7 +8,8 @@ equivariant head) and the paper's MLP head on the same backbone run under the
 default length and under the 30 epochs that were the default before it, so the
 table shows both what the default length buys and what each head learns in a
 short run; both heads at the default length also answer retrieval-refined (appearance
-keys, as ``eposenet-export --retrieval`` builds them). Prints and writes the table
+keys, as ``eposenet-export --retrieval`` builds them), and so does the default model with 3x3 kernels
+(the default before e2wrn's 5x5), beside it. Prints and writes the table
 beside the lookup baselines, seed-paired differences, and both heads'
 validation curves against optimiser steps (bench/default_recipe_curves.png).
 """
@@ -38,7 +39,8 @@ from eposenet_core.runtime.named_outputs import REFINED  # noqa: E402
 
 BENCH = Path(__file__).resolve().parent
 SHORT = ("--epochs", "30")  # the default length before this benchmark
-REFINED_VARIANTS = ("default", "mlp")  # also answered retrieval-refined, as eposenet-export --retrieval builds it
+# also answered retrieval-refined, as eposenet-export --retrieval builds it
+REFINED_VARIANTS = ("default", "mlp", "default_3x3")
 
 
 class Variant(NamedTuple):
@@ -52,11 +54,13 @@ class Variant(NamedTuple):
 
 def variants(width: float) -> Dict[str, Variant]:
     equivariant, mlp = Model(8, "equivariant", width), Model(8, "mlp", width)
+    previous = Model(8, "equivariant", width, kernels="resnet")
     return {
         "default": Variant(equivariant, (), equivariant.key, f"{equivariant.label}, default length"),
         "mlp": Variant(mlp, (), mlp.key, f"{mlp.label}, default length"),
         "default_30": Variant(equivariant, SHORT, f"{equivariant.key}_e30", f"{equivariant.label}, 30 epochs"),
         "mlp_30": Variant(mlp, SHORT, f"{mlp.key}_e30", f"{mlp.label}, 30 epochs"),
+        "default_3x3": Variant(previous, (), previous.key, f"{previous.label}, default length"),
     }
 
 
@@ -112,7 +116,9 @@ def main() -> int:
     table = seed_table([(labels[n], errors[n], timings[n]) for n in errors], baselines)
     findings, figures = compare_pairs((("default", "mlp"), ("default", "default_30"), ("mlp", "mlp_30"),
                                        ("default_30", "mlp_30"), ("default_refined", "default"),
-                                       ("default_refined", "mlp_refined"), ("default_refined", "mlp")), labels, errors)
+                                       ("default_refined", "mlp_refined"), ("default_refined", "mlp"),
+                                       ("default", "default_3x3"), ("default_refined", "default_3x3_refined")),
+                                      labels, errors)
     thumb = nearest_neighbour_errors(train_set, test)
     thumbs = np.tile(thumb.position_m, (len(seeds), 1)), np.tile(thumb.orientation_deg, (len(seeds), 1))
     for name in ("default", *[f"{n}_refined" for n in REFINED_VARIANTS]):
