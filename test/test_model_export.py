@@ -141,3 +141,20 @@ def test_the_export_check_weighs_the_descriptor_against_its_magnitude():
     small = expected * (0.5 / np.abs(expected).max())
     assert descriptor_difference(small, small + 3e-4) > TOLERANCE
     assert descriptor_difference(small, small + 1e-6) < TOLERANCE
+
+
+def test_model_info_counts_each_order_with_the_trainers_default_kernels(capsys):
+    """eposenet-model-info reports N=8 with the 5x5 kernels it trains with by default and N=4 with 3x3; a given
+    --kernels is used for every N."""
+    from eposenet_core.commands.model_info import main
+
+    def rows(*options: str):
+        assert main(["--width", "0.125", *options]) == 0
+        return [line.split() for line in capsys.readouterr().out.splitlines()[1:]]
+
+    default = rows("--group-order", "8", "4")
+    assert [(r[0], r[2]) for r in default] == [("8", "e2wrn"), ("4", "resnet")]
+    expected = parameter_report(ModelConfig(group_order=8, width=0.125, kernels="e2wrn")).backbone_trainable
+    assert default[0][3] == f"{expected:,}"
+    resnet = rows("--group-order", "8", "--kernels", "resnet")
+    assert resnet[0][2] == "resnet" and resnet[0][3] != default[0][3]
