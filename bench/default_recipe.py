@@ -25,7 +25,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import cpu_seconds, save_json, seed_errors, seed_runs, start_sweep  # noqa: E402
-from retrieval import run_answers, stacked  # noqa: E402
+from retrieval import refined_errors  # noqa: E402
 from models import Model  # noqa: E402
 from results_md import write_section  # noqa: E402
 from roll_split import roll_section  # noqa: E402
@@ -35,7 +35,6 @@ from stats import mean_std  # noqa: E402
 from eposenet_core.data.datasets.synthetic import SyntheticDataset  # noqa: E402
 from eposenet_core.runtime.checkpoint import load_checkpoint  # noqa: E402
 from eposenet_core.evaluation.baselines import baseline_rows, nearest_neighbour_errors  # noqa: E402
-from eposenet_core.runtime.named_outputs import REFINED  # noqa: E402
 
 BENCH = Path(__file__).resolve().parent
 SHORT = ("--epochs", "30")  # the default length before this benchmark
@@ -108,8 +107,7 @@ def main() -> int:
     errors = {name: seed_errors(out, variant.key, protocol, seeds, test) for name, variant in chosen.items()}
     labels = {n: v.label for n, v in chosen.items()}
     for name in REFINED_VARIANTS:  # the pose a file exported with --retrieval answers
-        answers = [run_answers(out / f"{chosen[name].key}_s{s}", {"test": test})[0]["test"][REFINED] for s in seeds]
-        errors[f"{name}_refined"] = stacked(answers)
+        errors[f"{name}_refined"] = refined_errors(out, chosen[name].key, seeds, test)
         labels[f"{name}_refined"] = f"{chosen[name].label}, retrieval-refined"
         timings[f"{name}_refined"] = timings[name]
     baselines = dict(baseline_rows(train_set, test))

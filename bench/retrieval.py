@@ -91,6 +91,12 @@ def stacked(per_seed: List[PoseErrors]) -> Errors:
     return np.stack([e.position_m for e in per_seed]), np.stack([e.orientation_deg for e in per_seed])
 
 
+def refined_errors(out: Path, key: str, seeds: List[int], test: SyntheticDataset) -> Errors:
+    """Errors on ``test`` of the retrieval-refined pose of each seed's run of ``key``, the pose a file exported
+    with --retrieval answers (appearance keys)."""
+    return stacked([run_answers(out / f"{key}_s{s}", {"test": test})[0]["test"][REFINED] for s in seeds])
+
+
 def table(rows: List[Tuple[str, Errors]], baselines: Dict[str, Dict[str, float]]) -> str:
     lines = ["| answer | median position [m] | median orientation [deg] | seeds |", "|---|---|---|---|"]
     for name, errors in rows:

@@ -4,7 +4,8 @@ Both heads of E-PoseNet N=8, the default equivariant head and the paper's mlp he
 kernels and with escnn's e2wrn kernel choice (``--kernels e2wrn``), train 40 epochs with
 the trainer's defaults and only the sizes that trial used on 2 CPU cores (128 px images, 97 px crops,
 width 0.5; 300 frames of synthetic scene 11, which no default was tuned on); best.ckpt, what
-``eposenet-export RUN`` exports, is tested. Prints and writes the table beside the lookup baselines, the
+``eposenet-export RUN`` exports, is tested; both heads with the default kernels also answer
+retrieval-refined, as ``eposenet-export --retrieval`` builds it. Prints and writes the table beside the lookup baselines, the
 seed-paired differences, and every model's validation curves against optimiser steps
 (bench/short_run_curves.png). bench/default_recipe.py runs the same comparison at 68 px and width 0.25.
 """
@@ -19,6 +20,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import cpu_seconds, save_json, seed_errors, seed_runs, start_sweep  # noqa: E402
 from default_recipe import curves  # noqa: E402
+from retrieval import refined_errors  # noqa: E402
 from models import Model  # noqa: E402
 from results_md import write_section  # noqa: E402
 from roll_split import roll_section  # noqa: E402
@@ -30,6 +32,7 @@ from eposenet_core.evaluation.baselines import baseline_rows, nearest_neighbour_
 
 BENCH = Path(__file__).resolve().parent
 EPOCHS = 40  # the length of the issue's trial
+REFINED_VARIANTS = ("default", "mlp")  # also answered retrieval-refined, as eposenet-export --retrieval builds it
 
 
 def main() -> int:
@@ -47,13 +50,18 @@ def main() -> int:
     train_set, test = SyntheticDataset(protocol.spec, "train"), SyntheticDataset(protocol.spec, "test")
     errors = {name: seed_errors(out, model.key, protocol, seeds, test) for name, model in models.items()}
     labels = {name: model.label for name, model in models.items()}
+    for name in REFINED_VARIANTS:
+        errors[f"{name}_refined"] = refined_errors(out, models[name].key, seeds, test)
+        labels[f"{name}_refined"] = f"{labels[name]}, retrieval-refined"
+        timings[f"{name}_refined"] = timings[name]
     baselines = dict(baseline_rows(train_set, test))
     table = seed_table([(labels[n], errors[n], timings[n]) for n in errors], baselines)
     findings, figures = compare_pairs((("default", "mlp"), ("default", "mlp_3x3"), ("default", "3x3"),
-                                       ("3x3", "mlp_3x3")), labels, errors)
+                                       ("3x3", "mlp_3x3"), ("default_refined", "mlp_refined"),
+                                       ("default_refined", "mlp")), labels, errors)
     thumb = nearest_neighbour_errors(train_set, test)
     thumbs = np.tile(thumb.position_m, (len(seeds), 1)), np.tile(thumb.orientation_deg, (len(seeds), 1))
-    for name in models:
+    for name in errors:
         line, figures[f"{name}_minus_thumbnail"] = compare(f"{labels[name]} minus the 16x12 thumbnail lookup",
                                                            errors[name], thumbs, paired_seeds=True)
         findings.append(line)
