@@ -5,8 +5,8 @@ kernels and with escnn's e2wrn kernel choice (``--kernels e2wrn``), train 40 epo
 the trainer's defaults and only the sizes that trial used on 2 CPU cores (128 px images, 97 px crops,
 width 0.5; 300 frames of synthetic scene 11, which no default was tuned on); best.ckpt, what
 ``eposenet-export RUN`` exports, is tested; both heads with the default kernels also answer
-retrieval-refined, as ``eposenet-export --retrieval`` builds it. Prints and writes the table beside the lookup baselines, the
-seed-paired differences, and every model's validation curves against optimiser steps
+retrieval-refined, as ``eposenet-export --retrieval`` builds it. Prints and writes the table beside the lookup
+baselines, the seed-paired differences, and every model's validation curves against optimiser steps
 (bench/short_run_curves.png). bench/default_recipe.py runs the same comparison at 68 px and width 0.25.
 """
 from __future__ import annotations
