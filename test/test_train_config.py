@@ -60,7 +60,7 @@ def test_dataloader_workers_default_to_zero_on_the_cpu_and_two_on_a_gpu(tmp_path
     assert default_workers(torch.device("cpu")) == 0 and default_workers(torch.device("cuda", 0)) == 2
 
 
-def test_the_kernels_default_to_e2wrn_where_the_group_has_45_degree_rotations(tmp_path):
+def test_the_kernels_default_to_e2wrn_where_the_group_turns_by_less_than_90_degrees(tmp_path):
     """5x5 block convolutions for N > 4 (bench/short_run.py), 3x3 below and for the torchvision backbone;
     a given --kernels is kept."""
     def kernels(*options: str) -> str:

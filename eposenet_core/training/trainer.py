@@ -63,7 +63,7 @@ def default_phase_jitter(head: str, group_order: int) -> float:
 
 
 def default_kernels(group_order: int) -> str:
-    """escnn's e2wrn choice, 5x5 block convolutions, where the group has 45-degree rotations (N > 4), else
+    """escnn's e2wrn choice, 5x5 block convolutions, where the group turns by less than 90 deg (N > 4), else
     ResNet18's 3x3: bench/short_run.py and bench/train_synthetic.py found the 5x5 kernels learning orientation
     and position faster at N=8, at a higher training and inference cost (docs/model.md#kernels)."""
     return "e2wrn" if group_order > 4 else "resnet"
