@@ -24,9 +24,7 @@ class Model:
     @property
     def kernel_choice(self) -> str:
         """The block convolutions this model trains with (ResNet18's own for the torchvision backbone)."""
-        if self.backbone != "escnn":
-            return "resnet"
-        return self.kernels or default_kernels(self.group_order)
+        return self.kernels or default_kernels(self.group_order, self.backbone)
 
     @property
     def key(self) -> str:

@@ -1,7 +1,7 @@
 """Benchmark: what each head learns in a 40-epoch run at the sizes of issue 19's new-user trial.
 
 Both heads of E-PoseNet N=8, the default equivariant head and the paper's mlp head, each with the default
-kernels and with escnn's e2wrn kernel choice (``--kernels e2wrn``), train 40 epochs with
+kernels (escnn's e2wrn choice, 5x5) and with ResNet18's 3x3 (``--kernels resnet``), train 40 epochs with
 the trainer's defaults and only the sizes that trial used on 2 CPU cores (128 px images, 97 px crops,
 width 0.5; 300 frames of synthetic scene 11, which no default was tuned on); best.ckpt, what
 ``eposenet-export RUN`` exports, is tested; both heads with the default kernels also answer

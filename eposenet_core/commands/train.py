@@ -229,7 +229,7 @@ def parse_run_args(argv: Optional[List[str]]) -> TrainConfig:
         if args.phase_jitter is None:
             args.phase_jitter = default_phase_jitter(args.head, args.group_order)
         if args.kernels is None:
-            args.kernels = default_kernels(args.group_order) if args.backbone == "escnn" else "resnet"
+            args.kernels = default_kernels(args.group_order, args.backbone)
         return TrainConfig.from_namespace(args)
     changes = {key: getattr(args, key) for key in given | ({"data"} if args.data is not None else set())}
     stored = run_options(load_checkpoint(Path(args.resume) / LAST_NAME))

@@ -62,11 +62,12 @@ def default_phase_jitter(head: str, group_order: int) -> float:
     return 180.0 / group_order if head == "equivariant" else 0.0
 
 
-def default_kernels(group_order: int) -> str:
+def default_kernels(group_order: int, backbone: str = "escnn") -> str:
     """escnn's e2wrn choice, 5x5 block convolutions, where the group turns by less than 90 deg (N > 4), else
-    ResNet18's 3x3: bench/short_run.py and bench/train_synthetic.py found the 5x5 kernels learning orientation
-    and position faster at N=8, at a higher training and inference cost (docs/model.md#kernels)."""
-    return "e2wrn" if group_order > 4 else "resnet"
+    ResNet18's 3x3 (torchvision's ResNet18 has its own, recorded as 3x3): bench/short_run.py and
+    bench/train_synthetic.py found the 5x5 kernels learning orientation and position faster at N=8, at a higher
+    training and inference cost (docs/model.md#kernels)."""
+    return "e2wrn" if backbone == "escnn" and group_order > 4 else "resnet"
 
 
 def default_workers(device: torch.device) -> int:
