@@ -211,6 +211,23 @@ def test_fit_fusion_weighs_regression_and_lookup_by_their_validation_errors():
     assert abs(report["fused_position_m"] - 0.2) < 1e-6
 
 
+def test_fit_fusion_keeps_its_weights_where_they_do_not_beat_the_regression():
+    """Regression a metre and 10 deg off, the lookup 1.2 m and 12 deg off the same way: blending them raises the
+    validation medians, yet the inverse-variance weights, 1 / (1 + 1.2^2) = 0.4 on the grid, stand. A fit that
+    fell back to the regression alone there (weights 0) switched on a few dozen frames' noise
+    (docs/retrieval.md, "The fusion rule")."""
+    truth = np.array([[0.0, 0.0, 0.0], [3.0, 0.0, 0.0], [0.0, 3.0, 0.0], [3.0, 3.0, 0.0], [6.0, 0.0, 0.0]])
+    off = np.array([1.0, 0.0, 0.0])
+    truth_q = np.tile([1.0, 0.0, 0.0, 0.0], (5, 1))
+    database = RetrievalDatabase.build(np.eye(5), np.zeros(5), truth + 1.2 * off,
+                                       roll_quaternions(truth_q, np.full(5, np.radians(12.0))))
+    regression = Prediction(truth + off, roll_quaternions(truth_q, np.full(5, np.radians(10.0))))
+    fusion, report = fit_fusion(database, regression, np.eye(5), np.zeros(5), truth, truth_q, neighbour_choices=(1,))
+    assert (fusion.position_weight, fusion.orientation_weight) == (0.4, 0.4)
+    assert abs(report["fused_position_m"] - 1.08) < 1e-6 and abs(report["fused_orientation_deg"] - 10.8) < 1e-6
+    assert abs(report["regression_position_m"] - 1.0) < 1e-6
+
+
 def test_mean_quaternion_ignores_the_sign():
     q = np.array([[[1.0, 0.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0]]])
     assert np.allclose(mean_quaternion(q), [[1.0, 0.0, 0.0, 0.0]])

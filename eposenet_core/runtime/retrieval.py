@@ -332,10 +332,12 @@ def fit_fusion(database: RetrievalDatabase, regression: Prediction, queries: np.
     grid followed the noise of a few dozen frames (bench/RESULTS.md, "Retrieval-refined pose"). The count and
     temperature are then chosen by the sum of the fused pose's two medians, each relative to the
     regression's, so neither unit dominates (ties go to fewer neighbours and the lower temperature). The
-    regression alone (weights 0) wins when nothing beats it.
+    weights stand even where no pair beats the regression on these frames: falling back to the regression
+    alone there was a switch on a few dozen frames' noise, and cost test accuracy and seed spread
+    (docs/retrieval.md, "The fusion rule").
     """
     base = _medians(regression.position, regression.quaternion, positions_gt, quaternions_gt)
-    best: Tuple[float, Fusion, Dict[str, float]] = (2.0, Fusion(1, 0.0, 0.0), base)
+    best: Tuple[float, Fusion, Dict[str, float]] = (float("inf"), Fusion(1, 0.0, 0.0), base)
     counts = sorted({min(k, len(database)) for k in neighbour_choices})
     for k, temperature in [(k, t) for k in counts for t in sorted(set(temperature_choices)) if k > 1 or t == 0]:
         looked_t, looked_q = database.lookup(queries, phases, k, temperature)
