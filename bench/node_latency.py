@@ -48,6 +48,8 @@ from runtimes import cpu_neighbour  # noqa: E402
 RUNTIMES = {"onnxruntime": ("model.onnx", save_onnx), "TorchScript": ("model.pt", save_torchscript)}
 REFINED = "onnxruntime, retrieval-refined"
 FUSION = Fusion(neighbours=4, position_weight=0.5, orientation_weight=0.5)  # the most neighbours export fits often
+# the rolled queries' rule export fits for an equivariant head: both rules' poses are computed for every frame
+ROLLED_FUSION = Fusion(neighbours=8, position_weight=0.6, orientation_weight=0.8, temperature=0.02)
 
 
 def make_models(folder: Path, width: float, crop: int, refine_frames: int) -> dict:
@@ -68,7 +70,7 @@ def make_models(folder: Path, width: float, crop: int, refine_frames: int) -> di
     database = RetrievalDatabase.build(rng.normal(size=(refine_frames, dims)),
                                        rng.uniform(-np.pi, np.pi, refine_frames), rng.normal(size=(refine_frames, 3)),
                                        quaternions / np.linalg.norm(quaternions, axis=1, keepdims=True))
-    database.fusion = FUSION
+    database.fusion, database.rolled_fusion = FUSION, ROLLED_FUSION
     paths[REFINED] = folder / "refined.onnx"
     save_onnx(payload, paths[REFINED], database)
     return paths

@@ -84,7 +84,8 @@ def run_answers(run: Path, tests: Dict[str, SyntheticDataset]) -> Tuple[Dict[str
             for k, p in predict_variants_dataset(model, test).items():
                 key = k if k == REGRESSION else prefix + k
                 answers[name][key] = PoseErrors.between(p.position, p.quaternion, test.positions, test.quaternions)
-    return answers, {**model.retrieval.fusion.to_dict(), **report}
+    rolled = model.retrieval.rolled_fusion
+    return answers, {**model.retrieval.fusion.to_dict(), **report, "rolled": rolled and rolled.to_dict()}
 
 
 def stacked(per_seed: List[PoseErrors]) -> Errors:
@@ -159,8 +160,12 @@ def main() -> int:
             line, figures[key] = compare(f"{about}: {chosen[a].label}: {ANSWERS[ka]} minus {b_label}", first,
                                          second, paired_seeds=b in (a, "thumbnail"))
             findings.append(line)
+
+    def rule(f: Dict) -> str:
+        return f"{f['neighbours']} neighbour(s), weights {f['position_weight']:.1f} / {f['orientation_weight']:.1f}"
+
     fusion_lines = [f"- {chosen[n].label}: " + "; ".join(
-        f"seed {s}: {f['neighbours']} neighbour(s), weights {f['position_weight']:.1f} / {f['orientation_weight']:.1f}"
+        f"seed {s}: {rule(f)}" + (f" (rolled queries: {rule(f['rolled'])})" if f.get("rolled") else "")
         for s, f in zip(seeds[n], fusions[n])) for n in chosen]
     cpu = cpu_seconds([t for ts in timings.values() for t in ts])
     body = "\n".join([
@@ -176,7 +181,9 @@ def main() -> int:
         "bootstrap over seeds and frames and a t interval over per-seed medians (paired by seed, with the seeds "
         "resampled together, where one run answers twice or faces the fixed thumbnail baseline; Welch's across "
         "models):", "", *findings, "",
-        "Fusion rules fitted on each run's validation frames (neighbours, position / orientation weight):", "",
+        "Fusion rules fitted on each run's validation frames (neighbours, position / orientation weight; in "
+        "brackets the rule of queries rolled past 30 deg from their nearest frame, fitted on the validation "
+        "frames rolled):", "",
         *fusion_lines])
     print(body)
     write_section("retrieval", body)

@@ -106,7 +106,8 @@ def main() -> int:
             database = RetrievalDatabase.build(route_keys(rng, rng.uniform(0, 1, size), DIMS[keys]),
                                                rng.uniform(-np.pi, np.pi, size), rng.normal(size=(size, 3)),
                                                quats / np.linalg.norm(quats, axis=1, keepdims=True), keys=keys)
-            database.fusion = Fusion(4, 0.5, 0.5)
+            # the two rules export fits for an equivariant head (runtime/retrieval.py: rolled_fusion)
+            database.fusion, database.rolled_fusion = Fusion(4, 0.5, 0.5), Fusion(8, 0.6, 0.8, 0.02)
             queries = recall_queries(rng, database, DIMS[keys])
             database.reindex(exact_limit=size)
             exact = database.neighbours(queries, 4)[1]  # the similarities of the exact 4 nearest

@@ -228,6 +228,47 @@ def test_fit_fusion_keeps_its_weights_where_they_do_not_beat_the_regression():
     assert abs(report["regression_position_m"] - 1.0) < 1e-6
 
 
+def test_a_query_rolled_past_the_limit_takes_the_rolled_rule():
+    """Two queries that look like frame 0, one at its phase and one rolled 1 rad (57 deg) from it: the first is
+    fused by the training roll's rule (0.2), the second by the rolled rule (0.8); a phase 6.18 rad is 0.1 rad
+    from 0, not 354 deg. Given a fusion, every query takes it."""
+    identity = np.tile([1.0, 0.0, 0.0, 0.0], (2, 1))
+    database = RetrievalDatabase.build(np.eye(2), np.zeros(2), np.array([[0.0, 0, 0], [5.0, 0, 0]]), identity)
+    database.fusion, database.rolled_fusion = Fusion(1, 0.2, 0.0), Fusion(1, 0.8, 0.0)
+    queries, phases = np.array([[1.0, 0.0], [1.0, 0.0], [1.0, 0.0]]), np.array([0.0, 1.0, 2 * np.pi - 0.1])
+    assert np.allclose(database.relative_roll_deg(queries, phases), [0.0, np.degrees(1.0), np.degrees(0.1)])
+    regression = Prediction(np.tile([2.0, 0.0, 0.0], (3, 1)), np.tile([1.0, 0.0, 0.0, 0.0], (3, 1)))
+    refined = database.refine(regression, queries, phases)
+    assert np.allclose(refined.position[:, 0], [1.6, 0.4, 1.6])
+    assert np.allclose(database.refine(regression, queries, phases, Fusion(1, 0.5, 0.0)).position[:, 0], 1.0)
+    database.rolled_fusion = None
+    assert np.allclose(database.refine(regression, queries, phases).position[:, 0], 1.6)
+
+
+def test_the_rolled_rule_is_stored_and_a_file_without_one_stays_format_3():
+    """A database with a rule for rolled queries is format 4 and reads back with it; without one it is written
+    as format 3, which nodes from before the rolled rule read."""
+    import base64
+    import io
+
+    x = smooth_images(4).numpy()
+    database = RetrievalDatabase.build(canonical_thumbnails(x, np.zeros(4))[:, 0], np.zeros(4),
+                                       np.arange(12.0).reshape(4, 3), np.tile([1.0, 0, 0, 0], (4, 1)),
+                                       keys=APPEARANCE)
+    database.fusion = Fusion(2, 0.3, 0.5, 0.02)
+
+    def stored_format(db):
+        with np.load(io.BytesIO(base64.b64decode(db.to_text()))) as data:
+            return int(data["format"])
+
+    assert stored_format(database) == 3 and RetrievalDatabase.from_text(database.to_text()).rolled_fusion is None
+    database.rolled_fusion = Fusion(4, 0.6, 0.8, 0.01)
+    again = RetrievalDatabase.from_text(database.to_text())
+    assert stored_format(database) == 4
+    assert (again.fusion, again.rolled_fusion) == (database.fusion, database.rolled_fusion)
+    assert isinstance(again.rolled_fusion.neighbours, int)
+
+
 def test_mean_quaternion_ignores_the_sign():
     q = np.array([[[1.0, 0.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0]]])
     assert np.allclose(mean_quaternion(q), [[1.0, 0.0, 0.0, 0.0]])
@@ -315,6 +356,32 @@ def test_the_built_database_holds_every_frame_at_its_own_phase():
     assert top[:, 0].tolist() == list(range(len(train), len(train) + len(val)))
     assert np.all(offsets == 0) and similarity.min() > 0.999
     assert np.allclose(database.positions[len(train):], val.positions)
+
+
+def test_export_fits_a_rule_for_rolled_queries_only_for_a_head_with_a_phase():
+    """build_database rolls the validation frames (RolledFrames: at 0 deg the centred crop, labels rolled with
+    the image) and fits the rolled rule on those past ROLLED_DEG; the mlp head, without a phase, gets none."""
+    from eposenet_core.data.datasets.base import held_out_split
+    from eposenet_core.data.datasets.synthetic import SyntheticDataset
+    from eposenet_core.data.synthetic_scene import SyntheticSpec
+    from eposenet_core.data.training_frames import RolledFrames, TrainingFrames
+    from eposenet_core.evaluation.training_descriptors import build_database
+
+    train, val = held_out_split(SyntheticDataset(SyntheticSpec(seed=4, width=48, height=36, train_frames=40),
+                                                 "train"), 0.4)
+    payload = tiny_payload()
+    model, preprocessing = model_from_checkpoint(payload)
+    rolled = RolledFrames(val, preprocessing, [0.0, 90.0] + [0.0] * (len(val) - 2))
+    plain = TrainingFrames(val, preprocessing, random_crop=False)
+    assert torch.equal(rolled[0][0], plain[0][0]) and not torch.allclose(rolled[1][0], plain[1][0])
+    assert np.allclose(rolled[1][2].numpy(), rolled_quaternion(val.quaternions[1], 90.0), atol=1e-6)
+    database, _ = build_database(TorchPoseModel(model.export(), preprocessing, {}), train, val)
+    assert database.rolled_fusion is not None and database.rolled_fusion.neighbours >= 1
+    payload["model_config"] = {**payload["model_config"], "head": "mlp"}
+    torch.manual_seed(0)
+    payload["model"] = model_state(EPoseNet(ModelConfig.from_dict(payload["model_config"])))
+    model, preprocessing = model_from_checkpoint(payload)
+    assert build_database(TorchPoseModel(model.export(), preprocessing, {}), train, val)[0].rolled_fusion is None
 
 
 def test_database_formats_old_and_new():

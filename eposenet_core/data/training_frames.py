@@ -3,8 +3,9 @@ crops, as torch tensors."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional, Tuple, Union
+from typing import Optional, Sequence, Tuple, Union
 
+import numpy as np
 import torch
 
 from .datasets.base import PoseDataset
@@ -76,3 +77,29 @@ class TrainingFrames(torch.utils.data.Dataset):
             if self.colour_jitter:
                 crop = jitter_colours(crop, self.colour_jitter, generator)
         return torch.from_numpy(chw_float(crop)), self._positions[index], quaternion
+
+
+class RolledFrames(TrainingFrames):
+    """Centred crops each rolled by its own fixed angle (``angles_deg``, one per frame), labels rolled to
+    match: held-out frames as a camera rolled away from the training frames sees them, for fitting the
+    retrieval fusion of rolled queries (evaluation/training_descriptors.py)."""
+
+    def __init__(self, base: PoseDataset, preprocessing: Preprocessing, angles_deg: Sequence[float],
+                 cache_dir: Optional[Path] = None):
+        super().__init__(base, preprocessing, random_crop=False, cache_dir=cache_dir, name="rolled")
+        if len(angles_deg) != len(base):
+            raise ValueError(f"{len(angles_deg)} roll angles for {len(base)} frames")
+        self.angles_deg = np.asarray(angles_deg, np.float64)
+
+    def __getitem__(self, key: Union[int, Tuple[int, int]]):
+        index = key[1] if isinstance(key, tuple) else key
+        resized = self.frames[index]
+        top, left = self.preprocessing.centre_offsets(resized.shape[:2])
+        angle = float(self.angles_deg[index])
+        crop = rolled_crop(resized, top, left, self.preprocessing.crop_size, angle)
+        return (torch.from_numpy(chw_float(crop)), self._positions[index],
+                torch.as_tensor(rolled_quaternion(self.base.quaternions[index], angle), dtype=torch.float32))
+
+    def quaternions(self) -> np.ndarray:
+        """Every frame's rolled label [N, 4] (w, x, y, z)."""
+        return np.stack([rolled_quaternion(q, a) for q, a in zip(self.base.quaternions, self.angles_deg)])

@@ -1,20 +1,24 @@
-"""The retrieval database of a run: its training frames keyed through its own network, the fusion rule
-fitted on its held-out validation frames, then those frames added for lookup (see runtime/retrieval.py)."""
+"""The retrieval database of a run: its training frames keyed through its own network, the fusion rules
+fitted on its held-out validation frames (as recorded, and rolled for the rule of rolled queries), then those
+frames added for lookup (see runtime/retrieval.py)."""
 from __future__ import annotations
 
 import logging
-from typing import Dict, Tuple
+from typing import Dict, Optional, Tuple
 
 import numpy as np
 
 from ..data.datasets.base import PoseDataset
+from ..data.training_frames import RolledFrames
 from .inference import describe_dataset
 from ..runtime.named_outputs import NamedOutputModel
 from ..runtime.disagreement import SigmaWidening, disagreement, fit_widening
-from ..runtime.retrieval import APPEARANCE, RetrievalDatabase, fit_fusion, fuse
+from ..runtime.retrieval import APPEARANCE, ROLLED_DEG, Fusion, RetrievalDatabase, fit_fusion, fuse_each
 from ..runtime.vocabulary import Prediction
 
 LOG = logging.getLogger("eposenet.retrieval")
+MIN_ROLLED_FRAMES = 8  # fewer rolled validation frames past ROLLED_DEG than this fit no rule of their own
+ROLL_SEED = 0  # the validation frames' roll angles, uniform in +/-180 deg, are drawn from this seed
 
 
 def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset, keys: str = APPEARANCE,
@@ -35,24 +39,57 @@ def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset
         model, val, batch_size, appearance_offsets=database.query_offsets_deg if appearance else None)
     database.fusion, report = fit_fusion(database, val_regression, val_keys, val_phases,
                                          val.positions, val.quaternions)
+    if np.any(phases != 0):  # a head with a roll phase can tell a rolled query from its neighbours
+        database.rolled_fusion = fitted_rolled_fusion(model, database, val, batch_size)
     if val_regression.sigma is not None:
         database.widening = fitted_widening(database, val_regression, val_keys, val_phases, val)
     at_phase = val_keys[:, database.query_offsets_deg.index(0.0)] if appearance else val_keys
     database.add(at_phase, val_phases, val.positions, val.quaternions)
-    LOG.info("fusion fitted on validation: %d neighbour(s) at temperature %g, position weight %.1f, orientation "
-             "weight %.1f (validation median %.3f m / %.2f deg, regression alone %.3f m / %.2f deg)",
-             database.fusion.neighbours, database.fusion.temperature, database.fusion.position_weight,
-             database.fusion.orientation_weight,
-             report["fused_position_m"], report["fused_orientation_deg"], report["regression_position_m"],
-             report["regression_orientation_deg"])
+    LOG.info("fusion fitted on validation: %s (validation median %.3f m / %.2f deg, regression alone %.3f m / "
+             "%.2f deg)", describe_fusion(database.fusion), report["fused_position_m"],
+             report["fused_orientation_deg"], report["regression_position_m"], report["regression_orientation_deg"])
     return database, report
+
+
+def describe_fusion(fusion: Fusion) -> str:
+    """One phrase for logs: the rule's neighbours, temperature and weights."""
+    return (f"{fusion.neighbours} neighbour(s) at temperature {fusion.temperature:g}, position weight "
+            f"{fusion.position_weight:.1f}, orientation weight {fusion.orientation_weight:.1f}")
+
+
+def fitted_rolled_fusion(model: NamedOutputModel, database: RetrievalDatabase, val: PoseDataset,
+                         batch_size: int = 32) -> Optional[Fusion]:
+    """The rule of queries rolled past ROLLED_DEG from their nearest frame, fitted on the validation frames
+    rolled by angles uniform in +/-180 deg (those that end up past it); None with too few of them.
+
+    The regression errs more the further a camera rolls from the training frames, the lookup in roll-canonical
+    keys hardly more, so rolled queries need more of the lookup than the training roll's rule gives them
+    (docs/retrieval.md, "The fusion rule")."""
+    angles = np.random.default_rng(ROLL_SEED).uniform(-180.0, 180.0, len(val))
+    frames = RolledFrames(val, model.preprocessing, angles)
+    appearance = database.keys == APPEARANCE
+    regression, keys, phases = describe_dataset(model, val, batch_size, frames=frames,
+                                                appearance_offsets=database.query_offsets_deg if appearance else None)
+    far = database.relative_roll_deg(keys, phases) > ROLLED_DEG
+    if far.sum() < MIN_ROLLED_FRAMES:
+        LOG.info("no rule of its own for rolled queries: %d of %d rolled validation frames lie past %g deg",
+                 far.sum(), len(val), ROLLED_DEG)
+        return None
+    sigma = None if regression.sigma is None else regression.sigma[far]
+    fusion, report = fit_fusion(database, Prediction(regression.position[far], regression.quaternion[far], sigma),
+                                keys[far], phases[far], val.positions[far], frames.quaternions()[far])
+    LOG.info("fusion of rolled queries (past %g deg from their nearest frame) fitted on %d rolled validation "
+             "frames: %s (their median %.3f m / %.2f deg, regression alone %.3f m / %.2f deg)", ROLLED_DEG,
+             far.sum(), describe_fusion(fusion), report["fused_position_m"], report["fused_orientation_deg"],
+             report["regression_position_m"], report["regression_orientation_deg"])
+    return fusion
 
 
 def fitted_widening(database: RetrievalDatabase, regression: Prediction, keys: np.ndarray, phases: np.ndarray,
                     val: PoseDataset) -> SigmaWidening:
     """The sigma widening of the refined pose, fitted on the validation frames (not yet in the database)."""
-    positions, quaternions, similarity = database.looked_up(keys, phases)
-    refined = fuse(regression, positions, quaternions, database.fusion)
+    positions, quaternions, similarity, rules, which = database.looked_up(keys, phases)
+    refined = fuse_each(regression, positions, quaternions, rules, which)
     errors = disagreement(refined, val.positions, val.quaternions)  # the refined pose's distance to the truth
     widening = fit_widening(regression.sigma, disagreement(regression, positions, quaternions), errors,
                             1.0 - similarity)

@@ -115,6 +115,7 @@ def export_metadata(payload: Dict[str, Any], file_format: str = "checkpoint",
         # the retrieval database's size and fitted fusion rule (the data itself is a separate entry)
         "retrieval": None if retrieval is None else {
             "frames": len(retrieval), "keys": retrieval.keys, "fusion": retrieval.fusion.to_dict(),
+            **({} if retrieval.rolled_fusion is None else {"rolled_fusion": retrieval.rolled_fusion.to_dict()}),
             **({} if retrieval.widening is None else {"sigma_widening": retrieval.widening.to_dict()})},
     }
 

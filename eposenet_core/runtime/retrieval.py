@@ -42,8 +42,11 @@ APPEARANCE, LEARNED = "appearance", "learned"
 KEY_KINDS = (APPEARANCE, LEARNED)
 _STORED_ARRAYS = ("mean", "projection", "descriptors", "positions", "quaternions", "phases")
 # 1: learned keys only (no format entry); 2: key kinds, query offsets, sigma widening, 12 px appearance keys;
-# 3: the fusion's temperature, appearance keys of any thumbnail side
-DATABASE_FORMAT = 3
+# 3: the fusion's temperature, appearance keys of any thumbnail side; 4: a rule for rolled queries
+DATABASE_FORMAT = 4
+# a query whose roll phase (with its winning offset) differs from its nearest frame's by more than this takes
+# the rolled rule: past the +/-30 deg offsets it is keyed at, it is rolled away from the training frames
+ROLLED_DEG = 30.0
 
 
 @dataclass(frozen=True)
@@ -96,6 +99,7 @@ class RetrievalDatabase:
     keys: str = LEARNED       # what the descriptors are: KEY_KINDS
     query_offsets_deg: Tuple[float, ...] = (0.0,)  # phase offsets a query is keyed at; the best match wins
     widening: Optional[SigmaWidening] = None  # the refined pose's sigma (models with uncertainty)
+    rolled_fusion: Optional[Fusion] = None  # the rule of queries rolled past ROLLED_DEG (None: ``fusion``)
 
     def __post_init__(self) -> None:
         # the exact similarity runs on a float32 copy: converting the float16 store on every frame would
@@ -228,7 +232,12 @@ class RetrievalDatabase:
     def lookup_with_similarity(self, queries: np.ndarray, phases: np.ndarray, k: int, temperature: float = 0.0
                                ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`lookup` and the nearest frame's similarity [B] (how like a training frame the query looks)."""
-        top, similarity, offsets = self.neighbours(queries, k)
+        return self._pose_of(self.neighbours(queries, k), phases, k, temperature)
+
+    def _pose_of(self, found: Tuple[np.ndarray, np.ndarray, np.ndarray], phases: np.ndarray, k: int,
+                 temperature: float) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`lookup_with_similarity` from the first ``k`` of :meth:`neighbours`' answer ``found``."""
+        top, similarity, offsets = (part[:, :k] for part in found)
         weights = (np.ones_like(similarity, dtype=np.float64) if temperature <= 0 else
                    np.exp((similarity.astype(np.float64) - similarity[:, :1]) / temperature))
         weights /= weights.sum(axis=1, keepdims=True)
@@ -238,21 +247,35 @@ class RetrievalDatabase:
         positions = np.einsum("bk,bkd->bd", weights, self.positions[top].astype(np.float64))
         return positions, mean_quaternion(rolled, weights), similarity[:, 0].astype(np.float64)
 
+    def relative_roll_deg(self, queries: np.ndarray, phases: np.ndarray) -> np.ndarray:
+        """How far [deg, 0-180] each query is rolled from its nearest frame: their phases' difference, with
+        the winning offset (0 for heads without a phase, whose offsets stay within +/-30 deg)."""
+        return _relative_roll_deg(self.phases, self.neighbours(queries, 1), phases)
+
     def looked_up(self, queries: np.ndarray, phases: np.ndarray, fusion: Optional[Fusion] = None
-                  ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`lookup_with_similarity` with the neighbours and temperature of ``fusion`` (default: the
-        fitted rule)."""
-        fusion = fusion or self.fusion
-        return self.lookup_with_similarity(queries, phases, fusion.neighbours, fusion.temperature)
+                  ) -> Tuple[np.ndarray, np.ndarray, np.ndarray, Tuple[Fusion, ...], np.ndarray]:
+        """Each query's retrieved pose and nearest similarity, as :meth:`lookup_with_similarity`, by the
+        neighbours and temperature of its rule; with the rules and each query's index into them. Given
+        ``fusion``, every query takes it; else a query rolled past :data:`ROLLED_DEG` from its nearest frame
+        takes ``rolled_fusion`` where there is one, the others ``fusion``. One search serves both rules."""
+        rules = (fusion,) if fusion is not None else (
+            (self.fusion,) if self.rolled_fusion is None else (self.fusion, self.rolled_fusion))
+        found = self.neighbours(queries, max(rule.neighbours for rule in rules))
+        which = np.zeros(len(found[0]), np.int64) if len(rules) == 1 else (
+            _relative_roll_deg(self.phases, found, phases) > ROLLED_DEG).astype(np.int64)
+        answers = [self._pose_of(found, phases, rule.neighbours, rule.temperature) for rule in rules]
+        rolled = which.astype(bool)
+        positions, quaternions, similarity = answers[0] if len(rules) == 1 else (
+            np.where(rolled.reshape(-1, *[1] * (plain.ndim - 1)), other, plain) for plain, other in zip(*answers))
+        return positions, quaternions, similarity, rules, which
 
     def refine(self, regression: Prediction, queries: np.ndarray, phases: np.ndarray,
                fusion: Optional[Fusion] = None) -> Prediction:
-        """The regressed poses fused with the retrieved ones by ``fusion`` (default: the fitted rule); with a
-        widening and a regression with sigma, the sigma widened by their disagreement and by the frame's
-        dissimilarity to its nearest training frame (runtime/disagreement.py)."""
-        fusion = fusion or self.fusion
-        positions, quaternions, similarity = self.looked_up(queries, phases, fusion)
-        refined = fuse(regression, positions, quaternions, fusion)
+        """The regressed poses fused with the retrieved ones by ``fusion`` (default: each query's fitted rule,
+        :meth:`looked_up`); with a widening and a regression with sigma, the sigma widened by their
+        disagreement and by the frame's dissimilarity to its nearest training frame (runtime/disagreement.py)."""
+        positions, quaternions, similarity, rules, which = self.looked_up(queries, phases, fusion)
+        refined = fuse_each(regression, positions, quaternions, rules, which)
         if self.widening is None or regression.sigma is None:
             return refined
         sigma = self.widening.widened(regression.sigma, disagreement(regression, positions, quaternions),
@@ -266,8 +289,13 @@ class RetrievalDatabase:
         # existed, so a node of that version still reads it; the new entries come with a format number
         legacy = self.keys == LEARNED and self.widening is None and self.fusion.temperature == 0
         fusion = [self.fusion.neighbours, self.fusion.position_weight, self.fusion.orientation_weight]
+        legacy = legacy and self.rolled_fusion is None
+        # without a rolled rule the entry is format 3, so a node from before format 4 still reads it
         extra = {} if legacy else {
-            "format": np.array(DATABASE_FORMAT), "keys": np.array(self.keys),
+            "format": np.array(DATABASE_FORMAT if self.rolled_fusion is not None else 3),
+            "keys": np.array(self.keys),
+            **({} if self.rolled_fusion is None else
+               {"rolled_fusion": np.array(list(asdict(self.rolled_fusion).values()), np.float64)}),
             "query_offsets_deg": np.asarray(self.query_offsets_deg, np.float64),
             **({} if self.widening is None else {"widening": self.widening.to_array()})}
         np.savez_compressed(buffer, mean=self.mean, projection=self.projection, descriptors=self.descriptors,
@@ -292,6 +320,8 @@ class RetrievalDatabase:
             fusion = Fusion(*[float(v) for v in parts.pop("fusion").tolist()])  # formats 1-2: no temperature
             offsets = tuple(float(o) for o in parts.pop("query_offsets_deg", (0.0,)))
             widening = SigmaWidening.from_array(parts.pop("widening")) if "widening" in parts else None
+            rolled = (Fusion(*[float(v) for v in parts.pop("rolled_fusion").tolist()]) if "rolled_fusion" in parts
+                      else None)  # formats 1-3: one rule for every query
             arrays = {name: parts.pop(name) for name in _STORED_ARRAYS}
             if parts:
                 raise KeyError(", ".join(sorted(parts)))
@@ -305,11 +335,17 @@ class RetrievalDatabase:
                 side_of(arrays["projection"].shape[0])
             except ValueError as exc:
                 raise ValueError(f"the retrieval data in the model file is inconsistent ({exc})") from None
-        if not fusion.temperature >= 0:
-            raise ValueError("the retrieval data in the model file is inconsistent (a negative fusion temperature)")
+        if not all(rule.temperature >= 0 and rule.neighbours >= 1 for rule in (fusion, rolled) if rule is not None):
+            raise ValueError("the retrieval data in the model file is inconsistent (a fusion rule with a negative "
+                             "temperature or no neighbours)")
         # checked first: building the search (a graph past nearest.EXACT_LIMIT frames) is the costly part
-        return cls(**arrays, fusion=replace(fusion, neighbours=int(fusion.neighbours)), keys=keys,
-                   query_offsets_deg=offsets, widening=widening)
+        return cls(**arrays, fusion=_whole(fusion), keys=keys, query_offsets_deg=offsets, widening=widening,
+                   rolled_fusion=None if rolled is None else _whole(rolled))
+
+
+def _whole(fusion: Fusion) -> Fusion:
+    """The rule as read from a file (float array) with its neighbour count an int again."""
+    return replace(fusion, neighbours=int(fusion.neighbours))
 
 
 def fuse(regression: Prediction, positions: np.ndarray, quaternions: np.ndarray, fusion: Fusion) -> Prediction:
@@ -318,6 +354,27 @@ def fuse(regression: Prediction, positions: np.ndarray, quaternions: np.ndarray,
     quaternion = geometry.slerp(regression.quaternion, quaternions,
                                 np.full(len(quaternions), fusion.orientation_weight))
     return Prediction(position, quaternion, regression.sigma)
+
+
+def fuse_each(regression: Prediction, positions: np.ndarray, quaternions: np.ndarray, rules: Sequence[Fusion],
+              which: np.ndarray) -> Prediction:
+    """:func:`fuse` with each frame's rule, ``rules[which[i]]`` for frame i."""
+    fused = [fuse(regression, positions, quaternions, rule) for rule in rules]
+    if len(fused) == 1:
+        return fused[0]
+    pick = np.asarray(which)[:, None]
+    return Prediction(np.take_along_axis(np.stack([f.position for f in fused], 1), pick[..., None], 1)[:, 0],
+                      np.take_along_axis(np.stack([f.quaternion for f in fused], 1), pick[..., None], 1)[:, 0],
+                      regression.sigma)
+
+
+def _relative_roll_deg(frame_phases: np.ndarray, found: Tuple[np.ndarray, np.ndarray, np.ndarray],
+                       phases: np.ndarray) -> np.ndarray:
+    """|nearest frame's phase - (query's phase + winning offset)| [deg], wrapped to 0-180."""
+    top, _, offsets = found
+    query = np.asarray(phases, np.float64) + np.radians(offsets[:, 0])
+    difference = frame_phases[top[:, 0]].astype(np.float64) - query
+    return np.degrees(np.abs(np.angle(np.exp(1j * difference))))
 
 
 def fit_fusion(database: RetrievalDatabase, regression: Prediction, queries: np.ndarray, phases: np.ndarray,
