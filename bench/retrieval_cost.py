@@ -134,7 +134,9 @@ def main() -> int:
         f"Command: `{command_line()}`  ",
         f"Batch-1 forward of the exported N=8 width-1 model at 225 px in onnxruntime (1 thread), the same run: "
         f"{forward:.1f} ms. Keys cut to 128 dimensions, float16 in the file; appearance "
-        f"queries keyed at {len(QUERY_OFFSETS_DEG)} offsets from a 225 px crop; 4 neighbours fused. Medians over "
+        f"queries keyed at {len(QUERY_OFFSETS_DEG)} offsets from a 225 px crop; 4 neighbours fused, and 8 by the "
+        "rule of rolled queries (both rules' poses are computed for every frame, one search of 8 serving both). "
+        "Medians over "
         f"repeated calls. Databases past {nearest.EXACT_LIMIT:,} frames are searched by the HNSW graph (used); "
         f"its settings: {nearest.HNSW_LINKS} links, build breadth {nearest.HNSW_BUILD_BREADTH}, search breadth "
         f"{nearest.HNSW_SEARCH_BUDGET} per query frame over its keys (at least {nearest.HNSW_MIN_BREADTH} each), "
