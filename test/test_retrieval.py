@@ -266,7 +266,7 @@ def test_the_rolled_rule_is_stored_and_a_file_without_one_stays_format_3():
     again = RetrievalDatabase.from_text(database.to_text())
     assert stored_format(database) == 4
     assert (again.fusion, again.rolled_fusion) == (database.fusion, database.rolled_fusion)
-    assert isinstance(again.rolled_fusion.neighbours, int)
+    assert isinstance(again.rolled_fusion.neighbours, int) and "past 30 deg of roll" in again.describe()
 
 
 def test_mean_quaternion_ignores_the_sign():

@@ -39,15 +39,15 @@ def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset
         model, val, batch_size, appearance_offsets=database.query_offsets_deg if appearance else None)
     database.fusion, report = fit_fusion(database, val_regression, val_keys, val_phases,
                                          val.positions, val.quaternions)
+    LOG.info("fusion fitted on validation: %s (validation median %.3f m / %.2f deg, regression alone %.3f m / "
+             "%.2f deg)", describe_fusion(database.fusion), report["fused_position_m"],
+             report["fused_orientation_deg"], report["regression_position_m"], report["regression_orientation_deg"])
     if np.any(phases != 0):  # a head with a roll phase can tell a rolled query from its neighbours
         database.rolled_fusion = fitted_rolled_fusion(model, database, val, batch_size)
     if val_regression.sigma is not None:
         database.widening = fitted_widening(database, val_regression, val_keys, val_phases, val)
     at_phase = val_keys[:, database.query_offsets_deg.index(0.0)] if appearance else val_keys
     database.add(at_phase, val_phases, val.positions, val.quaternions)
-    LOG.info("fusion fitted on validation: %s (validation median %.3f m / %.2f deg, regression alone %.3f m / "
-             "%.2f deg)", describe_fusion(database.fusion), report["fused_position_m"],
-             report["fused_orientation_deg"], report["regression_position_m"], report["regression_orientation_deg"])
     return database, report
 
 

@@ -44,6 +44,7 @@ _STORED_ARRAYS = ("mean", "projection", "descriptors", "positions", "quaternions
 # 1: learned keys only (no format entry); 2: key kinds, query offsets, sigma widening, 12 px appearance keys;
 # 3: the fusion's temperature, appearance keys of any thumbnail side; 4: a rule for rolled queries
 DATABASE_FORMAT = 4
+ONE_RULE_FORMAT = 3  # a database without a rule for rolled queries is written so, for nodes before format 4
 # a query whose roll phase (with its winning offset) differs from its nearest frame's by more than this takes
 # the rolled rule: past the +/-30 deg offsets it is keyed at, it is rolled away from the training frames
 ROLLED_DEG = 30.0
@@ -128,7 +129,8 @@ class RetrievalDatabase:
         """One phrase for logs: how many frames, which keys, which search."""
         search = (f"HNSW search, graph built in {self.search.build_seconds:.1f} s" if self.approximate
                   else "exact search")
-        return f"retrieval over {len(self):,} training frames ({self.keys} keys, {search})"
+        rolled = "" if self.rolled_fusion is None else f", a rule of its own past {ROLLED_DEG:g} deg of roll"
+        return f"retrieval over {len(self):,} training frames ({self.keys} keys, {search}{rolled})"
 
     @classmethod
     def build(cls, descriptors: np.ndarray, phases: np.ndarray, positions: np.ndarray, quaternions: np.ndarray,
@@ -287,12 +289,11 @@ class RetrievalDatabase:
         buffer = io.BytesIO()
         # a learned-key database without a widening or temperature is written as before appearance keys
         # existed, so a node of that version still reads it; the new entries come with a format number
-        legacy = self.keys == LEARNED and self.widening is None and self.fusion.temperature == 0
+        legacy = (self.keys == LEARNED and self.widening is None and self.fusion.temperature == 0
+                  and self.rolled_fusion is None)
         fusion = [self.fusion.neighbours, self.fusion.position_weight, self.fusion.orientation_weight]
-        legacy = legacy and self.rolled_fusion is None
-        # without a rolled rule the entry is format 3, so a node from before format 4 still reads it
         extra = {} if legacy else {
-            "format": np.array(DATABASE_FORMAT if self.rolled_fusion is not None else 3),
+            "format": np.array(ONE_RULE_FORMAT if self.rolled_fusion is None else DATABASE_FORMAT),
             "keys": np.array(self.keys),
             **({} if self.rolled_fusion is None else
                {"rolled_fusion": np.array(list(asdict(self.rolled_fusion).values()), np.float64)}),
