@@ -229,17 +229,24 @@ def test_fit_fusion_keeps_its_weights_where_they_do_not_beat_the_regression():
 
 
 def test_a_query_rolled_past_the_limit_takes_the_rolled_rule():
-    """Two queries that look like frame 0, one at its phase and one rolled 1 rad (57 deg) from it: the first is
-    fused by the training roll's rule (0.2), the second by the rolled rule (0.8); a phase 6.18 rad is 0.1 rad
-    from 0, not 354 deg. Given a fusion, every query takes it."""
-    identity = np.tile([1.0, 0.0, 0.0, 0.0], (2, 1))
-    database = RetrievalDatabase.build(np.eye(2), np.zeros(2), np.array([[0.0, 0, 0], [5.0, 0, 0]]), identity)
-    database.fusion, database.rolled_fusion = Fusion(1, 0.2, 0.0), Fusion(1, 0.8, 0.0)
-    queries, phases = np.array([[1.0, 0.0], [1.0, 0.0], [1.0, 0.0]]), np.array([0.0, 1.0, 2 * np.pi - 0.1])
+    """Three queries that look most like frame 0, then frame 1: at its phase, rolled 1 rad (57 deg) from it, and
+    at 6.18 rad (0.1 rad from 0, not 354 deg). The first and last are fused by the training roll's rule (the
+    nearest frame, position weight 0.2, orientation 0), the second by the rolled rule (the mean of two frames,
+    0.8, and their orientation rolled by -1 rad). Given a fusion, every query takes it."""
+    angles = np.radians([0.0, 10.0, 90.0])
+    database = RetrievalDatabase.build(np.stack([np.cos(angles), np.sin(angles)], axis=1), np.zeros(3),
+                                       np.array([[0.0, 0, 0], [1.0, 0, 0], [5.0, 5, 5]]),
+                                       np.tile([1.0, 0.0, 0.0, 0.0], (3, 1)))
+    database.fusion, database.rolled_fusion = Fusion(1, 0.2, 0.0), Fusion(2, 0.8, 1.0)
+    queries = np.tile([np.cos(np.radians(2.0)), np.sin(np.radians(2.0))], (3, 1))
+    phases = np.array([0.0, 1.0, 2 * np.pi - 0.1])
     assert np.allclose(database.relative_roll_deg(queries, phases), [0.0, np.degrees(1.0), np.degrees(0.1)])
-    regression = Prediction(np.tile([2.0, 0.0, 0.0], (3, 1)), np.tile([1.0, 0.0, 0.0, 0.0], (3, 1)))
+    identity = np.tile([1.0, 0.0, 0.0, 0.0], (3, 1))
+    regression = Prediction(np.tile([2.0, 0.0, 0.0], (3, 1)), identity)
     refined = database.refine(regression, queries, phases)
-    assert np.allclose(refined.position[:, 0], [1.6, 0.4, 1.6])
+    assert np.allclose(refined.position[:, 0], [1.6, 2.0 + 0.8 * (0.5 - 2.0), 1.6])
+    expected = np.stack([identity[0], roll_quaternions(identity[1], -1.0), identity[2]])
+    assert geometry.orientation_error_deg(refined.quaternion, expected).max() < 1e-6
     assert np.allclose(database.refine(regression, queries, phases, Fusion(1, 0.5, 0.0)).position[:, 0], 1.0)
     database.rolled_fusion = None
     assert np.allclose(database.refine(regression, queries, phases).position[:, 0], 1.6)
@@ -373,7 +380,9 @@ def test_export_fits_a_rule_for_rolled_queries_only_for_a_head_with_a_phase():
     model, preprocessing = model_from_checkpoint(payload)
     rolled = RolledFrames(val, preprocessing, [0.0, 90.0] + [0.0] * (len(val) - 2))
     plain = TrainingFrames(val, preprocessing, random_crop=False)
-    assert torch.equal(rolled[0][0], plain[0][0]) and not torch.allclose(rolled[1][0], plain[1][0])
+    # rolling a square crop by 90 deg counter-clockwise is np.rot90 of it, as displayed (rows downwards)
+    assert torch.equal(rolled[0][0], plain[0][0])
+    assert np.allclose(rolled[1][0].numpy(), np.rot90(plain[1][0].numpy(), 1, axes=(1, 2)), atol=1e-5)
     assert np.allclose(rolled[1][2].numpy(), rolled_quaternion(val.quaternions[1], 90.0), atol=1e-6)
     database, _ = build_database(TorchPoseModel(model.export(), preprocessing, {}), train, val)
     assert database.rolled_fusion is not None and database.rolled_fusion.neighbours >= 1
