@@ -367,7 +367,8 @@ def test_the_built_database_holds_every_frame_at_its_own_phase():
 
 def test_export_fits_a_rule_for_rolled_queries_only_for_a_head_with_a_phase():
     """build_database rolls the validation frames (RolledFrames: at 0 deg the centred crop, labels rolled with
-    the image) and fits the rolled rule on those past ROLLED_DEG; the mlp head, without a phase, gets none."""
+    the image) and fits the rolled rule on those past ROLLED_DEG, unless told not to; the mlp head, without a
+    phase, gets none."""
     from eposenet_core.data.datasets.base import held_out_split
     from eposenet_core.data.datasets.synthetic import SyntheticDataset
     from eposenet_core.data.synthetic_scene import SyntheticSpec
@@ -384,8 +385,10 @@ def test_export_fits_a_rule_for_rolled_queries_only_for_a_head_with_a_phase():
     assert torch.equal(rolled[0][0], plain[0][0])
     assert np.allclose(rolled[1][0].numpy(), np.rot90(plain[1][0].numpy(), 1, axes=(1, 2)), atol=1e-5)
     assert np.allclose(rolled[1][2].numpy(), rolled_quaternion(val.quaternions[1], 90.0), atol=1e-6)
-    database, _ = build_database(TorchPoseModel(model.export(), preprocessing, {}), train, val)
+    dense = TorchPoseModel(model.export(), preprocessing, {})
+    database, _ = build_database(dense, train, val)
     assert database.rolled_fusion is not None and database.rolled_fusion.neighbours >= 1
+    assert build_database(dense, train, val, rolled_rule=False)[0].rolled_fusion is None  # --no-rolled-rule
     payload["model_config"] = {**payload["model_config"], "head": "mlp"}
     torch.manual_seed(0)
     payload["model"] = model_state(EPoseNet(ModelConfig.from_dict(payload["model_config"])))

@@ -36,8 +36,10 @@ TOLERANCE = 1e-4
 WRITERS = {"onnx": save_onnx, "torchscript": save_torchscript}
 
 
-def run_database(payload: Dict[str, Any], model, preprocessing, keys: str = APPEARANCE) -> RetrievalDatabase:
-    """The retrieval database (of ``keys``) of the run behind ``payload``, from the training data it records."""
+def run_database(payload: Dict[str, Any], model, preprocessing, keys: str = APPEARANCE,
+                 rolled_rule: bool = True) -> RetrievalDatabase:
+    """The retrieval database (of ``keys``, with a rule for rolled queries unless ``rolled_rule`` is false) of
+    the run behind ``payload``, from the training data it records."""
     if "args" not in payload:
         raise ValueError("this checkpoint does not record its training data, which retrieval needs; export "
                          "with --no-retrieval")
@@ -48,7 +50,7 @@ def run_database(payload: Dict[str, Any], model, preprocessing, keys: str = APPE
         raise FileNotFoundError(f"retrieval needs the run's training data ({options.data}): {exc}; "
                                 "export with --no-retrieval, or put the data back") from exc
     dense = TorchPoseModel(model.export(), preprocessing, export_metadata(payload))
-    database, _ = build_database(dense, splits.train, splits.val, keys)
+    database, _ = build_database(dense, splits.train, splits.val, keys, rolled_rule=rolled_rule)
     return database
 
 
@@ -89,12 +91,19 @@ def main(argv: Optional[List[str]] = None) -> int:
                         help="what retrieval compares frames by: 'appearance', the input crop's "
                         "thumbnail turned upright by the roll phase; 'learned', the network's descriptor "
                         "(default: appearance; docs/retrieval.md)")
+    parser.add_argument("--rolled-rule", action=argparse.BooleanOptionalAction, default=True,
+                        help="for a head with a roll phase, fit a second fusion rule for frames rolled more than "
+                        "30 deg from their nearest training frame (more accurate on a camera that rolls; "
+                        "--no-rolled-rule keeps one rule, whose tail is a little shorter on a camera that never "
+                        "rolls; docs/retrieval.md#the-fusion-rule)")
     args = parser.parse_args(argv)
     if args.retrieval_keys is not None and not args.retrieval:
         raise ValueError("--retrieval-keys chooses the retrieval keys; with --no-retrieval there are none")
+    if not args.rolled_rule and not args.retrieval:
+        raise ValueError("--no-rolled-rule shapes the retrieval fusion; with --no-retrieval there is none")
     payload = load_checkpoint(args.checkpoint)
     model, preprocessing = model_from_checkpoint(payload)
-    retrieval = (run_database(payload, model, preprocessing, args.retrieval_keys or APPEARANCE)
+    retrieval = (run_database(payload, model, preprocessing, args.retrieval_keys or APPEARANCE, args.rolled_rule)
                  if args.retrieval else None)
     WRITERS[args.format](payload, args.output, retrieval)
     exported = load_pose_model(args.output, allow_torchscript=args.format == "torchscript")

@@ -22,8 +22,9 @@ ROLL_SEED = 0  # the validation frames' roll angles, uniform in +/-180 deg, are 
 
 
 def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset, keys: str = APPEARANCE,
-                   batch_size: int = 32) -> Tuple[RetrievalDatabase, Dict[str, float]]:
-    """(database of ``keys``, validation medians of the regression and of the fitted fusion).
+                   batch_size: int = 32, rolled_rule: bool = True) -> Tuple[RetrievalDatabase, Dict[str, float]]:
+    """(database of ``keys``, validation medians of the regression and of the fitted fusion); with
+    ``rolled_rule`` and a head with a roll phase, the rule of rolled queries too.
 
     The fusion is fitted with the training frames alone in the database, so the validation frames are
     new to it, as a deployment frame is; they join the database afterwards, keyed as training frames are
@@ -42,7 +43,7 @@ def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset
     LOG.info("fusion fitted on validation: %s (validation median %.3f m / %.2f deg, regression alone %.3f m / "
              "%.2f deg)", describe_fusion(database.fusion), report["fused_position_m"],
              report["fused_orientation_deg"], report["regression_position_m"], report["regression_orientation_deg"])
-    if np.any(phases != 0):  # a head with a roll phase can tell a rolled query from its neighbours
+    if rolled_rule and np.any(phases != 0):  # a head with a roll phase can tell a rolled query from its neighbours
         database.rolled_fusion = fitted_rolled_fusion(model, database, val, batch_size)
     if val_regression.sigma is not None:
         database.widening = fitted_widening(database, val_regression, val_keys, val_phases, val)
