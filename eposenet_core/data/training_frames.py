@@ -90,6 +90,8 @@ class RolledFrames(TrainingFrames):
         if len(angles_deg) != len(base):
             raise ValueError(f"{len(angles_deg)} roll angles for {len(base)} frames")
         self.angles_deg = np.asarray(angles_deg, np.float64)
+        self._rolled = np.array([rolled_quaternion(q, a) for q, a in zip(base.quaternions, self.angles_deg)],
+                                np.float64).reshape(-1, 4)
 
     def __getitem__(self, key: Union[int, Tuple[int, int]]):
         index = key[1] if isinstance(key, tuple) else key
@@ -98,8 +100,8 @@ class RolledFrames(TrainingFrames):
         angle = float(self.angles_deg[index])
         crop = rolled_crop(resized, top, left, self.preprocessing.crop_size, angle)
         return (torch.from_numpy(chw_float(crop)), self._positions[index],
-                torch.as_tensor(rolled_quaternion(self.base.quaternions[index], angle), dtype=torch.float32))
+                torch.as_tensor(self._rolled[index], dtype=torch.float32))
 
     def quaternions(self) -> np.ndarray:
         """Every frame's rolled label [N, 4] (w, x, y, z)."""
-        return np.stack([rolled_quaternion(q, a) for q, a in zip(self.base.quaternions, self.angles_deg)])
+        return self._rolled

@@ -266,9 +266,7 @@ class RetrievalDatabase:
         which = np.zeros(len(found[0]), np.int64) if len(rules) == 1 else (
             _relative_roll_deg(self.phases, found, phases) > ROLLED_DEG).astype(np.int64)
         answers = [self._pose_of(found, phases, rule.neighbours, rule.temperature) for rule in rules]
-        rolled = which.astype(bool)
-        positions, quaternions, similarity = answers[0] if len(rules) == 1 else (
-            np.where(rolled.reshape(-1, *[1] * (plain.ndim - 1)), other, plain) for plain, other in zip(*answers))
+        positions, quaternions, similarity = (_per_query(which, parts) for parts in zip(*answers))
         return positions, quaternions, similarity, rules, which
 
     def refine(self, regression: Prediction, queries: np.ndarray, phases: np.ndarray,
@@ -361,12 +359,13 @@ def fuse_each(regression: Prediction, positions: np.ndarray, quaternions: np.nda
               which: np.ndarray) -> Prediction:
     """:func:`fuse` with each frame's rule, ``rules[which[i]]`` for frame i."""
     fused = [fuse(regression, positions, quaternions, rule) for rule in rules]
-    if len(fused) == 1:
-        return fused[0]
-    pick = np.asarray(which)[:, None]
-    return Prediction(np.take_along_axis(np.stack([f.position for f in fused], 1), pick[..., None], 1)[:, 0],
-                      np.take_along_axis(np.stack([f.quaternion for f in fused], 1), pick[..., None], 1)[:, 0],
-                      regression.sigma)
+    return Prediction(_per_query(which, [f.position for f in fused]),
+                      _per_query(which, [f.quaternion for f in fused]), regression.sigma)
+
+
+def _per_query(which: np.ndarray, options: Sequence[np.ndarray]) -> np.ndarray:
+    """``options[which[i]][i]`` for each query i, of options [B, ...] alike."""
+    return np.stack(options, axis=1)[np.arange(len(which)), which]
 
 
 def _relative_roll_deg(frame_phases: np.ndarray, found: Tuple[np.ndarray, np.ndarray, np.ndarray],
