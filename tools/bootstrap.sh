@@ -25,6 +25,18 @@ if ! command -v gfortran >/dev/null 2>&1; then
   fi
 fi
 
+# The camera-like worlds render with OpenGL through EGL, headless, on Mesa's llvmpipe.
+if ! ldconfig -p 2>/dev/null | grep -q 'libEGL_mesa.so'; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+    echo "bootstrap: installing Mesa's EGL (needed to render the camera-like worlds headless)"
+    EGL=(libegl1 libegl-mesa0 libgl1-mesa-dri)
+    apt-get install -y -q "${EGL[@]}" >/dev/null 2>&1 || { apt-get update -q >/dev/null && apt-get install -y -q "${EGL[@]}" >/dev/null; }
+  else
+    echo "bootstrap: Mesa's EGL is missing; eposenet-synth --world will not render until it is installed" \
+         "(Debian/Ubuntu: sudo apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri)" >&2
+  fi
+fi
+
 if [ ! -x "$VENV/bin/python" ]; then
   echo "bootstrap: creating $VENV"
   "$PYTHON" -m venv "$VENV"
@@ -39,7 +51,7 @@ mapfile -t SOURCES < <("$VENV/bin/python" tools/pip_sources.py "$VENV/bin/python
 UV=("$VENV/bin/uv" pip install -q --python "$VENV/bin/python" --index-strategy unsafe-best-match "${SOURCES[@]}")
 "${UV[@]}" --compile-bytecode -c requirements/lock.txt -r requirements/lock.txt
 echo "bootstrap: installing eposenet_ros (editable)"
-"${UV[@]}" -c requirements/lock.txt --no-build-isolation --no-deps -e '.[ros,test]'
+"${UV[@]}" -c requirements/lock.txt --no-build-isolation --no-deps -e '.[ros,test,worlds]'
 "$VENV/bin/python" tools/ament_layout.py "$VENV"
 echo "$want" > "$STAMP"
 echo "bootstrap: ready ($VENV)"
