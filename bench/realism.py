@@ -101,8 +101,7 @@ def statistics(frames: List[np.ndarray]) -> Dict[str, float]:
 
 
 def sparse_world_frames(world: str, count: int) -> List[np.ndarray]:
-    """Frames spread over the mapping route without rendering every frame between them (a recording at the
-    rate that gives ``count`` frames; auto-exposure settles on the first)."""
+    """``count`` frames spread evenly over the mapping route: its recording at 1 Hz, every step-th frame."""
     spec = RecordingSpec(world, "mapping", rate_hz=1.0)
     total = len(frame_times(spec))
     step = max(1, total // count)
@@ -119,10 +118,12 @@ def builtin_room_frames(count: int) -> List[np.ndarray]:
 
 
 def render_speed(world: str, frames: int, shadows: bool, blur: bool) -> float:
+    """Frames per second of a recording after its first frame (which opens the context and uploads textures)."""
     spec = RecordingSpec(world, "mapping", shadows=shadows, motion_blur=blur)
-    next(iter(record(spec, limit=1)))  # the first frame uploads the textures
+    recording = record(spec, limit=frames + 1)
+    next(recording)
     start = time.perf_counter()
-    count = sum(1 for _ in record(spec, limit=frames))
+    count = sum(1 for _ in recording)
     return count / (time.perf_counter() - start)
 
 

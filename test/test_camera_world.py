@@ -31,9 +31,9 @@ def shell_stage(extra=()) -> Stage:
 
 
 def marker_at(point, half=0.012) -> Box:
-    """A small glowing square facing -x (towards the camera), centred on ``point``."""
+    """A small glowing square whose face towards the camera (-x) is centred on ``point``."""
     x, y, z = point
-    return Box((x - 0.005, y - half, z - half), (x, y + half, z + half), (GLOW,))
+    return Box((x, y - half, z - half), (x + 0.005, y + half, z + half), (GLOW,))
 
 
 def bright_centroid(linear: np.ndarray) -> np.ndarray:
@@ -67,12 +67,12 @@ def test_depth_is_the_distance_along_the_optical_axis():
     # the far wall x = 3.2 is fronto-parallel: every pixel that sees it lies 2.2 m along the axis
     centre = frame.depth[40:80, 50:110]
     assert np.allclose(centre, 3.2 - EYE[0], atol=0.01)
-    # a camera looking down sees the floor at its height, and a tilted one farther
-    down = camera_rotation(0.0, -np.pi / 2 + 1e-3, 0.0)
+    # a camera tilted 45 deg down sees the floor at its height / sin(45 deg) along the axis, and nearer above
+    down = camera_rotation(0.0, -np.pi / 4, 0.0)
     with WorldRenderer(shell_stage(), camera, shadows=False) as renderer:
         floor = renderer.render(EYE[None], down[None], np.zeros(1)).depth
-    assert abs(float(np.median(floor)) - EYE[2]) < 0.01
-    assert not np.allclose(centre, 2.0, atol=0.01)
+    assert abs(float(floor[59:61, 79:81].mean()) - EYE[2] / np.sin(np.pi / 4)) < 0.01
+    assert floor[100, 80] < floor[60, 80] < floor[20, 80]
 
 
 def changed_parts(a: Stage, b: Stage) -> set:
@@ -104,8 +104,6 @@ def test_each_condition_changes_what_it_names_and_nothing_else(world):
     assert set(NAMED) == set(CONDITIONS)
     for condition, parts in NAMED.items():
         assert changed_parts(same, w.stage(condition)) == parts, condition
-    # the comparison tells conditions apart: moved furniture is not a lighting change
-    assert changed_parts(same, w.stage("moved")) != NAMED["evening"]
     positions, quaternions = recording_poses(RecordingSpec(world, "test", "same", rate_hz=2.0))
     for condition in CONDITIONS:
         p, q = recording_poses(RecordingSpec(world, "test", condition, rate_hz=2.0))
@@ -172,6 +170,10 @@ def test_unknown_world_condition_and_split_are_refused():
         RecordingSpec("room", "test", "fog")
     with pytest.raises(ValueError, match="mapping recording"):
         RecordingSpec("room", "mapping", "evening")
+    with pytest.raises(ValueError, match="split must be"):
+        RecordingSpec("room", "validation")
+    with pytest.raises(ValueError, match="frame rate"):
+        RecordingSpec("room", rate_hz=100.0)
 
 
 WORLD_ARGS = ["--world", "room", "--rate", "1", "--width", "64", "--max-frames", "5", "--quiet", "--no-shadows"]
@@ -219,3 +221,5 @@ def test_synth_options_of_worlds_need_a_world(tmp_path, capsys):
 
     assert cli([str(tmp_path / "x"), "--condition", "evening"]) == 2
     assert "need --world" in capsys.readouterr().err
+    assert cli([str(tmp_path / "x"), "--world", "room", "--condition", "evening", "--splits", "mapping"]) == 2
+    assert "leaves out" in capsys.readouterr().err

@@ -26,12 +26,11 @@ from tqdm import tqdm
 
 from .. import geometry
 from ..data.bags import BagWriter, header, pose_stamped
-from ..data.camera_world.camera import jpeg
+from ..data.camera_world.camera import camera_info_fields, jpeg
 from ..data.camera_world.recording import SPLITS, RecordingSpec, frame_times, record
 from ..data.camera_world.worlds import CONDITIONS, WORLDS
 from ..data.datasets.synthetic import SyntheticDataset
 from ..data.image_codec import encode_image
-from ..data.synthetic_scene import Intrinsics
 from .common import add_dataset_arguments, dataset_options, run_cli
 
 LOG = logging.getLogger("eposenet.synth")
@@ -70,16 +69,6 @@ class Recording:
     frames: Callable[[], Iterator[OutputFrame]]
 
 
-def pinhole_info(k: Intrinsics) -> Dict:
-    """sensor_msgs/CameraInfo fields (without header) of an undistorted pinhole camera."""
-    return {"height": k.height, "width": k.width, "distortion_model": "plumb_bob", "d": [0.0] * 5,
-            "k": [k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0],
-            "r": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-            "p": [k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
-            "binning_x": 0, "binning_y": 0,
-            "roi": {"x_offset": 0, "y_offset": 0, "height": 0, "width": 0, "do_rectify": False}}
-
-
 def camera_info(ns: int, fields: Dict) -> Dict:
     """A stamped CameraInfo message."""
     return {"header": header(ns, CAMERA_FRAME), **fields}
@@ -100,7 +89,8 @@ def calibration_yaml(fields: Dict, name: str) -> str:
 def builtin_recordings(args: argparse.Namespace) -> List[Recording]:
     """The built-in room's training and test trajectories."""
     spec = dataset_options(args).synthetic
-    info = pinhole_info(spec.intrinsics)
+    k = spec.intrinsics
+    info = camera_info_fields(k.width, k.height, k.fx, k.fy, k.cx, k.cy)
     out = []
     for split, name in (("mapping", "train"), ("test", "test")):
         dataset = SyntheticDataset(spec, name)
@@ -195,8 +185,14 @@ def main(argv: Optional[List[str]] = None) -> int:
         raise ValueError(f"{args.out} exists and is not empty")
     if args.max_frames < 0:
         raise ValueError("--max-frames must be >= 0")
-    if args.world is None and (args.condition != "same" or args.compressed or args.splits != list(SPLITS)):
-        raise ValueError("--condition, --compressed and --splits need --world")
+    args.splits = list(dict.fromkeys(args.splits))
+    world_only = (args.condition != "same", args.compressed, sorted(args.splits) != sorted(SPLITS), args.rate != 30.0,
+                  args.width != 640, args.max_frames != 0, not args.shadows, not args.motion_blur)
+    if args.world is None and any(world_only):
+        raise ValueError("--condition, --splits, --rate, --width, --max-frames, --compressed, --no-shadows and "
+                         "--no-motion-blur need --world")
+    if args.condition != "same" and "test" not in args.splits:
+        raise ValueError(f"--condition {args.condition} names the test recording, which --splits leaves out")
     recordings = world_recordings(args) if args.world else builtin_recordings(args)
     if args.format == "7scenes":
         write_7scenes(args.out, recordings, args.quiet)

@@ -62,14 +62,20 @@ class CameraModel:
         return uv
 
     def camera_info(self) -> Dict:
-        """The sensor_msgs/CameraInfo fields (without header) of this camera."""
-        return {"height": self.height, "width": self.width, "distortion_model": "plumb_bob",
-                "d": [float(v) for v in self.distortion],
-                "k": [self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0],
-                "r": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-                "p": [self.fx, 0.0, self.cx, 0.0, 0.0, self.fy, self.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
-                "binning_x": 0, "binning_y": 0,
-                "roi": {"x_offset": 0, "y_offset": 0, "height": 0, "width": 0, "do_rectify": False}}
+        """The sensor_msgs/CameraInfo fields (without header) of this camera, principal point in ROS's
+        convention (pixel centres at integers, so half a pixel less than ours)."""
+        return camera_info_fields(self.width, self.height, self.fx, self.fy, self.cx, self.cy, self.distortion)
+
+
+def camera_info_fields(width: int, height: int, fx: float, fy: float, cx: float, cy: float,
+                       distortion=(0.0,) * 5) -> Dict:
+    """sensor_msgs/CameraInfo fields from intrinsics whose pixel centres lie at integer + 0.5 (the project's
+    convention); ROS and OpenCV put them at integers, so cx and cy are written half a pixel less."""
+    cx, cy = cx - 0.5, cy - 0.5
+    return {"height": height, "width": width, "distortion_model": "plumb_bob", "d": [float(v) for v in distortion],
+            "k": [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0], "r": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            "p": [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0], "binning_x": 0, "binning_y": 0,
+            "roi": {"x_offset": 0, "y_offset": 0, "height": 0, "width": 0, "do_rectify": False}}
 
 
 @dataclass(frozen=True)
@@ -165,24 +171,32 @@ class AutoExposure:
         self.wanted = float(np.exp((1 - alpha) * np.log(self.wanted) + alpha * np.log(wanted)))
 
 
+# pyrender clips at display white; a pixel near white in every channel is lifted towards this level, so a
+# short exposure keeps it white (lifting one channel alone would shift the hue; the ramp avoids a hard edge)
+SATURATED = 4.0
+LIFT_FROM = 230
+
+
 def to_linear(display: np.ndarray) -> np.ndarray:
-    """pyrender's display-referred uint8 colour as linear float32 radiance in [0, 1]."""
-    return (display.astype(np.float32) / 255.0) ** RENDER_GAMMA
+    """pyrender's display-referred uint8 colour [H,W,3] as linear float32 radiance (white lifted to SATURATED)."""
+    linear = (display.astype(np.float32) / 255.0) ** RENDER_GAMMA
+    lift = np.clip((display.min(axis=-1, keepdims=True).astype(np.float32) - LIFT_FROM) / (255 - LIFT_FROM), 0, 1)
+    return linear + lift ** 2 * (SATURATED - linear)
 
 
-TONE_STEPS = 4096  # the tone curve is tabulated over [0, TONE_RANGE) in this many steps
-TONE_RANGE = 4.0
+WHITE = 2.0          # the linear level the tone curve maps to full scale
+TONE_STEPS = 16384   # the tone curve is tabulated over [0, WHITE) in this many steps (a fraction of a code each)
 
 
 def tone_curve(linear: np.ndarray) -> np.ndarray:
-    """The sRGB transfer curve with a soft shoulder, so highlights roll off instead of clipping hard."""
+    """Extended Reinhard (white point WHITE), then the sRGB transfer curve: highlights roll off towards WHITE
+    and clip past it, shadows keep every 8-bit code."""
     x = np.maximum(linear, 0.0)
-    shoulder = x / (1.0 + 0.25 * x)  # 1.0 -> 0.8, 2.0 -> 1.33: bright light still saturates
-    shoulder = np.minimum(shoulder * 1.25, 1.0)
-    return np.where(shoulder <= 0.0031308, 12.92 * shoulder, 1.055 * np.power(shoulder, 1 / 2.4) - 0.055)
+    compressed = np.minimum(x * (1.0 + x / WHITE ** 2) / (1.0 + x), 1.0)
+    return np.where(compressed <= 0.0031308, 12.92 * compressed, 1.055 * np.power(compressed, 1 / 2.4) - 0.055)
 
 
-_TONE_TABLE = np.clip(np.round(tone_curve((np.arange(TONE_STEPS) + 0.5) * TONE_RANGE / TONE_STEPS) * 255), 0,
+_TONE_TABLE = np.clip(np.round(tone_curve((np.arange(TONE_STEPS) + 0.5) * WHITE / TONE_STEPS) * 255), 0,
                       255).astype(np.uint8)
 
 
@@ -198,7 +212,7 @@ def develop(linear: np.ndarray, exposure: Exposure, camera: CameraModel, rng: np
     b = (gain * camera.read_noise / camera.full_well) ** 2
     sigma = np.sqrt(a * np.maximum(exposed, 0.0) + b).astype(np.float32)
     noisy = exposed + sigma * rng.standard_normal(exposed.shape, dtype=np.float32)
-    index = np.clip(noisy * np.float32(TONE_STEPS / TONE_RANGE), 0, TONE_STEPS - 1).astype(np.int32)
+    index = np.clip(noisy * np.float32(TONE_STEPS / WHITE), 0, TONE_STEPS - 1).astype(np.int32)
     return _TONE_TABLE[index]
 
 

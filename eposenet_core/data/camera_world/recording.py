@@ -15,7 +15,7 @@ from .worlds import CONDITIONS, WORLDS, world_of
 SPLITS = ("mapping", "test")
 START_NS = 1_700_000_000 * 1_000_000_000
 BLUR_STEP_PX = 3.0     # a sub-frame for each this many pixels the image moves during the shutter
-MAX_SUBFRAMES = 6
+MAX_SUBFRAMES = 7      # odd counts only, so the middle sub-frame (the depth's) lies at the frame's time
 NOMINAL_DEPTH_M = 1.5  # depth at which the camera's translation is converted to image motion
 
 
@@ -42,8 +42,9 @@ class RecordingSpec:
             raise ValueError(f"unknown condition '{self.condition}' (choose from {', '.join(CONDITIONS)})")
         if self.split == "mapping" and self.condition != "same":
             raise ValueError("the mapping recording is made under the 'same' condition; conditions name test days")
-        if not self.rate_hz > 0:
-            raise ValueError(f"the frame rate must be > 0, got {self.rate_hz}")
+        if not 0 < self.rate_hz <= 1.0 / CameraModel.max_shutter_s:
+            raise ValueError(f"the frame rate must be in (0, {1.0 / CameraModel.max_shutter_s:g}] Hz (the longest "
+                             f"shutter must fit in a frame), got {self.rate_hz}")
         if self.width < 16:
             raise ValueError(f"the image width must be at least 16 pixels, got {self.width}")
 
@@ -96,13 +97,15 @@ def recording_poses(spec: RecordingSpec) -> Tuple[np.ndarray, np.ndarray]:
 
 
 def _subframe_times(route, t: float, shutter_s: float, camera: CameraModel, free_roll: bool) -> np.ndarray:
-    """Times inside the shutter around ``t``: enough that the image moves at most BLUR_STEP_PX between two."""
+    """Times inside the shutter, centred on ``t``: an odd count, enough that the image moves at most BLUR_STEP_PX
+    between two (the route holds still before its start and after its end)."""
     half = shutter_s / 2
-    ends = np.clip([t - half, t + half], 0.0, route.duration_s)
+    ends = np.array([t - half, t + half])
     p, r = route.poses(ends, free_roll)
     angle = np.arccos(np.clip((np.trace(r[0].T @ r[1]) - 1) / 2, -1.0, 1.0))
     motion_px = angle * camera.fx + np.linalg.norm(p[1] - p[0]) * camera.fx / NOMINAL_DEPTH_M
     count = int(np.clip(np.ceil(motion_px / BLUR_STEP_PX), 1, MAX_SUBFRAMES))
+    count += 1 - count % 2
     return np.array([t]) if count == 1 else np.linspace(ends[0], ends[1], count)
 
 
@@ -113,10 +116,14 @@ def record(spec: RecordingSpec, limit: Optional[int] = None) -> Iterator[Frame]:
     routes = world.mapping if spec.split == "mapping" else world.test
     camera = spec.camera
     exposure = AutoExposure(camera)
-    noise = np.random.default_rng([spec.seed, WORLDS.index(spec.world), SPLITS.index(spec.split),
-                                   CONDITIONS.index(spec.condition)])
+    # the same sensor noise under every condition, so conditions differ only in what they name
+    noise = np.random.default_rng([spec.seed, WORLDS.index(spec.world), SPLITS.index(spec.split)])
     times = frame_times(spec)[:limit]
     with WorldRenderer(stage, camera, shadows=spec.shadows) as renderer:
+        if times:  # a recording starts settled: the exposure has seen the first view before it is recorded
+            index, t, since_start = times[0]
+            first_p, first_r = routes[index].poses([t], stage.free_roll)
+            exposure.measure(renderer.render(first_p, first_r, np.array([since_start])).linear)
         for index, t, since_start in times:
             route = routes[index]
             settings = exposure.exposure()

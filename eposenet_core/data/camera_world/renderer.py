@@ -2,15 +2,16 @@
 camera model: the ideal pinhole colour and depth, and the distorted, exposed, noisy frame.
 
 pyrender allows four lights of each kind in a frame; long worlds have more, so each frame lights the
-scene with the four of each kind nearest the camera (far lights add little under 1/d^2 falloff). Only the
-nearest spot light is drawn as a spot, with its shadow map; the other spots light the frame as point
-lights: on llvmpipe each shadowed light costs about 0.1 s of a 640x480 frame (percentage-closer filtering in
-every fragment), and one shadow keeps a recording near its frame-rate budget (docs/worlds.md).
+scene with the four of each kind nearest the camera (far lights add little under 1/d^2 falloff). Every
+spot light casts a shadow map, and on llvmpipe each costs about 0.1 s of a 640x480 frame
+(percentage-closer filtering in every fragment), so the worlds light their ceilings with point lights and
+keep one spot (docs/worlds.md).
 """
 from __future__ import annotations
 
+import logging
 import os
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Dict, List, Optional, Tuple
 
 import numpy as np
@@ -19,6 +20,8 @@ from .camera import CameraModel, LensWarp, to_linear
 from .scene import Box, Light, Stage, Surface
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")  # before OpenGL is first imported: no display here
+# PyOpenGL logs at INFO that its optional C accelerator is missing; the commands log INFO to the user
+logging.getLogger("OpenGL").setLevel(logging.WARNING)
 
 # OpenCV camera axes (x right, y down, z forward) to OpenGL's (x right, y up, z backward)
 CV_TO_GL = np.diag([1.0, -1.0, -1.0])
@@ -92,7 +95,7 @@ class WorldRenderer:
         view = self.warp.view
         self._camera_node = self.scene.add(pyrender.IntrinsicsCamera(view.fx, view.fy, view.cx, view.cy,
                                                                      znear=Z_NEAR, zfar=Z_FAR))
-        self._light_nodes: List[object] = []
+        self._light_nodes: Dict[int, object] = {}
         try:
             self._renderer = pyrender.OffscreenRenderer(view.width, view.height)
         except Exception as exc:  # EGL missing or failing: pyrender raises several types
@@ -150,24 +153,22 @@ class WorldRenderer:
                            outerConeAngle=cone), pose
 
     def _place_lights(self, position: np.ndarray) -> None:
-        for node in self._light_nodes:
-            self.scene.remove_node(node)
-        self._light_nodes = []
+        """Light the scene with the nearest lights of each kind; a light keeps its node (and its shadow map)
+        while it stays among them."""
+        def distance(index: int) -> float:
+            return float(np.linalg.norm(np.asarray(self.stage.lights[index].position) - position))
 
-        def distance(light: Light) -> float:
-            return float(np.linalg.norm(np.asarray(light.position) - position))
-
-        nearest = sorted(self.stage.lights, key=distance)
-        key_spot = next((light for light in nearest if light.kind == "spot"), None)
-        chosen = [key_spot] if key_spot is not None else []
-        chosen += [light for light in nearest if light is not key_spot and light.kind != "directional"][
-            :LIGHTS_PER_KIND]
-        chosen += [light for light in nearest if light.kind == "directional"][:LIGHTS_PER_KIND]
-        for light in chosen:
-            as_point = light is not key_spot and light.kind == "spot"
-            obj, pose = self._light(replace(light, kind="point") if as_point else light)
+        nearest = sorted(range(len(self.stage.lights)), key=distance)
+        chosen = set()
+        for kind in ("spot", "point", "directional"):
+            chosen |= set([i for i in nearest if self.stage.lights[i].kind == kind][:LIGHTS_PER_KIND])
+        for index in set(self._light_nodes) - chosen:
+            self.scene.remove_node(self._light_nodes.pop(index))
+        for index in chosen - set(self._light_nodes):
+            light = self.stage.lights[index]
+            obj, pose = self._light(light)
             pose[:3, 3] = light.position
-            self._light_nodes.append(self.scene.add(obj, pose=pose))
+            self._light_nodes[index] = self.scene.add(obj, pose=pose)
 
     def _place_walkers(self, t: float) -> None:
         for node in self._walker_nodes:

@@ -79,11 +79,12 @@ def wood(rng: np.random.Generator, size: int = 256) -> np.ndarray:
     """Wood planks: grain streaks along x, bent by noise, in a brown of the seed's choosing."""
     yy, xx = np.mgrid[0:size, 0:size] / size
     warp = 0.04 * fractal_noise(rng, size, slope=-3.5)
-    grain = np.sin(2 * np.pi * (rng.uniform(18, 30) * (yy + warp)))
-    planks = np.floor((yy + 0.0) * rng.integers(3, 6))
-    plank_shade = rng.uniform(0.85, 1.1, size=8)[planks.astype(int) % 8]
-    grey = plank_shade * (1.0 + 0.10 * grain + 0.05 * fractal_noise(rng, size, slope=-3.0))
-    seam = (np.abs(((yy * rng.integers(3, 6)) % 1.0)) < 0.015) | (xx > 0.995)
+    grain = np.sin(2 * np.pi * (int(rng.integers(18, 30)) * (yy + warp)))  # whole cycles: the tile repeats
+    count = int(rng.integers(3, 6))
+    planks = np.floor(yy * count).astype(int)
+    grey = rng.uniform(0.85, 1.1, size=count)[planks] * (1.0 + 0.10 * grain
+                                                         + 0.05 * fractal_noise(rng, size, slope=-3.0))
+    seam = ((yy * count) % 1.0 < 0.015) | (xx > 0.995)
     grey[seam] *= 0.55
     base = rng.uniform([120, 75, 40], [175, 120, 75])
     return _tint(grey, base)

@@ -47,22 +47,35 @@ class World:
             raise ValueError(f"unknown condition '{condition}' (choose from {', '.join(CONDITIONS)})")
         boxes = self.boxes
         if condition == "moved":
-            rng = np.random.default_rng([self.seed, 77])
-            boxes = tuple(_displaced(b, rng, self.bounds) if b.movable else b for b in boxes)
+            boxes = _moved(boxes, np.random.default_rng([self.seed, 77]), self.bounds)
         lights = {"evening": self.evening_lights, "lights_off": self.single_light}.get(condition, self.day_lights)
         walkers = self.walkers if condition == "people" else ()
         return Stage(boxes, lights, walkers, free_roll=condition == "handheld")
 
 
-def _displaced(box: Box, rng: np.random.Generator, bounds) -> Box:
-    """Furniture pushed 0.25-0.5 m along the floor, kept inside the world."""
-    angle = rng.uniform(0, 2 * np.pi)
-    step = rng.uniform(0.25, 0.5) * np.array([np.cos(angle), np.sin(angle), 0.0])
-    lo, hi = np.asarray(box.lo) + step, np.asarray(box.hi) + step
-    low, high = np.asarray(bounds[0]) + SLAB, np.asarray(bounds[1]) - SLAB
-    step -= np.minimum(lo - low, 0) + np.maximum(hi - high, 0)
-    step[2] = 0.0
-    return box.shifted(step)
+def _overlaps(a: Box, b: Box) -> bool:
+    return bool(np.all(np.asarray(a.lo) < np.asarray(b.hi)) and np.all(np.asarray(b.lo) < np.asarray(a.hi)))
+
+
+def _moved(boxes: Tuple[Box, ...], rng: np.random.Generator, bounds) -> Tuple[Box, ...]:
+    """Each piece of furniture (boxes sharing a name move together: a monitor stays on its desk) pushed
+    0.25-0.5 m along the floor, in the first of a few drawn directions that keeps it inside the world and
+    out of every wall; furniture that finds none stays."""
+    walls = [b for b in boxes if b.name == "wall"]
+    low, high = np.asarray(bounds[0]), np.asarray(bounds[1])
+    offsets: Dict[str, np.ndarray] = {}
+    for name in dict.fromkeys(b.name for b in boxes if b.movable):
+        group = [b for b in boxes if b.movable and b.name == name]
+        offsets[name] = np.zeros(3)
+        for _ in range(12):
+            angle, length = rng.uniform(0, 2 * np.pi), rng.uniform(0.25, 0.5)
+            step = length * np.array([np.cos(angle), np.sin(angle), 0.0])
+            moved = [b.shifted(step) for b in group]
+            inside = all(np.all(np.asarray(b.lo) >= low) and np.all(np.asarray(b.hi) <= high) for b in moved)
+            if inside and not any(_overlaps(b, w) for b in moved for w in walls):
+                offsets[name] = step
+                break
+    return tuple(b.shifted(offsets[b.name]) if b.movable else b for b in boxes)
 
 
 class Materials:
@@ -167,14 +180,14 @@ def build_room(seed: int) -> World:
     shelf_wood = m.wood(0.9)
     shelf = (m.photo("text", (256, 512)), shelf_wood, shelf_wood, shelf_wood, shelf_wood, shelf_wood)  # books face -x
     boxes += [furniture((0.9, 2.45, 0.0), (2.1, 2.98, 0.75), (desk_top,), "desk"),
-              furniture((1.2, 2.6, 0.75), (1.75, 2.95, 1.15), (m.photo("stereo_motorcycle", (256, 192)),), "monitor"),
+              furniture((1.2, 2.6, 0.75), (1.75, 2.95, 1.15), (m.photo("stereo_motorcycle", (256, 192)),), "desk"),
               furniture((2.78, 0.3, 0.0), (3.18, 1.2, 1.8), shelf, "shelf"),
               furniture((0.05, 0.2, 0.0), (0.55, 0.8, 0.95), (m.photo("coins", (256, 256)),), "cabinet"),
               furniture((2.25, 2.2, 0.0), (2.95, 2.9, 0.8), (m.photo("gravel", (256, 256), 0.6),), "armchair"),
               furniture((0.2, 2.2, 0.0), (0.6, 2.6, 0.5), (m.photo("grass", (256, 256), 0.5),), "plant box")]
-    day = (spot((1.0, 1.0, 2.45), intensity=9.0), spot((2.2, 2.0, 2.45), intensity=9.0),
-           point((1.6, 1.5, 2.2), intensity=2.0))
-    evening = (point((0.4, 2.7, 1.3), WARM, 3.0), spot((2.7, 0.5, 2.45), (1.8, 1.6, 0.0), WARM, 6.0))
+    day = (spot((1.0, 1.0, 2.45), (1.4, 1.6, 0.0), intensity=9.0), point((2.2, 2.0, 2.1), intensity=4.0),
+           point((1.6, 1.5, 2.1), intensity=1.5))
+    evening = (point((0.8, 2.3, 1.4), WARM, 2.0), spot((2.7, 0.5, 2.45), (1.8, 1.6, 0.0), WARM, 6.0))
     single = (spot((0.3, 0.3, 2.4), (1.8, 1.8, 0.5), (1.0, 0.95, 0.9), 10.0, 75.0),)
     walkers = (Walker((0.6, 0.6), (2.6, 2.3), m.photo("chelsea", (128, 256)), phase=0.1),
                Walker((2.6, 0.6), (0.7, 2.2), m.photo("astronaut", (128, 256)), speed=0.9, phase=0.6))
@@ -210,9 +223,9 @@ def build_apartment(seed: int) -> World:
               furniture((6.0, 2.6, 0.0), (7.0, 3.4, 0.75), (m.wood(0.8),), "table"),
               furniture((8.4, 2.2, 0.0), (10.4, 3.9, 0.55), (m.photo("immunohistochemistry", (256, 256)),), "bed"),
               furniture((11.2, 0.2, 0.0), (11.9, 1.4, 2.0), (m.wood(0.9),), "wardrobe")]
-    day = (spot((2.5, 2.0, 2.55), intensity=12.0), spot((6.5, 2.0, 2.55), intensity=10.0),
-           spot((10.0, 2.0, 2.55), intensity=10.0), point((4.0, 1.0, 2.3), intensity=2.0))
-    evening = (point((0.6, 0.6, 1.4), WARM, 3.0), point((7.5, 3.5, 1.2), WARM, 2.5),
+    day = (spot((2.5, 2.0, 2.55), intensity=12.0), point((6.5, 2.0, 2.2), intensity=5.0),
+           point((10.0, 2.0, 2.2), intensity=5.0), point((4.0, 1.0, 2.2), intensity=2.0))
+    evening = (point((1.0, 1.0, 1.4), WARM, 2.5), point((7.2, 3.1, 1.3), WARM, 2.0),
                spot((11.0, 3.3, 2.55), (10.0, 2.0, 0.0), WARM, 6.0))
     single = (spot((6.5, 3.6, 2.5), (6.5, 1.0, 0.5), (1.0, 0.95, 0.9), 14.0, 80.0),)
     walkers = (Walker((1.0, 1.8), (4.5, 2.2), m.photo("chelsea", (128, 256)), phase=0.2),
@@ -237,14 +250,15 @@ def build_corridor(seed: int) -> World:
     window = m.window()
     for k in range(8):
         x = 1.5 + 3.0 * k
-        boxes += [poster(door, "+y", x, 2.0, 1.05, 0.9, 2.1), poster(door, "-y", x + 1.5 if k < 7 else x, 0.0, 1.05,
-                                                                     0.9, 2.1)]
-        boxes.append(poster(window, "-y", x, 0.0, 1.6, 1.0, 0.9))
+        boxes += [poster(door, "+y", x, 2.0, 1.05, 0.9, 2.1), poster(window, "-y", x, 0.0, 1.6, 1.0, 0.9)]
+        if k < 7:  # the -y doors sit between the windows
+            boxes.append(poster(door, "-y", x + 1.5, 0.0, 1.05, 0.9, 2.1))
     boxes += [poster(m.photo("astronaut", (256, 320)), "+y", 7.5, 2.0, 1.5, 0.6, 0.8),
               poster(m.photo("rocket", (240, 320)), "+y", 16.5, 2.0, 1.5, 0.6, 0.8),
               poster(m.photo("page", (320, 240)), "-x", 1.0, 0.0, 1.5, 1.0, 0.75),
               furniture((23.3, 0.4, 0.0), (23.9, 1.6, 1.0), (m.wood(0.8),), "bench")]
-    day = tuple(spot((2.0 + 4.0 * k, 1.0, 2.55), intensity=8.0) for k in range(6))
+    day = (spot((12.0, 1.0, 2.55), intensity=10.0, cone_deg=75.0),
+           *(point((2.0 + 4.0 * k, 1.0, 2.25), intensity=4.0) for k in range(6)))
     evening = tuple(point((4.0 + 4.0 * k, 1.6, 2.0), WARM, 1.8) for k in range(5))
     single = (spot((12.0, 1.0, 2.55), (12.0, 1.0, 0.0), (1.0, 0.95, 0.9), 14.0, 85.0),)
     walkers = (Walker((3.0, 0.6), (20.0, 0.6), m.photo("chelsea", (128, 256)), phase=0.3),
@@ -275,8 +289,8 @@ def build_hall(seed: int) -> World:
     boxes += [furniture((8.0, 6.5, 0.0), (10.0, 7.5, 1.0), (m.wood(0.8),), "kiosk"),
               furniture((21.0, 6.3, 0.0), (22.5, 7.7, 1.2), (m.photo("gravel", (256, 256), 0.6),), "planter"),
               furniture((33.0, 10.5, 0.0), (35.5, 13.5, 1.1), (m.wood(0.8),), "counter")]
-    day = tuple(spot((3.0 + 6.0 * i, 3.5 + 7.0 * j, 5.9), intensity=60.0, cone_deg=70.0)
-                for i in range(6) for j in range(2))
+    day = (spot((18.0, 7.0, 5.9), intensity=150.0, cone_deg=80.0),
+           *(point((3.0 + 6.0 * i, 3.5 + 7.0 * j, 5.3), intensity=25.0) for i in range(6) for j in range(2)))
     evening = tuple(point((6.0 + 8.0 * i, 7.0, 4.0), WARM, 12.0) for i in range(4))
     single = (spot((18.0, 7.0, 5.9), (18.0, 7.0, 0.0), (1.0, 0.95, 0.9), 120.0, 85.0),)
     walkers = (Walker((4.0, 7.0), (32.0, 7.0), m.photo("chelsea", (128, 256)), speed=1.3, phase=0.2),

@@ -1,0 +1,142 @@
+"""Benchmark: the default model on a camera-like world, per condition, beside the lookups a user would pick.
+
+``eposenet-synth --world W`` renders the mapping recording and the test route under each condition
+(``same``, ``evening``, ``lights_off``, ``moved``, ``people``, ``handheld``) as 7-Scenes folders, at
+``--width`` pixels (the trainer resizes to 128 px anyway) and at the frame rates that give about 300
+mapping and 120 test frames. The trainer's defaults train on the mapping recording with the sizes a new
+user on 2 CPU cores takes (``--image-size 128 --crop-size 97 --width 0.5``) for ``--epochs`` (default: the
+trainer's default length). For each seed's run the export's answers are computed as ``eposenet-export``
+builds them (best.ckpt; fusion fitted on the validation frames held out of the mapping recording): the
+retrieval-refined pose the node publishes, its regression, its lookups by learned and by thumbnail keys;
+beside them the 16x12 zero-mean unit-norm grey thumbnail lookup and the mean training pose.
+
+Renders and runs are kept under ``bench/runs/worlds/<world>``; ``--resume`` reuses the finished ones, so
+a run killed half-way resumes where it stopped.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Dict
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import cpu_seconds, save_json, train  # noqa: E402
+from results_md import command_line, machine, write_section  # noqa: E402
+from retrieval import LEARNED_LOOKUP, run_answers, stacked  # noqa: E402
+from seed_tables import compare  # noqa: E402
+from stats import mean_std  # noqa: E402
+
+from eposenet_core.commands.synth import cli as synth  # noqa: E402
+from eposenet_core.data.camera_world.recording import RecordingSpec, frame_times  # noqa: E402
+from eposenet_core.data.camera_world.worlds import CONDITIONS, WORLDS  # noqa: E402
+from eposenet_core.data.datasets.seven_scenes import SevenScenesDataset  # noqa: E402
+from eposenet_core.evaluation.baselines import nearest_neighbour_errors  # noqa: E402
+from eposenet_core.evaluation.metrics import mean_pose_errors  # noqa: E402
+from eposenet_core.runtime.named_outputs import LOOKUP, REFINED, REGRESSION  # noqa: E402
+
+SETTINGS = ("--image-size", "128", "--crop-size", "97", "--width", "0.5", "--workers", "0", "--num-threads", "2")
+COLUMNS = ((REFINED, "refined (published)"), (REGRESSION, "regression"), (LEARNED_LOOKUP, "learned-key lookup"),
+           (LOOKUP, "thumbnail-key lookup"), ("lookup16x12", "16x12 lookup"), ("mean", "mean pose"))
+
+
+def rate_for(world: str, split: str, frames: int) -> float:
+    """The frame rate that gives a recording about ``frames`` frames."""
+    duration = len(frame_times(RecordingSpec(world, split, rate_hz=1.0)))
+    return round(frames / duration, 3)
+
+
+def render(world: str, out: Path, width: int, mapping_frames: int, test_frames: int) -> Dict[str, Path]:
+    """7-Scenes folders: ``mapping`` (the training recording) and one test folder per condition, every test
+    folder at one frame rate so that the conditions share their poses."""
+    folders = {"mapping": out / "mapping"}
+    common = ["--world", world, "--format", "7scenes", "--width", str(width), "--quiet"]
+    if not (folders["mapping"] / "TrainSplit.txt").exists():
+        print(f"rendering {world}: mapping", flush=True)
+        assert synth([str(folders["mapping"]), *common, "--rate", str(rate_for(world, "mapping", mapping_frames)),
+                      "--splits", "mapping"]) == 0
+    test_rate = str(rate_for(world, "test", test_frames))
+    for condition in CONDITIONS:
+        folders[condition] = out / condition
+        if not (folders[condition] / "TestSplit.txt").exists():
+            print(f"rendering {world}: {condition}", flush=True)
+            assert synth([str(folders[condition]), *common, "--rate", test_rate, "--condition", condition,
+                          "--splits", "test"]) == 0
+    return folders
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--world", choices=WORLDS, default="room")
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--epochs", type=int, help="training length (default: the trainer's default)")
+    parser.add_argument("--width", type=int, default=320, help="rendered width (default 320x240)")
+    parser.add_argument("--mapping-frames", type=int, default=300)
+    parser.add_argument("--test-frames", type=int, default=120)
+    parser.add_argument("--resume", action="store_true", help="reuse finished renders and runs")
+    args = parser.parse_args()
+    start = time.perf_counter()
+    out = Path("bench/runs/worlds") / args.world
+    if not args.resume and out.exists():
+        import shutil
+        shutil.rmtree(out)
+    folders = render(args.world, out / "data", args.width, args.mapping_frames, args.test_frames)
+    mapping = folders["mapping"]
+    length = ("--epochs", str(args.epochs)) if args.epochs else ()
+    tag = f"e{args.epochs}" if args.epochs else "default"
+    timings = [train(out / f"n8_eq_{tag}_s{seed}", (str(mapping), *SETTINGS, *length), "--seed", str(seed),
+                     reuse=args.resume) for seed in range(args.seeds)]
+    train_set = SevenScenesDataset(mapping, "train")
+    tests = {c: SevenScenesDataset(folders[c], "test") for c in CONDITIONS}
+    per_run = [run_answers(out / f"n8_eq_{tag}_s{seed}", tests) for seed in range(args.seeds)]
+    errors: Dict[str, Dict[str, tuple]] = {}
+    for condition, test in tests.items():
+        errors[condition] = {k: stacked([answers[condition][k] for answers, _ in per_run])
+                             for k, _ in COLUMNS[:4]}
+        for name, baseline in (("lookup16x12", nearest_neighbour_errors(train_set, test)),
+                               ("mean", mean_pose_errors(train_set.positions, train_set.quaternions,
+                                                         test.positions, test.quaternions))):
+            errors[condition][name] = (np.tile(baseline.position_m, (args.seeds, 1)),
+                                       np.tile(baseline.orientation_deg, (args.seeds, 1)))
+    header = "| condition | " + " | ".join(label for _, label in COLUMNS) + " |"
+    lines = [header, "|---" * (len(COLUMNS) + 1) + "|"]
+    for condition in CONDITIONS:
+        cells = []
+        for key, _ in COLUMNS:
+            (p, ps), (o, _) = mean_std(errors[condition][key][0]), mean_std(errors[condition][key][1])
+            spread = f" +/- {ps:.3f}" if key in dict(COLUMNS[:4]) else ""
+            cells.append(f"{p:.3f}{spread} m / {o:.1f} deg")
+        lines.append(f"| {condition} | " + " | ".join(cells) + " |")
+    findings, figures = [], {}
+    for condition in CONDITIONS:
+        line, figures[condition] = compare(f"{condition}: refined minus the 16x12 lookup",
+                                           errors[condition][REFINED], errors[condition]["lookup16x12"],
+                                           paired_seeds=True)
+        findings.append(line)
+    cpu = cpu_seconds(timings)
+    body = "\n".join([
+        f"## Camera-like world `{args.world}`: the default model per condition (`bench/camera_worlds.py`)", "",
+        f"Machine: {machine()}  ", f"Command: `{command_line()}`  ",
+        f"{len(train_set)} mapping frames (the trainer holds out its validation frames), {len(tests['same'])} test "
+        f"frames of a route the mapping never took, per condition; rendered at {args.width} px wide; trainer "
+        f"`{' '.join(SETTINGS)}` with {'--epochs ' + str(args.epochs) if args.epochs else 'its default length'} "
+        f"(mean {np.mean([t['epochs'] for t in timings]):.0f} epochs); seeds {list(range(args.seeds))}. Training "
+        f"CPU time {cpu:.0f} s, wall time {time.perf_counter() - start:.0f} s.", "",
+        "Cells: median position / orientation error, mean over seeds (+/- the seed-to-seed std); the 16x12 lookup "
+        "and the mean pose do not depend on the seed.", "", *lines, "",
+        "The published pose against the 16x12 lookup (negative: the published pose errs less), 95% intervals as "
+        "in the retrieval section:", "", *findings])
+    print(body)
+    write_section(f"camera_world_{args.world}", body)
+    save_json(f"camera_world_{args.world}", {
+        "epochs": args.epochs, "seeds": args.seeds, "cpu_s": cpu, "intervals": figures,
+        "means": {c: {k: [mean_std(v[0])[0], mean_std(v[1])[0]] for k, v in e.items()} for c, e in errors.items()},
+        "fusions": [fusion for _, fusion in per_run]})
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
