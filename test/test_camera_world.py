@@ -223,3 +223,26 @@ def test_synth_options_of_worlds_need_a_world(tmp_path, capsys):
     assert "need --world" in capsys.readouterr().err
     assert cli([str(tmp_path / "x"), "--world", "room", "--condition", "evening", "--splits", "mapping"]) == 2
     assert "leaves out" in capsys.readouterr().err
+
+
+def test_the_tone_curve_reaches_every_code_in_order_and_noise_grows_with_gain():
+    from eposenet_core.data.camera_world.camera import _TONE_TABLE, Exposure, develop
+
+    assert np.all(np.diff(_TONE_TABLE.astype(int)) >= 0) and len(np.unique(_TONE_TABLE)) == 256
+    camera = CameraModel()
+    flat = np.full((64, 64, 3), 0.05, np.float32)
+    quiet = develop(flat, Exposure(0.016, 1.0), camera, np.random.default_rng(0)).std()
+    loud = develop(flat / 8, Exposure(0.016, 8.0), camera, np.random.default_rng(0)).std()
+    assert loud > 2 * quiet  # the same level, reached by gain instead of light, is noisier
+
+
+def test_motion_blur_subframes_are_centred_on_the_frame_time():
+    from eposenet_core.data.camera_world.recording import _subframe_times
+
+    route = world_of("room").test[0]
+    camera = CameraModel()
+    for t in (0.0, 3.0, route.duration_s):
+        times = _subframe_times(route, t, 0.016, camera, free_roll=True)
+        assert len(times) % 2 == 1 and times[len(times) // 2] == pytest.approx(t)
+        assert times[-1] - times[0] == pytest.approx(0.016 if len(times) > 1 else 0.0)
+    assert len(_subframe_times(route, 3.0, 0.016, camera, free_roll=True)) > 1  # a rolling hand blurs
