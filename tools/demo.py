@@ -1,6 +1,7 @@
 """`make demo`: the whole product on a fresh machine, in one command.
 
-Generates the synthetic scene's training and test bags, trains E-PoseNet on
+Renders the camera-like room world (docs/worlds.md) into a mapping bag and a
+test bag of another route, trains E-PoseNet on
 the CPU, exports it (with its retrieval data), starts the localizer node,
 replays the test bag live through it and prints the error table beside the
 mean-pose baseline. Every
@@ -20,6 +21,8 @@ from pathlib import Path
 BIN = Path(sys.executable).parent
 # the trainer's defaults but for what a CPU forces: small images, a narrow network
 TRAIN_SETTINGS = ["--image-size", "68", "--crop-size", "65", "--width", "0.5", "--mlp-dims", "256", "512"]
+# the room world at 320x240 and 7 Hz: about 270 mapping and 86 test frames, rendered in about a minute
+WORLD_SETTINGS = ["--world", "room", "--width", "320", "--rate", "7"]
 
 
 def step(title: str, cmd, start: float, **kwargs) -> None:
@@ -39,8 +42,9 @@ def main() -> int:
         shutil.rmtree(args.out)
     args.out.mkdir(parents=True)
     bags, run, model, replay = args.out / "bags", args.out / "run", args.out / "model.onnx", args.out / "replay"
-    step("1/6 rendering the synthetic scene into rosbag2 MCAP bags (train and test trajectories)",
-         [BIN / "eposenet-synth", bags, "--format", "mcap", "--scene-seed", str(args.seed)], start)
+    step("1/6 rendering the camera-like room into rosbag2 MCAP bags (the mapping route and a test route)",
+         [BIN / "eposenet-synth", bags, "--format", "mcap", "--scene-seed", str(args.seed), *WORLD_SETTINGS],
+         start)
     step(f"2/6 training E-PoseNet (N=8) on the CPU: {args.epochs} epochs, at most {args.time_budget:.0f} s",
          [BIN / "eposenet-train", bags / "train", "--out", run,
           "--epochs", str(args.epochs), "--time-budget", str(args.time_budget), "--seed", str(args.seed),
