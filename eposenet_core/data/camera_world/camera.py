@@ -177,11 +177,16 @@ SATURATED = 4.0
 LIFT_FROM = 230
 
 
+# per-frame work as table look-ups: a power over every pixel cost 40 ms of a 640x480 frame
+_LINEAR_TABLE = ((np.arange(256) / 255.0) ** RENDER_GAMMA).astype(np.float32)
+_LIFT_TABLE = (np.clip((np.arange(256) - LIFT_FROM) / (255 - LIFT_FROM), 0, 1) ** 2).astype(np.float32)
+
+
 def to_linear(display: np.ndarray) -> np.ndarray:
     """pyrender's display-referred uint8 colour [H,W,3] as linear float32 radiance (white lifted to SATURATED)."""
-    linear = (display.astype(np.float32) / 255.0) ** RENDER_GAMMA
-    lift = np.clip((display.min(axis=-1, keepdims=True).astype(np.float32) - LIFT_FROM) / (255 - LIFT_FROM), 0, 1)
-    return linear + lift ** 2 * (SATURATED - linear)
+    linear = _LINEAR_TABLE[display]
+    lift = _LIFT_TABLE[display.min(axis=-1)][..., None]
+    return linear + lift * (SATURATED - linear)
 
 
 WHITE = 2.0          # the linear level the tone curve maps to full scale

@@ -17,7 +17,6 @@ class Surface:
     roughness: float = 0.8
     metallic: float = 0.0
     emissive: float = 0.0
-    key: str = ""
 
 
 @dataclass(frozen=True)

@@ -86,24 +86,24 @@ class Materials:
 
     def photo(self, name: str, size=(256, 256), tile_m=None, roughness=0.7, quarter_turns: int = 0) -> Surface:
         image = np.ascontiguousarray(np.rot90(textures.photo_crop(self.rng, name, size), quarter_turns))
-        return Surface(image, tile_m, roughness, key=name)
+        return Surface(image, tile_m, roughness)
 
     def brick_wall(self, tile_m: float) -> Surface:
         """scikit-image's brick is a pavement of upright bricks: turned, it is a wall of courses."""
         return self.photo("brick", (512, 512), tile_m, quarter_turns=1)
 
     def plaster(self, colour=None) -> Surface:
-        return Surface(textures.plaster(self.rng, colour=colour), 1.5, 0.9, key="plaster")
+        return Surface(textures.plaster(self.rng, colour=colour), 1.5, 0.9)
 
     def concrete(self) -> Surface:
-        return Surface(textures.concrete(self.rng), 1.2, 0.85, key="concrete")
+        return Surface(textures.concrete(self.rng), 1.2, 0.85)
 
     def wood(self, tile_m=1.0) -> Surface:
-        return Surface(textures.wood(self.rng), tile_m, 0.45, key="wood")
+        return Surface(textures.wood(self.rng), tile_m, 0.45)
 
     def window(self) -> Surface:
         sky = textures.plaster(self.rng, colour=(190, 215, 240))
-        return Surface(sky, None, 0.2, emissive=0.9, key="window")
+        return Surface(sky, None, 0.2, emissive=0.9)
 
 
 def shell(lo, hi, walls: Sequence[Surface], floor: Surface, ceiling: Surface) -> List[Box]:
@@ -246,7 +246,7 @@ def build_corridor(seed: int) -> World:
     size = (24.0, 2.0, 2.6)
     boxes = shell((0, 0, 0), size, [m.plaster(), m.plaster(), m.plaster(), m.plaster()], m.concrete(),
                   m.plaster((236, 236, 233)))
-    door = Surface(textures.door_panel(rng), None, 0.5, key="door")
+    door = Surface(textures.door_panel(rng), None, 0.5)
     window = m.window()
     for k in range(8):
         x = 1.5 + 3.0 * k
