@@ -10,6 +10,10 @@ builds them (best.ckpt; fusion fitted on the validation frames held out of the m
 retrieval-refined pose the node publishes, its regression, its lookups by learned and by thumbnail keys;
 beside them the 16x12 zero-mean unit-norm grey thumbnail lookup and the mean training pose.
 
+``--recipe R`` trains each seed once more with one training option changed (colour jitter, a weight
+average, 3x3 kernels) and sets its answers beside the default's, per condition, with the difference and
+its interval: the figures a default is decided on.
+
 Renders and runs are kept under ``bench/runs/worlds/<world>``; ``--resume`` reuses the finished ones, so
 a run killed half-way resumes where it stopped.
 """
@@ -19,7 +23,7 @@ import argparse
 import sys
 import time
 from pathlib import Path
-from typing import Dict
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
@@ -27,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import cpu_seconds, save_json, train  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
 from retrieval import LEARNED_LOOKUP, run_answers, stacked  # noqa: E402
-from seed_tables import compare  # noqa: E402
+from seed_tables import Errors, compare  # noqa: E402
 from stats import mean_std  # noqa: E402
 
 from eposenet_core.commands.synth import cli as synth  # noqa: E402
@@ -39,6 +43,9 @@ from eposenet_core.evaluation.metrics import mean_pose_errors  # noqa: E402
 from eposenet_core.runtime.named_outputs import LOOKUP, REFINED, REGRESSION  # noqa: E402
 
 SETTINGS = ("--image-size", "128", "--crop-size", "97", "--width", "0.5", "--workers", "0", "--num-threads", "2")
+# one training option changed from the trainer's defaults, by name (docs/training.md)
+RECIPES = {"default": (), "colour-jitter": ("--colour-jitter", "0.3"), "ema": ("--ema", "0.99"),
+           "resnet-kernels": ("--kernels", "resnet")}
 COLUMNS = ((REFINED, "refined (published)"), (REGRESSION, "regression"), (LEARNED_LOOKUP, "learned-key lookup"),
            (LOOKUP, "thumbnail-key lookup"), ("lookup16x12", "16x12 lookup"), ("mean", "mean pose"))
 
@@ -68,11 +75,68 @@ def render(world: str, out: Path, width: int, mapping_frames: int, test_frames: 
     return folders
 
 
+def run_dir(out: Path, recipe: str, epochs: Optional[int], seed: int) -> Path:
+    """Where one seed's run of ``recipe`` lives (the default recipe keeps the names of earlier runs)."""
+    tag = f"e{epochs}" if epochs else "default"
+    return out / (f"n8_eq_{tag}_s{seed}" if recipe == "default" else f"n8_eq_{recipe}_{tag}_s{seed}")
+
+
+def model_errors(runs: List[Path], tests: Dict[str, SevenScenesDataset]) -> Tuple[Dict[str, Dict[str, Errors]], list]:
+    """Per condition, the errors of the model's four answers stacked over the seeds' runs, and each run's fusion."""
+    per_run = [run_answers(run, tests) for run in runs]
+    errors = {c: {k: stacked([answers[c][k] for answers, _ in per_run]) for k, _ in COLUMNS[:4]} for c in tests}
+    return errors, [fusion for _, fusion in per_run]
+
+
+def add_baselines(errors: Dict[str, Dict[str, Errors]], train_set: SevenScenesDataset,
+                  tests: Dict[str, SevenScenesDataset], seeds: int) -> None:
+    """The 16x12 lookup and the mean pose per condition, repeated over the seeds (they do not depend on one)."""
+    for condition, test in tests.items():
+        for name, baseline in (("lookup16x12", nearest_neighbour_errors(train_set, test)),
+                               ("mean", mean_pose_errors(train_set.positions, train_set.quaternions,
+                                                         test.positions, test.quaternions))):
+            errors[condition][name] = (np.tile(baseline.position_m, (seeds, 1)),
+                                       np.tile(baseline.orientation_deg, (seeds, 1)))
+
+
+def table(errors: Dict[str, Dict[str, Errors]]) -> List[str]:
+    header = "| condition | " + " | ".join(label for _, label in COLUMNS) + " |"
+    lines = [header, "|---" * (len(COLUMNS) + 1) + "|"]
+    for condition in CONDITIONS:
+        cells = []
+        for key, _ in COLUMNS:
+            (p, ps), (o, _) = mean_std(errors[condition][key][0]), mean_std(errors[condition][key][1])
+            spread = f" +/- {ps:.3f}" if key in dict(COLUMNS[:4]) else ""
+            cells.append(f"{p:.3f}{spread} m / {o:.1f} deg")
+        lines.append(f"| {condition} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def findings(errors: Dict[str, Dict[str, Errors]], default: Optional[Dict[str, Dict[str, Errors]]], recipe: str
+             ) -> Tuple[List[str], Dict[str, Dict[str, List[float]]]]:
+    """Per condition: the published pose against the 16x12 lookup (seed-paired: one baseline), and, for a
+    recipe, its published pose and regression against the default's (other trainings: not paired)."""
+    lines, figures = [], {}
+    for condition in CONDITIONS:
+        line, figures[condition] = compare(f"{condition}: refined minus the 16x12 lookup",
+                                           errors[condition][REFINED], errors[condition]["lookup16x12"],
+                                           paired_seeds=True)
+        lines.append(line)
+        for key in (REFINED, REGRESSION) if default else ():
+            line, figures[f"{condition}_{key}_minus_default"] = compare(
+                f"{condition}: {recipe} minus the default, {dict(COLUMNS)[key]}", errors[condition][key],
+                default[condition][key])
+            lines.append(line)
+    return lines, figures
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--world", choices=WORLDS, default="room")
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--epochs", type=int, help="training length (default: the trainer's default)")
+    parser.add_argument("--recipe", choices=RECIPES, default="default",
+                        help="train with this option changed and compare with the default (default: the default)")
     parser.add_argument("--width", type=int, default=320, help="rendered width (default 320x240)")
     parser.add_argument("--mapping-frames", type=int, default=300)
     parser.add_argument("--test-frames", type=int, default=120)
@@ -86,55 +150,40 @@ def main() -> int:
     folders = render(args.world, out / "data", args.width, args.mapping_frames, args.test_frames)
     mapping = folders["mapping"]
     length = ("--epochs", str(args.epochs)) if args.epochs else ()
-    tag = f"e{args.epochs}" if args.epochs else "default"
-    timings = [train(out / f"n8_eq_{tag}_s{seed}", (str(mapping), *SETTINGS, *length), "--seed", str(seed),
-                     reuse=args.resume) for seed in range(args.seeds)]
+    recipes = ["default"] if args.recipe == "default" else ["default", args.recipe]
+    timings = {r: [train(run_dir(out, r, args.epochs, seed), (str(mapping), *SETTINGS, *length, *RECIPES[r]),
+                         "--seed", str(seed), reuse=args.resume) for seed in range(args.seeds)] for r in recipes}
     train_set = SevenScenesDataset(mapping, "train")
     tests = {c: SevenScenesDataset(folders[c], "test") for c in CONDITIONS}
-    per_run = [run_answers(out / f"n8_eq_{tag}_s{seed}", tests) for seed in range(args.seeds)]
-    errors: Dict[str, Dict[str, tuple]] = {}
-    for condition, test in tests.items():
-        errors[condition] = {k: stacked([answers[condition][k] for answers, _ in per_run])
-                             for k, _ in COLUMNS[:4]}
-        for name, baseline in (("lookup16x12", nearest_neighbour_errors(train_set, test)),
-                               ("mean", mean_pose_errors(train_set.positions, train_set.quaternions,
-                                                         test.positions, test.quaternions))):
-            errors[condition][name] = (np.tile(baseline.position_m, (args.seeds, 1)),
-                                       np.tile(baseline.orientation_deg, (args.seeds, 1)))
-    header = "| condition | " + " | ".join(label for _, label in COLUMNS) + " |"
-    lines = [header, "|---" * (len(COLUMNS) + 1) + "|"]
-    for condition in CONDITIONS:
-        cells = []
-        for key, _ in COLUMNS:
-            (p, ps), (o, _) = mean_std(errors[condition][key][0]), mean_std(errors[condition][key][1])
-            spread = f" +/- {ps:.3f}" if key in dict(COLUMNS[:4]) else ""
-            cells.append(f"{p:.3f}{spread} m / {o:.1f} deg")
-        lines.append(f"| {condition} | " + " | ".join(cells) + " |")
-    findings, figures = [], {}
-    for condition in CONDITIONS:
-        line, figures[condition] = compare(f"{condition}: refined minus the 16x12 lookup",
-                                           errors[condition][REFINED], errors[condition]["lookup16x12"],
-                                           paired_seeds=True)
-        findings.append(line)
-    cpu = cpu_seconds(timings)
+    errors = {r: model_errors([run_dir(out, r, args.epochs, s) for s in range(args.seeds)], tests) for r in recipes}
+    for per_condition, _ in errors.values():
+        add_baselines(per_condition, train_set, tests, args.seeds)
+    shown, fusions = errors[args.recipe]
+    lines, figures = findings(shown, errors["default"][0] if args.recipe != "default" else None, args.recipe)
+    recipe_timings = timings[args.recipe]
+    cpu = cpu_seconds(recipe_timings)
+    trainer = " ".join((*SETTINGS, *RECIPES[args.recipe]))
+    name = args.world if args.recipe == "default" else f"{args.world}_{args.recipe}"
+    changed = " ".join(RECIPES[args.recipe])
+    title = "the default model" if args.recipe == "default" else f"`{changed}` against the default"
     body = "\n".join([
-        f"## Camera-like world `{args.world}`: the default model per condition (`bench/camera_worlds.py`)", "",
+        f"## Camera-like world `{args.world}`: {title} per condition (`bench/camera_worlds.py`)", "",
         f"Machine: {machine()}  ", f"Command: `{command_line()}`  ",
         f"{len(train_set)} mapping frames (the trainer holds out its validation frames), {len(tests['same'])} test "
         f"frames of a route the mapping never took, per condition; rendered at {args.width} px wide; trainer "
-        f"`{' '.join(SETTINGS)}` with {'--epochs ' + str(args.epochs) if args.epochs else 'its default length'} "
-        f"(mean {np.mean([t['epochs'] for t in timings]):.0f} epochs); seeds {list(range(args.seeds))}. Training "
-        f"CPU time {cpu:.0f} s, wall time {time.perf_counter() - start:.0f} s.", "",
-        "Cells: median position / orientation error, mean over seeds (+/- the seed-to-seed std); the 16x12 lookup "
-        "and the mean pose do not depend on the seed.", "", *lines, "",
-        "The published pose against the 16x12 lookup (negative: the published pose errs less), 95% intervals as "
-        "in the retrieval section:", "", *findings])
+        f"`{trainer}` with {'--epochs ' + str(args.epochs) if args.epochs else 'its default length'} "
+        f"(mean {np.mean([t['epochs'] for t in recipe_timings]):.0f} epochs); seeds {list(range(args.seeds))}. "
+        f"Training CPU time {cpu:.0f} s, wall time of this run of the script {time.perf_counter() - start:.0f} s.",
+        "", "Cells: median position / orientation error, mean over seeds (+/- the seed-to-seed std); the 16x12 "
+        "lookup and the mean pose do not depend on the seed.", "", *table(shown), "",
+        "Differences (first minus second; negative: the first errs less), 95% intervals as in the retrieval "
+        "section:", "", *lines])
     print(body)
-    write_section(f"camera_world_{args.world}", body)
-    save_json(f"camera_world_{args.world}", {
-        "epochs": args.epochs, "seeds": args.seeds, "cpu_s": cpu, "intervals": figures,
-        "means": {c: {k: [mean_std(v[0])[0], mean_std(v[1])[0]] for k, v in e.items()} for c, e in errors.items()},
-        "fusions": [fusion for _, fusion in per_run]})
+    write_section(f"camera_world_{name}", body)
+    save_json(f"camera_world_{name}", {
+        "epochs": args.epochs, "seeds": args.seeds, "recipe": list(RECIPES[args.recipe]), "cpu_s": cpu,
+        "intervals": figures, "fusions": fusions,
+        "means": {c: {k: [mean_std(v[0])[0], mean_std(v[1])[0]] for k, v in e.items()} for c, e in shown.items()}})
     return 0
 
 

@@ -79,6 +79,8 @@ def same_config(run: Path, options: Sequence[str]) -> bool:
     wanted = dataclasses.asdict(parse_run_args([*options, "--out", str(run)]))
 
     def plain(value):
+        if isinstance(value, Path):
+            return value.resolve()  # the trainer stores its data path absolute
         return list(value) if isinstance(value, (tuple, list)) else value
 
     return all(plain(stored.get(key)) == plain(value) for key, value in wanted.items()
