@@ -63,6 +63,24 @@ def test_tail_split_holds_out_the_end_of_each_sequence():
     assert len(val) == 6 and set(val.sequence_ids.tolist()) == {0, 1, 2}
 
 
+def test_segments_split_spreads_runs_and_keeps_their_neighbours_out_of_training():
+    from eposenet_core.data.datasets.base import SEGMENTS_PER_SEQUENCE
+
+    data = Poses([0] * 300)
+    train, val = held_out_split(data, 0.1, "segments")
+    held = val.indices
+    assert len(held) == 30 and not set(held) & set(train.indices.tolist())
+    assert len(train) == 300 - 3 * 30  # each run's neighbours, as many as the run has, leave training
+    sixths = np.bincount(held * SEGMENTS_PER_SEQUENCE // 300, minlength=SEGMENTS_PER_SEQUENCE)
+    assert sixths.tolist() == [5] * SEGMENTS_PER_SEQUENCE  # one run in every sixth of the route
+    gap = np.abs(train.indices[:, None] - held[None]).min()
+    assert gap > 5  # no training frame within a run's length of a validation frame
+    _, tail = held_out_split(data, 0.1, "tail")  # the same checks fail on the tail split: one place
+    assert np.bincount(tail.indices * SEGMENTS_PER_SEQUENCE // 300, minlength=6).tolist() != [5] * 6
+    with pytest.raises(ValueError, match="too few frames"):
+        held_out_split(Poses([0] * 4), 0.1, "segments")
+
+
 def test_sequence_split_needs_two_sequences():
     with pytest.raises(ValueError, match="two or more sequences"):
         held_out_split(Poses([0] * 10), 0.1, "sequence")

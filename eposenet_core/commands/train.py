@@ -57,8 +57,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--val-split", choices=VALIDATION_SPLITS, default="auto",
                         help="how validation frames are held out: 'sequence' holds out whole recordings (the "
                         "last ones), as a new route differs from the training ones; 'tail' the last "
-                        "--val-fraction of each recording; 'auto' is 'sequence' for data of 3 or more "
-                        "recordings, else 'tail'")
+                        "--val-fraction of each recording; 'segments' --val-fraction of each recording "
+                        "as 6 runs spread over it, the frames beside each run kept out of training; 'auto' "
+                        "is 'sequence' for data of 3 or more recordings, else 'tail'")
     parser.add_argument("--train-fraction", type=float, default=1.0,
                         help="train on this fraction of the training frames, evenly spaced through the sequence")
     parser.add_argument("--epochs", type=int, help=f"passes over the training frames (default: enough for "

@@ -91,9 +91,11 @@ class SubsetDataset(PoseDataset):
 
 
 # how validation frames are held out of the training data (see held_out_split)
-VALIDATION_SPLITS = ("auto", "sequence", "tail")
+VALIDATION_SPLITS = ("auto", "sequence", "tail", "segments")
 # 'auto' holds out whole sequences only where at least this many remain for training
 MIN_TRAINING_SEQUENCES = 2
+# 'segments' spreads each sequence's validation frames over this many runs of consecutive frames
+SEGMENTS_PER_SEQUENCE = 6
 
 
 def held_out_split(dataset: PoseDataset, fraction: float, mode: str = "auto"
@@ -103,8 +105,13 @@ def held_out_split(dataset: PoseDataset, fraction: float, mode: str = "auto"
     'sequence' holds out the last whole sequences (recordings), about ``fraction`` of the frames and at
     least one sequence: a new route differs from the training routes the way deployment does, which
     frames next to training frames do not show. 'tail' holds out the last ``fraction`` of the frames of
-    each sequence (at least one frame of every sequence with two or more). 'auto' is 'sequence' for data
-    with three or more sequences, else 'tail'; a dataset without sequence ids is one sequence.
+    each sequence (at least one frame of every sequence with two or more). 'segments' holds out about
+    ``fraction`` of each sequence as :data:`SEGMENTS_PER_SEQUENCE` runs spread evenly over it, so the
+    validation frames see every part of the route rather than one place, and keeps the frames as far
+    on either side of each run as the run is long out of both splits, so that a validation frame's
+    nearest training frames come from another pass of the place, as a new route's do
+    (docs/training.md). 'auto' is 'sequence' for data with three or more sequences, else 'tail'; a
+    dataset without sequence ids is one sequence.
     """
     if not 0 < fraction < 1:
         raise ValueError(f"validation fraction must be in (0, 1), got {fraction}")
@@ -122,15 +129,37 @@ def held_out_split(dataset: PoseDataset, fraction: float, mode: str = "auto"
             held |= ids == sequence
             if held.sum() >= fraction * len(dataset):
                 break
-    else:
+    elif mode == "tail":
         for sequence in sequences:
             members = np.flatnonzero(ids == sequence)
             if len(members) >= 2:
                 count = min(len(members) - 1, max(1, int(round(len(members) * fraction))))
                 held[members[-count:]] = True
+    guard = np.zeros(len(dataset), dtype=bool)
+    if mode == "segments":
+        for sequence in sequences:
+            _hold_segments(np.flatnonzero(ids == sequence), fraction, held, guard)
     if not held.any():
         raise ValueError(f"too few frames ({len(dataset)}) to hold out validation frames; pass --val-data")
-    return SubsetDataset(dataset, np.flatnonzero(~held)), SubsetDataset(dataset, np.flatnonzero(held))
+    return SubsetDataset(dataset, np.flatnonzero(~held & ~guard)), SubsetDataset(dataset, np.flatnonzero(held))
+
+
+def _hold_segments(members: np.ndarray, fraction: float, held: np.ndarray, guard: np.ndarray) -> None:
+    """Mark about ``fraction`` of one sequence's frames ``members`` (in recording order) held, as evenly
+    spread runs, and the frames beside each run, as many as the run has on either side, guarded; a
+    sequence too short to keep at least half of its frames for training that way gives nothing."""
+    count = int(round(len(members) * fraction))
+    runs = min(SEGMENTS_PER_SEQUENCE, count)
+    if runs == 0:
+        return
+    length = max(1, count // runs)
+    if runs * length * 3 > len(members) / 2:
+        return
+    for k in range(runs):
+        start = int(round((k + 0.5) * len(members) / runs - length / 2))
+        held[members[start:start + length]] = True
+        guard[members[max(0, start - length):start]] = True
+        guard[members[start + length:start + 2 * length]] = True
 
 
 def read_rgb(path) -> np.ndarray:
