@@ -11,8 +11,8 @@ retrieval-refined pose the node publishes, its regression, its lookups by learne
 beside them the 16x12 zero-mean unit-norm grey thumbnail lookup and the mean training pose.
 
 ``--recipe R`` trains each seed once more with one training option changed (colour jitter, a weight
-average, 3x3 kernels) and sets its answers beside the default's, per condition, with the difference and
-its interval: the figures a default is decided on.
+average, 3x3 kernels, validation runs spread over the recording) and sets its answers beside the
+default's, per condition, with the difference and its interval: the figures a default is decided on.
 
 Renders and runs are kept under ``bench/runs/worlds/<world>``; ``--resume`` reuses the finished ones, so
 a run killed half-way resumes where it stopped.
@@ -45,7 +45,7 @@ from eposenet_core.runtime.named_outputs import LOOKUP, REFINED, REGRESSION  # n
 SETTINGS = ("--image-size", "128", "--crop-size", "97", "--width", "0.5", "--workers", "0", "--num-threads", "2")
 # one training option changed from the trainer's defaults, by name (docs/training.md)
 RECIPES = {"default": (), "colour-jitter": ("--colour-jitter", "0.3"), "ema": ("--ema", "0.99"),
-           "resnet-kernels": ("--kernels", "resnet")}
+           "resnet-kernels": ("--kernels", "resnet"), "segments": ("--val-split", "segments")}
 COLUMNS = ((REFINED, "refined (published)"), (REGRESSION, "regression"), (LEARNED_LOOKUP, "learned-key lookup"),
            (LOOKUP, "thumbnail-key lookup"), ("lookup16x12", "16x12 lookup"), ("mean", "mean pose"))
 

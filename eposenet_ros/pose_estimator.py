@@ -51,9 +51,11 @@ class PoseEstimator:
     def warm_up(self, runs: int = 3) -> None:
         """Run the model a few times first: runtimes optimise on their first calls, which would
         otherwise make the first live frames slow (and drop the frames behind them)."""
-        size = self.model.preprocessing.crop_size
+        preprocessing = self.model.preprocessing
+        grey = np.full((preprocessing.image_size, preprocessing.image_size, 3), 128, np.uint8)
+        batch, views = preprocessing.for_inference_with_view(grey)
         for _ in range(runs):
-            self.model.predict(np.zeros((1, 3, size, size), np.float32))
+            self.model.predict(batch, views)
 
     def estimate_message(self, message: Any, compressed: bool) -> PoseEstimate:
         """Pose of an Image / CompressedImage message; RejectedFrame says why a frame gives none."""
@@ -68,10 +70,10 @@ class PoseEstimator:
         """Pose of an RGB uint8 image; ``start`` (a perf_counter time) is when its processing began."""
         start = time.perf_counter() if start is None else start
         try:
-            batch = self.model.preprocessing.for_inference(rgb)
+            batch, views = self.model.preprocessing.for_inference_with_view(rgb)
         except OversizedFrame as exc:
             raise RejectedFrame("extreme_aspect_ratio", str(exc)) from exc
-        prediction = self.model.predict(batch)
+        prediction = self.model.predict(batch, views)
         position = np.asarray(prediction.position[0], dtype=np.float64)
         quaternion = np.asarray(prediction.quaternion[0], dtype=np.float64)
         sigma = None if prediction.sigma is None else np.asarray(prediction.sigma[0], dtype=np.float64)

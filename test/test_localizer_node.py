@@ -208,19 +208,19 @@ class FailingOnce(WrappedModel):
 
     failed = False
 
-    def predict(self, batch):
+    def predict(self, batch, views=None):
         if not self.failed:
             self.failed = True
             raise RuntimeError("injected fault in the forward pass")
-        return self.model.predict(batch)
+        return self.model.predict(batch, views)
 
 
 class Slow(WrappedModel):
     """A network that takes 30 ms per frame, as a full-size one does on a robot's CPU."""
 
-    def predict(self, batch):
+    def predict(self, batch, views=None):
         time.sleep(0.03)
-        return self.model.predict(batch)
+        return self.model.predict(batch, views)
 
 
 def test_a_flood_keeps_only_the_newest_frame(localizer):

@@ -1,5 +1,7 @@
 """Retrieval-refined pose: the descriptor is roll-invariant, the retrieved orientation rolls with the query,
 the fusion is the rule written down, ONNX carries the database, and files without it keep working."""
+import base64
+import io
 import numpy as np
 import onnx
 import pytest
@@ -255,8 +257,6 @@ def test_a_query_rolled_past_the_limit_takes_the_rolled_rule():
 def test_the_rolled_rule_is_stored_and_a_file_without_one_stays_format_3():
     """A database with a rule for rolled queries is format 4 and reads back with it; without one it is written
     as format 3, which nodes from before the rolled rule read."""
-    import base64
-    import io
 
     x = smooth_images(4).numpy()
     database = RetrievalDatabase.build(canonical_thumbnails(x, np.zeros(4))[:, 0], np.zeros(4),
@@ -341,6 +341,40 @@ def test_an_onnx_file_with_appearance_keys_finds_each_frame_and_keeps_its_key_ki
     assert RetrievalDatabase.from_text(database.to_text()).keys == APPEARANCE
 
 
+def test_a_square_keyed_file_keys_the_frames_centred_square_and_refuses_a_batch_without_it(tmp_path):
+    from eposenet_core.runtime.retrieval import DATABASE_FORMAT, SQUARE_VIEW
+
+    payload = {**tiny_payload(), "preprocessing": {"image_size": 48, "crop_size": 33}}
+    model, preprocessing = model_from_checkpoint(payload)
+    # five 48x64 frames alike inside the network's 33 px crop and different around it
+    torch.manual_seed(3)
+    smooth = torch.nn.functional.interpolate(torch.rand(6, 3, 6, 8), size=(48, 64), mode="bilinear")
+    smooth[1:, :, 7:40, 15:48] = smooth[0, :, 7:40, 15:48]
+    frames = [np.ascontiguousarray((255 * f.permute(1, 2, 0).numpy()).astype(np.uint8)) for f in smooth[1:]]
+    batch, views = (np.concatenate(parts) for parts in zip(*map(preprocessing.for_inference_with_view, frames)))
+    assert batch.shape[2:] == (33, 33) and views.shape[2:] == (48, 48)
+    phases = TorchPoseModel(model.export(), preprocessing, {}).run(batch)["roll_phase"]
+    positions, upright = np.arange(15.0).reshape(5, 3), np.tile([1.0, 0.0, 0.0, 0.0], (5, 1))
+    database = RetrievalDatabase.build(canonical_thumbnails(views, phases)[:, 0], phases, positions, upright,
+                                       keys=APPEARANCE, key_view=SQUARE_VIEW)
+    database.fusion = Fusion(1, 1.0, 1.0)
+    save_onnx(payload, tmp_path / "model.onnx", database)
+    loaded = OnnxPoseModel(tmp_path / "model.onnx")
+    assert loaded.retrieval.key_view == SQUARE_VIEW and loaded.metadata["retrieval"]["keys"] == APPEARANCE
+    assert np.allclose(loaded.predict(batch, views).position, positions, atol=1e-5)  # each frame finds itself
+    with pytest.raises(ValueError, match="centred square"):
+        loaded.predict(batch)
+    # keyed by their crops, the frames cannot be told apart: the lookup answers one frame for all
+    crop_keys = canonical_thumbnails(batch, phases)[:, 0]
+    assert np.abs(crop_keys - crop_keys[:1]).max() < 1e-5
+    with np.load(io.BytesIO(base64.b64decode(database.to_text()))) as stored:
+        assert int(stored["format"]) == DATABASE_FORMAT and str(stored["key_view"]) == SQUARE_VIEW
+    crop_database = RetrievalDatabase.build(crop_keys, phases, positions, upright, keys=APPEARANCE)
+    with np.load(io.BytesIO(base64.b64decode(crop_database.to_text()))) as stored:
+        assert int(stored["format"]) < DATABASE_FORMAT and "key_view" not in stored.files  # older nodes read it
+    assert RetrievalDatabase.from_text(crop_database.to_text()).key_view == "crop"
+
+
 def test_the_built_database_holds_every_frame_at_its_own_phase():
     """build_database as export runs it: training frames, then the validation frames at offset 0, each found
     again by its own query keys at offset 0 with similarity 1."""
@@ -399,8 +433,6 @@ def test_export_fits_a_rule_for_rolled_queries_only_for_a_head_with_a_phase():
 def test_database_formats_old_and_new():
     """A learned-key database without a widening is written in the first format (no new entries), which the
     nodes before appearance keys read; a newer format than this eposenet knows is refused by name."""
-    import base64
-    import io
 
     learned = RetrievalDatabase.build(np.eye(3), np.zeros(3), np.zeros((3, 3)), np.tile([1.0, 0, 0, 0], (3, 1)))
     with np.load(io.BytesIO(base64.b64decode(learned.to_text()))) as data:
@@ -416,8 +448,6 @@ def test_database_formats_old_and_new():
 def test_a_database_of_format_2_with_12_px_keys_still_answers():
     """Files exported before the 16 px keys and the fusion temperature hold 12 px appearance keys and a fusion
     of three numbers: they are read as such, and their queries are keyed at 12 px."""
-    import base64
-    import io
 
     x = smooth_images(4).numpy()
     old = RetrievalDatabase.build(canonical_thumbnails(x, np.zeros(4), side=12)[:, 0], np.zeros(4),

@@ -105,8 +105,8 @@ def test_export_cli_writes_an_onnx_model_that_runs_without_torch_and_matches(tmp
     np.save(tmp_path / "x.npy", x)
     code = ("import sys, json; sys.modules['torch'] = None; sys.modules['escnn'] = None\n"
             "import numpy as np\nfrom eposenet_core.runtime.loader import load_pose_model\n"
-            f"m = load_pose_model({str(model_file)!r})\n"
-            f"t, q, _ = m.predict_variants(np.load({str(tmp_path / 'x.npy')!r}))['regression']\n"
+            f"m = load_pose_model({str(model_file)!r}); x = np.load({str(tmp_path / 'x.npy')!r})\n"
+            f"t, q, _ = m.predict_variants(x, x)['regression']\n"
             f"np.save({str(tmp_path / 't.npy')!r}, t); np.save({str(tmp_path / 'q.npy')!r}, q)\n"
             "print(m.metadata['group_order'], m.metadata['format'], m.metadata['retrieval']['frames'])\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)

@@ -26,7 +26,7 @@ from .common import run_cli
 from ..runtime.model_files import TorchPoseModel, export_metadata, model_from_checkpoint, save_onnx, save_torchscript
 from ..runtime.loader import describe_model, load_pose_model
 from ..runtime.vocabulary import DESCRIPTOR_OUTPUT, PHASE_OUTPUT, names_of_outputs
-from ..runtime.retrieval import APPEARANCE, KEY_KINDS, RetrievalDatabase
+from ..runtime.retrieval import APPEARANCE, KEY_KINDS, KEY_VIEWS, LEARNED, SQUARE_VIEW, RetrievalDatabase
 from ..evaluation.training_descriptors import build_database
 from ..runtime.uncertainty import calibrated_sigma
 from .train import load_splits, run_options
@@ -37,7 +37,7 @@ WRITERS = {"onnx": save_onnx, "torchscript": save_torchscript}
 
 
 def run_database(payload: Dict[str, Any], model, preprocessing, keys: str = APPEARANCE,
-                 rolled_rule: bool = True) -> RetrievalDatabase:
+                 rolled_rule: bool = True, key_view: str = SQUARE_VIEW) -> RetrievalDatabase:
     """The retrieval database (of ``keys``, with a rule for rolled queries unless ``rolled_rule`` is false) of
     the run behind ``payload``, from the training data it records."""
     if "args" not in payload:
@@ -50,7 +50,7 @@ def run_database(payload: Dict[str, Any], model, preprocessing, keys: str = APPE
         raise FileNotFoundError(f"retrieval needs the run's training data ({options.data}): {exc}; "
                                 "export with --no-retrieval, or put the data back") from exc
     dense = TorchPoseModel(model.export(), preprocessing, export_metadata(payload))
-    database, _ = build_database(dense, splits.train, splits.val, keys, rolled_rule=rolled_rule)
+    database, _ = build_database(dense, splits.train, splits.val, keys, rolled_rule=rolled_rule, key_view=key_view)
     return database
 
 
@@ -96,15 +96,21 @@ def main(argv: Optional[List[str]] = None) -> int:
                         "30 deg from their nearest training frame (more accurate on a camera that rolls; "
                         "--no-rolled-rule keeps one rule, whose tail is a little shorter on a camera that never "
                         "rolls; docs/retrieval.md#the-fusion-rule)")
+    parser.add_argument("--key-view", choices=KEY_VIEWS,
+                        help="where appearance keys are taken from: 'square', the resized frame's largest centred "
+                        "square; 'crop', the network's input crop, as files before format 5 (default: square; "
+                        "docs/retrieval.md#keys)")
     args = parser.parse_args(argv)
+    if args.key_view is not None and (not args.retrieval or args.retrieval_keys == LEARNED):
+        raise ValueError("--key-view chooses where appearance keys come from; it needs --retrieval-keys appearance")
     if args.retrieval_keys is not None and not args.retrieval:
         raise ValueError("--retrieval-keys chooses the retrieval keys; with --no-retrieval there are none")
     if not args.rolled_rule and not args.retrieval:
         raise ValueError("--no-rolled-rule shapes the retrieval fusion; with --no-retrieval there is none")
     payload = load_checkpoint(args.checkpoint)
     model, preprocessing = model_from_checkpoint(payload)
-    retrieval = (run_database(payload, model, preprocessing, args.retrieval_keys or APPEARANCE, args.rolled_rule)
-                 if args.retrieval else None)
+    retrieval = (run_database(payload, model, preprocessing, args.retrieval_keys or APPEARANCE, args.rolled_rule,
+                              args.key_view or SQUARE_VIEW) if args.retrieval else None)
     WRITERS[args.format](payload, args.output, retrieval)
     exported = load_pose_model(args.output, allow_torchscript=args.format == "torchscript")
     probe = np.random.default_rng(0).random((2, 3, preprocessing.crop_size, preprocessing.crop_size),

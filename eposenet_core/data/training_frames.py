@@ -78,6 +78,10 @@ class TrainingFrames(torch.utils.data.Dataset):
                 crop = jitter_colours(crop, self.colour_jitter, generator)
         return torch.from_numpy(chw_float(crop)), self._positions[index], quaternion
 
+    def key_view(self, index: int) -> np.ndarray:
+        """Frame ``index``'s key view [3, V, V]: the resized frame's centred square (retrieval keys)."""
+        return self.preprocessing.key_view(self.frames[index])
+
 
 class RolledFrames(TrainingFrames):
     """Centred crops each rolled by its own fixed angle (``angles_deg``, one per frame), labels rolled to
@@ -101,6 +105,12 @@ class RolledFrames(TrainingFrames):
         crop = rolled_crop(resized, top, left, self.preprocessing.crop_size, angle)
         return (torch.from_numpy(chw_float(crop)), self._positions[index],
                 torch.as_tensor(self._rolled[index], dtype=torch.float32))
+
+    def key_view(self, index: int) -> np.ndarray:
+        """The centred square rolled by the frame's angle, as the crop is."""
+        resized = self.frames[index]
+        top, left, side = self.preprocessing.square_offsets(resized.shape[:2])
+        return chw_float(rolled_crop(resized, top, left, side, float(self.angles_deg[index])))
 
     def quaternions(self) -> np.ndarray:
         """Every frame's rolled label [N, 4] (w, x, y, z)."""

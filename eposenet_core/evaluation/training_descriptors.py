@@ -13,7 +13,8 @@ from ..data.training_frames import RolledFrames
 from .inference import describe_dataset
 from ..runtime.named_outputs import NamedOutputModel
 from ..runtime.disagreement import SigmaWidening, disagreement, fit_widening
-from ..runtime.retrieval import APPEARANCE, ROLLED_DEG, Fusion, RetrievalDatabase, fit_fusion, fuse_each
+from ..runtime.retrieval import (APPEARANCE, ROLLED_DEG, SQUARE_VIEW, Fusion, RetrievalDatabase, fit_fusion,
+                                 fuse_each)
 from ..runtime.vocabulary import Prediction
 
 LOG = logging.getLogger("eposenet.retrieval")
@@ -22,9 +23,11 @@ ROLL_SEED = 0  # the validation frames' roll angles, uniform in +/-180 deg, are 
 
 
 def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset, keys: str = APPEARANCE,
-                   batch_size: int = 32, rolled_rule: bool = True) -> Tuple[RetrievalDatabase, Dict[str, float]]:
+                   batch_size: int = 32, rolled_rule: bool = True,
+                   key_view: str = SQUARE_VIEW) -> Tuple[RetrievalDatabase, Dict[str, float]]:
     """(database of ``keys``, validation medians of the regression and of the fitted fusion); with
-    ``rolled_rule`` and a head with a roll phase, the rule of rolled queries too.
+    ``rolled_rule`` and a head with a roll phase, the rule of rolled queries too. Appearance keys are taken
+    from ``key_view`` (SQUARE_VIEW, the frame's centred square, or CROP_VIEW, the network's crop).
 
     The fusion is fitted with the training frames alone in the database, so the validation frames are
     new to it, as a deployment frame is; they join the database afterwards, keyed as training frames are
@@ -35,9 +38,10 @@ def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset
     _, descriptors, phases = describe_dataset(model, train, batch_size,
                                               appearance_offsets=(0.0,) if appearance else None)
     database = RetrievalDatabase.build(descriptors[:, 0] if appearance else descriptors, phases, train.positions,
-                                       train.quaternions, keys=keys)
+                                       train.quaternions, keys=keys, key_view=key_view)
     val_regression, val_keys, val_phases = describe_dataset(
-        model, val, batch_size, appearance_offsets=database.query_offsets_deg if appearance else None)
+        model, val, batch_size, appearance_offsets=database.query_offsets_deg if appearance else None,
+        key_view=database.key_view)
     database.fusion, report = fit_fusion(database, val_regression, val_keys, val_phases,
                                          val.positions, val.quaternions)
     LOG.info("fusion fitted on validation: %s (validation median %.3f m / %.2f deg, regression alone %.3f m / "
@@ -70,7 +74,8 @@ def fitted_rolled_fusion(model: NamedOutputModel, database: RetrievalDatabase, v
     frames = RolledFrames(val, model.preprocessing, angles)
     appearance = database.keys == APPEARANCE
     regression, keys, phases = describe_dataset(model, val, batch_size, frames=frames,
-                                                appearance_offsets=database.query_offsets_deg if appearance else None)
+                                                appearance_offsets=database.query_offsets_deg if appearance else None,
+                                                key_view=database.key_view)
     far = database.relative_roll_deg(keys, phases) > ROLLED_DEG
     if far.sum() < MIN_ROLLED_FRAMES:
         LOG.info("no rule of its own for rolled queries: %d of %d rolled validation frames lie past %g deg",

@@ -7,8 +7,10 @@
 - a TorchScript file: only with ``allow_torchscript``, because TorchScript is
   code and loading one runs it.
 
-Every model answers ``predict(batch)`` for float32 images [B, 3, S, S] in
-[0, 1] with a :class:`Prediction`: positions [B, 3], unit (w, x, y, z)
+Every model answers ``predict(batch, views)`` for float32 images [B, 3, S, S]
+in [0, 1] (and, where its retrieval keys the frame's centred square, their
+key views: ``Preprocessing.for_inference_with_view`` gives both) with a
+:class:`Prediction`: positions [B, 3], unit (w, x, y, z)
 quaternions [B, 4] and, for models trained with ``--uncertainty``, calibrated
 per-frame standard deviations [B, 2] (position [m], orientation [rad]).
 """
@@ -16,7 +18,7 @@ from __future__ import annotations
 
 import zipfile
 from pathlib import Path
-from typing import Any, Dict, Protocol
+from typing import Any, Dict, Optional, Protocol
 
 import numpy as np
 
@@ -35,10 +37,10 @@ class PoseModel(Protocol):
     device: str
     refine: bool
 
-    def predict(self, batch: np.ndarray) -> Prediction:
+    def predict(self, batch: np.ndarray, views: Optional[np.ndarray] = None) -> Prediction:
         ...
 
-    def predict_variants(self, batch: np.ndarray) -> Dict[str, Prediction]:
+    def predict_variants(self, batch: np.ndarray, views: Optional[np.ndarray] = None) -> Dict[str, Prediction]:
         ...
 
 

@@ -32,29 +32,32 @@ class NamedOutputModel:
     def run(self, batch: np.ndarray) -> Dict[str, np.ndarray]:
         raise NotImplementedError
 
-    def predict(self, batch: np.ndarray) -> Prediction:
+    def predict(self, batch: np.ndarray, views: Optional[np.ndarray] = None) -> Prediction:
+        """The answer for network crops ``batch``; ``views``, the frames' key views, where the retrieval
+        keys need them (Preprocessing.for_inference_with_view gives both)."""
         values = self.run(batch)
         regression = self.regression(values)
         if self.refine and self.can_refine(values):
-            return self.retrieval.refine(regression, self.query_keys(values, batch), values[PHASE_OUTPUT])
+            return self.retrieval.refine(regression, self.query_keys(values, batch, views), values[PHASE_OUTPUT])
         return regression
 
-    def predict_variants(self, batch: np.ndarray) -> Dict[str, Prediction]:
+    def predict_variants(self, batch: np.ndarray, views: Optional[np.ndarray] = None) -> Dict[str, Prediction]:
         """The regressed pose and, with retrieval data, the lookup alone and the refined pose, by name."""
         values = self.run(batch)
         regression = self.regression(values)
         variants = {REGRESSION: regression}
         if self.can_refine(values):
-            keys, phase = self.query_keys(values, batch), values[PHASE_OUTPUT]
+            keys, phase = self.query_keys(values, batch, views), values[PHASE_OUTPUT]
             positions, quaternions = self.retrieval.lookup(keys, phase, 1)
             variants[LOOKUP] = Prediction(positions, quaternions, regression.sigma)
             variants[REFINED] = self.retrieval.refine(regression, keys, phase)
         return variants
 
-    def query_keys(self, values: Dict[str, np.ndarray], batch: np.ndarray) -> np.ndarray:
+    def query_keys(self, values: Dict[str, np.ndarray], batch: np.ndarray,
+                   views: Optional[np.ndarray] = None) -> np.ndarray:
         """The retrieval keys [B, O, D] of a batch the network answered with ``values``."""
         assert self.retrieval is not None
-        return self.retrieval.query_keys(values[DESCRIPTOR_OUTPUT], values[PHASE_OUTPUT], batch)
+        return self.retrieval.query_keys(values[DESCRIPTOR_OUTPUT], values[PHASE_OUTPUT], batch, views)
 
     def can_refine(self, values: Dict[str, np.ndarray]) -> bool:
         return self.retrieval is not None and DESCRIPTOR_OUTPUT in values and PHASE_OUTPUT in values

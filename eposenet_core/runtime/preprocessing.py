@@ -71,6 +71,25 @@ class Preprocessing:
         crop = self.crop_at(resized, *self.centre_offsets(resized.shape[:2]))
         return chw_float(crop)[None]
 
+    @staticmethod
+    def square_offsets(shape: Tuple[int, int]) -> Tuple[int, int, int]:
+        """(top, left, side) of the largest centred square of a resized image of ``shape`` (height, width):
+        the view retrieval keys of format 5 are taken from (docs/retrieval.md, "Keys")."""
+        h, w = shape
+        side = min(h, w)
+        return (h - side) // 2, (w - side) // 2, side
+
+    def key_view(self, resized: np.ndarray) -> np.ndarray:
+        """The centred square of a resized RGB image as float32 [3, side, side] in [0, 1]."""
+        top, left, side = self.square_offsets(resized.shape[:2])
+        return chw_float(resized[top:top + side, left:left + side])
+
+    def for_inference_with_view(self, rgb: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """(network batch [1, 3, crop, crop], key view [1, 3, side, side]) of one RGB uint8 image, resized once."""
+        resized = self.resize(rgb)
+        crop = self.crop_at(resized, *self.centre_offsets(resized.shape[:2]))
+        return chw_float(crop)[None], self.key_view(resized)[None]
+
     def to_dict(self) -> Dict[str, int]:
         return {"image_size": self.image_size, "crop_size": self.crop_size}
 

@@ -42,9 +42,15 @@ APPEARANCE, LEARNED = "appearance", "learned"
 KEY_KINDS = (APPEARANCE, LEARNED)
 _STORED_ARRAYS = ("mean", "projection", "descriptors", "positions", "quaternions", "phases")
 # 1: learned keys only (no format entry); 2: key kinds, query offsets, sigma widening, 12 px appearance keys;
-# 3: the fusion's temperature, appearance keys of any thumbnail side; 4: a rule for rolled queries
-DATABASE_FORMAT = 4
+# 3: the fusion's temperature, appearance keys of any thumbnail side; 4: a rule for rolled queries;
+# 5: appearance keys of the frame's centred square rather than of the network's crop
+DATABASE_FORMAT = 5
 ONE_RULE_FORMAT = 3  # a database without a rule for rolled queries is written so, for nodes before format 4
+ROLLED_RULE_FORMAT = 4  # a crop-keyed database with one, for nodes before format 5
+# where appearance keys are taken from: the network's input crop (formats 2-4) or the resized frame's largest
+# centred square (format 5), which sees more of the frame (bench/RESULTS.md, "Retrieval key view")
+CROP_VIEW, SQUARE_VIEW = "crop", "square"
+KEY_VIEWS = (SQUARE_VIEW, CROP_VIEW)
 # a query whose roll phase (with its winning offset) differs from its nearest frame's by more than this takes
 # the rolled rule: past the +/-30 deg offsets it is keyed at, it is rolled away from the training frames
 ROLLED_DEG = 30.0
@@ -101,6 +107,7 @@ class RetrievalDatabase:
     query_offsets_deg: Tuple[float, ...] = (0.0,)  # phase offsets a query is keyed at; the best match wins
     widening: Optional[SigmaWidening] = None  # the refined pose's sigma (models with uncertainty)
     rolled_fusion: Optional[Fusion] = None  # the rule of queries rolled past ROLLED_DEG (None: ``fusion``)
+    key_view: str = CROP_VIEW  # appearance keys' source: CROP_VIEW or SQUARE_VIEW
 
     def __post_init__(self) -> None:
         # the exact similarity runs on a float32 copy: converting the float16 store on every frame would
@@ -134,7 +141,7 @@ class RetrievalDatabase:
 
     @classmethod
     def build(cls, descriptors: np.ndarray, phases: np.ndarray, positions: np.ndarray, quaternions: np.ndarray,
-              dims: int = PROJECTED_DIMS, keys: str = LEARNED) -> "RetrievalDatabase":
+              dims: int = PROJECTED_DIMS, keys: str = LEARNED, key_view: str = CROP_VIEW) -> "RetrievalDatabase":
         """A database of raw keys [M, D] cut to ``dims`` principal directions. Learned descriptors are
         centred and whitened, so that no dimension (the bright zero-frequency ones, say) dominates the
         similarity; appearance keys are neither centred nor whitened, so their cosine similarity is that of
@@ -152,16 +159,28 @@ class RetrievalDatabase:
         offsets = tuple(float(o) for o in QUERY_OFFSETS_DEG) if keys == APPEARANCE else (0.0,)
         database = cls(mean.astype(np.float32), projection, np.zeros((0, keep), np.float16),
                        np.zeros((0, 3), np.float32), np.zeros((0, 4), np.float32), np.zeros(0, np.float32),
-                       keys=keys, query_offsets_deg=offsets)
+                       keys=keys, query_offsets_deg=offsets, key_view=key_view)
         database.add(raw, phases, positions, quaternions)
         return database
 
-    def query_keys(self, descriptors: np.ndarray, phases: np.ndarray, batch: np.ndarray) -> np.ndarray:
+    def query_keys(self, descriptors: np.ndarray, phases: np.ndarray, batch: np.ndarray,
+                   views: Optional[np.ndarray] = None) -> np.ndarray:
         """Raw keys [B, O, D] of query frames at each of the database's offsets, from the network's
-        descriptors [B, D], roll phases [B] and input crops [B, 3, S, S]."""
+        descriptors [B, D], roll phases [B], input crops [B, 3, S, S] and, for square-keyed appearance keys,
+        the frames' key views [B, 3, V, V] (Preprocessing.for_inference_with_view)."""
         if self.keys == APPEARANCE:
-            return canonical_thumbnails(batch, phases, self.query_offsets_deg, side_of(self.projection.shape[0]))
+            return canonical_thumbnails(self.key_source(batch, views), phases, self.query_offsets_deg,
+                                        side_of(self.projection.shape[0]))
         return np.asarray(descriptors)[:, None, :]
+
+    def key_source(self, batch: np.ndarray, views: Optional[np.ndarray]) -> np.ndarray:
+        """What appearance keys are taken from: the crops, or the key views this database needs."""
+        if self.key_view == CROP_VIEW:
+            return batch
+        if views is None:
+            raise ValueError("this model's retrieval keys are taken from the frame's centred square: pass the key "
+                             "views (Preprocessing.for_inference_with_view) with the batch")
+        return views
 
     def add(self, descriptors: np.ndarray, phases: np.ndarray, positions: np.ndarray,
             quaternions: np.ndarray) -> None:
@@ -290,9 +309,12 @@ class RetrievalDatabase:
         legacy = (self.keys == LEARNED and self.widening is None and self.fusion.temperature == 0
                   and self.rolled_fusion is None)
         fusion = [self.fusion.neighbours, self.fusion.position_weight, self.fusion.orientation_weight]
+        square = self.keys == APPEARANCE and self.key_view == SQUARE_VIEW
         extra = {} if legacy else {
-            "format": np.array(ONE_RULE_FORMAT if self.rolled_fusion is None else DATABASE_FORMAT),
+            "format": np.array(DATABASE_FORMAT if square else
+                               ONE_RULE_FORMAT if self.rolled_fusion is None else ROLLED_RULE_FORMAT),
             "keys": np.array(self.keys),
+            **({"key_view": np.array(SQUARE_VIEW)} if square else {}),
             **({} if self.rolled_fusion is None else
                {"rolled_fusion": np.array(list(asdict(self.rolled_fusion).values()), np.float64)}),
             "query_offsets_deg": np.asarray(self.query_offsets_deg, np.float64),
@@ -319,6 +341,7 @@ class RetrievalDatabase:
             fusion = Fusion(*[float(v) for v in parts.pop("fusion").tolist()])  # formats 1-2: no temperature
             offsets = tuple(float(o) for o in parts.pop("query_offsets_deg", (0.0,)))
             widening = SigmaWidening.from_array(parts.pop("widening")) if "widening" in parts else None
+            key_view = str(parts.pop("key_view", CROP_VIEW))  # formats 2-4: keys of the network's crop
             rolled = (Fusion(*[float(v) for v in parts.pop("rolled_fusion").tolist()]) if "rolled_fusion" in parts
                       else None)  # formats 1-3: one rule for every query
             arrays = {name: parts.pop(name) for name in _STORED_ARRAYS}
@@ -329,6 +352,8 @@ class RetrievalDatabase:
         if not (len(arrays["descriptors"]) == len(arrays["positions"]) == len(arrays["quaternions"])
                 == len(arrays["phases"])) or arrays["projection"].shape[1] != arrays["descriptors"].shape[1]:
             raise ValueError("the retrieval data in the model file is inconsistent (frame counts or dimensions)")
+        if key_view not in KEY_VIEWS:
+            raise ValueError(f"the retrieval data in the model file is inconsistent (key view {key_view!r})")
         if keys == APPEARANCE:
             try:
                 side_of(arrays["projection"].shape[0])
@@ -339,7 +364,7 @@ class RetrievalDatabase:
                              "temperature or no neighbours)")
         # checked first: building the search (a graph past nearest.EXACT_LIMIT frames) is the costly part
         return cls(**arrays, fusion=_whole(fusion), keys=keys, query_offsets_deg=offsets, widening=widening,
-                   rolled_fusion=None if rolled is None else _whole(rolled))
+                   rolled_fusion=None if rolled is None else _whole(rolled), key_view=key_view)
 
 
 def _whole(fusion: Fusion) -> Fusion:
