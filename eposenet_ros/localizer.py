@@ -20,10 +20,13 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
-from rclpy.executors import ExternalShutdownException
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CompressedImage, Image
+from std_msgs.msg import Bool
+from std_srvs.srv import Trigger
 
 from eposenet_core.runtime.vocabulary import CheckpointError
 from eposenet_core.runtime.loader import describe_model
@@ -32,6 +35,7 @@ from eposenet_core.runtime.uncertainty import covariance_6x6
 from .confidence_gate import ConfidenceGate
 from .frame_slot import LatestFrameSlot
 from .initial_pose_seed import InitialPoseSeed
+from .localization_state import LocalizationState
 from .localizer_parameters import DEFAULTS, LocalizerSettings, StartupError, declare_parameters, read_settings
 from .localizer_stats import LocalizerStats
 from .pose_estimator import PoseEstimate, PoseEstimator, RejectedFrame
@@ -62,11 +66,14 @@ class LocalizerLogic:
         """
         self.node = node
         self._publishing = threading.Lock()
-        self.accepting = accepting
+        self.accepting = False  # until the start below, when ``accepting``
         self.slot: Optional[LatestFrameSlot] = None
+        self.relocalize_service: Any = None
         self._closers: List[Callable[[], None]] = []
         try:
             self._open(settings, make_publisher, destroy_publisher)
+            if accepting:
+                self._start_answering()
         except BaseException:
             self.close()
             raise
@@ -100,6 +107,8 @@ class LocalizerLogic:
                 self.node.get_logger().warning(
                     f"{p['initialpose_topic']} will be seeded with the camera's optical-frame pose: AMCL reads it "
                     "as the robot base's; give camera_mounting or mounting_from_tf (docs/node.md, 'Mounting')")
+        self.relocalize_timeout = p["relocalize_timeout"]
+        self.state = LocalizationState(p["localized_window"], p["localized_threshold"], p["localized_timeout"])
         self.gate = ConfidenceGate(p["gate_max_position_sigma"], p["gate_max_orientation_sigma"])
         if self.gate.enabled and not meta.get("uncertainty"):
             raise StartupError("gate_max_position_sigma / gate_max_orientation_sigma need a model trained with "
@@ -120,6 +129,9 @@ class LocalizerLogic:
         self.seed_pub = None if self.seed is None else publisher(
             PoseWithCovarianceStamped, p["initialpose_topic"],
             QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        # latched as well: a behaviour tree that starts later still learns the current state
+        self.localized_pub = publisher(Bool, "localized", QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
         self.stats = LocalizerStats()
         self._last_warning: Dict[str, float] = {}
         raw = self.node.create_subscription(Image, "image", lambda m: self._on_frame(m, False), image_qos)
@@ -146,7 +158,7 @@ class LocalizerLogic:
             f"{self.node.resolve_topic_name('image')} and {self.compressed_topic}; "
             f"publishing in frame '{self.frame_id}'"
             + (f"; refined by {retrieval.describe()}" if retrieval is not None and p["refine_pose"] else "")
-            + (f"; seeding {p['initialpose_topic']} once" if self.seed else ""))
+            + (f"; seeding {p['initialpose_topic']} once and on the relocalize service" if self.seed else ""))
 
     def _stop_worker(self, slot: LatestFrameSlot, worker: threading.Thread) -> None:
         self.slot = None
@@ -157,10 +169,48 @@ class LocalizerLogic:
                                          f"{WORKER_JOIN_S:g} s; it stops after it")
 
     def set_accepting(self, accepting: bool) -> None:
-        """Start or stop answering frames. It waits for a frame being published, so a managed node
-        deactivates between frames and never spends the one-shot seed on a publisher already down."""
+        """Start or stop answering frames (and offering the relocalize service). It waits for a frame being
+        published, so a managed node deactivates between frames and never spends the one-shot seed on a
+        publisher already down."""
+        if accepting:
+            self._start_answering()
+            return
         with self._publishing:
-            self.accepting = accepting
+            was_accepting, self.accepting = self.accepting, False
+            if was_accepting and self.state.reset():  # not answering frames, it localizes nothing
+                self._publish_state()
+        seed = getattr(self, "seed", None)  # None too when the start failed before the seed was made
+        if seed is not None:
+            seed.disarm()  # a request still waiting answers now
+        if self.relocalize_service is not None:
+            self.node.destroy_service(self.relocalize_service)
+            self.relocalize_service = None
+
+    def _start_answering(self) -> None:
+        with self._publishing:
+            self.accepting = True
+            self.localized_pub.publish(Bool(data=self.state.localized))
+        if self.seed is not None and self.relocalize_service is None:
+            # its own callback group: the request waits for a frame while the subscriptions keep running
+            self.relocalize_service = self.node.create_service(Trigger, "relocalize", self._on_relocalize,
+                                                               callback_group=MutuallyExclusiveCallbackGroup())
+
+    def _on_relocalize(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """Arm the seed and answer once a frame was sent to initialpose_topic, or the timeout passed."""
+        seed = self.seed
+        armed = seed.arm()
+        sigma = armed.wait(self.relocalize_timeout)
+        if sigma is not None:
+            response.success = True
+            response.message = (f"seeded {self.seed_pub.topic_name}: position sigma {sigma[0]:.3f} m, "
+                                f"orientation sigma {np.degrees(sigma[1]):.2f} deg")
+        else:
+            seed.disarm(armed)
+            why = "the node stopped answering frames" if not self.accepting else seed.why_not()
+            response.success = False
+            response.message = f"no seed within {self.relocalize_timeout:g} s: {why}"
+        self.node.get_logger().info(f"relocalize: {response.message}")
+        return response
 
     def close(self) -> None:
         """Stop the worker, close the topics and release the model, newest first (safe to call twice)."""
@@ -213,7 +263,9 @@ class LocalizerLogic:
             else:
                 self.stats.frame_gated()
             self.pose_cov_pub.publish(with_cov)
-            if confident and self.seed is not None and self.seed.take(estimate.sigma):
+            if self.state.update(confident, time.monotonic()):
+                self._publish_state()
+            if self.seed is not None and self.seed.take(estimate.sigma, gated=not confident):
                 self.seed_pub.publish(with_cov)
                 self.node.get_logger().info(f"seeded {self.seed_pub.topic_name}: position sigma "
                                             f"{estimate.sigma[0]:.3f} m, orientation sigma "
@@ -221,6 +273,10 @@ class LocalizerLogic:
             stamp_ns = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
             latency = (self.node.get_clock().now().nanoseconds - stamp_ns) / 1e9
             self.stats.frame_processed(estimate.inference_s, latency)
+
+    def _publish_state(self) -> None:
+        self.localized_pub.publish(Bool(data=self.state.localized))
+        self.node.get_logger().info(self.state.describe())
 
     def _warn(self, reason: str, text: str) -> None:
         now = time.monotonic()
@@ -232,14 +288,17 @@ class LocalizerLogic:
         slot = self.slot
         if slot is None or not self.accepting:  # an inactive managed node's publishers are down
             return
-        values = self.stats.report(slot.dropped)
+        with self._publishing:
+            if self.state.check_timeout(time.monotonic()):
+                self._publish_state()
+        values = self.stats.report(slot.dropped) + [("localized", str(self.state.localized).lower())]
         status = DiagnosticStatus(name=f"{self.node.get_fully_qualified_name()}: localization",
                                   hardware_id="eposenet")
         recent, lost = self.stats.trouble_since_last_report()
-        status.level = DiagnosticStatus.WARN if recent or lost else DiagnosticStatus.OK
+        status.level = DiagnosticStatus.WARN if recent or lost or not self.state.localized else DiagnosticStatus.OK
         trouble = [f"{recent} frames rejected"] * bool(recent) + [f"lost: {lost} frames above the gate"] * bool(lost)
-        status.message = f"{', '.join(trouble)} in the last {self.diagnostics_period:g} s" if trouble \
-            else "localizing"
+        status.message = self.state.describe() + (
+            f"; {', '.join(trouble)} in the last {self.diagnostics_period:g} s" if trouble else "")
         status.values = [KeyValue(key=k, value=v) for k, v in values]
         array = DiagnosticArray()
         array.header.stamp = self.node.get_clock().now().to_msg()
@@ -268,7 +327,8 @@ USAGE = """usage: {name} [--help] --ros-args -p model_path:=MODEL [-p NAME:=VALU
                  [-r image:=TOPIC]
 
 E-PoseNet camera relocalization node{managed}: subscribes image (sensor_msgs/Image) and image/compressed,
-publishes pose (PoseStamped), pose_with_covariance and /diagnostics.
+publishes pose (PoseStamped), pose_with_covariance, localized (std_msgs/Bool) and /diagnostics; with
+initialpose_topic, offers the relocalize service (std_srvs/Trigger).
 Parameters (defaults in config/localizer.yaml): """ + ", ".join(DEFAULTS) + "\n"
 
 
@@ -283,7 +343,8 @@ def run_node(make_node: Callable[[], Any], name: str, args: Optional[List[str]] 
     node = None
     try:
         node = make_node()
-        rclpy.spin(node)
+        # two threads: a relocalize request waits for its frame while the subscriptions and timers run
+        rclpy.spin(node, executor=MultiThreadedExecutor(num_threads=2))
     except StartupError as exc:
         print(f"[{name}] error: {exc}", file=sys.stderr)
         return 1

@@ -37,11 +37,16 @@ DEFAULTS: Dict[str, Any] = {
     "initialpose_max_orientation_sigma": 0.2,
     "gate_max_position_sigma": 0.0,
     "gate_max_orientation_sigma": 0.0,
+    "relocalize_timeout": 10.0,
+    "localized_window": 10,
+    "localized_threshold": 7,
+    "localized_timeout": 2.0,
 }
 FLOAT_PARAMETERS = {"position_variance": (1e-9, 1e6), "orientation_variance": (1e-9, 1e3),
                     "diagnostics_period": (0.05, 60.0), "initialpose_max_position_sigma": (1e-6, 1e6),
                     "initialpose_max_orientation_sigma": (1e-6, 10.0), "gate_max_position_sigma": (0.0, 1e6),
-                    "gate_max_orientation_sigma": (0.0, 10.0)}
+                    "gate_max_orientation_sigma": (0.0, 10.0), "relocalize_timeout": (0.01, 600.0),
+                    "localized_timeout": (0.0, 3600.0)}
 
 
 class StartupError(RuntimeError):
@@ -91,6 +96,14 @@ DESCRIPTIONS = {
                                            "never a seed (0: off; needs --uncertainty)", number=True),
     "gate_max_orientation_sigma": _descriptor("the same gate on the orientation standard deviation [rad] (0: off)",
                                               number=True),
+    "relocalize_timeout": _descriptor("seconds the relocalize service waits for a frame to seed "
+                                      "initialpose_topic from before it answers failure", number=True),
+    "localized_window": _descriptor("frames the localized state is decided on", integer=(1, 1000)),
+    "localized_threshold": _descriptor("localized once this many of the last localized_window frames passed the "
+                                       "gate, lost once this many failed it (more than half the window)",
+                                       integer=(1, 1000)),
+    "localized_timeout": _descriptor("seconds without a frame after which the node is no longer localized "
+                                     "(0: never)", number=True),
 }
 
 
@@ -146,6 +159,9 @@ def read_settings(node: Node) -> LocalizerSettings:
         except InvalidTopicNameException as exc:
             raise StartupError(f"parameter initialpose_topic '{p['initialpose_topic']}' is not a topic name: "
                                f"{str(exc).splitlines()[0].rstrip(':')}") from exc
+    if not p["localized_window"] >= p["localized_threshold"] > p["localized_window"] / 2:
+        raise StartupError(f"parameter localized_threshold ({p['localized_threshold']}) must be more than half "
+                           f"localized_window ({p['localized_window']}) and at most all of it")
     uses_base = mounting is not None or p["mounting_from_tf"]
     base_frame = p["base_frame"] or ("base_link" if uses_base else "")
     covariance = np.diag([p["position_variance"]] * 3 + [p["orientation_variance"]] * 3)

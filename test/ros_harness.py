@@ -53,6 +53,16 @@ def image_message(rgb: np.ndarray, stamp_ns: int, encoding: str = "rgb8", frame_
     return msg
 
 
+def call(graph: "Graph", service_type, name: str, request, timeout: float = 20.0):
+    """Call service ``name`` from the graph's test node and return its answer (asserting it came)."""
+    client = graph.node.create_client(service_type, name)
+    assert client.wait_for_service(timeout_sec=timeout), f"{name} is not offered"
+    future = client.call_async(request)
+    assert wait_until(future.done, timeout), f"{name} did not answer"
+    graph.node.destroy_client(client)
+    return future.result()
+
+
 class Graph:
     """A context, an executor thread and a test node that publishes frames and records poses."""
 

@@ -19,3 +19,26 @@ def test_a_frame_seeds_only_within_both_limits(limits, taken):
 def test_the_seed_is_taken_once_and_never_without_a_sigma():
     seed = InitialPoseSeed(1.0, 1.0)
     assert seed.take(None) is False and seed.take(SIGMA) is True and seed.take(SIGMA) is False
+
+
+def test_arming_sends_the_next_confident_frame_and_tells_the_request():
+    seed = InitialPoseSeed(0.25, 0.06)
+    assert seed.take(SIGMA)  # the start-up seed
+    request = seed.arm()
+    assert not seed.take(np.array([0.5, 0.01]))  # too unsure in position
+    assert not seed.take(SIGMA, gated=True)  # held back by the confidence gate
+    assert not request.done.is_set() and "2 frame(s) arrived" in seed.why_not()
+    assert seed.take(SIGMA) and not seed.take(SIGMA)  # one frame per arming
+    assert request.wait(0.0).tolist() == SIGMA.tolist()
+
+
+def test_a_request_that_timed_out_or_was_replaced_sends_nothing_and_says_so():
+    seed = InitialPoseSeed(0.25, 0.06)
+    first = seed.arm()
+    assert first.wait(0.01) is None and seed.why_not() == "no frame with a calibrated sigma arrived"
+    second = seed.arm()  # a second call while the first waits
+    assert first.done.is_set() and first.sigma is None and not second.done.is_set()
+    seed.disarm(first)  # the first one's timeout must not cancel the second
+    assert not second.done.is_set()
+    seed.disarm(second)
+    assert second.done.is_set() and not seed.take(SIGMA)  # nothing sent after the call gave up

@@ -311,6 +311,8 @@ def test_diagnostics_warn_only_while_frames_are_being_rejected(localizer):
     graph, node = localizer
     levels = []
     graph.node.create_subscription(DiagnosticArray, "/diagnostics", lambda a: levels.append(a.status[0].level), 10)
+    for k in range(node.logic.state.threshold):  # OK needs the node localized first (test_localizer_nav2.py)
+        graph.send_and_wait(image_message(PICTURE, 13_900_000_000 + k))
     assert wait_until(lambda: DiagnosticStatus.OK in levels)
     graph.image_pub.publish(image_message(np.zeros((400, 300, 3), np.uint8), 14_000_000_000))
     assert wait_until(lambda: DiagnosticStatus.WARN in levels)

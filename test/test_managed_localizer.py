@@ -8,18 +8,9 @@ from lifecycle_msgs.srv import ChangeState, GetState
 from rclpy.parameter import Parameter
 
 from eposenet_ros.managed_localizer import ManagedLocalizer
-from ros_harness import Graph, image_message, wait_until
+from ros_harness import Graph, call, image_message, wait_until
 
 PICTURE = np.random.default_rng(5).integers(0, 256, size=(40, 48, 3), dtype=np.uint8)
-
-
-def call(graph, service_type, name, request, timeout=20.0):
-    client = graph.node.create_client(service_type, name)
-    assert client.wait_for_service(timeout_sec=timeout), f"{name} is not offered"
-    future = client.call_async(request)
-    assert wait_until(future.done, timeout), f"{name} did not answer"
-    graph.node.destroy_client(client)
-    return future.result()
 
 
 def transition(graph, transition_id):

@@ -1,0 +1,167 @@
+"""What Nav2 set-ups ask of the node, on real rclpy over Fast DDS: relocalize on demand (std_srvs/Trigger) and
+the latched localized state with its hysteresis."""
+import time
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseWithCovarianceStamped
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Bool
+from std_srvs.srv import Trigger
+
+from eposenet_core.runtime.loader import load_pose_model
+from eposenet_ros.localizer import Localizer
+from eposenet_ros.localizer_parameters import StartupError
+from eposenet_ros.managed_localizer import ManagedLocalizer
+from ros_harness import Graph, call, image_message, wait_until
+
+RNG = np.random.default_rng(17)
+FRAMES = [RNG.integers(0, 256, size=(40, 48, 3), dtype=np.uint8) for _ in range(3)]
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+@pytest.fixture(scope="module")
+def by_confidence(uncertain_model):
+    """The frames' indices, least confident in position first, and their position sigmas."""
+    model = load_pose_model(uncertain_model)
+    sigmas = [float(model.predict(model.preprocessing.for_inference(f)).sigma[0][0]) for f in FRAMES]
+    order = sorted(range(3), key=lambda k: -sigmas[k])
+    return order, [sigmas[k] for k in order]
+
+
+def between(sigmas):
+    """A limit below the least confident frame's position sigma and above the others'."""
+    return (sigmas[0] + sigmas[1]) / 2
+
+
+def start(model, node_class=Localizer, **params):
+    graph = Graph()
+    overrides = [Parameter("model_path", value=str(model)), Parameter("diagnostics_period", value=0.2)]
+    node = graph.add(node_class(context=graph.context, parameter_overrides=overrides + [
+        Parameter(k, value=v) for k, v in params.items()]))
+    return graph, node
+
+
+def subscribe(graph, message_type, topic, qos):
+    got = []
+    graph.node.create_subscription(message_type, topic, got.append, qos)
+    return got
+
+
+def send(graph, with_cov, frame, stamp_ns):
+    """Publish a frame until its pose_with_covariance (sent whether or not the gate passes it) comes."""
+    for _ in range(10):
+        graph.image_pub.publish(image_message(frame, stamp_ns))
+        if wait_until(lambda: any(m.header.stamp.nanosec == stamp_ns % 10**9 for m in with_cov), 2.0):
+            return
+    raise AssertionError(f"no answer to the frame stamped {stamp_ns}")
+
+
+def test_relocalize_sends_exactly_one_seed_from_a_confident_frame(uncertain_model, by_confidence):
+    order, sigmas = by_confidence
+    graph, node = start(uncertain_model, initialpose_topic="/initialpose", relocalize_timeout=20.0,
+                        initialpose_max_position_sigma=between(sigmas), initialpose_max_orientation_sigma=10.0)
+    try:
+        graph.wait_for_subscriber()
+        seeds = subscribe(graph, PoseWithCovarianceStamped, "/initialpose", LATCHED)
+        with_cov = subscribe(graph, PoseWithCovarianceStamped, "/pose_with_covariance", 10)
+        send(graph, with_cov, FRAMES[order[1]], 30_000_000_001)  # the start-up seed
+        assert wait_until(lambda: len(seeds) == 1)
+        client = graph.node.create_client(Trigger, "/relocalize")
+        assert client.wait_for_service(timeout_sec=20.0)
+        answer = client.call_async(Trigger.Request())
+        time.sleep(0.5)
+        send(graph, with_cov, FRAMES[order[0]], 30_000_000_002)  # too unsure: no seed, no answer yet
+        time.sleep(0.3)
+        assert len(seeds) == 1 and not answer.done()
+        send(graph, with_cov, FRAMES[order[2]], 30_000_000_003)
+        assert wait_until(answer.done)
+        send(graph, with_cov, FRAMES[order[1]], 30_000_000_004)  # confident, but the call was answered
+        time.sleep(0.5)
+        assert [s.header.stamp.nanosec for s in seeds] == [1, 3]
+        response = answer.result()
+        assert response.success and f"position sigma {sigmas[2]:.3f} m" in response.message
+    finally:
+        node.close()
+        graph.close()
+
+
+def test_relocalize_times_out_with_the_reason(uncertain_model, by_confidence):
+    order, sigmas = by_confidence
+    graph, node = start(uncertain_model, initialpose_topic="/initialpose", relocalize_timeout=0.5,
+                        initialpose_max_position_sigma=sigmas[2] / 2, initialpose_max_orientation_sigma=10.0)
+    try:
+        graph.wait_for_subscriber()
+        quiet = call(graph, Trigger, "/relocalize", Trigger.Request())
+        assert not quiet.success and quiet.message == "no seed within 0.5 s: no frame with a calibrated sigma arrived"
+        with_cov = subscribe(graph, PoseWithCovarianceStamped, "/pose_with_covariance", 10)
+        client = graph.node.create_client(Trigger, "/relocalize")
+        assert client.wait_for_service(timeout_sec=20.0)
+        answer = client.call_async(Trigger.Request())
+        send(graph, with_cov, FRAMES[order[2]], 31_000_000_001)  # the most confident frame, still above the limit
+        assert wait_until(answer.done)
+        unsure = answer.result()
+        assert not unsure.success and "1 frame(s) arrived" in unsure.message
+        assert f"position sigma {sigmas[2]:.3f} m" in unsure.message
+    finally:
+        node.close()
+        graph.close()
+
+
+def test_the_managed_node_offers_relocalize_only_while_active(uncertain_model):
+    graph, node = start(uncertain_model, ManagedLocalizer, initialpose_topic="/initialpose")
+
+    def step(transition_id):
+        request = ChangeState.Request()
+        request.transition.id = transition_id
+        assert call(graph, ChangeState, "/managed_localizer/change_state", request).success
+
+    def offered():
+        return "/relocalize" in {n for n, _ in graph.node.get_service_names_and_types_by_node("managed_localizer", "/")}
+
+    try:
+        step(Transition.TRANSITION_CONFIGURE)
+        time.sleep(1.0)
+        assert not offered()
+        step(Transition.TRANSITION_ACTIVATE)
+        assert wait_until(offered)
+        step(Transition.TRANSITION_DEACTIVATE)
+        assert wait_until(lambda: not offered())
+    finally:
+        node.close()
+        graph.close()
+
+
+def test_localized_switches_with_the_stated_hysteresis(uncertain_model, by_confidence):
+    order, sigmas = by_confidence
+    graph, node = start(uncertain_model, gate_max_position_sigma=between(sigmas), localized_window=3,
+                        localized_threshold=2, localized_timeout=0.0)
+    try:
+        graph.wait_for_subscriber()
+        states = subscribe(graph, Bool, "/localized", LATCHED)
+        assert wait_until(lambda: [s.data for s in states] == [False])  # latched: a late subscriber gets it
+        with_cov = subscribe(graph, PoseWithCovarianceStamped, "/pose_with_covariance", 10)
+        good, bad = FRAMES[order[1]], FRAMES[order[0]]
+        expected = [False, False, True, True, False, False, True]  # after each frame below
+        for i, frame in enumerate([bad, good, good, bad, bad, good, good]):
+            send(graph, with_cov, frame, 32_000_000_000 + i)
+            assert node.logic.state.localized is expected[i], i
+        time.sleep(0.5)
+        assert [s.data for s in states] == [False, True, False, True]  # one message per change
+    finally:
+        node.close()
+        graph.close()
+
+
+def test_a_threshold_of_half_the_window_is_refused(tiny_model):
+    graph = Graph()
+    try:
+        with pytest.raises(StartupError, match="localized_threshold"):
+            Localizer(context=graph.context, parameter_overrides=[
+                Parameter("model_path", value=str(tiny_model)), Parameter("localized_window", value=4),
+                Parameter("localized_threshold", value=2)])
+    finally:
+        graph.close()
