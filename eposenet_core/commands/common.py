@@ -23,6 +23,10 @@ def add_dataset_arguments(parser: argparse.ArgumentParser) -> None:
                       "default: the bag's only image topic")
     bags.add_argument("--pose-topic", help="ground-truth topic (PoseStamped, PoseWithCovarianceStamped or "
                       "Odometry); default: the bag's only pose topic")
+    bags.add_argument("--pose-tf", nargs=2, metavar=("WORLD", "CHILD"),
+                      help="take the ground truth from /tf and /tf_static instead of a pose topic: the pose of CHILD "
+                      "in WORLD, chained through the frames between (a motion-capture body, say; with "
+                      "--camera-mounting when CHILD is not the camera)")
     bags.add_argument("--max-gap", type=float, default=0.1, metavar="SECONDS",
                       help="drop images farther than this from any ground-truth pose (default 0.1 s)")
     bags.add_argument("--camera-mounting", type=float, nargs=7, metavar=("X", "Y", "Z", "QX", "QY", "QZ", "QW"),
@@ -44,11 +48,13 @@ def dataset_options(args: argparse.Namespace) -> DatasetOptions:
     """DatasetOptions from the parsed options of :func:`add_dataset_arguments`."""
     if args.max_gap < 0:
         raise ValueError("--max-gap must be >= 0")
+    if args.pose_tf and args.pose_topic:
+        raise ValueError("give --pose-topic or --pose-tf, not both")
     spec = SyntheticSpec(seed=args.scene_seed, width=args.synthetic_size[0], height=args.synthetic_size[1],
                          train_frames=args.train_frames, test_frames=args.test_frames,
                          train_roll_deg=args.train_roll, test_roll_deg=args.test_roll)
     return DatasetOptions(args.image_topic, args.pose_topic, args.max_gap, spec,
-                          args.camera_mounting)
+                          args.camera_mounting, tuple(args.pose_tf) if args.pose_tf else None)
 
 
 def run_cli(name: str, main: Callable[[Optional[List[str]]], int], argv: Optional[List[str]] = None,

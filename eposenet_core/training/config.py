@@ -30,6 +30,7 @@ class TrainConfig:
     train_fraction: float
     image_topic: Optional[str]
     pose_topic: Optional[str]
+    pose_tf: Optional[Tuple[str, str]]
     max_gap: float
     camera_mounting: Optional[Tuple[float, ...]]
     scene_seed: int
@@ -86,7 +87,7 @@ class TrainConfig:
         values = {f.name: options[f.name] for f in fields(cls)}
         for name in ("data", "val_data", "out", "cache_dir", "pretrained", "resume"):
             values[name] = Path(values[name]) if values[name] else None
-        for name in ("mlp_dims", "synthetic_size", "camera_mounting"):
+        for name in ("mlp_dims", "synthetic_size", "camera_mounting", "pose_tf"):
             values[name] = tuple(values[name]) if values[name] is not None else None
         return cls(**values)
 

@@ -1,15 +1,16 @@
-"""rosbag2 MCAP bags: images from one topic, ground truth from a pose topic, paired by stamp."""
+"""rosbag2 MCAP bags: images from one topic, ground truth from a pose topic or from TF, paired by stamp."""
 from __future__ import annotations
 
 import logging
 from pathlib import Path
-from typing import Dict, Iterator, Optional
+from typing import Dict, Iterator, Optional, Tuple
 
 import numpy as np
 
 from ..bags import BagError, pose_of_message, read_messages, stamp_to_ns, topic_types
 from ..image_codec import ImageDecodeError, decode_message
-from ..pose_matching import match_poses
+from ..pose_matching import MatchedPoses, match_poses
+from ..tf_poses import TF_TOPICS, TfPoses
 from .base import PoseDataset
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
@@ -50,7 +51,8 @@ def is_valid_pose(position, quaternion) -> bool:
 
 
 class BagDataset(PoseDataset):
-    """Images of ``image_topic`` with ground truth interpolated from ``pose_topic``.
+    """Images of ``image_topic`` with ground truth interpolated from ``pose_topic``, or with ``pose_tf``
+    (WORLD, CHILD) from the bag's TF (:mod:`..tf_poses`).
 
     The bag is streamed, never held: opening it reads the poses and each
     image's stamp (decoding every image once to drop the undecodable), and
@@ -64,14 +66,19 @@ class BagDataset(PoseDataset):
     sequential = True
 
     def __init__(self, bag: Path, image_topic: Optional[str] = None, pose_topic: Optional[str] = None,
-                 max_gap_s: float = 0.1):
+                 max_gap_s: float = 0.1, pose_tf: Optional[Tuple[str, str]] = None):
         self.bag = Path(bag)
         types = topic_types(self.bag)
         self.image_topic = pick_topic(types, image_topic, IMAGE_TYPES, "image", "--image-topic")
-        self.pose_topic = pick_topic(types, pose_topic, POSE_TYPES, "pose", "--pose-topic")
+        self.pose_tf = pose_tf
+        if pose_tf is not None and not any(t in types for t in TF_TOPICS):
+            raise BagError(f"{self.bag}: --pose-tf reads /tf and /tf_static, which the bag does not have (topics: "
+                           f"{', '.join(sorted(types))})")
+        self.pose_topic = None if pose_tf else pick_topic(types, pose_topic, POSE_TYPES, "pose", "--pose-topic")
         image_stamps, pose_stamps, positions, quats = [], [], [], []
         self.dropped_undecodable = self.skipped_bad_poses = 0
-        for item in read_messages(self.bag, [self.image_topic, self.pose_topic]):
+        topics = [self.image_topic] + ([self.pose_topic] if self.pose_topic else [])
+        for item in read_messages(self.bag, topics):
             stamp = message_stamp_ns(item.message, item.log_time_ns)
             if item.topic == self.image_topic:
                 image_stamps.append(stamp if self._decode(item) is not None else -1)
@@ -84,14 +91,17 @@ class BagDataset(PoseDataset):
             pose_stamps.append(stamp)
             positions.append(p)
             quats.append(q)
-        if not pose_stamps:
+        if not pose_stamps and pose_tf is None:
             raise BagError(f"{self.bag}: no valid messages on pose topic {self.pose_topic} "
                            f"({self.skipped_bad_poses} skipped as non-finite or not unit quaternions)")
         stamps = np.array(image_stamps, dtype=np.int64)
         decodable = stamps >= 0
         self.dropped_undecodable = int((~decodable).sum())
-        match = match_poses(np.array(pose_stamps), np.array(positions), np.array(quats), stamps[decodable],
-                            int(max_gap_s * 1e9))
+        if pose_tf is None:
+            match = match_poses(np.array(pose_stamps), np.array(positions), np.array(quats), stamps[decodable],
+                                int(max_gap_s * 1e9))
+        else:
+            match = self._tf_match(stamps[decodable], int(max_gap_s * 1e9))
         self.dropped_no_pose = match.dropped
         # which messages on the image topic are frames of this dataset, in bag order
         self._kept = np.flatnonzero(decodable)[match.matched]
@@ -103,6 +113,15 @@ class BagDataset(PoseDataset):
                         self.dropped_no_pose, max_gap_s, self.dropped_undecodable, self.skipped_bad_poses)
         if len(self) == 0:
             raise BagError(f"{self.bag}: no image on {self.image_topic} lies within {max_gap_s} s of a pose")
+
+    def _tf_match(self, stamps_ns: np.ndarray, max_gap_ns: int) -> MatchedPoses:
+        """The pose of CHILD in WORLD at each image stamp, with non-finite results counted as bad poses."""
+        match = TfPoses(self.bag).poses(*self.pose_tf, stamps_ns, max_gap_ns)
+        valid = np.array([is_valid_pose(p, q) for p, q in zip(match.positions, match.quaternions)], dtype=bool)
+        self.skipped_bad_poses = int((~valid).sum())
+        matched = match.matched.copy()
+        matched[np.flatnonzero(matched)[~valid]] = False
+        return MatchedPoses(match.positions[valid], match.quaternions[valid], matched)
 
     def _decode(self, item) -> Optional[np.ndarray]:
         try:
@@ -136,6 +155,7 @@ class BagDataset(PoseDataset):
 
     def summary(self) -> Dict:
         return {"format": "bag", "path": str(self.bag), "image_topic": self.image_topic,
-                "pose_topic": self.pose_topic, "frames": len(self),
+                "pose_topic": self.pose_topic, "pose_tf": list(self.pose_tf) if self.pose_tf else None,
+                "frames": len(self),
                 "dropped_no_pose": self.dropped_no_pose, "dropped_undecodable": self.dropped_undecodable,
                 "skipped_bad_poses": self.skipped_bad_poses}

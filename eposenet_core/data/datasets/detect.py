@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Optional, Sequence, Tuple
 
 from ..bags import is_bag
 from ...runtime.mounting import Mounting
@@ -25,6 +25,7 @@ class DatasetOptions:
     synthetic: SyntheticSpec = field(default_factory=SyntheticSpec)
     # ground truth of the robot base (or a mocap body): the camera's pose in that frame, [x, y, z, qx, qy, qz, qw]
     camera_mounting: Optional[Sequence[float]] = None
+    pose_tf: Optional[Tuple[str, str]] = None  # (WORLD, CHILD): ground truth from the bag's TF instead of a topic
 
 
 def detect_format(path: Optional[Path]) -> str:
@@ -62,4 +63,4 @@ def load_format(kind: str, path: Optional[Path], split: str, options: DatasetOpt
         return SevenScenesDataset(path, split)
     if kind == "cambridge":
         return CambridgeDataset(path, split)
-    return BagDataset(path, options.image_topic, options.pose_topic, options.max_gap_s)
+    return BagDataset(path, options.image_topic, options.pose_topic, options.max_gap_s, options.pose_tf)
