@@ -48,7 +48,8 @@ setup(
         # pyrender-maintained, admits numpy < 2), its mesh library, and scikit-image's bundled photographs
         "worlds": ["pyrender2>=0.2.2", "trimesh>=4.0", "PyOpenGL>=3.1.9", "scikit-image>=0.22"],
         "test": ["pytest>=7", "pytest-xdist>=3.5", "hypothesis>=6.80", "rosbags>=0.9", "colcon-core>=0.15",
-                 "colcon-ros>=0.4", "colcon-python-setup-py>=0.2", "pycodestyle>=2.10", "pyflakes>=3.0"],
+                 "colcon-ros>=0.4", "colcon-python-setup-py>=0.2", "pycodestyle>=2.10", "pyflakes>=3.0",
+                 "evo>=1.30"],
     },
     zip_safe=True,
     entry_points={

@@ -5,10 +5,12 @@ frame in-process, as fast as the machine allows. ``--live`` publishes the
 frames over DDS to a running localizer (or one started with ``--model``),
 paced by the bag's log times scaled by ``--rate``, and records what it
 publishes. OUT is a rosbag2 bag folder (metadata.yaml + OUT_0.mcap) with the
-estimates on /eposenet/pose and, with ``--gt-topic``, the ground truth on
-/eposenet/ground_truth. With ground truth the error table is printed and
-summary.json, errors.csv, trajectory.png and error_cdf.png are written beside
-OUT (in its parent folder, prefixed with OUT's name).
+estimates on /eposenet/pose and, with ``--gt-topic``, the recorded ground truth
+on /eposenet/ground_truth and the ground truth interpolated at each estimate's
+image stamp on /eposenet/ground_truth_at_image (what evo pairs the estimates
+with). With ground truth the error table is printed and summary.json,
+errors.csv, trajectory.png, error_cdf.png, estimate.tum and ground_truth.tum
+are written beside OUT (in its parent folder).
 """
 from __future__ import annotations
 
@@ -25,13 +27,14 @@ from eposenet_core.data.bags import stamp_to_ns, topic_types
 from eposenet_core.commands.common import run_cli
 from eposenet_core.data.datasets.bag import POSE_TYPES, message_stamp_ns
 from eposenet_core.evaluation.metrics import PoseErrors, format_table, mean_pose_errors
-from eposenet_core.data.pose_matching import match_poses
+from eposenet_core.data.pose_matching import MatchedPoses, match_poses
 from eposenet_core.evaluation.reports import write_report
 
 from .replay_errors import ReplayError
 
 ESTIMATE_TOPIC = "/eposenet/pose"
 GROUND_TRUTH_TOPIC = "/eposenet/ground_truth"
+GROUND_TRUTH_AT_IMAGE_TOPIC = "/eposenet/ground_truth_at_image"
 IMAGE_TYPES = {"sensor_msgs/msg/Image": False, "sensor_msgs/msg/CompressedImage": True}
 LOG = logging.getLogger("eposenet.replay")
 
@@ -124,23 +127,35 @@ def replay_live_mode(frames: List[BagMessage], args: argparse.Namespace, compres
     return out
 
 
-def write_output_bag(out: Path, estimates: Estimates, ground_truth) -> None:
+def match_ground_truth(estimates: Estimates, ground_truth, max_gap_s: float) -> Optional[MatchedPoses]:
+    """The ground truth at each estimate's image stamp (linear / slerp between the bracketing poses)."""
+    if not ground_truth or not estimates.stamps_ns:
+        return None
+    gt_stamps = np.array([g[0] for g in ground_truth])
+    gt_pos = np.array([g[1] for g in ground_truth])
+    gt_quat = np.array([g[2] for g in ground_truth])
+    return match_poses(gt_stamps, gt_pos, gt_quat, np.array(estimates.stamps_ns), int(max_gap_s * 1e9))
+
+
+def write_output_bag(out: Path, estimates: Estimates, ground_truth, match: Optional[MatchedPoses]) -> None:
     with BagWriter(out) as writer:
         for stamp, p, q, log_ns in zip(estimates.stamps_ns, estimates.positions, estimates.quaternions,
                                        estimates.log_times_ns):
             writer.write(ESTIMATE_TOPIC, "geometry_msgs/PoseStamped", pose_stamped(stamp, "map", p, q), log_ns)
         for stamp, p, q in ground_truth:
             writer.write(GROUND_TRUTH_TOPIC, "geometry_msgs/PoseStamped", pose_stamped(stamp, "map", p, q), stamp)
+        if match is not None:
+            stamps = np.array(estimates.stamps_ns)[match.matched]
+            logs = np.array(estimates.log_times_ns)[match.matched]
+            for stamp, log_ns, p, q in zip(stamps, logs, match.positions, match.quaternions):
+                writer.write(GROUND_TRUTH_AT_IMAGE_TOPIC, "geometry_msgs/PoseStamped",
+                             pose_stamped(int(stamp), "map", p, q), int(log_ns))
 
 
-def report(args: argparse.Namespace, estimates: Estimates, ground_truth) -> Optional[dict]:
-    """Match estimates to ground truth by stamp, print the table and write the report files."""
-    if not ground_truth or not estimates.stamps_ns:
+def report(args: argparse.Namespace, estimates: Estimates, match: Optional[MatchedPoses]) -> Optional[dict]:
+    """The error table of the estimates against their matched ground truth, printed, and the report files."""
+    if match is None:
         return None
-    gt_stamps = np.array([g[0] for g in ground_truth])
-    gt_pos = np.array([g[1] for g in ground_truth])
-    gt_quat = np.array([g[2] for g in ground_truth])
-    match = match_poses(gt_stamps, gt_pos, gt_quat, np.array(estimates.stamps_ns), int(args.max_gap * 1e9))
     positions = np.array(estimates.positions)[match.matched]
     quats = np.array(estimates.quaternions)[match.matched]
     errors = PoseErrors.between(positions, quats, match.positions, match.quaternions)
@@ -159,7 +174,8 @@ def report(args: argparse.Namespace, estimates: Estimates, ground_truth) -> Opti
         summary["mean_pose_baseline"] = rows[1][1]
     report_dir = args.out.parent
     write_report(report_dir, errors, positions, match.positions, summary,
-                 np.array(estimates.stamps_ns)[match.matched], title=f"replay of {args.bag.name}")
+                 np.array(estimates.stamps_ns)[match.matched], title=f"replay of {args.bag.name}",
+                 quaternions=quats, quaternions_gt=match.quaternions)
     print(format_table(rows))
     return summary
 
@@ -202,13 +218,15 @@ def main(argv: Optional[List[str]] = None) -> int:
         estimates = replay_live_mode(contents.frames, args, compressed)
     else:
         estimates = replay_offline(contents.frames, args.model, compressed, args.allow_torchscript)
-    write_output_bag(args.out, estimates, contents.ground_truth)
+    match = match_ground_truth(estimates, contents.ground_truth, args.max_gap)
+    write_output_bag(args.out, estimates, contents.ground_truth, match)
     dropped = estimates.sent - len(estimates.stamps_ns) - estimates.rejected
     print(f"sent {estimates.sent} frames, localized {len(estimates.stamps_ns)}, dropped {dropped}, "
           f"rejected {estimates.rejected}; estimates in {args.out} ({ESTIMATE_TOPIC})")
-    summary = report(args, estimates, contents.ground_truth)
+    summary = report(args, estimates, match)
     if summary is not None:
-        print(f"wrote {args.out.parent / 'summary.json'}, errors.csv, trajectory.png, error_cdf.png")
+        print(f"wrote {args.out.parent / 'summary.json'}, errors.csv, trajectory.png, error_cdf.png, estimate.tum "
+              "and ground_truth.tum")
     return 1 if contents.error is not None else 0
 
 

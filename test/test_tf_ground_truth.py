@@ -45,9 +45,9 @@ def tf_bag(tmp_path_factory):
                          t * MS)
         for t in IMAGE_MS:
             image = rng.integers(0, 256, (24, 40, 3), dtype=np.uint8)
-            writer.write("/cam", "sensor_msgs/Image", {"header": header(t * MS, "camera"), "height": 24, "width": 40,
-                                                      "encoding": "rgb8", "is_bigendian": 0, "step": 120,
-                                                      "data": encode_image(image)}, t * MS)
+            message = {"header": header(t * MS, "camera"), "height": 24, "width": 40, "encoding": "rgb8",
+                       "is_bigendian": 0, "step": 120, "data": encode_image(image)}
+            writer.write("/cam", "sensor_msgs/Image", message, t * MS)
     return path
 
 

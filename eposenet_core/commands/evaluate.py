@@ -80,9 +80,11 @@ def main(argv: Optional[List[str]] = None) -> int:
         summary["median_position_sigma_m"] = float(np.median(sigma[:, 0]))
         summary["median_orientation_sigma_deg"] = float(np.degrees(np.median(sigma[:, 1])))
     write_report(args.out, variants[answer], positions, dataset.positions, summary, dataset.stamps_ns,
-                 title=f"{args.model.name} on {dataset.summary().get('format')} {args.split}", sigma=sigma)
+                 title=f"{args.model.name} on {dataset.summary().get('format')} {args.split}", sigma=sigma,
+                 quaternions=quats, quaternions_gt=dataset.quaternions)
     print(format_table(rows))
-    print(f"wrote {args.out / 'summary.json'}, errors.csv, trajectory.png, error_cdf.png")
+    print(f"wrote {args.out / 'summary.json'}, errors.csv, trajectory.png, error_cdf.png, estimate.tum and "
+          "ground_truth.tum")
     return 0
 
 

@@ -13,15 +13,21 @@ import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first
 import numpy as np  # noqa: E402
 
 from .metrics import PoseErrors  # noqa: E402
+from .tum import write_tum  # noqa: E402
 
 
 def write_report(out_dir: Path, errors: PoseErrors, positions: np.ndarray, positions_gt: np.ndarray,
                  summary: Dict, stamps_ns: Optional[Sequence[int]] = None, title: str = "",
-                 sigma: Optional[np.ndarray] = None) -> None:
-    """Write the four evaluation files into ``out_dir``; ``sigma`` [N, 2] (a model with uncertainty) adds
-    each frame's predicted position [m] and orientation [deg] standard deviation beside its errors."""
+                 sigma: Optional[np.ndarray] = None, quaternions: Optional[np.ndarray] = None,
+                 quaternions_gt: Optional[np.ndarray] = None) -> None:
+    """Write the evaluation files into ``out_dir``; ``sigma`` [N, 2] (a model with uncertainty) adds
+    each frame's predicted position [m] and orientation [deg] standard deviation beside its errors, and the
+    orientations add the two trajectories as TUM files for evo (estimate.tum, ground_truth.tum)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    if quaternions is not None and quaternions_gt is not None:
+        write_tum(out / "estimate.tum", positions, quaternions, stamps_ns)
+        write_tum(out / "ground_truth.tum", positions_gt, quaternions_gt, stamps_ns)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     with open(out / "errors.csv", "w", newline="") as stream:
         writer = csv.writer(stream)
