@@ -20,6 +20,7 @@
   <exec_depend>lifecycle_msgs</exec_depend>
   <!-- for the mounting_from_tf parameter; a PyPI-wheel venv lacks it, which matters only when that is set -->
   <exec_depend>tf2_ros</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

@@ -25,3 +25,8 @@
     localized_window: 10                     # frames the localized state is decided on
     localized_threshold: 7                   # localized once 7 of the last 10 pass the gate, lost once 7 fail it
     localized_timeout: 2.0                   # s without a frame after which the node is not localized (0: never)
+    publish_tf: false                        # broadcast map -> odom on /tf (REP-105); never beside AMCL
+    odom_frame: odom                         # odometry's frame, the child of the broadcast
+    transform_tolerance: 0.1                 # s the broadcast is stamped ahead; most odom -> base may lie off
+    tf_publish_rate: 10.0                    # Hz the held map -> odom is re-stamped between fixes
+    tf_smoothing: 0.0                        # share of the held map -> odom kept at each fix (0: replaced)

@@ -28,6 +28,7 @@ from sensor_msgs.msg import CompressedImage, Image
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
+from eposenet_core.data.tf_tree import TfError
 from eposenet_core.runtime.vocabulary import CheckpointError
 from eposenet_core.runtime.loader import describe_model
 from eposenet_core.runtime.uncertainty import covariance_6x6
@@ -36,10 +37,12 @@ from .confidence_gate import ConfidenceGate
 from .frame_slot import LatestFrameSlot
 from .initial_pose_seed import InitialPoseSeed
 from .localization_state import LocalizationState
+from .map_odom import MapOdom
 from .localizer_parameters import DEFAULTS, LocalizerSettings, StartupError, declare_parameters, read_settings
 from .localizer_stats import LocalizerStats
 from .pose_estimator import PoseEstimate, PoseEstimator, RejectedFrame
 from .pose_messages import pose_messages
+from .tf_broadcast import TfBroadcast
 from .tf_mounting import TfMounting
 
 NODE_NAME = "localizer"
@@ -118,6 +121,17 @@ class LocalizerLogic:
             pub = make_publisher(*args)
             self._closers.append(lambda: destroy_publisher(pub))
             return pub
+
+        self.tf: Optional[TfBroadcast] = None
+        if p["publish_tf"]:
+            if self.mounting is None and self.tf_mounting is None:
+                raise StartupError("publish_tf broadcasts map -> odom from the robot base's pose: give "
+                                   "camera_mounting or mounting_from_tf (docs/node.md, 'map -> odom')")
+            self.tf = TfBroadcast(self.node, self.frame_id, MapOdom(p["odom_frame"], self.base_frame,
+                                                                    p["tf_smoothing"], p["transform_tolerance"]),
+                                  p["transform_tolerance"], p["tf_publish_rate"], make_publisher, destroy_publisher,
+                                  lambda: self.accepting)
+            self._closers.append(self.tf.close)
 
         image_qos = qos_profile_sensor_data if p["image_qos"] == "sensor_data" else \
             QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
@@ -258,6 +272,13 @@ class LocalizerLogic:
                 position, quaternion = mounting.base_pose(position, quaternion)
             pose, with_cov = pose_messages(header.stamp, self.frame_id, position, quaternion, covariance)
             confident = self.gate.passes(estimate.sigma)
+            stamp_ns = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
+            if confident and self.tf is not None:
+                try:
+                    self.tf.fix(stamp_ns, position, quaternion)
+                except TfError as exc:
+                    self.stats.frame_without_odometry()
+                    self._warn("no_odometry", f"map -> odom not updated: {exc}")
             if confident:
                 self.pose_pub.publish(pose)
             else:
@@ -270,7 +291,6 @@ class LocalizerLogic:
                 self.node.get_logger().info(f"seeded {self.seed_pub.topic_name}: position sigma "
                                             f"{estimate.sigma[0]:.3f} m, orientation sigma "
                                             f"{np.degrees(estimate.sigma[1]):.2f} deg")
-            stamp_ns = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
             latency = (self.node.get_clock().now().nanoseconds - stamp_ns) / 1e9
             self.stats.frame_processed(estimate.inference_s, latency)
 

@@ -41,12 +41,18 @@ DEFAULTS: Dict[str, Any] = {
     "localized_window": 10,
     "localized_threshold": 7,
     "localized_timeout": 2.0,
+    "publish_tf": False,
+    "odom_frame": "odom",
+    "transform_tolerance": 0.1,
+    "tf_publish_rate": 10.0,
+    "tf_smoothing": 0.0,
 }
 FLOAT_PARAMETERS = {"position_variance": (1e-9, 1e6), "orientation_variance": (1e-9, 1e3),
                     "diagnostics_period": (0.05, 60.0), "initialpose_max_position_sigma": (1e-6, 1e6),
                     "initialpose_max_orientation_sigma": (1e-6, 10.0), "gate_max_position_sigma": (0.0, 1e6),
                     "gate_max_orientation_sigma": (0.0, 10.0), "relocalize_timeout": (0.01, 600.0),
-                    "localized_timeout": (0.0, 3600.0)}
+                    "localized_timeout": (0.0, 3600.0), "transform_tolerance": (0.0, 60.0),
+                    "tf_publish_rate": (0.1, 1000.0), "tf_smoothing": (0.0, 0.99)}
 
 
 class StartupError(RuntimeError):
@@ -104,6 +110,15 @@ DESCRIPTIONS = {
                                        integer=(1, 1000)),
     "localized_timeout": _descriptor("seconds without a frame after which the node is no longer localized "
                                      "(0: never)", number=True),
+    "publish_tf": _descriptor("broadcast map -> odom on /tf (REP-105) so that map -> base is the localized base "
+                              "pose; needs a mounting and odometry's odom -> base on /tf; never beside AMCL, "
+                              "which owns that transform"),
+    "odom_frame": _descriptor("odometry's frame, the child of the map -> odom broadcast"),
+    "transform_tolerance": _descriptor("seconds the broadcast is stamped ahead (as AMCL's), and the most "
+                                       "odom -> base may lie from the image stamp", number=True),
+    "tf_publish_rate": _descriptor("Hz at which the held map -> odom is re-stamped between fixes", number=True),
+    "tf_smoothing": _descriptor("share of the held map -> odom kept at each fix (0: each fix replaces it)",
+                                number=True),
 }
 
 

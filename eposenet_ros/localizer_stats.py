@@ -23,6 +23,7 @@ class LocalizerStats:
         self.latency_s: Deque[float] = collections.deque(maxlen=WINDOW)
         self._last_report = (time.monotonic(), 0, 0)
         self.gated = 0
+        self.without_odometry = 0  # confident frames that could not update map -> odom
         self._trouble_reported = (0, 0)  # (rejected, gated) at the previous trouble_since_last_report
 
     def frame_received(self) -> None:
@@ -37,6 +38,11 @@ class LocalizerStats:
         """A localized frame above the confidence gate: published with its covariance, not as the pose."""
         with self._lock:
             self.gated += 1
+
+    def frame_without_odometry(self) -> None:
+        """A confident frame odometry had no odom -> base for: map -> odom was left as it was."""
+        with self._lock:
+            self.without_odometry += 1
 
     def frame_processed(self, inference_s: float, latency_s: float) -> None:
         with self._lock:
@@ -70,6 +76,7 @@ class LocalizerStats:
                 ("frames_dropped", str(dropped)),
                 ("frames_rejected", str(sum(self.rejected.values()))),
                 ("frames_gated", str(self.gated)),
+                ("frames_without_odometry", str(self.without_odometry)),
             ]
             values += [(f"rejected_{reason}", str(count)) for reason, count in sorted(self.rejected.items())]
         for name, window in (("inference_ms", inference), ("latency_ms", latency)):

@@ -12,6 +12,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
+from eposenet_core import geometry
 from eposenet_core.runtime.loader import load_pose_model
 from eposenet_ros.localizer import Localizer
 from eposenet_ros.localizer_parameters import StartupError
@@ -163,5 +164,110 @@ def test_a_threshold_of_half_the_window_is_refused(tiny_model):
             Localizer(context=graph.context, parameter_overrides=[
                 Parameter("model_path", value=str(tiny_model)), Parameter("localized_window", value=4),
                 Parameter("localized_threshold", value=2)])
+    finally:
+        graph.close()
+
+
+MOUNTING = [0.2, 0.0, 0.5, -0.5, 0.5, -0.5, 0.5]  # a camera ahead of and above the base, looking forward
+
+
+def odom_base(t_s):
+    """Odometry's base pose: a line and a constant turn rate, so interpolation between two stamps is exact."""
+    yaw = geometry.quaternion_from_axis_angle(np.array([0.0, 0.0, 1.0]), 0.05 * t_s)
+    return np.array([0.3 * t_s, 0.1, 0.0]), yaw
+
+
+def tf_message(stamp_ns, parent, child, position, quaternion_wxyz):
+    from geometry_msgs.msg import TransformStamped
+    from tf2_msgs.msg import TFMessage
+
+    t = TransformStamped()
+    t.header.stamp.sec, t.header.stamp.nanosec = divmod(int(stamp_ns), 10**9)
+    t.header.frame_id, t.child_frame_id = parent, child
+    t.transform.translation.x, t.transform.translation.y, t.transform.translation.z = (float(v) for v in position)
+    w, x, y, z = (float(v) for v in quaternion_wxyz)
+    t.transform.rotation.x, t.transform.rotation.y, t.transform.rotation.z, t.transform.rotation.w = x, y, z, w
+    return TFMessage(transforms=[t])
+
+
+def as_pose(transform):
+    tr, r = transform.translation, transform.rotation
+    return np.array([tr.x, tr.y, tr.z]), np.array([r.w, r.x, r.y, r.z])
+
+
+@pytest.fixture
+def with_odometry(uncertain_model, by_confidence):
+    """A localizer broadcasting map -> odom with a gate between the frames, the odometry publisher, and the
+    broadcasts it sends."""
+    from tf2_msgs.msg import TFMessage
+
+    order, sigmas = by_confidence
+    graph, node = start(uncertain_model, publish_tf=True, camera_mounting=MOUNTING, tf_publish_rate=20.0,
+                        gate_max_position_sigma=between(sigmas), transform_tolerance=0.1)
+    odometry = graph.node.create_publisher(TFMessage, "/tf", QoSProfile(depth=100,
+                                                                        reliability=ReliabilityPolicy.RELIABLE))
+    broadcasts = []
+    graph.node.create_subscription(TFMessage, "/tf", lambda m: broadcasts.extend(
+        t for t in m.transforms if t.child_frame_id == "odom"), 100)
+    graph.wait_for_subscriber()
+    assert wait_until(lambda: odometry.get_subscription_count() >= 2)  # the localizer's and our own
+    yield graph, node, odometry, broadcasts, order
+    node.close()
+    graph.close()
+
+
+def stamp_of(transform):
+    return transform.header.stamp.sec * 10**9 + transform.header.stamp.nanosec
+
+
+def test_map_to_odom_composes_to_the_localized_base_pose_at_the_image_stamp(with_odometry):
+    graph, node, odometry, broadcasts, order = with_odometry
+    image_s = 40.0
+    for t_s in (image_s - 0.05, image_s + 0.05):  # the image stamp lies between two odometry transforms
+        odometry.publish(tf_message(t_s * 1e9, "odom", "base_link", *odom_base(t_s)))
+    time.sleep(0.5)
+    pose = graph.send_and_wait(image_message(FRAMES[order[2]], int(image_s * 1e9)))
+    fix_stamp = int(image_s * 1e9) + 100_000_000  # stamped ahead by transform_tolerance
+    assert wait_until(lambda: any(stamp_of(t) == fix_stamp for t in broadcasts))
+    fix = next(t for t in broadcasts if stamp_of(t) == fix_stamp)
+    assert fix.header.frame_id == "map"
+    map_base = geometry.pose_compose(as_pose(fix.transform), odom_base(image_s))
+    p, o = pose.pose.position, pose.pose.orientation
+    assert np.linalg.norm(map_base[0] - [p.x, p.y, p.z]) < 1e-3
+    assert geometry.orientation_error_deg(map_base[1][None], np.array([[o.w, o.x, o.y, o.z]]))[0] < 0.01
+    wrong = geometry.pose_compose(as_pose(fix.transform), odom_base(image_s + 0.05))  # the nearest, not interpolated
+    assert np.linalg.norm(wrong[0] - [p.x, p.y, p.z]) > 1e-3
+
+    # held and re-stamped between fixes: later stamps, the same transform
+    count = len(broadcasts)
+    assert wait_until(lambda: len(broadcasts) >= count + 3)
+    later = broadcasts[count:count + 3]
+    assert all(stamp_of(a) < stamp_of(b) for a, b in zip(later, later[1:]))
+    assert all(np.allclose(np.concatenate(as_pose(t.transform)), np.concatenate(as_pose(fix.transform)))
+               for t in later)
+
+
+def test_a_gated_frame_leaves_map_to_odom_unchanged(with_odometry):
+    graph, node, odometry, broadcasts, order = with_odometry
+    for t_s in (49.9, 50.1, 59.9, 60.1):
+        odometry.publish(tf_message(t_s * 1e9, "odom", "base_link", *odom_base(t_s)))
+    time.sleep(0.5)
+    graph.send_and_wait(image_message(FRAMES[order[2]], 50 * 10**9))
+    assert wait_until(lambda: any(stamp_of(t) == 50 * 10**9 + 100_000_000 for t in broadcasts))
+    held = np.concatenate(as_pose(broadcasts[-1].transform))
+    with_cov = subscribe(graph, PoseWithCovarianceStamped, "/pose_with_covariance", 10)
+    send(graph, with_cov, FRAMES[order[0]], 60 * 10**9)  # above the gate
+    count = len(broadcasts)
+    assert wait_until(lambda: len(broadcasts) >= count + 3)
+    assert not any(stamp_of(t) == 60 * 10**9 + 100_000_000 for t in broadcasts)
+    assert all(np.allclose(np.concatenate(as_pose(t.transform)), held) for t in broadcasts[count:])
+
+
+def test_publish_tf_needs_a_mounting(tiny_model):
+    graph = Graph()
+    try:
+        with pytest.raises(StartupError, match="publish_tf .* camera_mounting or mounting_from_tf"):
+            Localizer(context=graph.context, parameter_overrides=[
+                Parameter("model_path", value=str(tiny_model)), Parameter("publish_tf", value=True)])
     finally:
         graph.close()

@@ -8,7 +8,8 @@ cd "$(dirname "$0")/.."
 VENV=${VENV:-.venv}
 PYTHON=${PYTHON:-python3}
 STAMP="$VENV/.eposenet-install-stamp"
-want=$(cat requirements/lock.txt setup.py setup.cfg package.xml tools/bootstrap.sh | sha256sum | cut -d' ' -f1)
+want=$(cat requirements/lock.txt setup.py setup.cfg package.xml tools/bootstrap.sh tools/build_tf2_msgs.sh \
+  tools/tf2_msgs/CMakeLists.txt | sha256sum | cut -d' ' -f1)
 
 if [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$want" ] && [ -x "$VENV/bin/python" ]; then
   exit 0
@@ -53,5 +54,6 @@ UV=("$VENV/bin/uv" pip install -q --python "$VENV/bin/python" --index-strategy u
 echo "bootstrap: installing eposenet_ros (editable)"
 "${UV[@]}" -c requirements/lock.txt --no-build-isolation --no-deps -e '.[ros,test,worlds]'
 "$VENV/bin/python" tools/ament_layout.py "$VENV"
+VENV="$VENV" bash tools/build_tf2_msgs.sh
 echo "$want" > "$STAMP"
 echo "bootstrap: ready ($VENV)"

@@ -10,7 +10,8 @@ import numpy as np
 from ..bags import BagError, pose_of_message, read_messages, stamp_to_ns, topic_types
 from ..image_codec import ImageDecodeError, decode_message
 from ..pose_matching import MatchedPoses, match_poses
-from ..tf_poses import TF_TOPICS, TfPoses
+from ..tf_poses import TF_TOPICS, bag_tf_tree
+from ..tf_tree import TfError
 from .base import PoseDataset
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
@@ -116,7 +117,10 @@ class BagDataset(PoseDataset):
 
     def _tf_match(self, stamps_ns: np.ndarray, max_gap_ns: int) -> MatchedPoses:
         """The pose of CHILD in WORLD at each image stamp, with non-finite results counted as bad poses."""
-        match = TfPoses(self.bag).poses(*self.pose_tf, stamps_ns, max_gap_ns)
+        try:
+            match = bag_tf_tree(self.bag).poses(*self.pose_tf, stamps_ns, max_gap_ns)
+        except TfError as exc:
+            raise BagError(str(exc)) from exc
         valid = np.array([is_valid_pose(p, q) for p, q in zip(match.positions, match.quaternions)], dtype=bool)
         self.skipped_bad_poses = int((~valid).sum())
         matched = match.matched.copy()
