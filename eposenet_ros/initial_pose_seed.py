@@ -36,6 +36,7 @@ class InitialPoseSeed:
         self.limits = ConfidenceGate(max_position_sigma, max_orientation_sigma)
         self._lock = threading.Lock()
         self.sent = False
+        self.requested = False  # a relocalize request is waiting (not the start-up arming)
         self.request = SeedRequest()
         self.seen = 0  # frames with a sigma since the last arming
         self.best: Optional[np.ndarray] = None  # the sigma of the most confident of them (by position)
@@ -53,7 +54,7 @@ class InitialPoseSeed:
                 self.best = np.asarray(sigma, dtype=np.float64).copy()
             if gated or not self.limits.passes(sigma):
                 return False
-            self.sent = True
+            self.sent, self.requested = True, False
             self.request.sigma = np.asarray(sigma, dtype=np.float64).copy()
             self.request.done.set()
             return True
@@ -62,17 +63,21 @@ class InitialPoseSeed:
         """Send the next frame within the limits (cancelling a request still waiting); its request says when."""
         with self._lock:
             self.request.done.set()
-            self.sent, self.seen, self.best = False, 0, None
+            self.sent, self.requested, self.seen, self.best = False, True, 0, None
             self.request = SeedRequest()
             return self.request
 
-    def disarm(self, request: Optional[SeedRequest] = None) -> None:
-        """Send nothing more until armed: for ``request`` (one that timed out) only while it is the current
-        one; without, whatever is waiting (a node that stops answering frames)."""
+    def cancel(self, request: Optional[SeedRequest] = None) -> Optional[np.ndarray]:
+        """End a relocalize request: ``request`` (one that timed out) while it is the current one, or
+        (None) whichever is waiting, as a node that stops answering frames does; the start-up arming is
+        left alone. Returns the request's sent sigma when a frame was taken for it after all."""
         with self._lock:
-            if request is None or request is self.request:
-                self.sent = True
-                self.request.done.set()
+            current = self.request if request is None else request
+            if current.sigma is not None or current is not self.request or not self.requested:
+                return current.sigma
+            self.sent, self.requested = True, False
+            current.done.set()
+            return None
 
     def why_not(self) -> str:
         """Why no frame was sent since the last arming, for a request that timed out."""

@@ -28,26 +28,25 @@ class LocalizationState:
 
     def update(self, passed: bool, now_s: float) -> bool:
         """Record one frame's verdict at monotonic time ``now_s``; true when the state changed."""
+        before = self.localized
+        self.check_timeout(now_s)
         self.recent.append(bool(passed))
         self.last_frame_s = now_s
         passes = sum(self.recent)
         if not self.localized and passes >= self.threshold:
             self.localized = True
-            return True
-        if self.localized and len(self.recent) - passes >= self.threshold:
+        elif self.localized and len(self.recent) - passes >= self.threshold:
             self.localized = False
-            return True
-        return False
+        return self.localized != before
 
     def check_timeout(self, now_s: float) -> bool:
-        """Lose the state when no frame came for ``timeout_s`` (0: never); true when the state changed."""
-        if not (self.localized and self.timeout_s > 0 and self.last_frame_s is not None):
+        """After no frame for ``timeout_s`` (0: never), lose the state and the verdicts before the gap, which
+        say nothing about now; true when the state changed."""
+        if not (self.timeout_s > 0 and self.last_frame_s is not None and now_s - self.last_frame_s > self.timeout_s):
             return False
-        if now_s - self.last_frame_s <= self.timeout_s:
-            return False
-        self.localized = False
-        self.recent.clear()  # a fresh start: the frames before the gap say nothing about now
-        return True
+        changed, self.localized = self.localized, False
+        self.recent.clear()
+        return changed
 
     def reset(self) -> bool:
         """Lost, with no verdicts kept (a node that stops answering frames); true when the state changed."""

@@ -49,6 +49,9 @@ NODE_NAME = "localizer"
 INTERNAL_ERROR = "internal_error"
 WARN_THROTTLE_S = 5.0
 WORKER_JOIN_S = 30.0  # longest a stop waits for the frame being localized
+# after a relocalize call's callback returns, the executor still sends its answer: the service is destroyed
+# only this long after the last call returned (rclpy raises out of spin when an answer meets a destroyed one)
+ANSWER_GRACE_S = 0.2
 
 
 class LocalizerLogic:
@@ -72,6 +75,8 @@ class LocalizerLogic:
         self.accepting = False  # until the start below, when ``accepting``
         self.slot: Optional[LatestFrameSlot] = None
         self.relocalize_service: Any = None
+        self._calls = threading.Condition()  # relocalize calls in flight, which a stop waits for
+        self._calls_in_flight = 0
         self._closers: List[Callable[[], None]] = []
         try:
             self._open(settings, make_publisher, destroy_publisher)
@@ -195,8 +200,11 @@ class LocalizerLogic:
                 self._publish_state()
         seed = getattr(self, "seed", None)  # None too when the start failed before the seed was made
         if seed is not None:
-            seed.disarm()  # a request still waiting answers now
+            seed.cancel()  # a request still waiting answers now
         if self.relocalize_service is not None:
+            with self._calls:
+                self._calls.wait_for(lambda: self._calls_in_flight == 0, timeout=WORKER_JOIN_S)
+            time.sleep(ANSWER_GRACE_S)
             self.node.destroy_service(self.relocalize_service)
             self.relocalize_service = None
 
@@ -205,21 +213,32 @@ class LocalizerLogic:
             self.accepting = True
             self.localized_pub.publish(Bool(data=self.state.localized))
         if self.seed is not None and self.relocalize_service is None:
-            # its own callback group: the request waits for a frame while the subscriptions keep running
+            # its own callback group: the request waits for a frame while the subscriptions keep running;
+            # calls are answered one at a time
             self.relocalize_service = self.node.create_service(Trigger, "relocalize", self._on_relocalize,
                                                                callback_group=MutuallyExclusiveCallbackGroup())
 
     def _on_relocalize(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         """Arm the seed and answer once a frame was sent to initialpose_topic, or the timeout passed."""
+        with self._calls:
+            self._calls_in_flight += 1
+        try:
+            return self._relocalize(response)
+        finally:
+            with self._calls:
+                self._calls_in_flight -= 1
+                self._calls.notify_all()
+
+    def _relocalize(self, response: Trigger.Response) -> Trigger.Response:
         seed = self.seed
         armed = seed.arm()
-        sigma = armed.wait(self.relocalize_timeout)
+        armed.wait(self.relocalize_timeout)
+        sigma = seed.cancel(armed)  # a frame taken just as the wait ended still counts
         if sigma is not None:
             response.success = True
             response.message = (f"seeded {self.seed_pub.topic_name}: position sigma {sigma[0]:.3f} m, "
                                 f"orientation sigma {np.degrees(sigma[1]):.2f} deg")
         else:
-            seed.disarm(armed)
             why = "the node stopped answering frames" if not self.accepting else seed.why_not()
             response.success = False
             response.message = f"no seed within {self.relocalize_timeout:g} s: {why}"
@@ -279,13 +298,13 @@ class LocalizerLogic:
                 except TfError as exc:
                     self.stats.frame_without_odometry()
                     self._warn("no_odometry", f"map -> odom not updated: {exc}")
+            if self.state.update(confident, time.monotonic()):  # first: a pose's receiver sees the state it made
+                self._publish_state()
             if confident:
                 self.pose_pub.publish(pose)
             else:
                 self.stats.frame_gated()
             self.pose_cov_pub.publish(with_cov)
-            if self.state.update(confident, time.monotonic()):
-                self._publish_state()
             if self.seed is not None and self.seed.take(estimate.sigma, gated=not confident):
                 self.seed_pub.publish(with_cov)
                 self.node.get_logger().info(f"seeded {self.seed_pub.topic_name}: position sigma "

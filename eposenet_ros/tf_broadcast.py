@@ -43,17 +43,21 @@ class TfBroadcast:
         self.tolerance_ns = int(tolerance_s * 1e9)
         self._message = tf_message
         self._closers = []
-        self.publisher = make_publisher(tf_message, "/tf", QoSProfile(depth=100,
-                                                                      reliability=ReliabilityPolicy.RELIABLE))
-        self._closers.append(lambda: destroy_publisher(self.publisher))
-        latched = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        for topic, qos, static in (("/tf", QoSProfile(depth=100), False), ("/tf_static", latched, True)):
-            sub = node.create_subscription(tf_message, topic, lambda m, s=static: self._on_tf(m, s), qos)
-            self._closers.append(lambda sub=sub: node.destroy_subscription(sub))
-        timer = node.create_timer(1.0 / rate_hz, self.restamp)
-        self._closers.append(lambda: node.destroy_timer(timer))
         self.last_stamp_ns: Optional[int] = None
+        try:  # what is opened is recorded as it is opened, so a failure closes it
+            self.publisher = make_publisher(tf_message, "/tf", QoSProfile(depth=100,
+                                                                          reliability=ReliabilityPolicy.RELIABLE))
+            self._closers.append(lambda: destroy_publisher(self.publisher))
+            latched = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
+            for topic, qos, static in (("/tf", QoSProfile(depth=100), False), ("/tf_static", latched, True)):
+                sub = node.create_subscription(tf_message, topic, lambda m, s=static: self._on_tf(m, s), qos)
+                self._closers.append(lambda sub=sub: node.destroy_subscription(sub))
+            timer = node.create_timer(1.0 / rate_hz, self.restamp)
+            self._closers.append(lambda: node.destroy_timer(timer))
+        except BaseException:
+            self.close()
+            raise
 
     def _on_tf(self, message: Any, static: bool) -> None:
         newest = None
@@ -79,6 +83,9 @@ class TfBroadcast:
         with self._lock:
             self.map_odom.update(stamp_ns, (base_position, base_quaternion))
         self._publish(stamp_ns + self.tolerance_ns)
+        # and at once stamped now: an image stamp lies behind the last re-stamp, and TF's newest entry
+        # would carry the old transform until the next one
+        self.restamp()
 
     def restamp(self) -> None:
         """Publish the held transform again, stamped now (plus the tolerance), so TF users never see it age."""

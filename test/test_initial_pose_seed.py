@@ -38,7 +38,24 @@ def test_a_request_that_timed_out_or_was_replaced_sends_nothing_and_says_so():
     assert first.wait(0.01) is None and seed.why_not() == "no frame with a calibrated sigma arrived"
     second = seed.arm()  # a second call while the first waits
     assert first.done.is_set() and first.sigma is None and not second.done.is_set()
-    seed.disarm(first)  # the first one's timeout must not cancel the second
-    assert not second.done.is_set()
-    seed.disarm(second)
+    assert seed.cancel(first) is None and not second.done.is_set()  # the first's timeout leaves the second
+    assert seed.cancel(second) is None
     assert second.done.is_set() and not seed.take(SIGMA)  # nothing sent after the call gave up
+
+
+def test_a_frame_taken_as_the_wait_ends_still_answers_the_request():
+    seed = InitialPoseSeed(0.25, 0.06)
+    seed.take(SIGMA)
+    request = seed.arm()
+    assert request.wait(0.0) is None  # timed out ...
+    assert seed.take(SIGMA)  # ... as the worker takes a frame for it
+    assert seed.cancel(request).tolist() == SIGMA.tolist()
+
+
+def test_stopping_cancels_a_waiting_request_but_not_the_start_up_seed():
+    seed = InitialPoseSeed(0.25, 0.06)
+    assert seed.cancel() is None  # a managed node deactivated before its first confident frame
+    assert seed.take(SIGMA)  # still seeds once active again
+    request = seed.arm()
+    seed.cancel()
+    assert request.done.is_set() and request.sigma is None and not seed.take(SIGMA)

@@ -32,6 +32,9 @@ def test_a_gap_in_the_frames_loses_it_and_the_frames_before_do_not_count_after()
     assert state.check_timeout(1.2) and not state.localized
     assert run(state, [True], start_s=2.0) == [False]  # one passing frame after the gap is not two
     assert not LocalizationState(3, 2, timeout_s=0.0).check_timeout(1e9)  # 0: no timeout
+    lost = LocalizationState(window=3, threshold=2, timeout_s=1.0)
+    run(lost, [True])  # one short of localized ...
+    assert run(lost, [True], start_s=5.0) == [False]  # ... and the frame before the gap does not count
 
 
 @pytest.mark.parametrize("window, threshold", [(10, 5), (10, 11), (4, 0)])

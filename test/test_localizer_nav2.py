@@ -113,7 +113,7 @@ def test_relocalize_times_out_with_the_reason(uncertain_model, by_confidence):
 
 
 def test_the_managed_node_offers_relocalize_only_while_active(uncertain_model):
-    graph, node = start(uncertain_model, ManagedLocalizer, initialpose_topic="/initialpose")
+    graph, node = start(uncertain_model, ManagedLocalizer, initialpose_topic="/initialpose", relocalize_timeout=20.0)
 
     def step(transition_id):
         request = ChangeState.Request()
@@ -129,8 +129,17 @@ def test_the_managed_node_offers_relocalize_only_while_active(uncertain_model):
         assert not offered()
         step(Transition.TRANSITION_ACTIVATE)
         assert wait_until(offered)
-        step(Transition.TRANSITION_DEACTIVATE)
+        client = graph.node.create_client(Trigger, "/relocalize")
+        assert client.wait_for_service(timeout_sec=20.0)
+        waiting = client.call_async(Trigger.Request())  # no frame comes: it waits ...
+        time.sleep(0.5)
+        started = time.monotonic()
+        step(Transition.TRANSITION_DEACTIVATE)  # ... until the node stops answering frames
+        assert wait_until(waiting.done, 5.0) and time.monotonic() - started < 5.0
+        assert not waiting.result().success and "stopped answering frames" in waiting.result().message
         assert wait_until(lambda: not offered())
+        step(Transition.TRANSITION_ACTIVATE)  # the executor survived the call's end: the node still serves
+        assert wait_until(offered)
     finally:
         node.close()
         graph.close()

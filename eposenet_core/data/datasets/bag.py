@@ -103,7 +103,7 @@ class BagDataset(PoseDataset):
                                 int(max_gap_s * 1e9))
         else:
             match = self._tf_match(stamps[decodable], int(max_gap_s * 1e9))
-        self.dropped_no_pose = match.dropped
+        self.dropped_no_pose = match.dropped - (self.skipped_bad_poses if pose_tf else 0)  # counted once
         # which messages on the image topic are frames of this dataset, in bag order
         self._kept = np.flatnonzero(decodable)[match.matched]
         self.positions, self.quaternions = match.positions, match.quaternions
