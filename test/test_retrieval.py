@@ -23,6 +23,7 @@ from eposenet_core.runtime.named_outputs import LOOKUP, REFINED, REGRESSION
 from eposenet_core.runtime.onnx_runner import OnnxPoseModel
 from eposenet_core.runtime.retrieval import (
     APPEARANCE,
+    KEY_VIEWS,
     RETRIEVAL_KEY,
     Fusion,
     RetrievalDatabase,
@@ -397,6 +398,11 @@ def test_the_built_database_holds_every_frame_at_its_own_phase():
     assert top[:, 0].tolist() == list(range(len(train), len(train) + len(val)))
     assert np.all(offsets == 0) and similarity.min() > 0.999
     assert np.allclose(database.positions[len(train):], val.positions)
+    for view in KEY_VIEWS:  # training frames keyed as queries of their own view find themselves too
+        keyed, _ = build_database(dense, train, val, key_view=view, rolled_rule=False)
+        _, queries, _ = describe_dataset(dense, train, appearance_offsets=keyed.query_offsets_deg, key_view=view)
+        top, similarity, _ = keyed.neighbours(queries, 1)
+        assert top[:, 0].tolist() == list(range(len(train))) and similarity.min() > 0.999, view
 
 
 def test_export_fits_a_rule_for_rolled_queries_only_for_a_head_with_a_phase():

@@ -36,7 +36,7 @@ def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset
     LOG.info("keying %d training and %d validation frames for retrieval (%s keys)", len(train), len(val), keys)
     appearance = keys == APPEARANCE
     _, descriptors, phases = describe_dataset(model, train, batch_size,
-                                              appearance_offsets=(0.0,) if appearance else None)
+                                              appearance_offsets=(0.0,) if appearance else None, key_view=key_view)
     database = RetrievalDatabase.build(descriptors[:, 0] if appearance else descriptors, phases, train.positions,
                                        train.quaternions, keys=keys, key_view=key_view)
     val_regression, val_keys, val_phases = describe_dataset(
