@@ -10,6 +10,10 @@
     max_image_pixels: 16777216     # larger frames are rejected (4096 x 4096)
     num_threads: 0                 # CPU threads of onnxruntime or torch, and of faiss past 10k frames; 0: default
     refine_pose: true              # the retrieval-refined pose when the model file carries retrieval data
+    geometric_refinement: true     # with model.map.npz beside the model (eposenet-export --map): the PnP pose
+    geometric_candidates: 5        # map keyframes a frame is matched against
+    geometric_min_inliers: 30      # fewest PnP inliers a geometric pose is published with
+    geometric_reprojection_px: 8.0 # RANSAC threshold at 640 px wide, scaled with the width
     position_variance: 0.25        # m^2, diagonal of pose_with_covariance (x, y, z), for models without --uncertainty
     orientation_variance: 0.03     # rad^2, the same for roll, pitch, yaw
     diagnostics_period: 1.0        # seconds between /diagnostics messages

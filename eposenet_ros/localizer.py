@@ -24,11 +24,12 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from sensor_msgs.msg import CompressedImage, Image
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from eposenet_core.data.tf_tree import TfError
+from eposenet_core.runtime.intrinsics import CameraIntrinsics
 from eposenet_core.runtime.vocabulary import CheckpointError
 from eposenet_core.runtime.loader import describe_model
 from eposenet_core.runtime.uncertainty import covariance_6x6
@@ -89,7 +90,7 @@ class LocalizerLogic:
     def _open(self, p: LocalizerSettings, make_publisher: Callable, destroy_publisher: Callable) -> None:
         try:
             self.estimator = PoseEstimator(p["model_path"], p["device"], p["max_image_pixels"],
-                                           p["allow_torchscript"], p["num_threads"], p["refine_pose"])
+                                           p["allow_torchscript"], p["num_threads"], p["refine_pose"], p.geometric)
         except (CheckpointError, ValueError, OSError) as exc:
             raise StartupError(f"cannot load model_path '{p['model_path']}': {exc}") from exc
         except ImportError as exc:  # a checkpoint on a robot without torch
@@ -160,6 +161,11 @@ class LocalizerLogic:
         compressed = self.node.create_subscription(CompressedImage, self.compressed_topic,
                                                    lambda m: self._on_frame(m, True), image_qos)
         self._closers.append(lambda: self.node.destroy_subscription(compressed))
+        if self.estimator.refiner is not None:
+            # image_transport's convention: camera_info lies beside the image topic
+            info_topic = self.node.resolve_topic_name("image").rsplit("/", 1)[0] + "/camera_info"
+            info = self.node.create_subscription(CameraInfo, info_topic, self._on_camera_info, image_qos)
+            self._closers.append(lambda: self.node.destroy_subscription(info))
         self.diagnostics_period = p["diagnostics_period"]
         timer = self.node.create_timer(self.diagnostics_period, self._publish_diagnostics)
         self._closers.append(lambda: self.node.destroy_timer(timer))
@@ -177,7 +183,25 @@ class LocalizerLogic:
             f"{self.node.resolve_topic_name('image')} and {self.compressed_topic}; "
             f"publishing in frame '{self.frame_id}'"
             + (f"; refined by {retrieval.describe()}" if retrieval is not None and p["refine_pose"] else "")
+            + (f"; geometric pose from a map of {len(self.estimator.refiner.map)} keyframes, intrinsics from "
+               f"{info_topic} (until it speaks: the map's)" if self.estimator.refiner is not None else "")
             + (f"; seeding {p['initialpose_topic']} once and on the relocalize service" if self.seed else ""))
+
+    def _on_camera_info(self, message: CameraInfo) -> None:
+        """The camera's intrinsics for the geometric pose (plumb_bob distortion, or none)."""
+        if message.distortion_model not in ("plumb_bob", "") or message.k[0] <= 0:
+            self._warn("camera_info", f"camera_info ignored: distortion model '{message.distortion_model}' or "
+                       "no focal length; the map's intrinsics stay in use")
+            return
+        try:
+            intrinsics = CameraIntrinsics.from_camera_info({"width": message.width, "height": message.height,
+                                                            "k": message.k, "d": message.d})
+        except ValueError as exc:
+            self._warn("camera_info", f"camera_info ignored: {exc}")
+            return
+        estimator = self.estimator
+        if estimator is not None:
+            estimator.intrinsics = intrinsics
 
     def _stop_worker(self, slot: LatestFrameSlot, worker: threading.Thread) -> None:
         self.slot = None
@@ -311,7 +335,7 @@ class LocalizerLogic:
                                             f"{estimate.sigma[0]:.3f} m, orientation sigma "
                                             f"{np.degrees(estimate.sigma[1]):.2f} deg")
             latency = (self.node.get_clock().now().nanoseconds - stamp_ns) / 1e9
-            self.stats.frame_processed(estimate.inference_s, latency)
+            self.stats.frame_processed(estimate.inference_s, latency, estimate.source, estimate.fallback or "")
 
     def _publish_state(self) -> None:
         self.localized_pub.publish(Bool(data=self.state.localized))

@@ -15,6 +15,7 @@ from rclpy.node import Node
 from rclpy.validate_topic_name import validate_topic_name
 
 from eposenet_core.runtime.devices import DEVICE_HELP, parse_device
+from eposenet_core.runtime.geometric_pose import GeometricSettings
 from eposenet_core.runtime.mounting import Mounting
 
 DEFAULTS: Dict[str, Any] = {
@@ -26,6 +27,10 @@ DEFAULTS: Dict[str, Any] = {
     "max_image_pixels": 4096 * 4096,
     "num_threads": 0,
     "refine_pose": True,
+    "geometric_refinement": True,
+    "geometric_candidates": 5,
+    "geometric_min_inliers": 30,
+    "geometric_reprojection_px": 8.0,
     "position_variance": 0.25,
     "orientation_variance": 0.03,
     "diagnostics_period": 1.0,
@@ -52,7 +57,8 @@ FLOAT_PARAMETERS = {"position_variance": (1e-9, 1e6), "orientation_variance": (1
                     "initialpose_max_orientation_sigma": (1e-6, 10.0), "gate_max_position_sigma": (0.0, 1e6),
                     "gate_max_orientation_sigma": (0.0, 10.0), "relocalize_timeout": (0.01, 600.0),
                     "localized_timeout": (0.0, 3600.0), "transform_tolerance": (0.0, 60.0),
-                    "tf_publish_rate": (0.1, 1000.0), "tf_smoothing": (0.0, 0.99)}
+                    "tf_publish_rate": (0.1, 1000.0), "tf_smoothing": (0.0, 0.99),
+                    "geometric_reprojection_px": (0.1, 100.0)}
 
 
 class StartupError(RuntimeError):
@@ -81,6 +87,15 @@ DESCRIPTIONS = {
                                "frames) (0: each library's default, every core)", integer=(0, 256)),
     "refine_pose": _descriptor("answer the retrieval-refined pose when the model file carries retrieval data "
                                "(eposenet-export's default); false: the regressed pose"),
+    "geometric_refinement": _descriptor("with a localization map beside the model file (eposenet-export --map), "
+                                        "answer the geometric pose (local features and PnP) where it is found, "
+                                        "else the refined pose (docs/geometric.md); false: ignore the map"),
+    "geometric_candidates": _descriptor("keyframes of the map a frame is matched against, the retrieval's "
+                                        "nearest first", integer=(1, 100)),
+    "geometric_min_inliers": _descriptor("fewest PnP inliers a geometric pose is published with",
+                                         integer=(4, 100000)),
+    "geometric_reprojection_px": _descriptor("RANSAC inlier threshold [px] for 640-px-wide frames, scaled with "
+                                             "the width", number=True),
     "position_variance": _descriptor("diagonal position variance of pose_with_covariance [m^2] for models "
                                      "without per-frame uncertainty", number=True),
     "orientation_variance": _descriptor("diagonal orientation variance of pose_with_covariance [rad^2] for "
@@ -144,6 +159,7 @@ class LocalizerSettings:
     mounting: Optional[Mounting]
     base_frame: str
     covariance: np.ndarray  # the fallback 6x6 for models without per-frame uncertainty
+    geometric: Optional[GeometricSettings]  # None: the map, if any, is ignored
 
     def __getitem__(self, name: str) -> Any:
         return self.values[name]
@@ -180,4 +196,6 @@ def read_settings(node: Node) -> LocalizerSettings:
     uses_base = mounting is not None or p["mounting_from_tf"]
     base_frame = p["base_frame"] or ("base_link" if uses_base else "")
     covariance = np.diag([p["position_variance"]] * 3 + [p["orientation_variance"]] * 3)
-    return LocalizerSettings(p, mounting, base_frame, covariance)
+    geometric = GeometricSettings(candidates=p["geometric_candidates"], min_inliers=p["geometric_min_inliers"],
+                                  reprojection_px=p["geometric_reprojection_px"]) if p["geometric_refinement"] else None
+    return LocalizerSettings(p, mounting, base_frame, covariance, geometric)

@@ -24,6 +24,8 @@ class LocalizerStats:
         self._last_report = (time.monotonic(), 0, 0)
         self.gated = 0
         self.without_odometry = 0  # confident frames that could not update map -> odom
+        self.sources: Dict[str, int] = collections.Counter()  # the answer each localized frame published
+        self.fallbacks: Dict[str, int] = collections.Counter()  # why a frame with a map kept the refined pose
         self._trouble_reported = (0, 0)  # (rejected, gated) at the previous trouble_since_last_report
 
     def frame_received(self) -> None:
@@ -44,9 +46,16 @@ class LocalizerStats:
         with self._lock:
             self.without_odometry += 1
 
-    def frame_processed(self, inference_s: float, latency_s: float) -> None:
+    def frame_processed(self, inference_s: float, latency_s: float, source: str = "",
+                        fallback: str = "") -> None:
+        """A localized frame: its times, the answer it published (``source``) and, with a map, why the
+        geometric pose was not it (``fallback``)."""
         with self._lock:
             self.processed += 1
+            if source:
+                self.sources[source] += 1
+            if fallback:
+                self.fallbacks[fallback] += 1
             self.inference_s.append(inference_s)
             self.latency_s.append(latency_s)
 
@@ -79,6 +88,8 @@ class LocalizerStats:
                 ("frames_without_odometry", str(self.without_odometry)),
             ]
             values += [(f"rejected_{reason}", str(count)) for reason, count in sorted(self.rejected.items())]
+            values += [(f"published_{source}", str(count)) for source, count in sorted(self.sources.items())]
+            values += [(f"fallback_{reason}", str(count)) for reason, count in sorted(self.fallbacks.items())]
         for name, window in (("inference_ms", inference), ("latency_ms", latency)):
             if window.size:
                 values += [(f"{name}_mean", f"{window.mean():.2f}"),

@@ -13,7 +13,10 @@ from typing import Any, Optional
 import numpy as np
 
 from eposenet_core.data.image_codec import ImageDecodeError, decode_message
+from eposenet_core.runtime.geometric_pose import GeometricSettings, refiner_for
+from eposenet_core.runtime.intrinsics import CameraIntrinsics
 from eposenet_core.runtime.loader import load_pose_model
+from eposenet_core.runtime.named_outputs import REFINED, REGRESSION
 from eposenet_core.runtime.preprocessing import OversizedFrame
 
 
@@ -35,17 +38,23 @@ class PoseEstimate:
     quaternion: np.ndarray
     inference_s: float
     sigma: Optional[np.ndarray] = None
+    source: str = REGRESSION  # the answer published: regression, refined or geometric
+    fallback: Optional[str] = None  # with a map, why the geometric pose was not taken (runtime/geometric_pose.py)
 
 
 class PoseEstimator:
-    """Decodes a camera message, preprocesses it as the model was trained and regresses its pose."""
+    """Decodes a camera message, preprocesses it as the model was trained and regresses its pose; with a
+    localization map beside the model file (and ``geometric`` settings), refines it geometrically."""
 
     def __init__(self, model_path: Path, device: str = "cpu", max_image_pixels: Optional[int] = None,
-                 allow_torchscript: bool = False, num_threads: int = 0, refine: bool = True):
+                 allow_torchscript: bool = False, num_threads: int = 0, refine: bool = True,
+                 geometric: Optional[GeometricSettings] = GeometricSettings()):
         self.model = load_pose_model(Path(model_path), device, allow_torchscript, num_threads)
         self.model.refine = refine  # only models whose file carries retrieval data have anything to refine
         self.device = self.model.device
         self.max_image_pixels = max_image_pixels
+        self.refiner = refiner_for(Path(model_path), self.model, geometric) if refine else None
+        self.intrinsics: Optional[CameraIntrinsics] = None  # the camera's (camera_info), else the map's
         self.warm_up()
 
     def warm_up(self, runs: int = 3) -> None:
@@ -73,13 +82,27 @@ class PoseEstimator:
             batch, views = self.model.preprocessing.for_inference_with_view(rgb)
         except OversizedFrame as exc:
             raise RejectedFrame("extreme_aspect_ratio", str(exc)) from exc
-        prediction = self.model.predict(batch, views)
-        position = np.asarray(prediction.position[0], dtype=np.float64)
-        quaternion = np.asarray(prediction.quaternion[0], dtype=np.float64)
-        sigma = None if prediction.sigma is None else np.asarray(prediction.sigma[0], dtype=np.float64)
+        fallback = None
+        if self.refiner is None:
+            prediction = self.model.predict(batch, views)
+            source = REFINED if self.model.refine and getattr(self.model, "retrieval", None) is not None \
+                else REGRESSION
+        else:
+            variants, frames = self.model.variants_and_frames(batch, views, self.refiner.settings.retrieved_frames)
+            prediction, source = variants[REFINED], REFINED
+            prior = [None if v is None else np.asarray(v[0], np.float64) for v in prediction]
+            answer = self.refiner.refine(rgb, *prior, frames[0], self.intrinsics)
+            if answer.accepted:
+                prediction = (answer.position[None], answer.quaternion[None], answer.sigma[None])
+                source = answer.source
+            else:
+                fallback = answer.source
+        position = np.asarray(prediction[0][0], dtype=np.float64)
+        quaternion = np.asarray(prediction[1][0], dtype=np.float64)
+        sigma = None if prediction[2] is None else np.asarray(prediction[2][0], dtype=np.float64)
         elapsed = time.perf_counter() - start
         if not (np.all(np.isfinite(position)) and np.all(np.isfinite(quaternion))):
             raise RejectedFrame("nan_pose", "the model returned a non-finite pose")
         if sigma is not None and not np.all(np.isfinite(sigma) & (sigma > 0)):
             raise RejectedFrame("nan_pose", "the model returned a non-finite uncertainty")
-        return PoseEstimate(position, quaternion, elapsed, sigma)
+        return PoseEstimate(position, quaternion, elapsed, sigma, source, fallback)

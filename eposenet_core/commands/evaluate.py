@@ -4,13 +4,15 @@ MODEL is a checkpoint, a run folder (its best checkpoint) or an exported
 model; DATA is any dataset format (default: the synthetic scene). The table
 shows the regressed pose and, for a model file with retrieval data, the
 lookup in the file's retrieval keys and the refined pose (the node's
-answer); when the training split is available, the mean-training-pose and
+answer); with a localization map beside the file, the geometric pose (the
+node's answer then); when the training split is available, the mean-training-pose and
 thumbnail-lookup baselines are beside them.
 """
 from __future__ import annotations
 
 import argparse
 import logging
+from collections import Counter
 from pathlib import Path
 from typing import Dict, List, Optional, Tuple
 
@@ -20,7 +22,9 @@ from ..evaluation.baselines import baseline_rows
 from .common import add_dataset_arguments, dataset_options, run_cli
 from ..data.datasets import PoseDataset, detect_format, open_dataset
 from ..runtime.devices import DEVICE_HELP
+from ..evaluation.geometric_inference import geometric_dataset
 from ..evaluation.inference import predict_variants_dataset
+from ..runtime.geometric_pose import GEOMETRIC, refiner_for
 from ..evaluation.metrics import PoseErrors, format_table
 from ..runtime.named_outputs import LOOKUP, REFINED, REGRESSION
 from ..runtime.loader import load_pose_model
@@ -30,7 +34,7 @@ LOG = logging.getLogger("eposenet.eval")
 
 
 VARIANT_NAMES = {REGRESSION: "E-PoseNet regression", LOOKUP: "retrieval lookup",
-                 REFINED: "E-PoseNet retrieval-refined"}
+                 REFINED: "E-PoseNet retrieval-refined", GEOMETRIC: "geometric (PnP; else refined)"}
 
 
 def evaluation_rows(variants: Dict[str, PoseErrors], dataset: PoseDataset,
@@ -55,6 +59,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser.add_argument("--device", default="cpu", help=DEVICE_HELP)
     parser.add_argument("--allow-torchscript", action="store_true",
                         help="also load TorchScript files; they are code, so only for files you trust")
+    parser.add_argument("--geometric", action=argparse.BooleanOptionalAction, default=True,
+                        help="with a localization map beside the model file, score the geometric pose as the "
+                        "model's answer, as the node publishes it (docs/geometric.md)")
     add_dataset_arguments(parser)
     args = parser.parse_args(argv)
     model = load_pose_model(args.model, args.device, args.allow_torchscript)
@@ -65,20 +72,30 @@ def main(argv: Optional[List[str]] = None) -> int:
     else:
         train = open_dataset(args.data, "train", options) if detect_format(args.data) != "bag" else None
     LOG.info("evaluating %s on %d frames", args.model, len(dataset))
-    predictions = predict_variants_dataset(model, dataset, args.batch_size)
-    answer = REFINED if REFINED in predictions else REGRESSION  # what the node publishes
+    refiner = refiner_for(args.model, model) if args.geometric else None
+    geometric = {}
+    if refiner is None:
+        predictions = predict_variants_dataset(model, dataset, args.batch_size)
+    else:
+        LOG.info("localizing geometrically against %d map keyframes", len(refiner.map))
+        predictions, outcomes = geometric_dataset(model, refiner, dataset, batch_size=args.batch_size)
+        sources = Counter(outcome.source for outcome in outcomes)
+        geometric = {"geometric": {"published_geometric": sources.pop(GEOMETRIC, 0) / len(outcomes),
+                                   "fallbacks": dict(sources)}}
+    # what the node publishes
+    answer = GEOMETRIC if GEOMETRIC in predictions else REFINED if REFINED in predictions else REGRESSION
     positions, quats, sigma = predictions[answer]
     variants = {name: PoseErrors.between(p.position, p.quaternion, dataset.positions, dataset.quaternions)
                 for name, p in predictions.items()}
     rows = evaluation_rows(variants, dataset, train)
     summary = {**variants[answer].summary(), "answer": answer,
                "variants": {name: errors.summary() for name, errors in variants.items()},
-               "baselines": dict(rows[len(variants):])}
+               "baselines": dict(rows[len(variants):]), **geometric}
     if summary["baselines"]:
         summary["mean_pose_baseline"] = summary["baselines"]["mean training pose"]
     if sigma is not None:
-        summary["median_position_sigma_m"] = float(np.median(sigma[:, 0]))
-        summary["median_orientation_sigma_deg"] = float(np.degrees(np.median(sigma[:, 1])))
+        summary["median_position_sigma_m"] = float(np.nanmedian(sigma[:, 0]))
+        summary["median_orientation_sigma_deg"] = float(np.degrees(np.nanmedian(sigma[:, 1])))
     write_report(args.out, variants[answer], positions, dataset.positions, summary, dataset.stamps_ns,
                  title=f"{args.model.name} on {dataset.summary().get('format')} {args.split}", sigma=sigma,
                  quaternions=quats, quaternions_gt=dataset.quaternions)

@@ -6,8 +6,9 @@ TorchScript file instead, which is code and loads only where allowed. Either
 carries its preprocessing and metadata (group order, head, input size,
 normalisation, training data) and, unless ``--no-retrieval``, the training
 frames' retrieval keys with the fusion rule fitted on the validation frames,
-so the file answers the retrieval-refined pose (docs/retrieval.md). The file is
-checked against the checkpoint's own predictions before it is kept: the
+so the file answers the retrieval-refined pose (docs/retrieval.md); ``--map``
+writes a localization map beside it for the geometric pose (docs/geometric.md).
+The file is checked against the checkpoint's own predictions before it is kept: the
 largest difference is printed.
 """
 from __future__ import annotations
@@ -16,7 +17,7 @@ import argparse
 import json
 import logging
 from pathlib import Path
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 import torch
@@ -26,8 +27,14 @@ from .common import run_cli
 from ..runtime.model_files import TorchPoseModel, export_metadata, model_from_checkpoint, save_onnx, save_torchscript
 from ..runtime.loader import describe_model, load_pose_model
 from ..runtime.vocabulary import DESCRIPTOR_OUTPUT, PHASE_OUTPUT, names_of_outputs
-from ..runtime.retrieval import APPEARANCE, KEY_KINDS, KEY_VIEWS, LEARNED, SQUARE_VIEW, RetrievalDatabase
+from ..runtime.retrieval import APPEARANCE, KEY_KINDS, KEY_VIEWS, LEARNED, SQUARE_VIEW
 from ..evaluation.training_descriptors import build_database
+from ..evaluation.geometric_inference import calibrate_map
+from ..evaluation.map_building import build_map
+from ..data.camera_calibration import dataset_intrinsics
+from ..runtime.geometric_pose import GeometricRefiner
+from ..runtime.intrinsics import CameraIntrinsics
+from ..runtime.localization_map import map_path_for
 from ..runtime.uncertainty import calibrated_sigma
 from .train import load_splits, run_options
 
@@ -37,9 +44,9 @@ WRITERS = {"onnx": save_onnx, "torchscript": save_torchscript}
 
 
 def run_database(payload: Dict[str, Any], model, preprocessing, keys: str = APPEARANCE,
-                 rolled_rule: bool = True, key_view: str = SQUARE_VIEW) -> RetrievalDatabase:
-    """The retrieval database (of ``keys``, with a rule for rolled queries unless ``rolled_rule`` is false) of
-    the run behind ``payload``, from the training data it records."""
+                 rolled_rule: bool = True, key_view: str = SQUARE_VIEW) -> Tuple[TorchPoseModel, Any]:
+    """The dense model of the run behind ``payload`` with its retrieval database (of ``keys``, with a rule for
+    rolled queries unless ``rolled_rule`` is false), and the run's splits it was built from."""
     if "args" not in payload:
         raise ValueError("this checkpoint does not record its training data, which retrieval needs; export "
                          "with --no-retrieval")
@@ -50,8 +57,32 @@ def run_database(payload: Dict[str, Any], model, preprocessing, keys: str = APPE
         raise FileNotFoundError(f"retrieval needs the run's training data ({options.data}): {exc}; "
                                 "export with --no-retrieval, or put the data back") from exc
     dense = TorchPoseModel(model.export(), preprocessing, export_metadata(payload))
-    database, _ = build_database(dense, splits.train, splits.val, keys, rolled_rule=rolled_rule, key_view=key_view)
-    return database
+    dense.retrieval, _ = build_database(dense, splits.train, splits.val, keys, rolled_rule=rolled_rule,
+                                        key_view=key_view)
+    return dense, splits
+
+
+def localization_map(dense: TorchPoseModel, splits, intrinsics: Optional[List[float]], path: Path) -> str:
+    """Build the run's localization map, fit its calibration on the validation frames, write it to ``path``;
+    one line saying what it holds and what validation measured."""
+    camera = dataset_intrinsics(splits.train)
+    size = splits.train.load_image(0).shape
+    if intrinsics is not None:
+        fx, fy, cx, cy = intrinsics
+        camera = CameraIntrinsics(size[1], size[0], fx, fy, cx, cy)
+    if camera is None:
+        raise ValueError("--map needs the camera's intrinsics: this data records none (a 7-Scenes folder may "
+                         "carry camera_info.yaml); give --intrinsics FX FY CX CY")
+    database = dense.retrieval
+    lmap = build_map(splits.train, database.positions, database.quaternions, camera)
+    refiner = GeometricRefiner(lmap)
+    report = calibrate_map(dense, refiner, splits.val, len(splits.train))
+    lmap.save(path)
+    measured = (f"validation: {report['accepted']} of {report['frames']} frames localized geometrically"
+                + (f", median {report['geometric_position_m']:.3f} m / {report['geometric_orientation_deg']:.2f} deg"
+                   if "geometric_position_m" in report else ""))
+    return (f"wrote {path} ({len(lmap)} keyframes, {len(lmap.points)} points by {lmap.metadata['placement']}; "
+            f"{measured})")
 
 
 def descriptor_difference(expected: np.ndarray, got: np.ndarray) -> float:
@@ -100,6 +131,14 @@ def main(argv: Optional[List[str]] = None) -> int:
                         help="where appearance keys are taken from: 'square', the resized frame's largest centred "
                         "square; 'crop', the network's input crop, as files before format 5 (default: square; "
                         "docs/retrieval.md#keys)")
+    parser.add_argument("--map", action="store_true",
+                        help="also write a localization map beside the file (model.onnx -> model.map.npz): SIFT "
+                        "features of keyframes of the training data with their 3-D points, from depth where the "
+                        "data has it; the node, eval and replay then answer the geometric pose "
+                        "(docs/geometric.md)")
+    parser.add_argument("--intrinsics", type=float, nargs=4, metavar=("FX", "FY", "CX", "CY"),
+                        help="the mapping camera's intrinsics [px, OpenCV's convention], for data that records "
+                        "none (default: camera_info.yaml beside a 7-Scenes folder, or 7-Scenes' published values)")
     args = parser.parse_args(argv)
     if args.key_view is not None and (not args.retrieval or args.retrieval_keys == LEARNED):
         raise ValueError("--key-view chooses where appearance keys come from; it needs --retrieval-keys appearance")
@@ -109,8 +148,16 @@ def main(argv: Optional[List[str]] = None) -> int:
         raise ValueError("--no-rolled-rule shapes the retrieval fusion; with --no-retrieval there is none")
     payload = load_checkpoint(args.checkpoint)
     model, preprocessing = model_from_checkpoint(payload)
-    retrieval = (run_database(payload, model, preprocessing, args.retrieval_keys or APPEARANCE, args.rolled_rule,
-                              args.key_view or SQUARE_VIEW) if args.retrieval else None)
+    if args.map and not args.retrieval:
+        raise ValueError("--map finds its keyframes through the retrieval; it needs --retrieval")
+    if args.intrinsics is not None and not args.map:
+        raise ValueError("--intrinsics are the mapping camera's; they need --map")
+    dense, splits = (run_database(payload, model, preprocessing, args.retrieval_keys or APPEARANCE, args.rolled_rule,
+                                  args.key_view or SQUARE_VIEW) if args.retrieval else (None, None))
+    retrieval = None if dense is None else dense.retrieval
+    map_path = map_path_for(args.output)
+    if not args.map:
+        map_path.unlink(missing_ok=True)  # an older export's map would not fit this file's retrieval
     WRITERS[args.format](payload, args.output, retrieval)
     exported = load_pose_model(args.output, allow_torchscript=args.format == "torchscript")
     probe = np.random.default_rng(0).random((2, 3, preprocessing.crop_size, preprocessing.crop_size),
@@ -123,6 +170,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     refined = "" if retrieval is None else f", retrieval over {len(retrieval)} frames"
     print(f"wrote {args.output} ({args.format}, {describe_model(meta)}, input "
           f"{preprocessing.crop_size} px{refined}, max abs difference to the checkpoint {diff:.1e})")
+    if args.map:
+        print(localization_map(dense, splits, args.intrinsics, map_path))
     print(json.dumps(meta, indent=1))
     return 0
 

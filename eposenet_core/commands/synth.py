@@ -30,6 +30,7 @@ from ..data.camera_world.camera import camera_info_fields, jpeg
 from ..data.camera_world.recording import SPLITS, RecordingSpec, frame_times, record
 from ..data.camera_world.worlds import CONDITIONS, WORLDS
 from ..data.datasets.synthetic import SyntheticDataset
+from ..data.datasets.seven_scenes import INVALID_DEPTH_MM
 from ..data.image_codec import encode_image
 from .common import add_dataset_arguments, dataset_options, run_cli
 
@@ -41,7 +42,6 @@ POSE_TOPIC = "/ground_truth/pose"
 FRAME_PERIOD_NS = 100_000_000  # the built-in room: 10 Hz
 START_NS = 1_700_000_000 * 1_000_000_000
 CAMERA_FRAME = "camera_optical_frame"
-NO_DEPTH_MM = 65535  # 7-Scenes' value for a pixel without depth
 JPEG_QUALITY = 85
 # the output folder and bag of each recording
 SPLIT_FOLDERS = {"mapping": ("seq-01", "sequence1", "TrainSplit.txt", "train"),
@@ -134,8 +134,8 @@ def write_7scenes(out: Path, recordings: List[Recording], quiet: bool) -> None:
             stem = folder / f"frame-{i:06d}"
             cv2.imwrite(f"{stem}.color.png", cv2.cvtColor(frame.image, cv2.COLOR_RGB2BGR))
             if frame.depth is not None:
-                millimetres = np.where(frame.depth > 0, np.round(frame.depth * 1000.0), NO_DEPTH_MM)
-                cv2.imwrite(f"{stem}.depth.png", np.clip(millimetres, 0, NO_DEPTH_MM).astype(np.uint16))
+                millimetres = np.where(frame.depth > 0, np.round(frame.depth * 1000.0), INVALID_DEPTH_MM)
+                cv2.imwrite(f"{stem}.depth.png", np.clip(millimetres, 0, INVALID_DEPTH_MM).astype(np.uint16))
             np.savetxt(f"{stem}.pose.txt", geometry.pose_to_matrix(frame.position, frame.quaternion), fmt="%.9f")
 
 

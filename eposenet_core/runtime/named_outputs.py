@@ -7,7 +7,7 @@ say how to run the network; numpy only.
 """
 from __future__ import annotations
 
-from typing import Any, Dict, Optional
+from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
 
@@ -43,15 +43,22 @@ class NamedOutputModel:
 
     def predict_variants(self, batch: np.ndarray, views: Optional[np.ndarray] = None) -> Dict[str, Prediction]:
         """The regressed pose and, with retrieval data, the lookup alone and the refined pose, by name."""
+        return self.variants_and_frames(batch, views)[0]
+
+    def variants_and_frames(self, batch: np.ndarray, views: Optional[np.ndarray] = None, frames: int = 0
+                            ) -> Tuple[Dict[str, Prediction], Optional[np.ndarray]]:
+        """:meth:`predict_variants` and, given ``frames`` and retrieval data, the indices [B, frames] of each
+        frame's most similar database frames (where the geometric pose looks for keyframes)."""
         values = self.run(batch)
         regression = self.regression(values)
         variants = {REGRESSION: regression}
-        if self.can_refine(values):
-            keys, phase = self.query_keys(values, batch, views), values[PHASE_OUTPUT]
-            positions, quaternions = self.retrieval.lookup(keys, phase, 1)
-            variants[LOOKUP] = Prediction(positions, quaternions, regression.sigma)
-            variants[REFINED] = self.retrieval.refine(regression, keys, phase)
-        return variants
+        if not self.can_refine(values):
+            return variants, None
+        keys, phase = self.query_keys(values, batch, views), values[PHASE_OUTPUT]
+        positions, quaternions = self.retrieval.lookup(keys, phase, 1)
+        variants[LOOKUP] = Prediction(positions, quaternions, regression.sigma)
+        variants[REFINED] = self.retrieval.refine(regression, keys, phase)
+        return variants, self.retrieval.neighbours(keys, frames)[0] if frames else None
 
     def query_keys(self, values: Dict[str, np.ndarray], batch: np.ndarray,
                    views: Optional[np.ndarray] = None) -> np.ndarray:

@@ -44,6 +44,15 @@ class PoseDataset:
         """Every image in index order; one image in memory at a time."""
         return (self.load_image(i) for i in range(len(self)))
 
+    def has_depth(self) -> bool:
+        """Whether :meth:`load_depth` gives each frame's depth registered to its image (a localization map
+        back-projects its features through it; without, it triangulates them)."""
+        return False
+
+    def load_depth(self, index: int) -> np.ndarray:
+        """Depth [m] along the optical axis, float32 [H, W], NaN where there is none."""
+        raise NotImplementedError(f"{type(self).__name__} has no depth images")
+
     def __getitem__(self, index: int) -> PosedFrame:
         if not 0 <= index < len(self):
             raise IndexError(index)
@@ -67,6 +76,12 @@ class SubsetDataset(PoseDataset):
 
     def load_image(self, index: int) -> np.ndarray:
         return self.base.load_image(int(self.indices[index]))
+
+    def has_depth(self) -> bool:
+        return self.base.has_depth()
+
+    def load_depth(self, index: int) -> np.ndarray:
+        return self.base.load_depth(int(self.indices[index]))
 
     @property
     def sequential(self) -> bool:  # type: ignore[override]

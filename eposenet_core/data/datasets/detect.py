@@ -35,14 +35,14 @@ def detect_format(path: Optional[Path]) -> str:
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such file or folder")
-    if path.is_dir() and (path / "TrainSplit.txt").is_file():
-        return "7scenes"
+    if path.is_dir() and any((path / name).is_file() for name in ("TrainSplit.txt", "TestSplit.txt")):
+        return "7scenes"  # a test recording alone (eposenet-synth --splits test) has only TestSplit.txt
     if path.is_dir() and (path / "dataset_train.txt").is_file():
         return "cambridge"
     if is_bag(path):
         return "bag"
-    raise ValueError(f"{path}: not a 7-Scenes scene (TrainSplit.txt), a Cambridge scene (dataset_train.txt) "
-                     "or a rosbag2 MCAP bag (metadata.yaml or .mcap)")
+    raise ValueError(f"{path}: not a 7-Scenes scene (TrainSplit.txt or TestSplit.txt), a Cambridge scene "
+                     "(dataset_train.txt) or a rosbag2 MCAP bag (metadata.yaml or .mcap)")
 
 
 def open_dataset(path: Optional[Path], split: str = "train",

@@ -5,11 +5,13 @@ import re
 from pathlib import Path
 from typing import Dict
 
+import cv2
 import numpy as np
 
 from ... import geometry
 from .base import PoseDataset, read_rgb
 
+INVALID_DEPTH_MM = 65535  # 7-Scenes' (and the worlds') value where the depth camera saw nothing
 SPLIT_FILES = {"train": "TrainSplit.txt", "test": "TestSplit.txt"}
 
 
@@ -53,6 +55,24 @@ class SevenScenesDataset(PoseDataset):
 
     def load_image(self, index: int) -> np.ndarray:
         return read_rgb(self.images[index])
+
+    def has_depth(self) -> bool:
+        """Whether the first frame has a ``.depth.png`` beside it (7-Scenes and the camera-like worlds do)."""
+        return bool(self.images) and self.depth_path(0).is_file()
+
+    def depth_path(self, index: int) -> Path:
+        return self.images[index].with_name(self.images[index].name.replace(".color.png", ".depth.png"))
+
+    def load_depth(self, index: int) -> np.ndarray:
+        """Depth [m] (float32, NaN where the sensor saw nothing: 0 or 65535 mm) of one frame, as its
+        ``.depth.png`` stores it: uint16 millimetres along the optical axis."""
+        path = self.depth_path(index)
+        depth = cv2.imread(str(path), cv2.IMREAD_ANYDEPTH)
+        if depth is None or depth.dtype != np.uint16:
+            raise ValueError(f"{path}: not a 16-bit depth image")
+        metres = depth.astype(np.float32) / 1000.0
+        metres[(depth == 0) | (depth == INVALID_DEPTH_MM)] = np.nan
+        return metres
 
     def summary(self) -> Dict:
         return {"format": "7scenes", "path": str(self.scene), "split": self.split, "frames": len(self)}

@@ -1,0 +1,181 @@
+"""Benchmark: the geometric pose (SIFT matched against the keyframes the retrieval proposes, PnP in RANSAC)
+on a camera-like world, per condition, beside today's refined pose, the regression, the 16x12 lookup and an
+hloc-like baseline without the network (the same map, features and PnP; candidates from the 16x12 lookup,
+its pose the fallback).
+
+For each seed's default run of ``bench/camera_worlds.py`` the map is built and calibrated as
+``eposenet-export --map`` does (keyframes of the training frames, depth from the renders, calibration and
+prior limits fitted on the validation frames), then every test frame of every condition is localized as the
+node localizes it. Cells: median m / deg (mean over seeds), the fractions within (5 cm, 5 deg) and
+(0.25 m, 2 deg), the share of frames that fell back; differences with 95% intervals paired by seed. The
+stage timings (network, features, matching and PnP) of one frame at the render size close the section.
+Run ``bench/camera_worlds.py --world W --width 640`` first: it renders the data and trains the runs.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Dict, List, Tuple
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from camera_worlds import run_dir  # noqa: E402
+from common import save_json  # noqa: E402
+from results_md import command_line, machine, write_section  # noqa: E402
+from seed_tables import Errors, compare, within  # noqa: E402
+from stats import mean_std  # noqa: E402
+
+from eposenet_core.commands.train import load_splits, run_options  # noqa: E402
+from eposenet_core.data.camera_calibration import dataset_intrinsics  # noqa: E402
+from eposenet_core.data.camera_world.worlds import CONDITIONS, WORLDS  # noqa: E402
+from eposenet_core.data.datasets.seven_scenes import SevenScenesDataset  # noqa: E402
+from eposenet_core.evaluation.baselines import thumbnails  # noqa: E402
+from eposenet_core.evaluation.geometric_inference import calibrate_map, geometric_dataset  # noqa: E402
+from eposenet_core.evaluation.map_building import build_map  # noqa: E402
+from eposenet_core.evaluation.metrics import PoseErrors  # noqa: E402
+from eposenet_core.evaluation.training_descriptors import build_database  # noqa: E402
+from eposenet_core.runtime.checkpoint import load_checkpoint  # noqa: E402
+from eposenet_core.runtime.geometric_pose import GEOMETRIC, GeometricRefiner  # noqa: E402
+from eposenet_core.runtime.local_features import detect  # noqa: E402
+from eposenet_core.runtime.model_files import load_torch_model  # noqa: E402
+from eposenet_core.runtime.named_outputs import REFINED, REGRESSION  # noqa: E402
+from eposenet_core.runtime.retrieval import APPEARANCE  # noqa: E402
+
+HLOC = "hloc_like"
+LOOKUP16 = "lookup16x12"
+COLUMNS = ((GEOMETRIC, "geometric (published)"), (REFINED, "refined (today)"), (REGRESSION, "regression"),
+           (HLOC, "hloc-like, no network"), (LOOKUP16, "16x12 lookup"))
+FINE, COARSE = (0.05, 5.0), (0.25, 2.0)
+
+
+def seed_answers(run: Path, tests: Dict[str, SevenScenesDataset]) -> Tuple[Dict, Dict, GeometricRefiner, object]:
+    """Per condition the errors of the published geometric pose, the refined pose and the regression of one
+    run, and each condition's fallback share; with the run's refiner and splits (for the baseline)."""
+    splits = load_splits(run_options(load_checkpoint(run / "best.ckpt")))
+    model = load_torch_model(run / "best.ckpt")
+    model.retrieval, _ = build_database(model, splits.train, splits.val, APPEARANCE)
+    lmap = build_map(splits.train, model.retrieval.positions, model.retrieval.quaternions,
+                     dataset_intrinsics(splits.train))
+    refiner = GeometricRefiner(lmap)
+    report = calibrate_map(model, refiner, splits.val, len(splits.train))
+    print(f"{run.name}: map of {len(lmap)} keyframes, {len(lmap.points)} points; validation {report}", flush=True)
+    errors, fallbacks = {}, {}
+    for condition, test in tests.items():
+        variants, outcomes = geometric_dataset(model, refiner, test)
+        errors[condition] = {k: PoseErrors.between(variants[k].position, variants[k].quaternion, test.positions,
+                                                   test.quaternions) for k in (GEOMETRIC, REFINED, REGRESSION)}
+        fallbacks[condition] = float(np.mean([not o.accepted for o in outcomes]))
+    return errors, fallbacks, refiner, (splits, model)
+
+
+def baseline_answers(refiner: GeometricRefiner, splits, test: SevenScenesDataset) -> Tuple[Dict, float]:
+    """The hloc-like baseline and the 16x12 lookup on ``test``: candidates from the 16x12 lookup over the
+    database frames (training, then validation frames), its nearest frame's pose where PnP fails."""
+    database = np.concatenate([thumbnails(splits.train), thumbnails(splits.val)])
+    positions = np.concatenate([splits.train.positions, splits.val.positions])
+    quaternions = np.concatenate([splits.train.quaternions, splits.val.quaternions])
+    queries = thumbnails(test)
+    distances = (queries ** 2).sum(1)[:, None] - 2 * queries @ database.T + (database ** 2).sum(1)[None]
+    order = np.argsort(distances, axis=1)[:, :refiner.settings.retrieved_frames]
+    hloc_p, hloc_q, fell = positions[order[:, 0]].copy(), quaternions[order[:, 0]].copy(), 0
+    for i in range(len(test)):
+        answer = refiner.solve(test.load_image(i), order[i])
+        if answer.accepted:
+            hloc_p[i], hloc_q[i] = answer.position, answer.quaternion
+        else:
+            fell += 1
+    return ({HLOC: PoseErrors.between(hloc_p, hloc_q, test.positions, test.quaternions),
+             LOOKUP16: PoseErrors.between(positions[order[:, 0]], quaternions[order[:, 0]], test.positions,
+                                          test.quaternions)}, fell / len(test))
+
+
+def stage_timings(model, refiner: GeometricRefiner, test: SevenScenesDataset, frames: int = 20) -> Dict[str, float]:
+    """Median seconds per frame of the network (with retrieval) and of each geometric stage, one frame at a time."""
+    times: Dict[str, List[float]] = {"network and retrieval": [], "features (SIFT)": [], "whole geometric stage": []}
+    for i in range(min(frames, len(test))):
+        rgb = test.load_image(i)
+        batch, views = model.preprocessing.for_inference_with_view(rgb)
+        start = time.perf_counter()
+        _, found = model.variants_and_frames(batch, views, refiner.settings.retrieved_frames)
+        times["network and retrieval"].append(time.perf_counter() - start)
+        start = time.perf_counter()
+        detect(rgb, refiner.settings.max_features)
+        times["features (SIFT)"].append(time.perf_counter() - start)
+        start = time.perf_counter()
+        refiner.solve(rgb, found[0])
+        times["whole geometric stage"].append(time.perf_counter() - start)
+    return {k: float(np.median(v)) for k, v in times.items()}
+
+
+def cell(errors: Errors) -> str:
+    (p, _), (o, _) = mean_std(errors[0]), mean_std(errors[1])
+    fine, coarse = within(errors, *FINE)[0], within(errors, *COARSE)[0]
+    return f"{p:.3f} m / {o:.2f} deg ({fine:.2f}, {coarse:.2f})"
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--world", choices=WORLDS, default="room")
+    parser.add_argument("--seeds", type=int, default=3)
+    args = parser.parse_args()
+    start = time.perf_counter()
+    out = Path("bench/runs/worlds") / args.world
+    tests = {c: SevenScenesDataset(out / "data" / c, "test") for c in CONDITIONS}
+    per_seed, fallbacks = [], []
+    for seed in range(args.seeds):
+        errors, fell, refiner, (splits, model) = seed_answers(run_dir(out, "default", None, seed), tests)
+        per_seed.append(errors)
+        fallbacks.append(fell)
+        if seed == 0:
+            baselines = {c: baseline_answers(refiner, splits, test) for c, test in tests.items()}
+            timings = stage_timings(model, refiner, tests["same"])
+    stacked: Dict[str, Dict[str, Errors]] = {}
+    for c in CONDITIONS:
+        model_answers = (GEOMETRIC, REFINED, REGRESSION)
+        stacked[c] = {k: (np.stack([s[c][k].position_m for s in per_seed]),
+                          np.stack([s[c][k].orientation_deg for s in per_seed])) for k in model_answers}
+        for k in (HLOC, LOOKUP16):
+            stacked[c][k] = (np.tile(baselines[c][0][k].position_m, (args.seeds, 1)),
+                             np.tile(baselines[c][0][k].orientation_deg, (args.seeds, 1)))
+    lines = ["| condition | " + " | ".join(label for _, label in COLUMNS) + " | fallback: geometric / hloc-like |",
+             "|---" * (len(COLUMNS) + 2) + "|"]
+    findings, figures = [], {}
+    for c in CONDITIONS:
+        fell = np.mean([f[c] for f in fallbacks])
+        lines.append(f"| {c} | " + " | ".join(cell(stacked[c][k]) for k, _ in COLUMNS)
+                     + f" | {fell:.2f} / {baselines[c][1]:.2f} |")
+        for other in (REFINED, HLOC):
+            line, figures[f"{c}_minus_{other}"] = compare(f"{c}: geometric minus {dict(COLUMNS)[other]}",
+                                                          stacked[c][GEOMETRIC], stacked[c][other],
+                                                          paired_seeds=True)
+            findings.append(line)
+    ratio = {c: float(np.mean(np.median(stacked[c][REFINED][0], 1)
+                              / np.maximum(np.median(stacked[c][GEOMETRIC][0], 1), 1e-9))) for c in CONDITIONS}
+    forward = timings["network and retrieval"]
+    body = "\n".join([
+        f"## Geometric pose on the camera-like world `{args.world}` (`bench/geometric.py`)", "",
+        f"Machine: {machine()}  ", f"Command: `{command_line()}`  ",
+        f"The default runs of `bench/camera_worlds.py` (seeds {list(range(args.seeds))}), {len(tests['same'])} test "
+        f"frames per condition at {tests['same'].load_image(0).shape[1]} px wide; each map built and calibrated as "
+        f"`eposenet-export --map` builds it. Wall time {time.perf_counter() - start:.0f} s.", "",
+        "Cells: median position / orientation error, mean over seeds (fraction within 5 cm and 5 deg, fraction "
+        "within 0.25 m and 2 deg); the hloc-like baseline and the 16x12 lookup do not depend on the seed.", "",
+        *lines, "", "Refined over geometric median position error (mean over seeds): "
+        + ", ".join(f"{c} {r:.1f}x" for c, r in ratio.items()), "",
+        "Differences (first minus second; negative: the geometric pose errs less), 95% intervals paired by seed:",
+        "", *findings, "",
+        "Stage timings, median of 20 frames of `same`, one at a time: "
+        + ", ".join(f"{k} {1000 * v:.1f} ms" for k, v in timings.items())
+        + f"; the geometric stage over the network and retrieval: {timings['whole geometric stage'] / forward:.2f}x"])
+    print(body)
+    write_section(f"geometric_{args.world}", body)
+    save_json(f"geometric_{args.world}", {"seeds": args.seeds, "intervals": figures, "timings_s": timings,
+                                          "fallbacks": fallbacks, "refined_over_geometric": ratio})
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,104 @@
+"""The geometric pose over a dataset (what eval and the benchmarks score) and the map's fits on the
+validation frames: the sigma calibration of the geometric pose and how far it may lie from the network's
+prior (docs/geometric.md, "Calibration")."""
+from __future__ import annotations
+
+import logging
+from typing import Dict, List, Optional, Tuple
+
+import numpy as np
+
+from ..data.datasets.base import PoseDataset
+from ..runtime.geometric_pose import GEOMETRIC, GeometricAnswer, GeometricRefiner
+from ..runtime.intrinsics import CameraIntrinsics
+from ..runtime.named_outputs import REFINED, REGRESSION, NamedOutputModel
+from ..runtime.uncertainty import DEFAULT_LEVEL, calibration_warning, conformal_factor
+from ..runtime.vocabulary import Prediction
+from ..geometry import orientation_error_deg
+from .inference import batches, concatenate
+
+LOG = logging.getLogger("eposenet.geometric")
+PRIOR_LIMIT_SCALE = 3.0    # the prior may be off by this many times its validation 95% error quantile
+PRIOR_LIMIT_FLOOR = (0.25, 5.0)  # (m, deg): never tighter
+
+
+def geometric_dataset(model: NamedOutputModel, refiner: GeometricRefiner, dataset: PoseDataset,
+                      intrinsics: Optional[CameraIntrinsics] = None, batch_size: int = 16,
+                      candidates_below: Optional[int] = None, check_prior: bool = True
+                      ) -> Tuple[Dict[str, Prediction], List[GeometricAnswer]]:
+    """Every frame's regression, lookup and refined pose and, under GEOMETRIC, the pose published with the map
+    (the geometric pose where accepted, else the refined one), with each frame's geometric outcome.
+    ``candidates_below`` offers only database frames below that index (the training frames, for frames the
+    database holds itself); ``check_prior`` false accepts a geometric pose however far from the prior."""
+    wanted = refiner.settings.retrieved_frames
+    parts: Dict[str, List[Prediction]] = {}
+    answers: List[GeometricAnswer] = []
+    index = 0
+    for batch, views in batches(model, dataset, batch_size):
+        extra = 0 if candidates_below is None else len(model.retrieval) - candidates_below
+        variants, frames = model.variants_and_frames(batch, views, wanted + extra)
+        if REFINED not in variants:
+            raise ValueError("the geometric pose needs a model file with retrieval data (export without "
+                             "--no-retrieval)")
+        published = []
+        for row in range(len(batch)):
+            offered = frames[row] if candidates_below is None else frames[row][frames[row] < candidates_below]
+            prior = [v[row] if v is not None else None for v in variants[REFINED]]
+            rgb = dataset.load_image(index)
+            answer = (refiner.refine(rgb, *prior, offered[:wanted], intrinsics) if check_prior else
+                      refiner.solve(rgb, offered[:wanted], intrinsics))
+            answers.append(answer)
+            published.append(Prediction(answer.position[None], answer.quaternion[None], answer.sigma[None])
+                             if answer.accepted else Prediction(*[None if v is None else v[row:row + 1]
+                                                                  for v in variants[REFINED]]))
+            index += 1
+        for name, prediction in variants.items():
+            parts.setdefault(name, []).append(prediction)
+        parts.setdefault(GEOMETRIC, []).append(_stacked(published))
+    return {name: concatenate(predictions) for name, predictions in parts.items()}, answers
+
+
+def _stacked(parts: List[Prediction]) -> Prediction:
+    """One Prediction of single frames whose sigma some lack (a model without uncertainty keeps NaN there)."""
+    sigma = [np.full((1, 2), np.nan) if p.sigma is None else np.asarray(p.sigma, np.float64).reshape(1, 2)
+             for p in parts]
+    return Prediction(np.concatenate([p.position for p in parts]), np.concatenate([p.quaternion for p in parts]),
+                      np.concatenate(sigma))
+
+
+def calibrate_map(model: NamedOutputModel, refiner: GeometricRefiner, val: PoseDataset, training_frames: int,
+                  intrinsics: Optional[CameraIntrinsics] = None) -> Dict[str, float]:
+    """Fit the map's calibration and prior limits on the validation frames (in the map's metadata), with
+    candidates from the training frames alone; the report gives what was fitted and the validation medians."""
+    variants, answers = geometric_dataset(model, refiner, val, intrinsics, candidates_below=training_frames,
+                                          check_prior=False)
+    refined, truth = variants[REFINED], (val.positions, val.quaternions)
+    shift = np.linalg.norm(refined.position - truth[0], axis=1)
+    turn = orientation_error_deg(refined.quaternion, truth[1])
+    limits = [max(PRIOR_LIMIT_FLOOR[0], PRIOR_LIMIT_SCALE * float(np.quantile(shift, DEFAULT_LEVEL))),
+              max(PRIOR_LIMIT_FLOOR[1], PRIOR_LIMIT_SCALE * float(np.quantile(turn, DEFAULT_LEVEL)))]
+    accepted = np.array([a.accepted for a in answers])
+    report = {"frames": len(val), "accepted": int(accepted.sum()), "prior_limit_m": limits[0],
+              "prior_limit_deg": limits[1], "regression_position_m": float(np.median(
+                  np.linalg.norm(variants[REGRESSION].position - truth[0], axis=1)))}
+    calibration = None
+    if accepted.sum() >= 2:
+        geometric = variants[GEOMETRIC]
+        errors = (np.linalg.norm(geometric.position[accepted] - truth[0][accepted], axis=1),
+                  np.radians(orientation_error_deg(geometric.quaternion[accepted], truth[1][accepted])))
+        raw = geometric.sigma[accepted] / refiner.factors
+        calibration = {"position": conformal_factor(errors[0], raw[:, 0]),
+                       "orientation": conformal_factor(errors[1], raw[:, 1]),
+                       "method": "conformal", "level": DEFAULT_LEVEL, "frames": int(accepted.sum())}
+        report.update(geometric_position_m=float(np.median(errors[0])),
+                      geometric_orientation_deg=float(np.degrees(np.median(errors[1]))))
+        warning = calibration_warning(int(accepted.sum()))
+        if warning:
+            LOG.warning("geometric sigma: %s", warning)
+    else:
+        LOG.warning("geometric sigma left uncalibrated: %d of %d validation frames localized geometrically",
+                    accepted.sum(), len(val))
+    refiner.map.metadata.update(calibration=calibration, prior_limits=limits)
+    refiner.factors = refiner.factors if calibration is None else np.array(
+        [calibration["position"], calibration["orientation"]])
+    return report

@@ -1,0 +1,213 @@
+"""The geometric pose: a frame's SIFT features matched against the keyframes the retrieval proposes, the
+2-D to 3-D matches solved by PnP inside RANSAC then refined by Levenberg-Marquardt on the inliers, with a
+covariance from the fit; accepted only with enough inliers and within reach of the network's prior, else
+the caller keeps the refined pose (docs/geometric.md). numpy and OpenCV.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Dict, Optional, Sequence, Tuple
+
+import cv2
+import numpy as np
+
+from .. import geometry
+from .intrinsics import CameraIntrinsics
+from .local_features import detect, match
+from .localization_map import LocalizationMap, MapError, map_path_for
+from .uncertainty import chi3_radius
+
+REFERENCE_WIDTH = 640  # the reprojection threshold is given for frames this wide and scales with the width
+PRIOR_LEVEL = 0.999    # a prior with sigma reaches as far as this ball of its Gaussian
+FRAMES_PER_CANDIDATE = 4  # database frames retrieved per candidate keyframe (neighbouring frames share one)
+RANSAC_SEED = 0        # OpenCV's RANSAC draws from its global generator: seeded, a frame gives one answer
+# why a frame kept the refined pose (diagnostics keys), or that it took the geometric one
+GEOMETRIC, FEW_MATCHES, FEW_INLIERS, DISAGREES = "geometric", "few_matches", "few_inliers", "disagrees_with_prior"
+
+
+@dataclass(frozen=True)
+class GeometricSettings:
+    """How a frame is matched and solved: keyframes matched, features detected, the RANSAC threshold at
+    :data:`REFERENCE_WIDTH` px and its iterations, and the fewest inliers a pose is accepted with."""
+
+    candidates: int = 5
+    max_features: int = 2000
+    reprojection_px: float = 8.0
+    iterations: int = 1000
+    min_inliers: int = 30
+
+    def __post_init__(self) -> None:
+        if self.candidates < 1 or self.max_features < 4 or self.iterations < 1 or self.min_inliers < 4:
+            raise ValueError("geometric refinement needs at least 1 candidate, 4 features, 1 iteration and "
+                             f"4 inliers: {self}")
+        if not self.reprojection_px > 0:
+            raise ValueError(f"the reprojection threshold must be positive, not {self.reprojection_px}")
+
+    @property
+    def retrieved_frames(self) -> int:
+        """How many of the most similar database frames to ask the retrieval for."""
+        return FRAMES_PER_CANDIDATE * self.candidates
+
+
+@dataclass
+class GeometricAnswer:
+    """One frame's outcome: ``source`` is GEOMETRIC when the pose below was accepted, else why not; the pose
+    (camera-to-world) and its calibrated sigma (position [m], orientation [rad]) when PnP found one."""
+
+    source: str
+    matches: int
+    inliers: int = 0
+    position: Optional[np.ndarray] = None
+    quaternion: Optional[np.ndarray] = None
+    sigma: Optional[np.ndarray] = None
+
+    @property
+    def accepted(self) -> bool:
+        return self.source == GEOMETRIC
+
+
+def pose_covariance(points: np.ndarray, pixels: np.ndarray, rvec: np.ndarray, tvec: np.ndarray,
+                    intrinsics: CameraIntrinsics) -> Tuple[float, float]:
+    """Per-axis standard deviations (camera position [m], orientation [rad]) of a PnP fit from its
+    Gauss-Newton covariance: residual variance times (J^T J)^-1 over (rvec, tvec), carried to the camera
+    centre and the rotation by numerical derivatives; isotropic, as the rest of the project's sigmas."""
+    projected, jacobian = cv2.projectPoints(points, rvec, tvec, intrinsics.matrix(), intrinsics.coefficients())
+    residual = (projected.reshape(-1, 2) - pixels).ravel()
+    j = jacobian[:, :6]
+    dof = max(len(residual) - 6, 1)
+    information = j.T @ j
+    if np.linalg.cond(information) > 1e12:
+        return float("inf"), float("inf")
+    covariance = float(residual @ residual) / dof * np.linalg.inv(information)
+    rotation = cv2.Rodrigues(rvec)[0]
+
+    def centre_and_turn(params: np.ndarray) -> np.ndarray:
+        turned = cv2.Rodrigues(params[:3])[0]
+        change = turned @ rotation.T  # a small rotation: half its skew part's entries are its angle vector
+        angle = 0.5 * np.array([change[2, 1] - change[1, 2], change[0, 2] - change[2, 0], change[1, 0] - change[0, 1]])
+        return np.concatenate([-turned.T @ params[3:], angle])
+
+    base, step = np.concatenate([rvec.ravel(), tvec.ravel()]), 1e-6
+    origin = centre_and_turn(base)
+    derivative = np.stack([(centre_and_turn(base + step * e) - origin) / step for e in np.eye(6)], axis=1)
+    carried = derivative @ covariance @ derivative.T
+    return (float(np.sqrt(np.trace(carried[:3, :3]) / 3.0)), float(np.sqrt(np.trace(carried[3:, 3:]) / 3.0)))
+
+
+def solve_pnp(points: np.ndarray, pixels: np.ndarray, intrinsics: CameraIntrinsics, threshold_px: float,
+              iterations: int) -> Optional[Tuple[np.ndarray, np.ndarray, np.ndarray, Tuple[float, float]]]:
+    """(camera position [3], camera-to-world rotation [3, 3], inlier mask, raw sigma) of 3-D points seen at
+    ``pixels`` (distorted, OpenCV convention), or None when RANSAC finds no pose.
+
+    RANSAC runs AP3P on minimal samples; the best model's inliers are refined by Levenberg-Marquardt, the
+    inliers taken again at the threshold and refined once more (a final local optimisation)."""
+    points = np.ascontiguousarray(points, np.float64)
+    pixels = np.ascontiguousarray(pixels, np.float64)
+    matrix, coefficients = intrinsics.matrix(), intrinsics.coefficients()
+    cv2.setRNGSeed(RANSAC_SEED)
+    found, rvec, tvec, inliers = cv2.solvePnPRansac(points, pixels, matrix, coefficients, iterationsCount=iterations,
+                                                    reprojectionError=threshold_px, confidence=0.9999,
+                                                    flags=cv2.SOLVEPNP_AP3P)
+    if not found or inliers is None or len(inliers) < 4:
+        return None
+    mask = np.zeros(len(points), bool)
+    mask[inliers.ravel()] = True
+    for _ in range(2):
+        rvec, tvec = cv2.solvePnPRefineLM(points[mask], pixels[mask], matrix, coefficients, rvec, tvec)
+        projected, _ = cv2.projectPoints(points, rvec, tvec, matrix, coefficients)
+        within = np.linalg.norm(projected.reshape(-1, 2) - pixels, axis=1) <= threshold_px
+        if within.sum() < 4:
+            return None
+        mask = within
+    sigma = pose_covariance(points[mask], pixels[mask], rvec, tvec, intrinsics)
+    rotation = cv2.Rodrigues(rvec)[0]
+    return -rotation.T @ tvec.ravel(), rotation.T, mask, sigma
+
+
+def candidate_keyframes(lmap: LocalizationMap, frames: Sequence[int], count: int) -> np.ndarray:
+    """The keyframes nearest to the retrieved database ``frames``, in the retrieval's order, at most ``count``."""
+    keyframes = lmap.frame_keyframes[np.asarray(frames, np.int64)]
+    _, first = np.unique(keyframes, return_index=True)
+    return keyframes[np.sort(first)][:count]
+
+
+def prior_limits(lmap: LocalizationMap, prior_sigma: Optional[np.ndarray]) -> Tuple[float, float]:
+    """How far (m, deg) a geometric pose may lie from the network's prior: the map's limits (fitted at
+    export) or, for a prior with sigma, its :data:`PRIOR_LEVEL` ball where that reaches further."""
+    limit_m, limit_deg = lmap.metadata.get("prior_limits") or (float("inf"), 180.0)
+    if prior_sigma is not None and np.all(np.isfinite(prior_sigma)):
+        radius = chi3_radius(PRIOR_LEVEL)
+        limit_m = max(limit_m, radius * float(prior_sigma[0]))
+        limit_deg = max(limit_deg, float(np.degrees(radius * prior_sigma[1])))
+    return float(limit_m), float(limit_deg)
+
+
+class GeometricRefiner:
+    """A localization map and the settings to localize frames against it."""
+
+    def __init__(self, lmap: LocalizationMap, settings: GeometricSettings = GeometricSettings()):
+        self.map = lmap
+        self.settings = settings
+        calibration: Dict[str, float] = lmap.metadata.get("calibration") or {}
+        self.factors = np.array([calibration.get("position", 1.0), calibration.get("orientation", 1.0)])
+
+    def solve(self, rgb: np.ndarray, frames: Sequence[int], intrinsics: Optional[CameraIntrinsics] = None
+              ) -> GeometricAnswer:
+        """The geometric pose of an RGB frame from the keyframes nearest the retrieved database ``frames``
+        (no prior check); ``intrinsics`` of the frame's camera, by default the map's scaled to its size."""
+        height, width = rgb.shape[:2]
+        intrinsics = (intrinsics or self.map.intrinsics).for_size(width, height)
+        keypoints, descriptors = detect(rgb, self.settings.max_features)
+        points, pixels, used = [], [], np.zeros(len(keypoints), bool)
+        for keyframe in candidate_keyframes(self.map, frames, self.settings.candidates):
+            map_points, map_descriptors = self.map.features(int(keyframe))
+            query, reference = match(descriptors, map_descriptors)
+            fresh = ~used[query]  # a query feature counts once, for the best-ranked keyframe it matches
+            used[query[fresh]] = True
+            points.append(map_points[reference[fresh]])
+            pixels.append(keypoints[query[fresh]])
+        count = int(used.sum())
+        if count < self.settings.min_inliers:
+            return GeometricAnswer(FEW_MATCHES, count)
+        threshold = self.settings.reprojection_px * width / REFERENCE_WIDTH
+        solved = solve_pnp(np.concatenate(points), np.concatenate(pixels), intrinsics, threshold,
+                           self.settings.iterations)
+        if solved is None:
+            return GeometricAnswer(FEW_INLIERS, count)
+        position, rotation, mask, sigma = solved
+        inliers = int(mask.sum())
+        answer = GeometricAnswer(GEOMETRIC if inliers >= self.settings.min_inliers else FEW_INLIERS, count, inliers,
+                                 position, geometry.matrix_to_quaternion(rotation), np.asarray(sigma) * self.factors)
+        return answer
+
+    def refine(self, rgb: np.ndarray, prior_position: np.ndarray, prior_quaternion: np.ndarray,
+               prior_sigma: Optional[np.ndarray], frames: Sequence[int],
+               intrinsics: Optional[CameraIntrinsics] = None) -> GeometricAnswer:
+        """:meth:`solve`, then accepted only within :func:`prior_limits` of the network's prior pose."""
+        answer = self.solve(rgb, frames, intrinsics)
+        if not answer.accepted:
+            return answer
+        limit_m, limit_deg = prior_limits(self.map, prior_sigma)
+        shift = float(np.linalg.norm(answer.position - prior_position))
+        turn = float(geometry.orientation_error_deg(answer.quaternion, prior_quaternion))
+        if shift > limit_m or turn > limit_deg:
+            answer.source = DISAGREES
+        return answer
+
+
+def refiner_for(model_path: Path, model: Any, settings: Optional[GeometricSettings] = GeometricSettings()
+                ) -> Optional[GeometricRefiner]:
+    """The geometric refinement of a loaded model, when ``settings`` ask for it and the model's map lies beside
+    its file; MapError when that map is unusable or does not fit the model's retrieval data."""
+    path = map_path_for(model_path)
+    if settings is None or not path.is_file():
+        return None
+    retrieval = getattr(model, "retrieval", None)
+    if retrieval is None:
+        raise MapError(f"{path} needs the model's retrieval data, which {model_path} lacks")
+    lmap = LocalizationMap.load(path)
+    if len(lmap.frame_keyframes) != len(retrieval):
+        raise MapError(f"{path} maps {len(lmap.frame_keyframes)} frames; the model's retrieval holds "
+                       f"{len(retrieval)}: export the model and its map together")
+    return GeometricRefiner(lmap, settings)

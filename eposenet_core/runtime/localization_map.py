@@ -1,0 +1,124 @@
+"""The localization map: keyframes of the training data with local features and their 3-D points in the
+map frame, what the geometric pose matches a frame against (docs/geometric.md, "The map file").
+
+The file is a numpy ``.npz`` archive of plain arrays and one JSON string, read with ``allow_pickle=False``,
+so loading it runs no code. It lies beside the model file (``model.onnx`` -> ``model.map.npz``) and is
+versioned by ``MAP_FORMAT``; a malformed file is refused with one line (MapError). numpy only.
+"""
+from __future__ import annotations
+
+import json
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Dict, Tuple
+
+import numpy as np
+
+from .intrinsics import CameraIntrinsics
+from .local_features import DESCRIPTOR_BYTES, DETECTOR
+
+MAP_FORMAT = 1
+MAP_SUFFIX = ".map.npz"
+_ARRAYS = {  # name: (dtype kind, trailing shape)
+    "keyframe_frames": ("i", ()), "keyframe_positions": ("f", (3,)), "keyframe_quaternions": ("f", (4,)),
+    "frame_keyframes": ("i", ()), "feature_offsets": ("i", ()), "keypoints": ("f", (2,)), "points": ("f", (3,)),
+    "descriptors": ("u", (DESCRIPTOR_BYTES,))}
+
+
+class MapError(ValueError):
+    """A map file that cannot be used: missing, malformed, of another format or another model's."""
+
+
+def map_path_for(model_path: Path) -> Path:
+    """Where the map of a model file lies: beside it, named after it (model.onnx -> model.map.npz)."""
+    model_path = Path(model_path)
+    return model_path.with_name(model_path.name.split(".")[0] + MAP_SUFFIX)
+
+
+@dataclass
+class LocalizationMap:
+    """Keyframes (their indices among the retrieval database's frames, their poses), each database frame's
+    nearest keyframe, and per keyframe its features (``feature_offsets`` delimit them): keypoints [px, OpenCV
+    convention], 3-D points in the map frame, SIFT descriptors. ``metadata`` holds the mapping camera's
+    intrinsics, the detector, the keyframe spacing and the geometric pose's calibration."""
+
+    keyframe_frames: np.ndarray
+    keyframe_positions: np.ndarray
+    keyframe_quaternions: np.ndarray
+    frame_keyframes: np.ndarray
+    feature_offsets: np.ndarray
+    keypoints: np.ndarray
+    points: np.ndarray
+    descriptors: np.ndarray
+    metadata: Dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    @property
+    def intrinsics(self) -> CameraIntrinsics:
+        return CameraIntrinsics.from_list(self.metadata["intrinsics"])
+
+    def __len__(self) -> int:
+        return len(self.keyframe_frames)
+
+    def features(self, keyframe: int) -> Tuple[np.ndarray, np.ndarray]:
+        """(3-D points [n, 3], descriptors [n, 128]) of one keyframe."""
+        start, stop = self.feature_offsets[keyframe], self.feature_offsets[keyframe + 1]
+        return self.points[start:stop], self.descriptors[start:stop]
+
+    def validate(self) -> None:
+        """Raise MapError unless the arrays fit together (shapes, types, indices, finite points)."""
+        for name, (kind, trailing) in _ARRAYS.items():
+            value = getattr(self, name)
+            if not isinstance(value, np.ndarray) or value.dtype.kind != kind or value.shape[1:] != trailing:
+                raise MapError(f"map array '{name}' should be {kind}-typed of shape [n, {trailing}], not "
+                               f"{getattr(value, 'dtype', type(value))} {getattr(value, 'shape', '')}")
+        keyframes, features = len(self.keyframe_frames), len(self.points)
+        offsets = self.feature_offsets
+        if (len(offsets) != keyframes + 1 or offsets[0] != 0 or offsets[-1] != features
+                or np.any(np.diff(offsets) < 0)):
+            raise MapError("map feature offsets do not delimit its features keyframe by keyframe")
+        if not (len(self.keyframe_positions) == len(self.keyframe_quaternions) == keyframes
+                and len(self.keypoints) == len(self.descriptors) == features):
+            raise MapError("map arrays disagree on the number of keyframes or features")
+        if keyframes == 0:
+            raise MapError("the map has no keyframes")
+        if self.frame_keyframes.min(initial=0) < 0 or self.frame_keyframes.max(initial=0) >= keyframes:
+            raise MapError("the map's frame-to-keyframe table points past its keyframes")
+        if not np.all(np.isfinite(self.points)) or not np.all(np.isfinite(self.keyframe_positions)):
+            raise MapError("the map holds non-finite points or poses")
+        if self.metadata.get("format") != MAP_FORMAT:
+            raise MapError(f"map format {self.metadata.get('format')}; this version reads format {MAP_FORMAT}")
+        if self.metadata.get("detector") != DETECTOR:
+            raise MapError(f"map features from '{self.metadata.get('detector')}'; this version matches {DETECTOR}")
+        try:
+            self.intrinsics
+        except (KeyError, TypeError, ValueError) as exc:
+            raise MapError(f"the map's intrinsics are unusable: {exc}") from None
+
+    def save(self, path: Path) -> None:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "wb") as stream:
+            np.savez_compressed(stream, metadata=np.array(json.dumps(self.metadata)),
+                                **{name: getattr(self, name) for name in _ARRAYS})
+
+    @classmethod
+    def load(cls, path: Path) -> "LocalizationMap":
+        """The map in ``path``; MapError (one line) when it is missing, malformed or of another format."""
+        try:
+            with np.load(Path(path), allow_pickle=False) as archive:
+                arrays = {name: archive[name] for name in _ARRAYS}
+                metadata = json.loads(str(archive["metadata"]))
+        except FileNotFoundError:
+            raise MapError(f"{path}: no such map file") from None
+        except (KeyError, OSError, ValueError, zipfile.BadZipFile, json.JSONDecodeError) as exc:
+            raise MapError(f"{path}: not a localization map ({str(exc).splitlines()[0][:160]})") from None
+        if not isinstance(metadata, dict):
+            raise MapError(f"{path}: the map's metadata is not an object")
+        try:
+            return cls(**arrays, metadata=metadata)
+        except MapError as exc:
+            raise MapError(f"{path}: {exc}") from None

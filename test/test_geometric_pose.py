@@ -1,0 +1,254 @@
+"""The geometric pose: PnP recovers a known pose (and fails with the wrong lens), a map's points land where
+their keypoints were seen, a new frame of a rendered world is localized to centimetres, the map file
+round-trips and refuses malformed input in one line, and export --map, the estimator and eval use it."""
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from cli_harness import run_command
+
+from eposenet_core import geometry
+from eposenet_core.data.camera_calibration import dataset_intrinsics
+from eposenet_core.data.camera_world.camera import CameraModel
+from eposenet_core.data.camera_world.recording import RecordingSpec, frame_times
+from eposenet_core.data.datasets.seven_scenes import SevenScenesDataset
+from eposenet_core.data.synthetic_scene import camera_rotation
+from eposenet_core.evaluation.map_building import build_map, pose_distances
+from eposenet_core.runtime.geometric_pose import GEOMETRIC, GeometricRefiner, solve_pnp
+from eposenet_core.runtime.intrinsics import CameraIntrinsics
+from eposenet_core.runtime.localization_map import LocalizationMap, MapError, map_path_for
+
+CAMERA = CameraIntrinsics(640, 480, 585.0, 585.0, 319.5, 239.5, (-0.10, 0.03, 0.0, 0.0, 0.0))
+MAPPING_FRAMES, TEST_FRAMES = 24, 4
+
+
+def seen_points(rng, position, rotation, count=300):
+    """Points 1.5-4 m in front of a camera pose, and their distorted pixels (OpenCV convention)."""
+    import cv2
+
+    rays = np.column_stack([rng.uniform(-0.5, 0.5, count), rng.uniform(-0.38, 0.38, count), np.ones(count)])
+    camera = rays * rng.uniform(1.5, 4.0, (count, 1))
+    world = camera @ rotation.T + position
+    pixels, _ = cv2.projectPoints(camera, np.zeros(3), np.zeros(3), CAMERA.matrix(), CAMERA.coefficients())
+    pixels = pixels.reshape(-1, 2)
+    inside = (pixels[:, 0] >= 0) & (pixels[:, 0] < 640) & (pixels[:, 1] >= 0) & (pixels[:, 1] < 480)
+    return world[inside], pixels[inside]
+
+
+@pytest.fixture(scope="module")
+def pose():
+    return np.array([1.2, 0.7, 1.4]), camera_rotation(0.6, -0.1, 0.2)
+
+
+def test_pnp_recovers_the_pose_through_outliers_and_its_sigma_grows_with_the_noise(pose):
+    rng = np.random.default_rng(0)
+    world, pixels = seen_points(rng, *pose)
+    sigmas = []
+    for noise in (0.3, 3.0):
+        observed = pixels + rng.normal(0.0, noise, pixels.shape)
+        outliers = rng.random(len(observed)) < 0.3
+        observed[outliers] = rng.uniform(0, 480, (outliers.sum(), 2))
+        position, rotation, mask, sigma = solve_pnp(world, observed, CAMERA, 8.0, 1000)
+        assert np.linalg.norm(position - pose[0]) < 0.01 * noise
+        assert geometry.orientation_error_deg(geometry.matrix_to_quaternion(rotation),
+                                              geometry.matrix_to_quaternion(pose[1])) < 0.2 * noise
+        assert mask[~outliers].mean() > 0.95 and mask[outliers].mean() < 0.1
+        sigmas.append(np.asarray(sigma))
+    assert np.all(sigmas[1] > 5 * sigmas[0])  # ten times the pixel noise: about ten times the sigma
+
+
+def test_pnp_with_the_lens_distortion_left_out_misses(pose):
+    world, pixels = seen_points(np.random.default_rng(1), *pose)
+    pinhole = CameraIntrinsics(640, 480, 585.0, 585.0, 319.5, 239.5)
+    solved = solve_pnp(world, pixels, pinhole, 1.0, 1000)
+    assert solved is None or np.linalg.norm(solved[0] - pose[0]) > 0.01 or solved[2].mean() < 0.8
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory):
+    """A small rendering of the room world at 320x240: a mapping recording and a few test frames."""
+    from eposenet_core.commands.synth import cli
+
+    out = tmp_path_factory.mktemp("world") / "room"
+    common = ["--world", "room", "--format", "7scenes", "--width", "320", "--quiet", "--no-motion-blur"]
+    for split, frames, folder in (("mapping", MAPPING_FRAMES, "map"), ("test", TEST_FRAMES, "test")):
+        rate = frames / len(frame_times(RecordingSpec("room", split, rate_hz=1.0)))
+        assert cli([str(out / folder), *common, "--rate", f"{rate:.4f}", "--splits", split]) == 0
+    return SevenScenesDataset(out / "map", "train"), SevenScenesDataset(out / "test", "test")
+
+
+@pytest.fixture(scope="module")
+def world_map(world):
+    train, _ = world
+    return build_map(train, train.positions, train.quaternions, dataset_intrinsics(train), spacing_m=0.3,
+                     spacing_deg=30.0)
+
+
+def test_map_points_project_where_their_keypoints_were_seen(world, world_map):
+    train, _ = world
+    camera = CameraModel().scaled(320)
+    offsets = world_map.feature_offsets
+    errors, pinhole = [], []
+    for k, frame in enumerate(world_map.keyframe_frames[:4]):
+        rows = slice(offsets[k], offsets[k + 1])
+        rotation = geometry.quaternion_to_matrix(train.quaternions[frame])
+        projected = camera.project(world_map.points[rows], train.positions[frame], rotation) - 0.5  # OpenCV's
+        errors.append(np.linalg.norm(projected - world_map.keypoints[rows], axis=1))
+        flat = CameraModel(distortion=(0.0,) * 5).scaled(320)
+        pinhole.append(np.linalg.norm(flat.project(world_map.points[rows], train.positions[frame], rotation) - 0.5
+                                      - world_map.keypoints[rows], axis=1))
+    errors, pinhole = np.concatenate(errors), np.concatenate(pinhole)
+    assert len(errors) > 200 and np.median(errors) < 0.05 and np.percentile(errors, 95) < 0.5
+    assert np.percentile(pinhole, 90) > 2.0  # the same points projected without the lens: the check can fail
+
+
+def oracle_frames(train, test, index):
+    return np.argsort(pose_distances(train.positions, train.quaternions, test.positions[index],
+                                     test.quaternions[index], 0.15, 15.0))[:20]
+
+
+def test_a_new_frame_is_localized_to_centimetres(world, world_map):
+    train, test = world
+    refiner = GeometricRefiner(world_map)
+    shifts = []
+    for i in range(len(test)):
+        answer = refiner.solve(test.load_image(i), oracle_frames(train, test, i))
+        if answer.accepted:
+            shifts.append(np.linalg.norm(answer.position - test.positions[i]))
+            assert answer.inliers >= refiner.settings.min_inliers and np.all(answer.sigma > 0)
+    assert len(shifts) >= len(test) // 2 and np.median(shifts) < 0.03
+
+
+def test_a_map_far_from_the_prior_falls_back(world, world_map):
+    train, test = world
+    refiner = GeometricRefiner(world_map)
+    world_map.metadata["prior_limits"] = [0.5, 10.0]
+    try:
+        frames = oracle_frames(train, test, 0)
+        near = refiner.refine(test.load_image(0), test.positions[0], test.quaternions[0], None, frames)
+        far = refiner.refine(test.load_image(0), test.positions[0] + 2.0, test.quaternions[0], None, frames)
+    finally:
+        world_map.metadata["prior_limits"] = None
+    assert near.source == GEOMETRIC and far.source == "disagrees_with_prior"
+
+
+def test_the_map_file_round_trips_and_refuses_malformed_files(tmp_path, world_map):
+    path = map_path_for(tmp_path / "model.onnx")
+    assert path.name == "model.map.npz"
+    world_map.save(path)
+    loaded = LocalizationMap.load(path)
+    assert np.array_equal(loaded.descriptors, world_map.descriptors) and loaded.metadata == world_map.metadata
+    assert loaded.intrinsics == world_map.intrinsics
+    (tmp_path / "junk.map.npz").write_bytes(b"not a zip")
+    arrays = {name: getattr(world_map, name) for name in ("keyframe_frames", "keyframe_positions",
+                                                          "keyframe_quaternions", "frame_keyframes", "keypoints",
+                                                          "points", "descriptors")}
+    cases = {"junk.map.npz": "not a localization map", "missing.map.npz": "no such map file"}
+    np.savez(tmp_path / "offsets.map.npz", metadata=json.dumps(world_map.metadata), **arrays,
+             feature_offsets=world_map.feature_offsets[:-1])
+    cases["offsets.map.npz"] = "offsets"
+    np.savez(tmp_path / "version.map.npz", metadata=json.dumps({**world_map.metadata, "format": 99}), **arrays,
+             feature_offsets=world_map.feature_offsets)
+    cases["version.map.npz"] = "format 99"
+    np.savez(tmp_path / "pickle.map.npz", metadata=np.array([{"code": 1}], dtype=object), **arrays,
+             feature_offsets=world_map.feature_offsets)
+    cases["pickle.map.npz"] = "not a localization map"
+    for name, expected in cases.items():
+        with pytest.raises(MapError, match=expected) as caught:
+            LocalizationMap.load(tmp_path / name)
+        assert "\n" not in str(caught.value)
+
+
+@pytest.fixture(scope="module")
+def exported(world, tmp_path_factory):
+    """A one-epoch run on the world's mapping frames, exported with its map."""
+    train, _ = world
+    root = tmp_path_factory.mktemp("geometric")
+    result = run_command("train", [str(train.scene), "--out", str(root / "run"), "--epochs", "1", "--image-size",
+                                   "36", "--crop-size", "33", "--width", "0.125", "--mlp-dims", "16", "16",
+                                   "--batch-size", "4", "--quiet", "--num-threads", "1", "--workers", "0"])
+    assert result.returncode == 0, result.stderr
+    result = run_command("export", [str(root / "run"), "-o", str(root / "model.onnx"), "--map"])
+    assert result.returncode == 0, result.stderr
+    assert "model.map.npz" in result.stdout and "keyframes" in result.stdout
+    return root / "model.onnx"
+
+
+def test_the_estimator_publishes_the_geometric_pose_with_the_map_beside_the_model(world, exported):
+    from eposenet_ros.pose_estimator import PoseEstimator
+
+    _, test = world
+    estimator = PoseEstimator(exported)
+    assert estimator.refiner is not None and estimator.refiner.map.metadata["prior_limits"] is not None
+    estimates = [estimator.estimate_rgb(test.load_image(i)) for i in range(len(test))]
+    geometric = [i for i, e in enumerate(estimates) if e.source == GEOMETRIC]
+    assert geometric, [e.fallback for e in estimates]
+    assert max(np.linalg.norm(estimates[i].position - test.positions[i]) for i in geometric) < 0.1
+    assert all(e.fallback is not None for e in estimates if e.source != GEOMETRIC)
+    without = PoseEstimator(exported, geometric=None)
+    assert without.refiner is None and without.estimate_rgb(test.load_image(0)).source == "refined"
+
+
+def test_a_map_of_another_export_is_refused(tmp_path, world_map, exported):
+    import shutil
+
+    from eposenet_ros.pose_estimator import PoseEstimator
+
+    shutil.copy(exported, tmp_path / "model.onnx")
+    other = replace(world_map, frame_keyframes=world_map.frame_keyframes[:-3])  # a map of fewer frames
+    other.save(tmp_path / "model.map.npz")
+    with pytest.raises(MapError, match="export the model and its map together"):
+        PoseEstimator(tmp_path / "model.onnx")
+
+
+def test_eval_scores_the_geometric_pose_as_the_answer(world, exported, tmp_path):
+    train, test = world
+    result = run_command("evaluate", [str(exported), str(test.scene), "--out", str(tmp_path), "--train-data",
+                                      str(train.scene)])
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["answer"] == GEOMETRIC and "geometric (PnP; else refined)" in result.stdout
+    assert 0.0 < summary["geometric"]["published_geometric"] <= 1.0
+    assert summary["variants"][GEOMETRIC]["median_position_m"] <= summary["variants"]["refined"]["median_position_m"]
+
+
+def test_the_node_publishes_the_geometric_pose_counts_it_and_takes_camera_info(world, exported):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.parameter import Parameter
+    from ros_harness import Graph, image_message, wait_until
+    from sensor_msgs.msg import CameraInfo
+
+    from eposenet_ros.localizer import Localizer
+
+    _, test = world
+    graph = Graph()
+    try:
+        node = graph.add(Localizer(context=graph.context, parameter_overrides=[
+            Parameter("model_path", value=str(exported)), Parameter("diagnostics_period", value=0.2)]))
+        graph.wait_for_subscriber()
+        diagnostics = []
+        graph.node.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 10)
+        shifts = []
+        for i in range(len(test)):
+            pose = graph.send_and_wait(image_message(test.load_image(i), 30_000_000_000 + i))
+            p = pose.pose.position
+            shifts.append(np.linalg.norm(np.array([p.x, p.y, p.z]) - test.positions[i]))
+        assert min(shifts) < 0.05
+
+        def counts():
+            values = {v.key: int(v.value) for a in diagnostics[-1:] for v in a.status[0].values
+                      if v.key.startswith(("published_geometric", "fallback_"))}
+            return values.pop("published_geometric", 0), sum(values.values())
+        assert wait_until(lambda: counts()[0] >= 1)
+        geometric, fallbacks = counts()
+        info = CameraInfo(width=320, height=240, distortion_model="plumb_bob", d=[0.0] * 5,
+                          k=[3 * 292.5, 0.0, 159.5, 0.0, 3 * 292.5, 119.5, 0.0, 0.0, 1.0])
+        publisher = graph.node.create_publisher(CameraInfo, "/camera_info", 10)
+        assert wait_until(lambda: publisher.publish(info) or node.logic.estimator.intrinsics is not None)
+        for i in range(len(test)):  # the wrong focal length: no frame is localized geometrically
+            graph.send_and_wait(image_message(test.load_image(i), 31_000_000_000 + i))
+        assert wait_until(lambda: sum(counts()) >= geometric + fallbacks + len(test))
+        assert counts()[0] == geometric
+    finally:
+        graph.close()
