@@ -8,7 +8,7 @@ For each seed's default run of ``bench/camera_worlds.py`` the map is built and c
 prior limits fitted on the validation frames), then every test frame of every condition is localized as the
 node localizes it. Cells: median m / deg (mean over seeds), the fractions within (5 cm, 5 deg) and
 (0.25 m, 2 deg), the share of frames that fell back; differences with 95% intervals paired by seed. The
-stage timings (network, features, matching and PnP) of one frame at the render size close the section.
+latency of the node's inference path with and without the map, on seed 0 exported to ONNX, closes it.
 Run ``bench/camera_worlds.py --world W --width 640`` first: it renders the data and trains the runs.
 """
 from __future__ import annotations
@@ -17,7 +17,7 @@ import argparse
 import sys
 import time
 from pathlib import Path
-from typing import Dict, List, Tuple
+from typing import Any, Dict, List, Tuple
 
 import numpy as np
 
@@ -51,7 +51,7 @@ COLUMNS = ((GEOMETRIC, "geometric (published)"), (REFINED, "refined (today)"), (
 FINE, COARSE = (0.05, 5.0), (0.25, 2.0)
 
 
-def seed_answers(run: Path, tests: Dict[str, SevenScenesDataset]) -> Tuple[Dict, Dict, GeometricRefiner, object]:
+def seed_answers(run: Path, tests: Dict[str, SevenScenesDataset]) -> Tuple[Dict, Dict, GeometricRefiner, Any]:
     """Per condition the errors of the published geometric pose, the refined pose and the regression of one
     run, and each condition's fallback share; with the run's refiner and splits (for the baseline)."""
     splits = load_splits(run_options(load_checkpoint(run / "best.ckpt")))
@@ -68,7 +68,7 @@ def seed_answers(run: Path, tests: Dict[str, SevenScenesDataset]) -> Tuple[Dict,
         errors[condition] = {k: PoseErrors.between(variants[k].position, variants[k].quaternion, test.positions,
                                                    test.quaternions) for k in (GEOMETRIC, REFINED, REGRESSION)}
         fallbacks[condition] = float(np.mean([not o.accepted for o in outcomes]))
-    return errors, fallbacks, refiner, (splits, model)
+    return errors, fallbacks, refiner, splits
 
 
 def baseline_answers(refiner: GeometricRefiner, splits, test: SevenScenesDataset) -> Tuple[Dict, float]:
@@ -92,22 +92,29 @@ def baseline_answers(refiner: GeometricRefiner, splits, test: SevenScenesDataset
                                           test.quaternions)}, fell / len(test))
 
 
-def stage_timings(model, refiner: GeometricRefiner, test: SevenScenesDataset, frames: int = 20) -> Dict[str, float]:
-    """Median seconds per frame of the network (with retrieval) and of each geometric stage, one frame at a time."""
-    times: Dict[str, List[float]] = {"network and retrieval": [], "features (SIFT)": [], "whole geometric stage": []}
+def latency(run: Path, test: SevenScenesDataset, folder: Path, frames: int = 30) -> Dict[str, float]:
+    """Median ms per frame of the node's inference path (decode excepted: ``PoseEstimator.estimate_rgb``) on
+    the run exported with ``--map`` as ONNX: the network alone, with the refined pose, with the geometric pose;
+    and of the SIFT detection the geometric stage starts with. Interleaved frame by frame, so all share the
+    machine's noise."""
+    from eposenet_core.commands.export import cli as export
+    from eposenet_ros.pose_estimator import PoseEstimator
+
+    model = folder / "model.onnx"
+    assert export([str(run), "-o", str(model), "--map"]) == 0
+    estimators = {"network alone": PoseEstimator(model, refine=False, num_threads=2),
+                  "refined": PoseEstimator(model, geometric=None, num_threads=2),
+                  "geometric": PoseEstimator(model, num_threads=2)}
+    times: Dict[str, List[float]] = {name: [] for name in (*estimators, "SIFT features")}
+    max_features = estimators["geometric"].refiner.settings.max_features
     for i in range(min(frames, len(test))):
         rgb = test.load_image(i)
-        batch, views = model.preprocessing.for_inference_with_view(rgb)
+        for name, estimator in estimators.items():
+            times[name].append(estimator.estimate_rgb(rgb).inference_s)
         start = time.perf_counter()
-        _, found = model.variants_and_frames(batch, views, refiner.settings.retrieved_frames)
-        times["network and retrieval"].append(time.perf_counter() - start)
-        start = time.perf_counter()
-        detect(rgb, refiner.settings.max_features)
-        times["features (SIFT)"].append(time.perf_counter() - start)
-        start = time.perf_counter()
-        refiner.solve(rgb, found[0])
-        times["whole geometric stage"].append(time.perf_counter() - start)
-    return {k: float(np.median(v)) for k, v in times.items()}
+        detect(rgb, max_features)
+        times["SIFT features"].append(time.perf_counter() - start)
+    return {name: 1000 * float(np.median(values)) for name, values in times.items()}
 
 
 def cell(errors: Errors) -> str:
@@ -126,12 +133,12 @@ def main() -> int:
     tests = {c: SevenScenesDataset(out / "data" / c, "test") for c in CONDITIONS}
     per_seed, fallbacks = [], []
     for seed in range(args.seeds):
-        errors, fell, refiner, (splits, model) = seed_answers(run_dir(out, "default", None, seed), tests)
+        errors, fell, refiner, splits = seed_answers(run_dir(out, "default", None, seed), tests)
         per_seed.append(errors)
         fallbacks.append(fell)
         if seed == 0:
             baselines = {c: baseline_answers(refiner, splits, test) for c, test in tests.items()}
-            timings = stage_timings(model, refiner, tests["same"])
+            timings = latency(run_dir(out, "default", None, seed), tests["same"], out / "geometric_export")
     stacked: Dict[str, Dict[str, Errors]] = {}
     for c in CONDITIONS:
         model_answers = (GEOMETRIC, REFINED, REGRESSION)
@@ -154,7 +161,7 @@ def main() -> int:
             findings.append(line)
     ratio = {c: float(np.mean(np.median(stacked[c][REFINED][0], 1)
                               / np.maximum(np.median(stacked[c][GEOMETRIC][0], 1), 1e-9))) for c in CONDITIONS}
-    forward = timings["network and retrieval"]
+    forward = timings["network alone"]
     body = "\n".join([
         f"## Geometric pose on the camera-like world `{args.world}` (`bench/geometric.py`)", "",
         f"Machine: {machine()}  ", f"Command: `{command_line()}`  ",
@@ -167,12 +174,16 @@ def main() -> int:
         + ", ".join(f"{c} {r:.1f}x" for c, r in ratio.items()), "",
         "Differences (first minus second; negative: the geometric pose errs less), 95% intervals paired by seed:",
         "", *findings, "",
-        "Stage timings, median of 20 frames of `same`, one at a time: "
-        + ", ".join(f"{k} {1000 * v:.1f} ms" for k, v in timings.items())
-        + f"; the geometric stage over the network and retrieval: {timings['whole geometric stage'] / forward:.2f}x"])
+        f"Latency of the node's inference path (`PoseEstimator.estimate_rgb`, decoding excepted; seed 0 exported "
+        f"to ONNX with `--map`, 2 threads), median of {min(30, len(tests['same']))} frames of `same` at "
+        f"{tests['same'].load_image(0).shape[1]} px, interleaved: "
+        + ", ".join(f"{k} {v:.1f} ms" for k, v in timings.items())
+        + f". With the geometric pose over the network alone: {timings['geometric'] / forward:.2f}x (target <= 2); "
+        f"SIFT is {timings['SIFT features'] / timings['geometric']:.0%} of the geometric path, matching and PnP "
+        f"{(timings['geometric'] - timings['refined'] - timings['SIFT features']) / timings['geometric']:.0%}."])
     print(body)
     write_section(f"geometric_{args.world}", body)
-    save_json(f"geometric_{args.world}", {"seeds": args.seeds, "intervals": figures, "timings_s": timings,
+    save_json(f"geometric_{args.world}", {"seeds": args.seeds, "intervals": figures, "timings_ms": timings,
                                           "fallbacks": fallbacks, "refined_over_geometric": ratio})
     return 0
 

@@ -12,6 +12,7 @@ from eposenet_core import geometry
 from eposenet_core.data.camera_calibration import dataset_intrinsics
 from eposenet_core.data.camera_world.camera import CameraModel
 from eposenet_core.data.camera_world.recording import RecordingSpec, frame_times
+from eposenet_core.data.datasets.base import SubsetDataset
 from eposenet_core.data.datasets.seven_scenes import SevenScenesDataset
 from eposenet_core.data.synthetic_scene import camera_rotation
 from eposenet_core.evaluation.map_building import build_map, pose_distances
@@ -252,3 +253,35 @@ def test_the_node_publishes_the_geometric_pose_counts_it_and_takes_camera_info(w
         assert counts()[0] == geometric
     finally:
         graph.close()
+
+
+class WithoutDepth(SubsetDataset):
+    """The same frames, as data without depth (a bag, Cambridge): the map triangulates."""
+
+    def has_depth(self) -> bool:
+        return False
+
+
+def triangulation_depth_errors(train, lmap):
+    """Each triangulated point's depth against the depth the renderer drew at its keypoint, relative."""
+    errors = []
+    for k, frame in enumerate(lmap.keyframe_frames):
+        rows = slice(lmap.feature_offsets[k], lmap.feature_offsets[k + 1])
+        depth = train.load_depth(int(frame))
+        rotation = geometry.quaternion_to_matrix(train.quaternions[frame])
+        z = (lmap.points[rows] - train.positions[frame]) @ rotation[:, 2]
+        u, v = np.rint(lmap.keypoints[rows]).astype(int).T
+        errors.append(np.abs(z - depth[np.clip(v, 0, 239), np.clip(u, 0, 319)]) / z)
+    return np.concatenate(errors)
+
+
+def test_without_depth_the_map_triangulates_points_where_the_renderer_drew_them(world):
+    train, _ = world
+    frames = WithoutDepth(train, np.arange(len(train)))
+    camera = dataset_intrinsics(train)
+    lmap = build_map(frames, train.positions, train.quaternions, camera, spacing_m=0.3, spacing_deg=30.0)
+    assert lmap.metadata["placement"] == "triangulation" and len(lmap.points) > 300
+    assert np.nanmedian(triangulation_depth_errors(train, lmap)) < 0.02
+    wrong = replace(camera, fx=1.2 * camera.fx, fy=1.2 * camera.fy)  # the check fails with the wrong lens
+    misplaced = build_map(frames, train.positions, train.quaternions, wrong, spacing_m=0.3, spacing_deg=30.0)
+    assert np.nanmedian(triangulation_depth_errors(train, misplaced)) > 0.05
