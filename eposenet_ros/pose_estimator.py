@@ -93,7 +93,8 @@ class PoseEstimator:
             prior = [None if v is None else np.asarray(v[0], np.float64) for v in prediction]
             answer = self.refiner.refine(rgb, *prior, frames[0], self.intrinsics)
             if answer.accepted:
-                prediction = (answer.position[None], answer.quaternion[None], answer.sigma[None])
+                prediction = (answer.position[None], answer.quaternion[None],
+                              None if answer.sigma is None else answer.sigma[None])
                 source = answer.source
             else:
                 fallback = answer.source

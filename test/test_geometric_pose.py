@@ -117,7 +117,7 @@ def test_a_new_frame_is_localized_to_centimetres(world, world_map):
         answer = refiner.solve(test.load_image(i), oracle_frames(train, test, i))
         if answer.accepted:
             shifts.append(np.linalg.norm(answer.position - test.positions[i]))
-            assert answer.inliers >= refiner.settings.min_inliers and np.all(answer.sigma > 0)
+            assert answer.inliers >= refiner.settings.min_inliers and np.all(answer.raw_sigma > 0)
     assert len(shifts) >= len(test) // 2 and np.median(shifts) < 0.03
 
 

@@ -48,7 +48,8 @@ def geometric_dataset(model: NamedOutputModel, refiner: GeometricRefiner, datase
             answer = (refiner.refine(rgb, *prior, offered[:wanted], intrinsics) if check_prior else
                       refiner.solve(rgb, offered[:wanted], intrinsics))
             answers.append(answer)
-            published.append(Prediction(answer.position[None], answer.quaternion[None], answer.sigma[None])
+            published.append(Prediction(answer.position[None], answer.quaternion[None],
+                                        None if answer.sigma is None else answer.sigma[None])
                              if answer.accepted else Prediction(*[None if v is None else v[row:row + 1]
                                                                   for v in variants[REFINED]]))
             index += 1
@@ -86,7 +87,7 @@ def calibrate_map(model: NamedOutputModel, refiner: GeometricRefiner, val: PoseD
         geometric = variants[GEOMETRIC]
         errors = (np.linalg.norm(geometric.position[accepted] - truth[0][accepted], axis=1),
                   np.radians(orientation_error_deg(geometric.quaternion[accepted], truth[1][accepted])))
-        raw = geometric.sigma[accepted] / refiner.factors
+        raw = np.array([a.raw_sigma for a in answers if a.accepted])
         calibration = {"position": conformal_factor(errors[0], raw[:, 0]),
                        "orientation": conformal_factor(errors[1], raw[:, 1]),
                        "method": "conformal", "level": DEFAULT_LEVEL, "frames": int(accepted.sum())}
@@ -99,6 +100,5 @@ def calibrate_map(model: NamedOutputModel, refiner: GeometricRefiner, val: PoseD
         LOG.warning("geometric sigma left uncalibrated: %d of %d validation frames localized geometrically",
                     accepted.sum(), len(val))
     refiner.map.metadata.update(calibration=calibration, prior_limits=limits)
-    refiner.factors = refiner.factors if calibration is None else np.array(
-        [calibration["position"], calibration["orientation"]])
+    refiner.factors = None if calibration is None else np.array([calibration["position"], calibration["orientation"]])
     return report

@@ -60,7 +60,8 @@ class GeometricAnswer:
     inliers: int = 0
     position: Optional[np.ndarray] = None
     quaternion: Optional[np.ndarray] = None
-    sigma: Optional[np.ndarray] = None
+    sigma: Optional[np.ndarray] = None      # calibrated; a map without calibration gives the prior's
+    raw_sigma: Optional[np.ndarray] = None  # the PnP fit's own, what the calibration is fitted on
 
     @property
     def accepted(self) -> bool:
@@ -149,8 +150,8 @@ class GeometricRefiner:
     def __init__(self, lmap: LocalizationMap, settings: GeometricSettings = GeometricSettings()):
         self.map = lmap
         self.settings = settings
-        calibration: Dict[str, float] = lmap.metadata.get("calibration") or {}
-        self.factors = np.array([calibration.get("position", 1.0), calibration.get("orientation", 1.0)])
+        calibration: Optional[Dict[str, float]] = lmap.metadata.get("calibration")
+        self.factors = None if not calibration else np.array([calibration["position"], calibration["orientation"]])
 
     def solve(self, rgb: np.ndarray, frames: Sequence[int], intrinsics: Optional[CameraIntrinsics] = None
               ) -> GeometricAnswer:
@@ -177,9 +178,10 @@ class GeometricRefiner:
             return GeometricAnswer(FEW_INLIERS, count)
         position, rotation, mask, sigma = solved
         inliers = int(mask.sum())
-        answer = GeometricAnswer(GEOMETRIC if inliers >= self.settings.min_inliers else FEW_INLIERS, count, inliers,
-                                 position, geometry.matrix_to_quaternion(rotation), np.asarray(sigma) * self.factors)
-        return answer
+        raw = np.asarray(sigma, np.float64)
+        return GeometricAnswer(GEOMETRIC if inliers >= self.settings.min_inliers else FEW_INLIERS, count, inliers,
+                               position, geometry.matrix_to_quaternion(rotation),
+                               None if self.factors is None else raw * self.factors, raw)
 
     def refine(self, rgb: np.ndarray, prior_position: np.ndarray, prior_quaternion: np.ndarray,
                prior_sigma: Optional[np.ndarray], frames: Sequence[int],
@@ -193,6 +195,8 @@ class GeometricRefiner:
         turn = float(geometry.orientation_error_deg(answer.quaternion, prior_quaternion))
         if shift > limit_m or turn > limit_deg:
             answer.source = DISAGREES
+        if answer.sigma is None:  # an uncalibrated map: the PnP fit's own sigma would claim far too much
+            answer.sigma = prior_sigma
         return answer
 
 
