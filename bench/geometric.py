@@ -205,7 +205,9 @@ def main() -> int:
     print(body)
     write_section(f"geometric_{args.world}", body)
     save_json(f"geometric_{args.world}", {"seeds": args.seeds, "intervals": figures, "timings_ms": timings,
-                                          "fallbacks": fallbacks, "refined_over_geometric": ratio})
+                                          "fallbacks": fallbacks, "refined_over_geometric": ratio,
+                                          "medians": {c: {k: [mean_std(e[0])[0], mean_std(e[1])[0]]
+                                                          for k, e in stacked[c].items()} for c in CONDITIONS}})
     return 0
 
 
