@@ -335,6 +335,9 @@ class LocalizerLogic:
                                             f"{estimate.sigma[0]:.3f} m, orientation sigma "
                                             f"{np.degrees(estimate.sigma[1]):.2f} deg")
             latency = (self.node.get_clock().now().nanoseconds - stamp_ns) / 1e9
+            if estimate.fallback_detail:
+                self._warn(estimate.fallback, "the geometric pose failed, the refined pose was published: "
+                           f"{estimate.fallback_detail}")
             self.stats.frame_processed(estimate.inference_s, latency, estimate.source, estimate.fallback or "")
 
     def _publish_state(self) -> None:

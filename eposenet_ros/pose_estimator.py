@@ -40,6 +40,7 @@ class PoseEstimate:
     sigma: Optional[np.ndarray] = None
     source: str = REGRESSION  # the answer published: regression, refined or geometric
     fallback: Optional[str] = None  # with a map, why the geometric pose was not taken (runtime/geometric_pose.py)
+    fallback_detail: str = ""  # what went wrong, when an error inside the geometric stage was why
 
 
 class PoseEstimator:
@@ -82,7 +83,7 @@ class PoseEstimator:
             batch, views = self.model.preprocessing.for_inference_with_view(rgb)
         except OversizedFrame as exc:
             raise RejectedFrame("extreme_aspect_ratio", str(exc)) from exc
-        fallback = None
+        fallback, detail = None, ""
         if self.refiner is None:
             prediction = self.model.predict(batch, views)
             source = REFINED if self.model.refine and getattr(self.model, "retrieval", None) is not None \
@@ -97,7 +98,7 @@ class PoseEstimator:
                               None if answer.sigma is None else answer.sigma[None])
                 source = answer.source
             else:
-                fallback = answer.source
+                fallback, detail = answer.source, answer.detail
         position = np.asarray(prediction[0][0], dtype=np.float64)
         quaternion = np.asarray(prediction[1][0], dtype=np.float64)
         sigma = None if prediction[2] is None else np.asarray(prediction[2][0], dtype=np.float64)
@@ -106,4 +107,4 @@ class PoseEstimator:
             raise RejectedFrame("nan_pose", "the model returned a non-finite pose")
         if sigma is not None and not np.all(np.isfinite(sigma) & (sigma > 0)):
             raise RejectedFrame("nan_pose", "the model returned a non-finite uncertainty")
-        return PoseEstimate(position, quaternion, elapsed, sigma, source, fallback)
+        return PoseEstimate(position, quaternion, elapsed, sigma, source, fallback, detail)

@@ -15,6 +15,7 @@ from eposenet_core.data.camera_world.recording import RecordingSpec, frame_times
 from eposenet_core.data.datasets.base import SubsetDataset
 from eposenet_core.data.datasets.seven_scenes import SevenScenesDataset
 from eposenet_core.data.synthetic_scene import camera_rotation
+from eposenet_core.evaluation.geometric_inference import PRIOR_LIMIT_FLOOR
 from eposenet_core.evaluation.map_building import build_map, pose_distances
 from eposenet_core.runtime.geometric_pose import GEOMETRIC, GeometricRefiner, solve_pnp
 from eposenet_core.runtime.intrinsics import CameraIntrinsics
@@ -102,6 +103,33 @@ def test_map_points_project_where_their_keypoints_were_seen(world, world_map):
     errors, pinhole = np.concatenate(errors), np.concatenate(pinhole)
     assert len(errors) > 200 and np.median(errors) < 0.05 and np.percentile(errors, 95) < 0.5
     assert np.percentile(pinhole, 90) > 2.0  # the same points projected without the lens: the check can fail
+    assert np.median(cross_view_depths(train, world_map)) < 0.02  # and at the depth another view sees them
+
+
+def cross_view_depths(train, lmap):
+    """Relative differences between each map point's depth in the next keyframe and the depth the renderer
+    drew there (points placed at a wrong depth, in the wrong units or along the wrong ray miss it)."""
+    camera = CameraModel().scaled(320)
+    errors = []
+    for k in range(len(lmap) - 1):
+        rows = slice(lmap.feature_offsets[k], lmap.feature_offsets[k + 1])
+        other = int(lmap.keyframe_frames[k + 1])
+        rotation = geometry.quaternion_to_matrix(train.quaternions[other])
+        z = (lmap.points[rows] - train.positions[other]) @ rotation[:, 2]
+        uv = camera.project(lmap.points[rows], train.positions[other], rotation)
+        inside = np.isfinite(uv).all(1) & (uv[:, 0] >= 0) & (uv[:, 0] < 320) & (uv[:, 1] >= 0) & (uv[:, 1] < 240)
+        depth = train.load_depth(other)[uv[inside, 1].astype(int), uv[inside, 0].astype(int)]
+        errors.append(np.abs(z[inside] - depth) / z[inside])
+    errors = np.concatenate(errors)
+    return errors[np.isfinite(errors)]
+
+
+def test_intrinsics_follow_a_resized_frame_and_refuse_another_aspect_ratio():
+    half = CAMERA.for_size(320, 240)
+    assert (half.fx, half.cx, half.cy) == (292.5, 159.5, 119.5)  # pixel corners scale: (c + 0.5) / 2 - 0.5
+    assert CAMERA.for_size(640, 480) is CAMERA
+    with pytest.raises(ValueError, match="aspect ratio"):
+        CAMERA.for_size(640, 360)
 
 
 def oracle_frames(train, test, index):
@@ -143,7 +171,8 @@ def test_the_map_file_round_trips_and_refuses_malformed_files(tmp_path, world_ma
     assert loaded.intrinsics == world_map.intrinsics
     (tmp_path / "junk.map.npz").write_bytes(b"not a zip")
     arrays = {name: getattr(world_map, name) for name in ("keyframe_frames", "keyframe_positions",
-                                                          "keyframe_quaternions", "frame_keyframes", "keypoints",
+                                                          "keyframe_quaternions", "frame_keyframes", "frame_positions",
+                                                          "keypoints",
                                                           "points", "descriptors")}
     cases = {"junk.map.npz": "not a localization map", "missing.map.npz": "no such map file"}
     np.savez(tmp_path / "offsets.map.npz", metadata=json.dumps(world_map.metadata), **arrays,
@@ -181,7 +210,8 @@ def test_the_estimator_publishes_the_geometric_pose_with_the_map_beside_the_mode
 
     _, test = world
     estimator = PoseEstimator(exported)
-    assert estimator.refiner is not None and estimator.refiner.map.metadata["prior_limits"] is not None
+    limits = estimator.refiner.map.metadata["prior_limits"]  # fitted on validation frames that miss themselves
+    assert limits[0] > PRIOR_LIMIT_FLOOR[0] and limits[1] > PRIOR_LIMIT_FLOOR[1]
     estimates = [estimator.estimate_rgb(test.load_image(i)) for i in range(len(test))]
     geometric = [i for i, e in enumerate(estimates) if e.source == GEOMETRIC]
     assert geometric, [e.fallback for e in estimates]
@@ -197,10 +227,15 @@ def test_a_map_of_another_export_is_refused(tmp_path, world_map, exported):
     from eposenet_ros.pose_estimator import PoseEstimator
 
     shutil.copy(exported, tmp_path / "model.onnx")
-    other = replace(world_map, frame_keyframes=world_map.frame_keyframes[:-3])  # a map of fewer frames
-    other.save(tmp_path / "model.map.npz")
-    with pytest.raises(MapError, match="export the model and its map together"):
-        PoseEstimator(tmp_path / "model.onnx")
+    fewer = replace(world_map, frame_keyframes=world_map.frame_keyframes[:-3],
+                    frame_positions=world_map.frame_positions[:-3])
+    elsewhere = replace(world_map, frame_positions=world_map.frame_positions + 0.5)  # as many frames, other ones
+    for other in (fewer, elsewhere):
+        other.save(tmp_path / "model.map.npz")
+        with pytest.raises(MapError, match="export the model and its map together"):
+            PoseEstimator(tmp_path / "model.onnx")
+    world_map.save(tmp_path / "model.map.npz")  # the same frames in the same order: accepted
+    assert PoseEstimator(tmp_path / "model.onnx").refiner is not None
 
 
 def test_eval_scores_the_geometric_pose_as_the_answer(world, exported, tmp_path):
@@ -262,8 +297,8 @@ class WithoutDepth(SubsetDataset):
         return False
 
 
-def triangulation_depth_errors(train, lmap):
-    """Each triangulated point's depth against the depth the renderer drew at its keypoint, relative."""
+def map_depth_errors(train, lmap):
+    """Each map point's depth in its keyframe against the depth the renderer drew at its keypoint, relative."""
     errors = []
     for k, frame in enumerate(lmap.keyframe_frames):
         rows = slice(lmap.feature_offsets[k], lmap.feature_offsets[k + 1])
@@ -281,7 +316,7 @@ def test_without_depth_the_map_triangulates_points_where_the_renderer_drew_them(
     camera = dataset_intrinsics(train)
     lmap = build_map(frames, train.positions, train.quaternions, camera, spacing_m=0.3, spacing_deg=30.0)
     assert lmap.metadata["placement"] == "triangulation" and len(lmap.points) > 300
-    assert np.nanmedian(triangulation_depth_errors(train, lmap)) < 0.02
+    assert np.nanmedian(map_depth_errors(train, lmap)) < 0.02
     wrong = replace(camera, fx=1.2 * camera.fx, fy=1.2 * camera.fy)  # the check fails with the wrong lens
     misplaced = build_map(frames, train.positions, train.quaternions, wrong, spacing_m=0.3, spacing_deg=30.0)
-    assert np.nanmedian(triangulation_depth_errors(train, misplaced)) > 0.05
+    assert np.nanmedian(map_depth_errors(train, misplaced)) > 0.05

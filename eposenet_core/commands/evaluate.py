@@ -93,7 +93,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                "baselines": dict(rows[len(variants):]), **geometric}
     if summary["baselines"]:
         summary["mean_pose_baseline"] = summary["baselines"]["mean training pose"]
-    if sigma is not None:
+    if sigma is not None and np.isfinite(sigma).any():  # geometric frames of a model without uncertainty
         summary["median_position_sigma_m"] = float(np.nanmedian(sigma[:, 0]))
         summary["median_orientation_sigma_deg"] = float(np.degrees(np.nanmedian(sigma[:, 1])))
     write_report(args.out, variants[answer], positions, dataset.positions, summary, dataset.stamps_ns,

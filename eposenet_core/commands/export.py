@@ -30,7 +30,7 @@ from ..runtime.vocabulary import DESCRIPTOR_OUTPUT, PHASE_OUTPUT, names_of_outpu
 from ..runtime.retrieval import APPEARANCE, KEY_KINDS, KEY_VIEWS, LEARNED, SQUARE_VIEW
 from ..evaluation.training_descriptors import build_database
 from ..evaluation.geometric_inference import calibrate_map
-from ..evaluation.map_building import build_map
+from ..evaluation.map_building import PLACEMENTS, build_map
 from ..data.camera_calibration import dataset_intrinsics
 from ..runtime.geometric_pose import GeometricRefiner
 from ..runtime.intrinsics import CameraIntrinsics
@@ -62,7 +62,8 @@ def run_database(payload: Dict[str, Any], model, preprocessing, keys: str = APPE
     return dense, splits
 
 
-def localization_map(dense: TorchPoseModel, splits, intrinsics: Optional[List[float]], path: Path) -> str:
+def localization_map(dense: TorchPoseModel, splits, intrinsics: Optional[List[float]], path: Path,
+                     placement: str = "auto") -> str:
     """Build the run's localization map, fit its calibration on the validation frames, write it to ``path``;
     one line saying what it holds and what validation measured."""
     camera = dataset_intrinsics(splits.train)
@@ -74,7 +75,7 @@ def localization_map(dense: TorchPoseModel, splits, intrinsics: Optional[List[fl
         raise ValueError("--map needs the camera's intrinsics: this data records none (a 7-Scenes folder may "
                          "carry camera_info.yaml); give --intrinsics FX FY CX CY")
     database = dense.retrieval
-    lmap = build_map(splits.train, database.positions, database.quaternions, camera)
+    lmap = build_map(splits.train, database.positions, database.quaternions, camera, placement=placement)
     refiner = GeometricRefiner(lmap)
     report = calibrate_map(dense, refiner, splits.val, len(splits.train))
     lmap.save(path)
@@ -139,6 +140,11 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser.add_argument("--intrinsics", type=float, nargs=4, metavar=("FX", "FY", "CX", "CY"),
                         help="the mapping camera's intrinsics [px, OpenCV's convention], for data that records "
                         "none (default: camera_info.yaml beside a 7-Scenes folder, or 7-Scenes' published values)")
+    parser.add_argument("--map-points", choices=PLACEMENTS, default="auto",
+                        help="how the map's features are placed in 3-D: through the data's depth images, or "
+                        "triangulated between neighbouring training frames (auto: depth where the data has it; "
+                        "7-Scenes' own Kinect depth is not registered to its colour images, so triangulate "
+                        "there; docs/geometric.md)")
     args = parser.parse_args(argv)
     if args.key_view is not None and (not args.retrieval or args.retrieval_keys == LEARNED):
         raise ValueError("--key-view chooses where appearance keys come from; it needs --retrieval-keys appearance")
@@ -150,8 +156,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     model, preprocessing = model_from_checkpoint(payload)
     if args.map and not args.retrieval:
         raise ValueError("--map finds its keyframes through the retrieval; it needs --retrieval")
-    if args.intrinsics is not None and not args.map:
-        raise ValueError("--intrinsics are the mapping camera's; they need --map")
+    if (args.intrinsics is not None or args.map_points != "auto") and not args.map:
+        raise ValueError("--intrinsics and --map-points describe the localization map; they need --map")
     dense, splits = (run_database(payload, model, preprocessing, args.retrieval_keys or APPEARANCE, args.rolled_rule,
                                   args.key_view or SQUARE_VIEW) if args.retrieval else (None, None))
     retrieval = None if dense is None else dense.retrieval
@@ -171,7 +177,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     print(f"wrote {args.output} ({args.format}, {describe_model(meta)}, input "
           f"{preprocessing.crop_size} px{refined}, max abs difference to the checkpoint {diff:.1e})")
     if args.map:
-        print(localization_map(dense, splits, args.intrinsics, map_path))
+        print(localization_map(dense, splits, args.intrinsics, map_path, args.map_points))
     print(json.dumps(meta, indent=1))
     return 0
 

@@ -20,10 +20,12 @@ def read_calibration_yaml(path: Path) -> CameraIntrinsics:
     """Intrinsics from camera_calibration's YAML (image_width, camera_matrix, distortion_coefficients)."""
     try:
         fields = yaml.safe_load(Path(path).read_text())
+        if fields.get("distortion_model", "plumb_bob") not in ("plumb_bob", ""):
+            raise ValueError(f"distortion model '{fields['distortion_model']}'; plumb_bob is the one supported")
         return CameraIntrinsics.from_camera_info({"width": fields["image_width"], "height": fields["image_height"],
                                                   "k": fields["camera_matrix"]["data"],
                                                   "d": fields["distortion_coefficients"]["data"]})
-    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
+    except (OSError, yaml.YAMLError, AttributeError, KeyError, TypeError, ValueError) as exc:
         raise ValueError(f"{path}: not a camera calibration file ({str(exc).splitlines()[0][:120]})") from None
 
 

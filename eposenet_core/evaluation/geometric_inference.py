@@ -3,6 +3,7 @@ validation frames: the sigma calibration of the geometric pose and how far it ma
 prior (docs/geometric.md, "Calibration")."""
 from __future__ import annotations
 
+import copy
 import logging
 from typing import Dict, List, Optional, Tuple
 
@@ -24,29 +25,25 @@ PRIOR_LIMIT_FLOOR = (0.25, 5.0)  # (m, deg): never tighter
 
 def geometric_dataset(model: NamedOutputModel, refiner: GeometricRefiner, dataset: PoseDataset,
                       intrinsics: Optional[CameraIntrinsics] = None, batch_size: int = 16,
-                      candidates_below: Optional[int] = None, check_prior: bool = True
-                      ) -> Tuple[Dict[str, Prediction], List[GeometricAnswer]]:
+                      check_prior: bool = True) -> Tuple[Dict[str, Prediction], List[GeometricAnswer]]:
     """Every frame's regression, lookup and refined pose and, under GEOMETRIC, the pose published with the map
-    (the geometric pose where accepted, else the refined one), with each frame's geometric outcome.
-    ``candidates_below`` offers only database frames below that index (the training frames, for frames the
-    database holds itself); ``check_prior`` false accepts a geometric pose however far from the prior."""
+    (the geometric pose where accepted, else the refined one), with each frame's geometric outcome;
+    ``check_prior`` false accepts a geometric pose however far from the prior."""
     wanted = refiner.settings.retrieved_frames
     parts: Dict[str, List[Prediction]] = {}
     answers: List[GeometricAnswer] = []
+    published: List[Prediction] = []
     index = 0
     for batch, views in batches(model, dataset, batch_size):
-        extra = 0 if candidates_below is None else len(model.retrieval) - candidates_below
-        variants, frames = model.variants_and_frames(batch, views, wanted + extra)
+        variants, frames = model.variants_and_frames(batch, views, wanted)
         if REFINED not in variants:
             raise ValueError("the geometric pose needs a model file with retrieval data (export without "
                              "--no-retrieval)")
-        published = []
         for row in range(len(batch)):
-            offered = frames[row] if candidates_below is None else frames[row][frames[row] < candidates_below]
             prior = [v[row] if v is not None else None for v in variants[REFINED]]
             rgb = dataset.load_image(index)
-            answer = (refiner.refine(rgb, *prior, offered[:wanted], intrinsics) if check_prior else
-                      refiner.solve(rgb, offered[:wanted], intrinsics))
+            answer = (refiner.refine(rgb, *prior, frames[row], intrinsics) if check_prior else
+                      refiner.solve(rgb, frames[row], intrinsics))
             answers.append(answer)
             published.append(Prediction(answer.position[None], answer.quaternion[None],
                                         None if answer.sigma is None else answer.sigma[None])
@@ -55,24 +52,27 @@ def geometric_dataset(model: NamedOutputModel, refiner: GeometricRefiner, datase
             index += 1
         for name, prediction in variants.items():
             parts.setdefault(name, []).append(prediction)
-        parts.setdefault(GEOMETRIC, []).append(_stacked(published))
-    return {name: concatenate(predictions) for name, predictions in parts.items()}, answers
+    combined = {name: concatenate(predictions) for name, predictions in parts.items()}
+    return {**combined, GEOMETRIC: _stacked(published)}, answers
 
 
 def _stacked(parts: List[Prediction]) -> Prediction:
-    """One Prediction of single frames whose sigma some lack (a model without uncertainty keeps NaN there)."""
-    sigma = [np.full((1, 2), np.nan) if p.sigma is None else np.asarray(p.sigma, np.float64).reshape(1, 2)
-             for p in parts]
+    """One Prediction of single frames whose sigma some may lack (NaN there; None when all lack one)."""
+    sigma = None if all(p.sigma is None for p in parts) else np.concatenate(
+        [np.full((1, 2), np.nan) if p.sigma is None else np.asarray(p.sigma, np.float64).reshape(1, 2) for p in parts])
     return Prediction(np.concatenate([p.position for p in parts]), np.concatenate([p.quaternion for p in parts]),
-                      np.concatenate(sigma))
+                      sigma)
 
 
 def calibrate_map(model: NamedOutputModel, refiner: GeometricRefiner, val: PoseDataset, training_frames: int,
                   intrinsics: Optional[CameraIntrinsics] = None) -> Dict[str, float]:
-    """Fit the map's calibration and prior limits on the validation frames (in the map's metadata), with
-    candidates from the training frames alone; the report gives what was fitted and the validation medians."""
-    variants, answers = geometric_dataset(model, refiner, val, intrinsics, candidates_below=training_frames,
-                                          check_prior=False)
+    """Fit the map's calibration and prior limits on the validation frames (in the map's metadata) with the
+    database cut to the ``training_frames`` before them, so that a validation frame neither retrieves itself
+    (its refined pose would err nothing) nor matches itself; the report gives what was fitted and the
+    validation medians."""
+    held_out = copy.copy(model)
+    held_out.retrieval = model.retrieval.first(training_frames)
+    variants, answers = geometric_dataset(held_out, refiner, val, intrinsics, check_prior=False)
     refined, truth = variants[REFINED], (val.positions, val.quaternions)
     shift = np.linalg.norm(refined.position - truth[0], axis=1)
     turn = orientation_error_deg(refined.quaternion, truth[1])

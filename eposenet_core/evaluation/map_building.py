@@ -22,6 +22,7 @@ DEPTH_STEP = 0.05          # a feature whose 3x3 depths spread more than this sh
 TRIANGULATION_PX = 2.0     # largest reprojection error of a triangulated point in either frame
 MIN_PARALLAX_DEG = 1.0     # smallest angle between the two rays of a triangulated point
 PARTNER_MAX_TURN_DEG = 30.0
+PLACEMENTS = ("auto", "depth", "triangulation")
 
 
 def pose_distances(positions: np.ndarray, quaternions: np.ndarray, position: np.ndarray, quaternion: np.ndarray,
@@ -109,12 +110,18 @@ def partner_frame(frames: PoseDataset, index: int, spacing_m: float) -> Optional
 
 def build_map(train: PoseDataset, database_positions: np.ndarray, database_quaternions: np.ndarray,
               intrinsics: CameraIntrinsics, spacing_m: float = SPACING_M, spacing_deg: float = SPACING_DEG,
-              max_features: int = MAP_FEATURES) -> LocalizationMap:
+              max_features: int = MAP_FEATURES, placement: str = "auto") -> LocalizationMap:
     """The map of the training frames ``train``: keyframes among them, and for every retrieval database frame
     (the training frames, then whatever else the database holds, by pose) its nearest keyframe. The
-    calibration and prior limits are left for :func:`eposenet_core.evaluation.map_calibration` to fit."""
+    calibration and prior limits are left for :func:`geometric_inference.calibrate_map` to fit. ``placement``
+    (PLACEMENTS) puts the features in 3-D through the depth images or by triangulation; 'auto': depth where
+    the data has it."""
+    if placement not in PLACEMENTS:
+        raise ValueError(f"map points are placed by one of {', '.join(PLACEMENTS)}, not '{placement}'")
+    if placement == "depth" and not train.has_depth():
+        raise ValueError("--map-points depth: this data has no depth images")
     keyframes = select_keyframes(train.positions, train.quaternions, spacing_m, spacing_deg)
-    use_depth = train.has_depth()
+    use_depth = placement == "depth" or (placement == "auto" and train.has_depth())
     LOG.info("mapping %d keyframes of %d training frames (%s)", len(keyframes), len(train),
              "features placed by depth" if use_depth else "features triangulated with a neighbouring frame")
     offsets, keypoints, points, descriptors = [0], [], [], []
@@ -146,6 +153,7 @@ def build_map(train: PoseDataset, database_positions: np.ndarray, database_quate
                 "spacing_deg": spacing_deg, "placement": "depth" if use_depth else "triangulation",
                 "calibration": None, "prior_limits": None}
     return LocalizationMap(keyframes, train.positions[keyframes].astype(np.float64),
-                           train.quaternions[keyframes].astype(np.float64), nearest, np.asarray(offsets, np.int64),
+                           train.quaternions[keyframes].astype(np.float64), nearest,
+                           np.asarray(database_positions, np.float32), np.asarray(offsets, np.int64),
                            np.concatenate(keypoints).astype(np.float32), np.concatenate(points).astype(np.float32),
                            np.concatenate(descriptors).astype(np.uint8), metadata)

@@ -24,6 +24,7 @@ FRAMES_PER_CANDIDATE = 4  # database frames retrieved per candidate keyframe (ne
 RANSAC_SEED = 0        # OpenCV's RANSAC draws from its global generator: seeded, a frame gives one answer
 # why a frame kept the refined pose (diagnostics keys), or that it took the geometric one
 GEOMETRIC, FEW_MATCHES, FEW_INLIERS, DISAGREES = "geometric", "few_matches", "few_inliers", "disagrees_with_prior"
+DEGENERATE, FAILED = "degenerate_fit", "geometric_error"  # a fit without a finite covariance; an error inside
 
 
 @dataclass(frozen=True)
@@ -62,6 +63,7 @@ class GeometricAnswer:
     quaternion: Optional[np.ndarray] = None
     sigma: Optional[np.ndarray] = None      # calibrated; a map without calibration gives the prior's
     raw_sigma: Optional[np.ndarray] = None  # the PnP fit's own, what the calibration is fitted on
+    detail: str = ""                        # for FAILED: what went wrong
 
     @property
     def accepted(self) -> bool:
@@ -179,6 +181,8 @@ class GeometricRefiner:
         position, rotation, mask, sigma = solved
         inliers = int(mask.sum())
         raw = np.asarray(sigma, np.float64)
+        if not np.all(np.isfinite(raw) & (raw > 0)):
+            return GeometricAnswer(DEGENERATE, count, inliers)
         return GeometricAnswer(GEOMETRIC if inliers >= self.settings.min_inliers else FEW_INLIERS, count, inliers,
                                position, geometry.matrix_to_quaternion(rotation),
                                None if self.factors is None else raw * self.factors, raw)
@@ -186,8 +190,13 @@ class GeometricRefiner:
     def refine(self, rgb: np.ndarray, prior_position: np.ndarray, prior_quaternion: np.ndarray,
                prior_sigma: Optional[np.ndarray], frames: Sequence[int],
                intrinsics: Optional[CameraIntrinsics] = None) -> GeometricAnswer:
-        """:meth:`solve`, then accepted only within :func:`prior_limits` of the network's prior pose."""
-        answer = self.solve(rgb, frames, intrinsics)
+        """:meth:`solve`, then accepted only within :func:`prior_limits` of the network's prior pose; an error
+        inside (OpenCV's, a singular fit, a frame the intrinsics cannot be resized to) is a FAILED answer, so
+        the caller keeps the refined pose."""
+        try:
+            answer = self.solve(rgb, frames, intrinsics)
+        except (cv2.error, np.linalg.LinAlgError, ValueError) as exc:
+            return GeometricAnswer(FAILED, 0, detail=f"{type(exc).__name__}: {str(exc).splitlines()[0][:200]}")
         if not answer.accepted:
             return answer
         limit_m, limit_deg = prior_limits(self.map, prior_sigma)
@@ -211,7 +220,8 @@ def refiner_for(model_path: Path, model: Any, settings: Optional[GeometricSettin
     if retrieval is None:
         raise MapError(f"{path} needs the model's retrieval data, which {model_path} lacks")
     lmap = LocalizationMap.load(path)
-    if len(lmap.frame_keyframes) != len(retrieval):
-        raise MapError(f"{path} maps {len(lmap.frame_keyframes)} frames; the model's retrieval holds "
-                       f"{len(retrieval)}: export the model and its map together")
+    if len(lmap.frame_keyframes) != len(retrieval) or not np.allclose(lmap.frame_positions, retrieval.positions,
+                                                                      atol=1e-3):
+        raise MapError(f"{path} maps other frames ({len(lmap.frame_keyframes)}) than the model's retrieval holds "
+                       f"({len(retrieval)}): export the model and its map together")
     return GeometricRefiner(lmap, settings)

@@ -42,6 +42,9 @@ class CameraIntrinsics:
         a centre at integer c moves to (c + 0.5) s - 0.5)."""
         if (width, height) == (self.width, self.height):
             return self
+        if abs(width * self.height - height * self.width) > 0.01 * width * self.height:
+            raise ValueError(f"a {width}x{height} frame is not the {self.width}x{self.height} camera resized (another "
+                             "aspect ratio: cropped, or another camera); give its own intrinsics (camera_info)")
         sx, sy = width / self.width, height / self.height
         return replace(self, width=int(width), height=int(height), fx=self.fx * sx, fy=self.fy * sy,
                        cx=(self.cx + 0.5) * sx - 0.5, cy=(self.cy + 0.5) * sy - 0.5)

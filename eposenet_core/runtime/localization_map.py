@@ -22,8 +22,16 @@ MAP_FORMAT = 1
 MAP_SUFFIX = ".map.npz"
 _ARRAYS = {  # name: (dtype kind, trailing shape)
     "keyframe_frames": ("i", ()), "keyframe_positions": ("f", (3,)), "keyframe_quaternions": ("f", (4,)),
-    "frame_keyframes": ("i", ()), "feature_offsets": ("i", ()), "keypoints": ("f", (2,)), "points": ("f", (3,)),
-    "descriptors": ("u", (DESCRIPTOR_BYTES,))}
+    "frame_keyframes": ("i", ()), "frame_positions": ("f", (3,)), "feature_offsets": ("i", ()),
+    "keypoints": ("f", (2,)), "points": ("f", (3,)), "descriptors": ("u", (DESCRIPTOR_BYTES,))}
+
+
+def _positive(values: Any, keys: Tuple) -> bool:
+    """Whether ``values`` is a mapping with a positive number (or infinity) under each of ``keys``."""
+    try:
+        return isinstance(values, dict) and all(float(values[k]) > 0 for k in keys)
+    except (KeyError, TypeError, ValueError):
+        return False
 
 
 class MapError(ValueError):
@@ -31,22 +39,23 @@ class MapError(ValueError):
 
 
 def map_path_for(model_path: Path) -> Path:
-    """Where the map of a model file lies: beside it, named after it (model.onnx -> model.map.npz)."""
-    model_path = Path(model_path)
-    return model_path.with_name(model_path.name.split(".")[0] + MAP_SUFFIX)
+    """Where the map of a model file lies: beside it, its suffix replaced (model.onnx -> model.map.npz)."""
+    return Path(model_path).with_suffix(MAP_SUFFIX)
 
 
 @dataclass
 class LocalizationMap:
     """Keyframes (their indices among the retrieval database's frames, their poses), each database frame's
-    nearest keyframe, and per keyframe its features (``feature_offsets`` delimit them): keypoints [px, OpenCV
-    convention], 3-D points in the map frame, SIFT descriptors. ``metadata`` holds the mapping camera's
+    nearest keyframe and position (what ties the map to its model's database), and per keyframe its features
+    (``feature_offsets`` delimit them): keypoints [px, OpenCV convention], 3-D points in the map frame, SIFT
+    descriptors. ``metadata`` holds the mapping camera's
     intrinsics, the detector, the keyframe spacing and the geometric pose's calibration."""
 
     keyframe_frames: np.ndarray
     keyframe_positions: np.ndarray
     keyframe_quaternions: np.ndarray
     frame_keyframes: np.ndarray
+    frame_positions: np.ndarray
     feature_offsets: np.ndarray
     keypoints: np.ndarray
     points: np.ndarray
@@ -85,6 +94,8 @@ class LocalizationMap:
             raise MapError("map arrays disagree on the number of keyframes or features")
         if keyframes == 0:
             raise MapError("the map has no keyframes")
+        if len(self.frame_positions) != len(self.frame_keyframes):
+            raise MapError("map arrays disagree on the number of database frames")
         if self.frame_keyframes.min(initial=0) < 0 or self.frame_keyframes.max(initial=0) >= keyframes:
             raise MapError("the map's frame-to-keyframe table points past its keyframes")
         if not np.all(np.isfinite(self.points)) or not np.all(np.isfinite(self.keyframe_positions)):
@@ -97,6 +108,11 @@ class LocalizationMap:
             self.intrinsics
         except (KeyError, TypeError, ValueError) as exc:
             raise MapError(f"the map's intrinsics are unusable: {exc}") from None
+        calibration, limits = self.metadata.get("calibration"), self.metadata.get("prior_limits")
+        if calibration is not None and not _positive(calibration, ("position", "orientation")):
+            raise MapError(f"the map's calibration {calibration} lacks finite positive factors")
+        if limits is not None and not _positive(dict(enumerate(limits)) if isinstance(limits, list) else None, (0, 1)):
+            raise MapError(f"the map's prior limits {limits} are not two positive numbers [m, deg]")
 
     def save(self, path: Path) -> None:
         path = Path(path)
