@@ -62,9 +62,10 @@ def test_pnp_recovers_the_pose_through_outliers_and_its_sigma_grows_with_the_noi
 
 def test_pnp_with_the_lens_distortion_left_out_misses(pose):
     world, pixels = seen_points(np.random.default_rng(1), *pose)
-    pinhole = CameraIntrinsics(640, 480, 585.0, 585.0, 319.5, 239.5)
-    solved = solve_pnp(world, pixels, pinhole, 1.0, 1000)
-    assert solved is None or np.linalg.norm(solved[0] - pose[0]) > 0.01 or solved[2].mean() < 0.8
+    exact = solve_pnp(world, pixels, CAMERA, 1.0, 1000)
+    assert np.linalg.norm(exact[0] - pose[0]) < 1e-4 and exact[2].all()  # noise-free: every point, exactly
+    pinhole = solve_pnp(world, pixels, CameraIntrinsics(640, 480, 585.0, 585.0, 319.5, 239.5), 1.0, 1000)
+    assert np.linalg.norm(pinhole[0] - pose[0]) > 0.01 and pinhole[2].mean() < 0.8  # the lens left out
 
 
 @pytest.fixture(scope="module")
