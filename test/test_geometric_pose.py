@@ -321,3 +321,14 @@ def test_without_depth_the_map_triangulates_points_where_the_renderer_drew_them(
     wrong = replace(camera, fx=1.2 * camera.fx, fy=1.2 * camera.fy)  # the check fails with the wrong lens
     misplaced = build_map(frames, train.positions, train.quaternions, wrong, spacing_m=0.3, spacing_deg=30.0)
     assert np.nanmedian(map_depth_errors(train, misplaced)) > 0.05
+
+
+def test_a_bags_camera_info_gives_its_intrinsics(tmp_path):
+    from eposenet_core.commands.synth import cli
+    from eposenet_core.data.datasets.bag import BagDataset
+
+    assert cli([str(tmp_path / "bags"), "--world", "room", "--format", "mcap", "--compressed", "--splits", "test",
+                "--rate", "1", "--width", "64", "--max-frames", "2", "--quiet", "--no-shadows"]) == 0
+    bag = BagDataset(tmp_path / "bags" / "test")
+    assert bag.image_topic.endswith("/compressed")
+    assert dataset_intrinsics(bag) == CAMERA.for_size(64, 48)  # CameraModel's, written half a pixel less

@@ -1,6 +1,7 @@
-"""A dataset's camera intrinsics: camera_calibration's YAML beside a 7-Scenes folder (what ``eposenet-synth``
-writes and camera_info_manager reads), else 7-Scenes' published calibration for its 640x480 frames
-(fx = fy = 585, principal point (320, 240)); other formats need them given (``--intrinsics``)."""
+"""A dataset's camera intrinsics: a bag's CameraInfo beside its image topic, camera_calibration's YAML beside a
+7-Scenes folder (what ``eposenet-synth`` writes and camera_info_manager reads), else 7-Scenes' published
+calibration for its 640x480 frames (fx = fy = 585, principal point (320, 240)); Cambridge needs them given
+(``--intrinsics``)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -9,6 +10,8 @@ from typing import Optional
 import yaml
 
 from ..runtime.intrinsics import CameraIntrinsics
+from .bags import read_messages, topic_types
+from .datasets.bag import BagDataset
 from .datasets.base import PoseDataset, SubsetDataset
 from .datasets.seven_scenes import SevenScenesDataset
 
@@ -29,10 +32,34 @@ def read_calibration_yaml(path: Path) -> CameraIntrinsics:
         raise ValueError(f"{path}: not a camera calibration file ({str(exc).splitlines()[0][:120]})") from None
 
 
+def camera_info_topic(image_topic: str) -> str:
+    """image_transport's camera_info beside an image topic (``/camera/image_raw[/compressed]`` ->
+    ``/camera/camera_info``)."""
+    base = image_topic[:-len("/compressed")] if image_topic.endswith("/compressed") else image_topic
+    return base.rsplit("/", 1)[0] + "/camera_info"
+
+
+def bag_intrinsics(bag: BagDataset) -> Optional[CameraIntrinsics]:
+    """The first CameraInfo beside the bag's image topic, or None when the bag has none."""
+    topic = camera_info_topic(bag.image_topic)
+    if topic not in topic_types(bag.bag):
+        return None
+    for item in read_messages(bag.bag, [topic]):
+        info = item.message
+        if info.distortion_model not in ("plumb_bob", ""):
+            raise ValueError(f"{bag.bag}: {topic} has distortion model '{info.distortion_model}'; plumb_bob is "
+                             "the one supported")
+        return CameraIntrinsics.from_camera_info({"width": info.width, "height": info.height, "k": list(info.k),
+                                                  "d": list(info.d)})
+    return None
+
+
 def dataset_intrinsics(dataset: PoseDataset) -> Optional[CameraIntrinsics]:
     """The intrinsics the dataset records or is published with, or None when it says nothing of them."""
     while isinstance(dataset, SubsetDataset):
         dataset = dataset.base
+    if isinstance(dataset, BagDataset):
+        return bag_intrinsics(dataset)
     if not isinstance(dataset, SevenScenesDataset):
         return None
     calibration = dataset.scene / CALIBRATION_FILE
