@@ -2,7 +2,7 @@
 
 Renders the camera-like room world (docs/worlds.md) into a mapping bag and a
 test bag of another route, trains E-PoseNet on
-the CPU, exports it (with its retrieval data), starts the localizer node,
+the CPU, exports it (with its retrieval data and a localization map), starts the localizer node,
 replays the test bag live through it and prints the error table beside the
 mean-pose baseline. Every
 artefact lands in one output folder, named at the end.
@@ -50,16 +50,17 @@ def main() -> int:
           "--epochs", str(args.epochs), "--time-budget", str(args.time_budget), "--seed", str(args.seed),
           *TRAIN_SETTINGS], start)
     # the run folder means best.ckpt, chosen on frames held out of the training bag, never the test bag
-    step("3/6 exporting the escnn model to ONNX with its retrieval data (the node runs it with onnxruntime, "
-         "without torch)", [BIN / "eposenet-export", run, "-o", model], start, stdout=subprocess.DEVNULL)
+    step("3/6 exporting the escnn model to ONNX with its retrieval data and a localization map (the node runs it "
+         "with onnxruntime, without torch)", [BIN / "eposenet-export", run, "-o", model, "--map"], start,
+         stdout=subprocess.DEVNULL)
     env = dict(os.environ, ROS_DOMAIN_ID=os.environ.get("ROS_DOMAIN_ID", "42"),
                ROS_AUTOMATIC_DISCOVERY_RANGE=os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"))
     step("4/6 starting the localizer node and replaying the test bag live through it over DDS",
          [BIN / "replay", bags / "test", "--image-topic", "/camera/image_raw", "--gt-topic", "/ground_truth/pose",
           "--out", replay, "--live", "--model", model, "--rate", "2", "--mean-pose-from", bags / "train"],
          start, env=env)
-    # the same file offline: regression, lookup and refined pose side by side
-    step("5/6 evaluating the file's three answers beside the baselines",
+    # the same file offline: regression, lookup, refined and geometric pose side by side
+    step("5/6 evaluating the file's four answers beside the baselines",
          [BIN / "eposenet-eval", model, bags / "test", "--out", args.out / "eval", "--train-data", bags / "train"],
          start)
     summary = json.loads((args.out / "summary.json").read_text())
@@ -73,7 +74,7 @@ def main() -> int:
           f"dropped {summary['frames_dropped']}")
     print(f"  everything is in {args.out.resolve()}/: bags/ (train, test), run/ (checkpoints, log, curves.png), "
           f"model.onnx, replay/ (estimates bag), summary.json, errors.csv, trajectory.png, error_cdf.png "
-          f"and eval/ (its three answers)")
+          f"and eval/ (its four answers)")
     return 0
 
 
