@@ -54,6 +54,8 @@ class PoseEstimator:
         self.model.refine = refine  # only models whose file carries retrieval data have anything to refine
         self.device = self.model.device
         self.max_image_pixels = max_image_pixels
+        # what predict answers: only models whose file carries retrieval data have anything to refine
+        self.answer = REFINED if refine and getattr(self.model, "retrieval", None) is not None else REGRESSION
         self.refiner = refiner_for(Path(model_path), self.model, geometric) if refine else None
         self.intrinsics: Optional[CameraIntrinsics] = None  # the camera's (camera_info), else the map's
         self.warm_up()
@@ -85,9 +87,7 @@ class PoseEstimator:
             raise RejectedFrame("extreme_aspect_ratio", str(exc)) from exc
         fallback, detail = None, ""
         if self.refiner is None:
-            prediction = self.model.predict(batch, views)
-            source = REFINED if self.model.refine and getattr(self.model, "retrieval", None) is not None \
-                else REGRESSION
+            prediction, source = self.model.predict(batch, views), self.answer
         else:
             variants, frames = self.model.variants_and_frames(batch, views, self.refiner.settings.retrieved_frames)
             prediction, source = variants[REFINED], REFINED
