@@ -332,3 +332,12 @@ def test_a_bags_camera_info_gives_its_intrinsics(tmp_path):
     bag = BagDataset(tmp_path / "bags" / "test")
     assert bag.image_topic.endswith("/compressed")
     assert dataset_intrinsics(bag) == CAMERA.for_size(64, 48)  # CameraModel's, written half a pixel less
+
+
+def test_a_keyframe_without_usable_features_gives_no_points():
+    from eposenet_core.evaluation.map_building import back_projected
+
+    for keypoints in (np.zeros((0, 2), np.float32), np.array([[10.0, 10.0]], np.float32)):
+        keep, points = back_projected(keypoints, np.full((48, 64), np.nan, np.float32), CAMERA.for_size(64, 48),
+                                      np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
+        assert not keep.any() and points.shape == (0, 3)

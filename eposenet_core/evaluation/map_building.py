@@ -57,6 +57,8 @@ def back_projected(keypoints: np.ndarray, depth: np.ndarray, intrinsics: CameraI
     z = depth[rows, cols]
     with np.errstate(invalid="ignore"):
         keep = np.isfinite(around).all(axis=1) & (z > 0) & (np.ptp(around, axis=1) <= DEPTH_STEP * z)
+    if not keep.any():  # a blank wall gives no features, or none with a depth
+        return keep, np.zeros((0, 3))
     rays = cv2.undistortPoints(keypoints[keep].reshape(-1, 1, 2).astype(np.float64), intrinsics.matrix(),
                                intrinsics.coefficients()).reshape(-1, 2)
     camera = np.column_stack([rays, np.ones(len(rays))]) * z[keep, None]
