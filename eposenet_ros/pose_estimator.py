@@ -89,8 +89,8 @@ class PoseEstimator:
         if self.refiner is None:
             prediction, source = self.model.predict(batch, views), self.answer
         else:
-            variants, frames = self.model.variants_and_frames(batch, views, self.refiner.settings.retrieved_frames)
-            prediction, source = variants[REFINED], REFINED
+            prediction, frames = self.model.refined_and_frames(batch, views, self.refiner.settings.retrieved_frames)
+            source = REFINED
             prior = [None if v is None else np.asarray(v[0], np.float64) for v in prediction]
             answer = self.refiner.refine(rgb, *prior, frames[0], self.intrinsics)
             if answer.accepted:

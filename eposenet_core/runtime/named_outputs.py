@@ -60,6 +60,15 @@ class NamedOutputModel:
         variants[REFINED] = self.retrieval.refine(regression, keys, phase)
         return variants, self.retrieval.neighbours(keys, frames)[0] if frames else None
 
+    def refined_and_frames(self, batch: np.ndarray, views: Optional[np.ndarray], frames: int
+                           ) -> Tuple[Prediction, np.ndarray]:
+        """The refined pose and the indices [B, frames] of each frame's most similar database frames: what
+        the geometric pose needs per frame, without the lookup alone that :meth:`variants_and_frames` adds."""
+        values = self.run(batch)
+        keys, phase = self.query_keys(values, batch, views), values[PHASE_OUTPUT]
+        return (self.retrieval.refine(self.regression(values), keys, phase),
+                self.retrieval.neighbours(keys, frames)[0])
+
     def query_keys(self, values: Dict[str, np.ndarray], batch: np.ndarray,
                    views: Optional[np.ndarray] = None) -> np.ndarray:
         """The retrieval keys [B, O, D] of a batch the network answered with ``values``."""
