@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any, Dict, List, Tuple
@@ -49,17 +50,24 @@ LOOKUP16 = "lookup16x12"
 COLUMNS = ((GEOMETRIC, "geometric (published)"), (REFINED, "refined (today)"), (REGRESSION, "regression"),
            (HLOC, "hloc-like, no network"), (LOOKUP16, "16x12 lookup"))
 FINE, COARSE = (0.05, 5.0), (0.25, 2.0)
-DEFAULT_NETWORK = "the trainer's default-size network alone"
 
 
-def seed_answers(run: Path, tests: Dict[str, SevenScenesDataset]) -> Tuple[Dict, Dict, GeometricRefiner, Any]:
+def seed_answers(run: Path, tests: Dict[str, SevenScenesDataset]) -> Tuple[Dict, Dict, GeometricRefiner, Any, Dict]:
     """Per condition the errors of the published geometric pose, the refined pose and the regression of one
-    run, and each condition's fallback share; with the run's refiner and splits (for the baseline)."""
+    run, and each condition's fallback share; with the run's refiner and splits (for the baseline) and what
+    its map holds and cost (build time, file size)."""
     splits = load_splits(run_options(load_checkpoint(run / "best.ckpt")))
     model = load_torch_model(run / "best.ckpt")
     model.retrieval, _ = build_database(model, splits.train, splits.val, APPEARANCE)
+    started = time.perf_counter()
     lmap = build_map(splits.train, model.retrieval.positions, model.retrieval.quaternions,
                      dataset_intrinsics(splits.train))
+    built_s = time.perf_counter() - started
+    with tempfile.TemporaryDirectory() as folder:
+        lmap.save(Path(folder) / "model.map.npz")
+        size = (Path(folder) / "model.map.npz").stat().st_size
+    stats = {"frames": len(splits.train), "keyframes": len(lmap), "points": len(lmap.points), "build_s": built_s,
+             "bytes": size}
     refiner = GeometricRefiner(lmap)
     report = calibrate_map(model, refiner, splits.val, len(splits.train))
     print(f"{run.name}: map of {len(lmap)} keyframes, {len(lmap.points)} points; validation {report}", flush=True)
@@ -69,7 +77,7 @@ def seed_answers(run: Path, tests: Dict[str, SevenScenesDataset]) -> Tuple[Dict,
         errors[condition] = {k: PoseErrors.between(variants[k].position, variants[k].quaternion, test.positions,
                                                    test.quaternions) for k in (GEOMETRIC, REFINED, REGRESSION)}
         fallbacks[condition] = float(np.mean([not o.accepted for o in outcomes]))
-    return errors, fallbacks, refiner, splits
+    return errors, fallbacks, refiner, splits, stats
 
 
 def baseline_answers(refiner: GeometricRefiner, splits, test: SevenScenesDataset) -> Tuple[Dict, float]:
@@ -93,28 +101,11 @@ def baseline_answers(refiner: GeometricRefiner, splits, test: SevenScenesDataset
                                           test.quaternions)}, fell / len(test))
 
 
-def default_size_network(folder: Path) -> Path:
-    """An untrained network of the trainer's default size (N=8, width 1, 225-px crops), as ONNX: the forward a
-    robot running the default model pays, which the geometric stage is added to."""
-    import torch
-
-    from eposenet_core.models.epose_net import EPoseNet, ModelConfig
-    from eposenet_core.runtime.model_files import model_state, save_onnx
-    from eposenet_core.training.trainer import default_kernels
-
-    torch.manual_seed(0)
-    config = ModelConfig(group_order=8, kernels=default_kernels(8))
-    path = folder / "default_size.onnx"
-    save_onnx({"model_config": config.to_dict(), "model": model_state(EPoseNet(config)),
-               "preprocessing": {"image_size": 256, "crop_size": 225}}, path)
-    return path
-
-
 def latency(run: Path, test: SevenScenesDataset, folder: Path, frames: int = 30) -> Dict[str, float]:
     """Median ms per frame of the node's inference path (decode excepted: ``PoseEstimator.estimate_rgb``) on
-    the run exported with ``--map`` as ONNX: the network alone, with the refined pose, with the geometric pose;
-    and of the SIFT detection the geometric stage starts with. Interleaved frame by frame, so all share the
-    machine's noise."""
+    the run exported with ``--map`` as ONNX: the network alone, with the refined pose, with the geometric pose
+    (its features detected while the network runs); and of the SIFT detection alone. Interleaved frame by
+    frame, so all share the machine's noise."""
     from eposenet_core.commands.export import cli as export
     from eposenet_ros.pose_estimator import PoseEstimator
 
@@ -122,8 +113,7 @@ def latency(run: Path, test: SevenScenesDataset, folder: Path, frames: int = 30)
     assert export([str(run), "-o", str(model), "--map"]) == 0
     estimators = {"network alone": PoseEstimator(model, refine=False, num_threads=2),
                   "refined": PoseEstimator(model, geometric=None, num_threads=2),
-                  "geometric": PoseEstimator(model, num_threads=2),
-                  DEFAULT_NETWORK: PoseEstimator(default_size_network(folder), refine=False, num_threads=2)}
+                  "geometric": PoseEstimator(model, num_threads=2)}
     times: Dict[str, List[float]] = {name: [] for name in (*estimators, "SIFT features")}
     max_features = estimators["geometric"].refiner.settings.max_features
     for i in range(min(frames, len(test))):
@@ -150,11 +140,12 @@ def main() -> int:
     start = time.perf_counter()
     out = Path("bench/runs/worlds") / args.world
     tests = {c: SevenScenesDataset(out / "data" / c, "test") for c in CONDITIONS}
-    per_seed, fallbacks = [], []
+    per_seed, fallbacks, maps = [], [], []
     for seed in range(args.seeds):
-        errors, fell, refiner, splits = seed_answers(run_dir(out, "default", None, seed), tests)
+        errors, fell, refiner, splits, built = seed_answers(run_dir(out, "default", None, seed), tests)
         per_seed.append(errors)
         fallbacks.append(fell)
+        maps.append(built)
         if seed == 0:
             baselines = {c: baseline_answers(refiner, splits, test) for c, test in tests.items()}
             timings = latency(run_dir(out, "default", None, seed), tests["same"], out / "geometric_export")
@@ -181,6 +172,7 @@ def main() -> int:
     ratio = {c: float(np.mean(np.median(stacked[c][REFINED][0], 1)
                               / np.maximum(np.median(stacked[c][GEOMETRIC][0], 1), 1e-9))) for c in CONDITIONS}
     forward = timings["network alone"]
+    per_thousand = {k: float(np.mean([m[k] / m["frames"] * 1000 for m in maps])) for k in ("build_s", "bytes")}
     body = "\n".join([
         f"## Geometric pose on the camera-like world `{args.world}` (`bench/geometric.py`)", "",
         f"Machine: {machine()}  ", f"Command: `{command_line()}`  ",
@@ -197,15 +189,16 @@ def main() -> int:
         f"to ONNX with `--map`, 2 threads), median of {min(30, len(tests['same']))} frames of `same` at "
         f"{tests['same'].load_image(0).shape[1]} px, interleaved: "
         + ", ".join(f"{k} {v:.1f} ms" for k, v in timings.items())
-        + f". With the geometric pose over the network alone: {timings['geometric'] / forward:.2f}x; the default-size "
-        f"network plus the geometric stage over it alone: "
-        f"{(timings[DEFAULT_NETWORK] + timings['geometric'] - forward) / timings[DEFAULT_NETWORK]:.2f}x (target <= 2); "
-        f"SIFT is {timings['SIFT features'] / timings['geometric']:.0%} of the geometric path, matching and PnP "
-        f"{(timings['geometric'] - timings['refined'] - timings['SIFT features']) / timings['geometric']:.0%}."])
+        + f". With the geometric pose over the network alone: {timings['geometric'] / forward:.2f}x. Against a "
+        "network of the trainer's default size, through the node: `bench/node_latency.py`.", "",
+        f"Map (mean over seeds): {np.mean([m['keyframes'] for m in maps]):.0f} keyframes of "
+        f"{np.mean([m['frames'] for m in maps]):.0f} training frames, {np.mean([m['points'] for m in maps]):.0f} "
+        f"points; per 1000 mapping frames {per_thousand['build_s']:.0f} s to build (SIFT and depth, one process) "
+        f"and {per_thousand['bytes'] / 1e6:.1f} MB on disk."])
     print(body)
     write_section(f"geometric_{args.world}", body)
     save_json(f"geometric_{args.world}", {"seeds": args.seeds, "intervals": figures, "timings_ms": timings,
-                                          "fallbacks": fallbacks, "refined_over_geometric": ratio,
+                                          "fallbacks": fallbacks, "maps": maps, "refined_over_geometric": ratio,
                                           "medians": {c: {k: [mean_std(e[0])[0], mean_std(e[1])[0]]
                                                           for k, e in stacked[c].items()} for c in CONDITIONS}})
     return 0

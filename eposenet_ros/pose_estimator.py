@@ -6,6 +6,7 @@ preprocessing are numpy/OpenCV and the network runs in onnxruntime.
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional
@@ -45,7 +46,8 @@ class PoseEstimate:
 
 class PoseEstimator:
     """Decodes a camera message, preprocesses it as the model was trained and regresses its pose; with a
-    localization map beside the model file (and ``geometric`` settings), refines it geometrically."""
+    localization map beside the model file (and ``geometric`` settings), refines it geometrically, its local
+    features detected on a thread of their own while the network runs (docs/geometric.md, "Latency")."""
 
     def __init__(self, model_path: Path, device: str = "cpu", max_image_pixels: Optional[int] = None,
                  allow_torchscript: bool = False, num_threads: int = 0, refine: bool = True,
@@ -58,6 +60,7 @@ class PoseEstimator:
         self.answer = REFINED if refine and getattr(self.model, "retrieval", None) is not None else REGRESSION
         self.refiner = refiner_for(Path(model_path), self.model, geometric) if refine else None
         self.intrinsics: Optional[CameraIntrinsics] = None  # the camera's (camera_info), else the map's
+        self.detector = None if self.refiner is None else ThreadPoolExecutor(1, thread_name_prefix="local_features")
         self.warm_up()
 
     def warm_up(self, runs: int = 3) -> None:
@@ -89,10 +92,11 @@ class PoseEstimator:
         if self.refiner is None:
             prediction, source = self.model.predict(batch, views), self.answer
         else:
+            pending = self.detector.submit(self.refiner.features, rgb)
             prediction, frames = self.model.refined_and_frames(batch, views, self.refiner.settings.retrieved_frames)
             source = REFINED
             prior = [None if v is None else np.asarray(v[0], np.float64) for v in prediction]
-            answer = self.refiner.refine(rgb, *prior, frames[0], self.intrinsics)
+            answer = self.refiner.refine(rgb, *prior, frames[0], self.intrinsics, pending)
             if answer.accepted:
                 prediction = (answer.position[None], answer.quaternion[None],
                               None if answer.sigma is None else answer.sigma[None])

@@ -163,6 +163,28 @@ def test_a_map_far_from_the_prior_falls_back(world, world_map):
     assert near.source == GEOMETRIC and far.source == "disagrees_with_prior"
 
 
+def test_features_detected_elsewhere_are_the_ones_solved_and_their_errors_fall_back(world, world_map):
+    from concurrent.futures import ThreadPoolExecutor
+
+    import cv2
+
+    train, test = world
+    refiner = GeometricRefiner(world_map)
+    rgb, frames = test.load_image(0), oracle_frames(train, test, 0)
+    here = refiner.solve(rgb, frames)
+    with ThreadPoolExecutor(1) as pool:
+        elsewhere = refiner.solve(rgb, frames, pending=pool.submit(refiner.features, rgb))
+        other_frame = refiner.solve(rgb, frames, pending=pool.submit(refiner.features, np.zeros_like(rgb)))
+
+        def broken():
+            raise cv2.error("detector failed")
+
+        failed = refiner.refine(rgb, test.positions[0], test.quaternions[0], None, frames, pending=pool.submit(broken))
+    assert here.accepted and np.allclose(elsewhere.position, here.position) and elsewhere.matches == here.matches
+    assert other_frame.source == "few_matches" and other_frame.matches == 0  # a blank frame's features, not rgb's
+    assert failed.source == "geometric_error" and "detector failed" in failed.detail
+
+
 def test_the_map_file_round_trips_and_refuses_malformed_files(tmp_path, world_map):
     path = map_path_for(tmp_path / "model.onnx")
     assert path.name == "model.map.npz"

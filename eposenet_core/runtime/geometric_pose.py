@@ -5,6 +5,7 @@ the caller keeps the refined pose (docs/geometric.md). numpy and OpenCV.
 """
 from __future__ import annotations
 
+from concurrent.futures import Future
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Dict, Optional, Sequence, Tuple
@@ -25,6 +26,7 @@ RANSAC_SEED = 0        # OpenCV's RANSAC draws from its global generator: seeded
 # why a frame kept the refined pose (diagnostics keys), or that it took the geometric one
 GEOMETRIC, FEW_MATCHES, FEW_INLIERS, DISAGREES = "geometric", "few_matches", "few_inliers", "disagrees_with_prior"
 DEGENERATE, FAILED = "degenerate_fit", "geometric_error"  # a fit without a finite covariance; an error inside
+Features = Tuple[np.ndarray, np.ndarray]  # a frame's keypoints [N, 2] and descriptors [N, 128]
 
 
 @dataclass(frozen=True)
@@ -155,13 +157,19 @@ class GeometricRefiner:
         calibration: Optional[Dict[str, float]] = lmap.metadata.get("calibration")
         self.factors = None if not calibration else np.array([calibration["position"], calibration["orientation"]])
 
-    def solve(self, rgb: np.ndarray, frames: Sequence[int], intrinsics: Optional[CameraIntrinsics] = None
-              ) -> GeometricAnswer:
+    def features(self, rgb: np.ndarray) -> Features:
+        """The frame's local features as the map's were detected: what :meth:`solve` matches. It needs no
+        retrieval, so a caller may compute it while the network runs (``pending`` below)."""
+        return detect(rgb, self.settings.max_features)
+
+    def solve(self, rgb: np.ndarray, frames: Sequence[int], intrinsics: Optional[CameraIntrinsics] = None,
+              pending: Optional["Future[Features]"] = None) -> GeometricAnswer:
         """The geometric pose of an RGB frame from the keyframes nearest the retrieved database ``frames``
-        (no prior check); ``intrinsics`` of the frame's camera, by default the map's scaled to its size."""
+        (no prior check); ``intrinsics`` of the frame's camera, by default the map's scaled to its size;
+        ``pending`` the frame's :meth:`features` being computed elsewhere, else they are computed here."""
         height, width = rgb.shape[:2]
         intrinsics = (intrinsics or self.map.intrinsics).for_size(width, height)
-        keypoints, descriptors = detect(rgb, self.settings.max_features)
+        keypoints, descriptors = self.features(rgb) if pending is None else pending.result()
         points, pixels, used = [], [], np.zeros(len(keypoints), bool)
         for keyframe in candidate_keyframes(self.map, frames, self.settings.candidates):
             map_points, map_descriptors = self.map.features(int(keyframe))
@@ -189,12 +197,13 @@ class GeometricRefiner:
 
     def refine(self, rgb: np.ndarray, prior_position: np.ndarray, prior_quaternion: np.ndarray,
                prior_sigma: Optional[np.ndarray], frames: Sequence[int],
-               intrinsics: Optional[CameraIntrinsics] = None) -> GeometricAnswer:
+               intrinsics: Optional[CameraIntrinsics] = None, pending: Optional["Future[Features]"] = None
+               ) -> GeometricAnswer:
         """:meth:`solve`, then accepted only within :func:`prior_limits` of the network's prior pose; an error
         inside (OpenCV's, a singular fit, a frame the intrinsics cannot be resized to) is a FAILED answer, so
         the caller keeps the refined pose."""
         try:
-            answer = self.solve(rgb, frames, intrinsics)
+            answer = self.solve(rgb, frames, intrinsics, pending)
         except (cv2.error, np.linalg.LinAlgError, ValueError) as exc:
             return GeometricAnswer(FAILED, 0, detail=f"{type(exc).__name__}: {str(exc).splitlines()[0][:200]}")
         if not answer.accepted:
