@@ -18,7 +18,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Any, Dict, List, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 
@@ -32,6 +32,7 @@ from stats import mean_std  # noqa: E402
 from eposenet_core.commands.train import load_splits, run_options  # noqa: E402
 from eposenet_core.data.camera_calibration import dataset_intrinsics  # noqa: E402
 from eposenet_core.data.camera_world.worlds import CONDITIONS, WORLDS  # noqa: E402
+from eposenet_core.data.datasets.base import PoseDataset  # noqa: E402
 from eposenet_core.data.datasets.seven_scenes import SevenScenesDataset  # noqa: E402
 from eposenet_core.evaluation.baselines import thumbnails  # noqa: E402
 from eposenet_core.evaluation.geometric_inference import calibrate_map, geometric_dataset  # noqa: E402
@@ -40,6 +41,7 @@ from eposenet_core.evaluation.metrics import PoseErrors  # noqa: E402
 from eposenet_core.evaluation.training_descriptors import build_database  # noqa: E402
 from eposenet_core.runtime.checkpoint import load_checkpoint  # noqa: E402
 from eposenet_core.runtime.geometric_pose import GEOMETRIC, GeometricRefiner  # noqa: E402
+from eposenet_core.runtime.intrinsics import CameraIntrinsics  # noqa: E402
 from eposenet_core.runtime.local_features import detect  # noqa: E402
 from eposenet_core.runtime.model_files import load_torch_model  # noqa: E402
 from eposenet_core.runtime.named_outputs import REFINED, REGRESSION  # noqa: E402
@@ -52,16 +54,18 @@ COLUMNS = ((GEOMETRIC, "geometric (published)"), (REFINED, "refined (today)"), (
 FINE, COARSE = (0.05, 5.0), (0.25, 2.0)
 
 
-def seed_answers(run: Path, tests: Dict[str, SevenScenesDataset]) -> Tuple[Dict, Dict, GeometricRefiner, Any, Dict]:
+def seed_answers(run: Path, tests: Dict[str, PoseDataset], intrinsics: Optional[CameraIntrinsics] = None
+                 ) -> Tuple[Dict, Dict, GeometricRefiner, Any, Dict]:
     """Per condition the errors of the published geometric pose, the refined pose and the regression of one
-    run, and each condition's fallback share; with the run's refiner and splits (for the baseline) and what
-    its map holds and cost (build time, file size)."""
+    run, and each condition's fallback reasons (shares of its frames); with the run's refiner and splits (for
+    the baseline) and what its map holds and cost (build time, file size). ``intrinsics``: the camera's, by
+    default what the training data records."""
     splits = load_splits(run_options(load_checkpoint(run / "best.ckpt")))
     model = load_torch_model(run / "best.ckpt")
     model.retrieval, _ = build_database(model, splits.train, splits.val, APPEARANCE)
     started = time.perf_counter()
     lmap = build_map(splits.train, model.retrieval.positions, model.retrieval.quaternions,
-                     dataset_intrinsics(splits.train))
+                     intrinsics or dataset_intrinsics(splits.train))
     built_s = time.perf_counter() - started
     with tempfile.TemporaryDirectory() as folder:
         lmap.save(Path(folder) / "model.map.npz")
@@ -76,11 +80,12 @@ def seed_answers(run: Path, tests: Dict[str, SevenScenesDataset]) -> Tuple[Dict,
         variants, outcomes = geometric_dataset(model, refiner, test)
         errors[condition] = {k: PoseErrors.between(variants[k].position, variants[k].quaternion, test.positions,
                                                    test.quaternions) for k in (GEOMETRIC, REFINED, REGRESSION)}
-        fallbacks[condition] = float(np.mean([not o.accepted for o in outcomes]))
+        reasons = [o.source for o in outcomes if not o.accepted]
+        fallbacks[condition] = {reason: reasons.count(reason) / len(outcomes) for reason in sorted(set(reasons))}
     return errors, fallbacks, refiner, splits, stats
 
 
-def baseline_answers(refiner: GeometricRefiner, splits, test: SevenScenesDataset) -> Tuple[Dict, float]:
+def baseline_answers(refiner: GeometricRefiner, splits, test: PoseDataset) -> Tuple[Dict, float]:
     """The hloc-like baseline and the 16x12 lookup on ``test``: candidates from the 16x12 lookup over the
     database frames (training, then validation frames), its nearest frame's pose where PnP fails."""
     database = np.concatenate([thumbnails(splits.train), thumbnails(splits.val)])
@@ -126,6 +131,39 @@ def latency(run: Path, test: SevenScenesDataset, folder: Path, frames: int = 30)
     return {name: 1000 * float(np.median(values)) for name, values in times.items()}
 
 
+def answer_table(per_seed: List[Dict], baselines: Dict, fallbacks: List[Dict], label: str
+                 ) -> Tuple[Dict[str, Dict[str, Errors]], List[str], List[str], Dict]:
+    """(each answer's errors stacked over seeds, the table with a row per test set, the differences of the
+    geometric pose from the refined pose and the hloc-like baseline, their figures) of :func:`seed_answers`'
+    results per seed and :func:`baseline_answers`' per test set."""
+    seeds, stacked = len(per_seed), {}
+    for c in per_seed[0]:
+        stacked[c] = {k: (np.stack([s[c][k].position_m for s in per_seed]),
+                          np.stack([s[c][k].orientation_deg for s in per_seed]))
+                      for k in (GEOMETRIC, REFINED, REGRESSION)}
+        for k in (HLOC, LOOKUP16):
+            stacked[c][k] = (np.tile(baselines[c][0][k].position_m, (seeds, 1)),
+                             np.tile(baselines[c][0][k].orientation_deg, (seeds, 1)))
+    lines = [f"| {label} | " + " | ".join(name for _, name in COLUMNS) + " | fallback: geometric / hloc-like |",
+             "|---" * (len(COLUMNS) + 2) + "|"]
+    findings, figures = [], {}
+    for c in stacked:
+        fell = np.mean([fallen(f[c]) for f in fallbacks])
+        lines.append(f"| {c} | " + " | ".join(cell(stacked[c][k]) for k, _ in COLUMNS)
+                     + f" | {fell:.2f} / {baselines[c][1]:.2f} |")
+        for other in (REFINED, HLOC):
+            line, figures[f"{c}_minus_{other}"] = compare(f"{c}: geometric minus {dict(COLUMNS)[other]}",
+                                                          stacked[c][GEOMETRIC], stacked[c][other],
+                                                          paired_seeds=True)
+            findings.append(line)
+    return stacked, lines, findings, figures
+
+
+def fallen(reasons: Dict[str, float]) -> float:
+    """The share of frames that fell back, whatever the reason."""
+    return float(sum(reasons.values()))
+
+
 def cell(errors: Errors) -> str:
     (p, _), (o, _) = mean_std(errors[0]), mean_std(errors[1])
     fine, coarse = within(errors, *FINE)[0], within(errors, *COARSE)[0]
@@ -149,26 +187,7 @@ def main() -> int:
         if seed == 0:
             baselines = {c: baseline_answers(refiner, splits, test) for c, test in tests.items()}
             timings = latency(run_dir(out, "default", None, seed), tests["same"], out / "geometric_export")
-    stacked: Dict[str, Dict[str, Errors]] = {}
-    for c in CONDITIONS:
-        model_answers = (GEOMETRIC, REFINED, REGRESSION)
-        stacked[c] = {k: (np.stack([s[c][k].position_m for s in per_seed]),
-                          np.stack([s[c][k].orientation_deg for s in per_seed])) for k in model_answers}
-        for k in (HLOC, LOOKUP16):
-            stacked[c][k] = (np.tile(baselines[c][0][k].position_m, (args.seeds, 1)),
-                             np.tile(baselines[c][0][k].orientation_deg, (args.seeds, 1)))
-    lines = ["| condition | " + " | ".join(label for _, label in COLUMNS) + " | fallback: geometric / hloc-like |",
-             "|---" * (len(COLUMNS) + 2) + "|"]
-    findings, figures = [], {}
-    for c in CONDITIONS:
-        fell = np.mean([f[c] for f in fallbacks])
-        lines.append(f"| {c} | " + " | ".join(cell(stacked[c][k]) for k, _ in COLUMNS)
-                     + f" | {fell:.2f} / {baselines[c][1]:.2f} |")
-        for other in (REFINED, HLOC):
-            line, figures[f"{c}_minus_{other}"] = compare(f"{c}: geometric minus {dict(COLUMNS)[other]}",
-                                                          stacked[c][GEOMETRIC], stacked[c][other],
-                                                          paired_seeds=True)
-            findings.append(line)
+    stacked, lines, findings, figures = answer_table(per_seed, baselines, fallbacks, "condition")
     ratio = {c: float(np.mean(np.median(stacked[c][REFINED][0], 1)
                               / np.maximum(np.median(stacked[c][GEOMETRIC][0], 1), 1e-9))) for c in CONDITIONS}
     forward = timings["network alone"]
