@@ -244,6 +244,15 @@ def test_the_estimator_publishes_the_geometric_pose_with_the_map_beside_the_mode
     assert without.refiner is None and without.estimate_rgb(test.load_image(0)).source == "refined"
 
 
+def test_a_depth_topic_is_refused_without_a_map_or_a_bag(exported, tmp_path):
+    run = exported.parent / "run"
+    for extra, expected in (([], "they need --map"), (["--map"], "reads depth images from a bag; this run's data "
+                                                               "is 7scenes")):
+        result = run_command("export", [str(run), "-o", str(tmp_path / "m.onnx"), "--depth-topic", "/d", *extra])
+        assert result.returncode == 2 and expected in result.stderr, result.stderr
+    assert not (tmp_path / "m.onnx").exists()
+
+
 def test_a_map_of_another_export_is_refused(tmp_path, world_map, exported):
     import shutil
 

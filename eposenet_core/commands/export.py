@@ -32,6 +32,8 @@ from ..evaluation.training_descriptors import build_database
 from ..evaluation.geometric_inference import calibrate_map
 from ..evaluation.map_building import PLACEMENTS, build_map
 from ..data.camera_calibration import dataset_intrinsics
+from ..data.datasets.bag import BagDataset
+from ..data.datasets.base import PoseDataset, SubsetDataset
 from ..runtime.geometric_pose import GeometricRefiner
 from ..runtime.intrinsics import CameraIntrinsics
 from ..runtime.localization_map import map_path_for
@@ -60,6 +62,16 @@ def run_database(payload: Dict[str, Any], model, preprocessing, keys: str = APPE
     dense.retrieval, _ = build_database(dense, splits.train, splits.val, keys, rolled_rule=rolled_rule,
                                         key_view=key_view)
     return dense, splits
+
+
+def depth_from_topic(dataset: PoseDataset, topic: str) -> None:
+    """Give the bag behind ``dataset`` (a split of it) its depth images from ``topic``."""
+    while isinstance(dataset, SubsetDataset):
+        dataset = dataset.base
+    if not isinstance(dataset, BagDataset):
+        raise ValueError(f"--depth-topic reads depth images from a bag; this run's data is "
+                         f"{dataset.summary()['format']}")
+    dataset.use_depth(topic)
 
 
 def localization_map(dense: TorchPoseModel, splits, intrinsics: Optional[List[float]], path: Path,
@@ -145,6 +157,9 @@ def main(argv: Optional[List[str]] = None) -> int:
                         "triangulated between neighbouring training frames (auto: depth where the data has it; "
                         "7-Scenes' own Kinect depth is not registered to its colour images, so triangulate "
                         "there; docs/geometric.md)")
+    parser.add_argument("--depth-topic", help="for a run trained on a bag: its depth image topic, registered to the "
+                        "colour image (16UC1 mm or 32FC1 m, e.g. a RealSense's /camera/aligned_depth_to_color/"
+                        "image_raw); the map's points are then placed by depth")
     args = parser.parse_args(argv)
     if args.key_view is not None and (not args.retrieval or args.retrieval_keys == LEARNED):
         raise ValueError("--key-view chooses where appearance keys come from; it needs --retrieval-keys appearance")
@@ -156,11 +171,13 @@ def main(argv: Optional[List[str]] = None) -> int:
     model, preprocessing = model_from_checkpoint(payload)
     if args.map and not args.retrieval:
         raise ValueError("--map finds its keyframes through the retrieval; it needs --retrieval")
-    if (args.intrinsics is not None or args.map_points != "auto") and not args.map:
-        raise ValueError("--intrinsics and --map-points describe the localization map; they need --map")
+    if (args.intrinsics is not None or args.map_points != "auto" or args.depth_topic) and not args.map:
+        raise ValueError("--intrinsics, --map-points and --depth-topic describe the localization map; they need --map")
     dense, splits = (run_database(payload, model, preprocessing, args.retrieval_keys or APPEARANCE, args.rolled_rule,
                                   args.key_view or SQUARE_VIEW) if args.retrieval else (None, None))
     retrieval = None if dense is None else dense.retrieval
+    if args.depth_topic:
+        depth_from_topic(splits.train, args.depth_topic)
     map_path = map_path_for(args.output)
     if not args.map:
         map_path.unlink(missing_ok=True)  # an older export's map would not fit this file's retrieval

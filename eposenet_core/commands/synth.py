@@ -9,7 +9,8 @@ recording as the training split and the test route under ``--condition`` as the 
 depth in millimetres where the world has it, 4x4 camera-to-world pose) with ``camera_info.yaml`` beside
 it. ``mcap`` writes the bag folders OUT/train and OUT/test, each with /camera/image_raw
 (sensor_msgs/Image, rgb8; with ``--compressed`` /camera/image_raw/compressed, JPEG CompressedImage),
-/camera/camera_info (CameraInfo) and /ground_truth/pose (PoseStamped in frame ``map``).
+/camera/camera_info (CameraInfo) and /ground_truth/pose (PoseStamped in frame ``map``); with ``--depth``
+also the rendered depth registered to the colour image (16UC1 millimetres).
 """
 from __future__ import annotations
 
@@ -38,6 +39,7 @@ LOG = logging.getLogger("eposenet.synth")
 IMAGE_TOPIC = "/camera/image_raw"
 COMPRESSED_TOPIC = "/camera/image_raw/compressed"
 CAMERA_INFO_TOPIC = "/camera/camera_info"
+DEPTH_TOPIC = "/camera/aligned_depth_to_color/image_raw"  # where a RealSense publishes depth registered to colour
 POSE_TOPIC = "/ground_truth/pose"
 FRAME_PERIOD_NS = 100_000_000  # the built-in room: 10 Hz
 START_NS = 1_700_000_000 * 1_000_000_000
@@ -139,11 +141,22 @@ def write_7scenes(out: Path, recordings: List[Recording], quiet: bool) -> None:
             np.savetxt(f"{stem}.pose.txt", geometry.pose_to_matrix(frame.position, frame.quaternion), fmt="%.9f")
 
 
-def write_bag(out: Path, recording: Recording, compressed: bool, quiet: bool) -> None:
+def depth_message(ns: int, depth: np.ndarray) -> Dict:
+    """A 16UC1 depth Image in millimetres (0 where there is none), stamped like its colour frame."""
+    millimetres = np.where(depth > 0, np.round(depth * 1000.0), 0)
+    raw = np.clip(millimetres, 0, np.iinfo(np.uint16).max - 1).astype("<u2")
+    h, w = raw.shape
+    return {"header": header(ns, CAMERA_FRAME), "height": h, "width": w, "encoding": "16UC1", "is_bigendian": 0,
+            "step": 2 * w, "data": raw.tobytes()}
+
+
+def write_bag(out: Path, recording: Recording, compressed: bool, quiet: bool, depth: bool = False) -> None:
     info = recording.camera_info
     with BagWriter(out) as writer:
         for frame in tqdm(recording.frames(), total=recording.count, desc=out.name, disable=quiet, leave=False):
             ns = frame.stamp_ns
+            if depth and frame.depth is not None:
+                writer.write(DEPTH_TOPIC, "sensor_msgs/Image", depth_message(ns, frame.depth), ns)
             if compressed:
                 writer.write(COMPRESSED_TOPIC, "sensor_msgs/CompressedImage",
                              {"header": header(ns, CAMERA_FRAME), "format": "rgb8; jpeg compressed bgr8",
@@ -175,6 +188,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     worlds.add_argument("--max-frames", type=int, default=0, metavar="N",
                         help="write only the first N frames of each recording")
     worlds.add_argument("--compressed", action="store_true", help="bags carry JPEG CompressedImage")
+    worlds.add_argument("--depth", action="store_true",
+                        help=f"bags also carry the rendered depth on {DEPTH_TOPIC} (16UC1, millimetres); 7-Scenes "
+                        "folders always do")
     worlds.add_argument("--no-shadows", dest="shadows", action="store_false",
                         help="no shadow map (about twice as fast)")
     worlds.add_argument("--no-motion-blur", dest="motion_blur", action="store_false",
@@ -187,10 +203,10 @@ def main(argv: Optional[List[str]] = None) -> int:
         raise ValueError("--max-frames must be >= 0")
     args.splits = list(dict.fromkeys(args.splits))
     world_only = (args.condition != "same", args.compressed, sorted(args.splits) != sorted(SPLITS), args.rate != 30.0,
-                  args.width != 640, args.max_frames != 0, not args.shadows, not args.motion_blur)
+                  args.width != 640, args.max_frames != 0, not args.shadows, not args.motion_blur, args.depth)
     if args.world is None and any(world_only):
-        raise ValueError("--condition, --splits, --rate, --width, --max-frames, --compressed, --no-shadows and "
-                         "--no-motion-blur need --world")
+        raise ValueError("--condition, --splits, --rate, --width, --max-frames, --compressed, --no-shadows, "
+                         "--no-motion-blur and --depth need --world")
     if args.condition != "same" and "test" not in args.splits:
         raise ValueError(f"--condition {args.condition} names the test recording, which --splits leaves out")
     recordings = world_recordings(args) if args.world else builtin_recordings(args)
@@ -198,7 +214,8 @@ def main(argv: Optional[List[str]] = None) -> int:
         write_7scenes(args.out, recordings, args.quiet)
     else:
         for recording in recordings:
-            write_bag(args.out / SPLIT_FOLDERS[recording.split][3], recording, args.compressed, args.quiet)
+            write_bag(args.out / SPLIT_FOLDERS[recording.split][3], recording, args.compressed, args.quiet,
+                      args.depth)
     info = recordings[0].camera_info
     counts = " and ".join(f"{r.count} {r.split}" for r in recordings)
     source = f"world '{args.world}' ({args.condition})" if args.world else "the built-in room"

@@ -122,6 +122,35 @@ def decode_compressed(format_name: str, data, max_pixels: Optional[int] = None) 
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
 
+DEPTH_ENCODINGS = ("16uc1", "mono16", "32fc1")  # millimetres (0: none), metres (0, NaN or inf: none)
+
+
+def decode_depth(message) -> np.ndarray:
+    """Depth [m] along the optical axis (float32 [H, W], NaN where the sensor saw nothing) of a depth Image
+    message: 16UC1 in millimetres, as RealSense and Kinect drivers publish it, or 32FC1 in metres (REP 118)."""
+    key = message.encoding.lower()
+    if key not in DEPTH_ENCODINGS:
+        raise ImageDecodeError("unknown_encoding", f"depth encoding '{message.encoding}' is not one of 16UC1 "
+                               "(millimetres) or 32FC1 (metres)")
+    width, height, step = message.width, message.height, message.step
+    _check_size(width, height, None)
+    bpp = 2 if key != "32fc1" else 4
+    buf = _as_bytes(message.data)
+    if step < width * bpp or buf.size < step * height:
+        raise ImageDecodeError("short_data", f"depth data of {buf.size} bytes, step {step}, does not hold "
+                               f"{width}x{height} pixels of {bpp} bytes")
+    rows = np.ascontiguousarray(buf[: step * height].reshape(height, step)[:, :width * bpp])
+    order = ">" if message.is_bigendian else "<"
+    if key == "32fc1":
+        metres = rows.view(order + "f4").reshape(height, width).astype(np.float32)
+        metres[~(np.isfinite(metres) & (metres > 0))] = np.nan
+        return metres
+    raw = rows.view(order + "u2").reshape(height, width)
+    metres = raw.astype(np.float32) / 1000.0
+    metres[(raw == 0) | (raw == np.iinfo(np.uint16).max)] = np.nan
+    return metres
+
+
 def decode_message(message, compressed: bool, max_pixels: Optional[int] = None) -> np.ndarray:
     """RGB array of an Image or CompressedImage message: an rclpy message or a decoded bag record."""
     if compressed:

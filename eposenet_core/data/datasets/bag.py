@@ -8,7 +8,7 @@ from typing import Dict, Iterator, Optional, Tuple
 import numpy as np
 
 from ..bags import BagError, pose_of_message, read_messages, stamp_to_ns, topic_types
-from ..image_codec import ImageDecodeError, decode_message
+from ..image_codec import ImageDecodeError, decode_depth, decode_message
 from ..pose_matching import MatchedPoses, match_poses
 from ..tf_poses import TF_TOPICS, bag_tf_tree
 from ..tf_tree import TfError
@@ -17,6 +17,7 @@ from .base import PoseDataset
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 POSE_TYPES = ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PoseWithCovarianceStamped",
               "nav_msgs/msg/Odometry")
+DEPTH_GAP_NS = 15_000_000  # a depth image registered to a colour frame is stamped within half a 30 Hz frame of it
 LOG = logging.getLogger(__name__)
 
 
@@ -65,6 +66,7 @@ class BagDataset(PoseDataset):
     """
 
     sequential = True
+    depth_topic: Optional[str] = None
 
     def __init__(self, bag: Path, image_topic: Optional[str] = None, pose_topic: Optional[str] = None,
                  max_gap_s: float = 0.1, pose_tf: Optional[Tuple[str, str]] = None):
@@ -115,6 +117,49 @@ class BagDataset(PoseDataset):
         if len(self) == 0:
             raise BagError(f"{self.bag}: no image on {self.image_topic} lies within {max_gap_s} s of a pose")
 
+    def use_depth(self, topic: str) -> None:
+        """Take each frame's depth from ``topic`` (sensor_msgs/Image, 16UC1 mm or 32FC1 m, registered to the
+        colour image, as a RealSense's ``aligned_depth_to_color``): the depth image stamped nearest each
+        frame within :data:`DEPTH_GAP_NS`; a frame with none gets no depth (NaN)."""
+        self.depth_topic = pick_topic(topic_types(self.bag), topic, IMAGE_TYPES[:1], "depth", "--depth-topic")
+        stamps = np.array([message_stamp_ns(item.message, item.log_time_ns)
+                           for item in read_messages(self.bag, [self.depth_topic])], dtype=np.int64)
+        if len(stamps) == 0:
+            raise BagError(f"{self.bag}: no messages on depth topic {self.depth_topic}")
+        order = np.argsort(stamps, kind="stable")
+        after = np.clip(np.searchsorted(stamps[order], self.stamps_ns), 0, len(stamps) - 1)
+        before = np.maximum(after - 1, 0)
+        earlier = np.abs(stamps[order[before]] - self.stamps_ns) <= np.abs(stamps[order[after]] - self.stamps_ns)
+        nearest = order[np.where(earlier, before, after)]  # each frame's depth message, in bag order
+        close = np.abs(stamps[nearest] - self.stamps_ns) <= DEPTH_GAP_NS
+        self._depth_messages = np.where(close, nearest, -1)
+        if not close.any():
+            raise BagError(f"{self.bag}: no depth image on {self.depth_topic} lies within "
+                           f"{DEPTH_GAP_NS / 1e6:.0f} ms of a frame on {self.image_topic}")
+        if not close.all():
+            LOG.warning("%s: %d of %d frames have no depth image within %.0f ms on %s", self.bag,
+                        int((~close).sum()), len(self), DEPTH_GAP_NS / 1e6, self.depth_topic)
+
+    def has_depth(self) -> bool:
+        return self.depth_topic is not None
+
+    def load_depth(self, index: int) -> np.ndarray:
+        """The frame's depth [m] from the depth topic (:meth:`use_depth`): a scan of the bag up to it."""
+        if not self.has_depth():
+            return super().load_depth(index)
+        target = int(self._depth_messages[index])
+        if target < 0:
+            image = self.load_image(index)
+            return np.full(image.shape[:2], np.nan, np.float32)
+        for position, item in enumerate(read_messages(self.bag, [self.depth_topic])):
+            if position == target:
+                try:
+                    return decode_depth(item.message)
+                except ImageDecodeError as exc:
+                    raise BagError(f"{self.bag}: depth image on {self.depth_topic} at {item.log_time_ns}: "
+                                   f"{exc}") from exc
+        raise BagError(f"{self.bag}: depth image {target} of {self.depth_topic} not found on a second read")
+
     def _tf_match(self, stamps_ns: np.ndarray, max_gap_ns: int) -> MatchedPoses:
         """The pose of CHILD in WORLD at each image stamp, with non-finite results counted as bad poses."""
         try:
@@ -160,6 +205,7 @@ class BagDataset(PoseDataset):
     def summary(self) -> Dict:
         return {"format": "bag", "path": str(self.bag), "image_topic": self.image_topic,
                 "pose_topic": self.pose_topic, "pose_tf": list(self.pose_tf) if self.pose_tf else None,
+                "depth_topic": self.depth_topic,
                 "frames": len(self),
                 "dropped_no_pose": self.dropped_no_pose, "dropped_undecodable": self.dropped_undecodable,
                 "skipped_bad_poses": self.skipped_bad_poses}
