@@ -76,8 +76,9 @@ def calibrate_map(model: NamedOutputModel, refiner: GeometricRefiner, val: PoseD
     refined, truth = variants[REFINED], (val.positions, val.quaternions)
     shift = np.linalg.norm(refined.position - truth[0], axis=1)
     turn = orientation_error_deg(refined.quaternion, truth[1])
+    # no two orientations lie more than 180 deg apart, so a wider orientation limit is none and is written as 180
     limits = [max(PRIOR_LIMIT_FLOOR[0], PRIOR_LIMIT_SCALE * float(np.quantile(shift, DEFAULT_LEVEL))),
-              max(PRIOR_LIMIT_FLOOR[1], PRIOR_LIMIT_SCALE * float(np.quantile(turn, DEFAULT_LEVEL)))]
+              min(180.0, max(PRIOR_LIMIT_FLOOR[1], PRIOR_LIMIT_SCALE * float(np.quantile(turn, DEFAULT_LEVEL))))]
     accepted = np.array([a.accepted for a in answers])
     report = {"frames": len(val), "accepted": int(accepted.sum()), "prior_limit_m": limits[0],
               "prior_limit_deg": limits[1], "regression_position_m": float(np.median(
