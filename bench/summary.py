@@ -17,6 +17,8 @@ from results_md import write_section  # noqa: E402
 from seed_tables import verdicts_text  # noqa: E402
 from stats import interval_text, verdict  # noqa: E402
 
+from eposenet_core.data.camera_world.worlds import CONDITIONS, WORLDS  # noqa: E402
+
 
 def load(name):
     path = RESULTS_JSON / f"{name}.json"
@@ -64,6 +66,26 @@ def fraction_rows(intervals: dict) -> list:
         pair, fraction = key.rsplit(", ", 1)
         rows.setdefault(pair.replace(" minus ", " vs "), []).append((fraction, key))
     return list(rows.items())
+
+
+def world_lines() -> list:
+    """Per camera-like world: the published pose against the 16x12 lookup, and the geometric pose against the
+    refined pose and the hloc-like baseline, per condition (bench/camera_worlds.py, bench/geometric.py)."""
+    lines = []
+    for world in WORLDS:
+        c, g = load(f"camera_world_{world}"), load(f"geometric_{world}")
+        if c:
+            lines.append(f"- **Camera-like world `{world}`** ({c['seeds']} seeds, {c['cpu_s']:.0f} CPU s), the "
+                         "published (refined) pose minus the 16x12 lookup:")
+            lines += [f"  - {condition}: {claim('', c['intervals'][condition])}" for condition in CONDITIONS
+                      if condition in c["intervals"]]
+        if g:
+            lines.append(f"- **Geometric pose on `{world}`** ({g['seeds']} seeds), minus the refined pose | minus "
+                         "the hloc-like baseline (same features and PnP, candidates from the 16x12 lookup):")
+            lines += [f"  - {condition}: {claim('', g['intervals'][f'{condition}_minus_refined'])} | "
+                      f"{claim('', g['intervals'][f'{condition}_minus_hloc_like'])}" for condition in CONDITIONS
+                      if f"{condition}_minus_refined" in g["intervals"]]
+    return lines
 
 
 def main() -> int:
@@ -161,6 +183,7 @@ def main() -> int:
                      f"{interval_text(*d_ori, ' deg', 1)} ({verdict(d_ori[1], d_ori[2])}). Its own +/-180 over "
                      f"+/-10 errors: {r_pos[0]:.2f}x position, {r_ori[0]:.2f}x orientation (target <= 1.2x: "
                      f"{verdict(r_pos[1], r_pos[2], 1.2)}, {verdict(r_ori[1], r_ori[2], 1.2)}).")
+    lines += world_lines()
     s = load("size_speed")
     if s:
         p, lat = s["params"], s["latency_ms"]
