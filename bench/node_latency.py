@@ -8,8 +8,9 @@ runtime the node starts in its own process (time to its first pose is
 measured), rgb8 frames are published at a fixed rate over Fast DDS, and per
 answered frame the receipt time minus the image stamp (set at publish time)
 is taken, below and at twice capacity, idle and beside a CPU-bound neighbour
-process. The bare forward time of the same file in the same runtime, with the
-node's thread count, is measured in the same run. The publisher is this
+process. The bare answer time of the same file in the same runtime (its network
+and lookup, without decoding or the node), with the node's thread count, is
+measured in the same run; the geometric path is set against the network alone. The publisher is this
 process and shares the CPU with the node.
 
 With ``--geometric`` (default) the network of the trainer's default size runs on
@@ -84,16 +85,17 @@ def make_models(folder: Path, width: float, crop: int, refine_frames: int) -> di
 
 
 def forward_ms(model_path: Path, threads: int, runs: int = 40) -> float:
-    """Median batch-1 forward time of the file in its runtime, with ``threads`` CPU threads."""
+    """Median batch-1 answer time of the file in its runtime (the network and, with retrieval data, the
+    lookup; preprocessing excepted), with ``threads`` CPU threads."""
     model = load_pose_model(model_path, allow_torchscript=True, num_threads=threads)
-    size = model.preprocessing.crop_size
-    x = np.random.default_rng(0).random((1, 3, size, size), dtype=np.float32)
+    rgb = np.random.default_rng(0).integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    x, views = model.preprocessing.for_inference_with_view(rgb)
     for _ in range(5):
-        model.predict(x)
+        model.predict(x, views)
     times = []
     for _ in range(runs):
         start = time.perf_counter()
-        model.predict(x)
+        model.predict(x, views)
         times.append(time.perf_counter() - start)
     return 1e3 * float(np.median(times))
 
@@ -207,11 +209,11 @@ def geometric_runs(folder: Path, threads: int, seconds: float, domain: int) -> t
 def geometric_verdicts(results: dict, stages: dict, frames: int) -> List[str]:
     """The geometric path's node p50 against the forward alone, and where its time goes."""
     (_, plain), (_, geometric) = sorted(results.items(), key=lambda item: item[0][1] == GEOMETRIC)
-    ratio = geometric["below"]["p50"] / geometric["bare_ms"]
+    ratio = geometric["below"]["p50"] / plain["bare_ms"]  # the plain file's answer is the forward alone
     total = sum(stages[name] for name in STAGES)
     shares = ", ".join(f"{name} {stages[name]:.1f} ms ({100 * stages[name] / total:.0f}%)" for name in STAGES)
-    return [f"- 640x480, default-size network with its map: node p50 / bare forward = {ratio:.2f} (target <= 2: "
-            f"{'met' if ratio <= 2 else 'NOT met'}); over the same network's node p50 without the map "
+    return [f"- 640x480, default-size network with its map: node p50 / the network's bare forward = {ratio:.2f} "
+            f"(target <= 2: {'met' if ratio <= 2 else 'NOT met'}); over the same network's node p50 without the map "
             f"{geometric['below']['p50'] / plain['below']['p50']:.2f}",
             f"- its stages one after another in this process (median of {frames} frames of the test route, "
             f"decoding excepted): {shares}; the estimator, which detects the features while the network runs, "
