@@ -67,9 +67,12 @@ def test_exported_and_scripted_equivariant_model_keeps_it(group_order):
 
 @pytest.mark.parametrize("group_order", [4, 8])
 def test_mlp_head_fails_the_same_check(group_order):
-    """The paper's head on the same equivariant backbone: the check above has teeth."""
-    position, orientation = rolled_pose_errors(random_model(group_order, "mlp"), torch.rand(3, 3, SIDE, SIDE), 1)
-    assert position > 1e-2
+    """The paper's head on the same equivariant backbone: the check above has teeth. Noise images pool to
+    nearly roll-invariant features, so the position moves only about 1% (0.6-1.7% over input seeds): the
+    input is seeded and the bound sits 10x above the equivariant head's."""
+    x = torch.rand(3, 3, SIDE, SIDE, generator=torch.Generator().manual_seed(0))
+    position, orientation = rolled_pose_errors(random_model(group_order, "mlp"), x, 1)
+    assert position > 1e-3
     assert orientation > 1.0
 
 
