@@ -16,6 +16,8 @@
     geometric_reprojection_px: 8.0 # RANSAC threshold at 640 px wide, scaled with the width
     position_variance: 0.25        # m^2, diagonal of pose_with_covariance (x, y, z), for models without --uncertainty
     orientation_variance: 0.03     # rad^2, the same for roll, pitch, yaw
+    covariance: variance           # with --uncertainty: variance-matched (EKFs) or quantile (95% ellipses)
+    rejection_level: 0.95          # level of the stated pose0_rejection_threshold (0.9, 0.95 or 0.99)
     diagnostics_period: 1.0        # seconds between /diagnostics messages
     camera_mounting: []            # camera pose in the robot base [x, y, z, qx, qy, qz, qw]; [] publishes the camera pose
     base_frame: ""                 # the robot frame that camera_mounting refers to (default base_link when it is set)

@@ -42,6 +42,7 @@ from .map_odom import MapOdom
 from .localizer_parameters import DEFAULTS, LocalizerSettings, StartupError, declare_parameters, read_settings
 from .localizer_stats import LocalizerStats
 from .pose_estimator import PoseEstimate, PoseEstimator, RejectedFrame
+from .published_covariance import PublishedCovariance
 from .pose_messages import pose_messages
 from .tf_broadcast import TfBroadcast
 from .tf_mounting import TfMounting
@@ -118,6 +119,10 @@ class LocalizerLogic:
                     "as the robot base's; give camera_mounting or mounting_from_tf (docs/node.md, 'Mounting')")
         self.relocalize_timeout = p["relocalize_timeout"]
         self.state = LocalizationState(p["localized_window"], p["localized_threshold"], p["localized_timeout"])
+        self.published = PublishedCovariance(p["covariance"], self.estimator.covariance_fits(), p["rejection_level"])
+        if meta.get("uncertainty"):
+            log = self.node.get_logger().warning if self.published.unfitted else self.node.get_logger().info
+            log(self.published.describe())
         self.gate = ConfidenceGate(p["gate_max_position_sigma"], p["gate_max_orientation_sigma"])
         if self.gate.enabled and not meta.get("uncertainty"):
             raise StartupError("gate_max_position_sigma / gate_max_orientation_sigma need a model trained with "
@@ -308,7 +313,8 @@ class LocalizerLogic:
                 return
             position, quaternion = estimate.position, estimate.quaternion
             # a model trained with --uncertainty gives each frame its own calibrated covariance
-            covariance = self.covariance if estimate.sigma is None else covariance_6x6(estimate.sigma)
+            covariance = self.covariance if estimate.sigma is None else covariance_6x6(
+                self.published.sigma(estimate.sigma, estimate.source))
             mounting = self.mounting if self.tf_mounting is None else self.tf_mounting.mounting_for(header.frame_id)
             if mounting is not None:
                 covariance = mounting.base_covariance(covariance, quaternion)
@@ -357,7 +363,8 @@ class LocalizerLogic:
         with self._publishing:
             if self.state.check_timeout(time.monotonic()):
                 self._publish_state()
-        values = self.stats.report(slot.dropped) + [("localized", str(self.state.localized).lower())]
+        values = self.stats.report(slot.dropped) + [("localized", str(self.state.localized).lower())] + [
+            (name, f"{value:.3f}") for name, value in self.published.thresholds().items()]
         status = DiagnosticStatus(name=f"{self.node.get_fully_qualified_name()}: localization",
                                   hardware_id="eposenet")
         recent, lost = self.stats.trouble_since_last_report()

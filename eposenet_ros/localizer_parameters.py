@@ -17,6 +17,7 @@ from rclpy.validate_topic_name import validate_topic_name
 from eposenet_core.runtime.devices import DEVICE_HELP, parse_device
 from eposenet_core.runtime.geometric_pose import GeometricSettings
 from eposenet_core.runtime.mounting import Mounting
+from eposenet_core.runtime.uncertainty import COVARIANCES, REJECTION_LEVELS
 
 DEFAULTS: Dict[str, Any] = {
     "model_path": "",
@@ -33,6 +34,8 @@ DEFAULTS: Dict[str, Any] = {
     "geometric_reprojection_px": 8.0,
     "position_variance": 0.25,
     "orientation_variance": 0.03,
+    "covariance": "variance",
+    "rejection_level": 0.95,
     "diagnostics_period": 1.0,
     "camera_mounting": [],
     "mounting_from_tf": False,
@@ -58,7 +61,7 @@ FLOAT_PARAMETERS = {"position_variance": (1e-9, 1e6), "orientation_variance": (1
                     "gate_max_orientation_sigma": (0.0, 10.0), "relocalize_timeout": (0.01, 600.0),
                     "localized_timeout": (0.0, 3600.0), "transform_tolerance": (0.0, 60.0),
                     "tf_publish_rate": (0.1, 1000.0), "tf_smoothing": (0.0, 0.99),
-                    "geometric_reprojection_px": (0.1, 100.0)}
+                    "geometric_reprojection_px": (0.1, 100.0), "rejection_level": (0.9, 0.99)}
 
 
 class StartupError(RuntimeError):
@@ -100,6 +103,12 @@ DESCRIPTIONS = {
                                      "without per-frame uncertainty", number=True),
     "orientation_variance": _descriptor("diagonal orientation variance of pose_with_covariance [rad^2] for "
                                         "models without per-frame uncertainty", number=True),
+    "covariance": _descriptor("what pose_with_covariance carries for a model trained with --uncertainty: "
+                              "'variance', the variance-matched covariance an EKF weighs (robot_localization), "
+                              "or 'quantile', the one whose 95% ellipse holds 95% of fixes"),
+    "rejection_level": _descriptor("share of good fixes the stated rejection thresholds keep (0.9, 0.95 or "
+                                   "0.99): logged at start and in /diagnostics as pose0_rejection_threshold_*",
+                                   number=True),
     "diagnostics_period": _descriptor("seconds between /diagnostics messages", number=True),
     "camera_mounting": _descriptor("camera pose in the base frame [x, y, z, qx, qy, qz, qw]; when set, pose "
                                    "and pose_with_covariance are the base pose ([]: the camera's)", number=True),
@@ -178,6 +187,11 @@ def read_settings(node: Node) -> LocalizerSettings:
         raise StartupError(f"parameter {exc}") from exc
     if p["image_qos"] not in ("sensor_data", "reliable"):
         raise StartupError(f"parameter image_qos must be sensor_data or reliable, not '{p['image_qos']}'")
+    if p["covariance"] not in COVARIANCES:
+        raise StartupError(f"parameter covariance must be {' or '.join(COVARIANCES)}, not '{p['covariance']}'")
+    if p["rejection_level"] not in REJECTION_LEVELS:
+        raise StartupError(f"parameter rejection_level must be one of {', '.join(map(str, REJECTION_LEVELS))}, "
+                           f"not {p['rejection_level']:g}")
     try:
         mounting = Mounting.from_parameter(p["camera_mounting"])
     except ValueError as exc:

@@ -9,16 +9,18 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, Dict, Optional
 
 import numpy as np
 
 from eposenet_core.data.image_codec import ImageDecodeError, decode_message
+from eposenet_core.runtime.answer_covariance import answer_fits
 from eposenet_core.runtime.geometric_pose import GeometricSettings, refiner_for
 from eposenet_core.runtime.intrinsics import CameraIntrinsics
 from eposenet_core.runtime.loader import load_pose_model
 from eposenet_core.runtime.named_outputs import REFINED, REGRESSION
 from eposenet_core.runtime.preprocessing import OversizedFrame
+from eposenet_core.runtime.uncertainty import CovarianceFit
 
 
 class RejectedFrame(ValueError):
@@ -62,6 +64,10 @@ class PoseEstimator:
         self.intrinsics: Optional[CameraIntrinsics] = None  # the camera's (camera_info), else the map's
         self.detector = None if self.refiner is None else ThreadPoolExecutor(1, thread_name_prefix="local_features")
         self.warm_up()
+
+    def covariance_fits(self) -> Dict[str, Optional[CovarianceFit]]:
+        """The covariance fit of each answer this estimator may publish with a sigma (runtime/answer_covariance)."""
+        return answer_fits(self.model, self.answer == REFINED, self.refiner)
 
     def warm_up(self, runs: int = 3) -> None:
         """Run the model a few times first: runtimes optimise on their first calls, which would

@@ -88,6 +88,21 @@ def uncertain_model(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def fitted_model(tmp_path_factory):
+    """The uncertain tiny model whose calibration carries a covariance fit: variance-matched sigma 2x the
+    quantile one in position and half of it in orientation."""
+    from eposenet_core.runtime.model_files import save_onnx
+    from eposenet_core.runtime.uncertainty import CovarianceFit
+
+    payload = tiny_payload(uncertainty=True)
+    thresholds = {"position": (2.5, 2.8, 3.4), "orientation": (2.4, 2.7, 3.3), "pose": (3.3, 3.6, 4.2)}
+    payload["uncertainty_calibration"]["covariance"] = CovarianceFit((2.0, 0.5), thresholds, 40).to_dict()
+    path = tmp_path_factory.mktemp("model") / "fitted.onnx"
+    save_onnx(payload, path)
+    return path
+
+
+@pytest.fixture(scope="session")
 def tiny_torchscript(tmp_path_factory):
     from eposenet_core.runtime.model_files import save_torchscript
 

@@ -1,11 +1,15 @@
 """The refined pose's sigma: widened by the regression-retrieval disagreement and the frame's dissimilarity to the
 training frames, calibrated, stored, refused broken."""
+import base64
+import io
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from eposenet_core.runtime.disagreement import SigmaWidening, disagreement, fit_widening
-from eposenet_core.runtime.retrieval import Fusion, RetrievalDatabase
-from eposenet_core.runtime.uncertainty import chi3_radius, coverage, gaussian_nll
+from eposenet_core.runtime.retrieval import DATABASE_FORMAT, SQUARE_FORMAT, Fusion, RetrievalDatabase
+from eposenet_core.runtime.uncertainty import CovarianceFit, chi3_radius, coverage, gaussian_nll
 from eposenet_core.runtime.vocabulary import Prediction
 
 
@@ -24,6 +28,9 @@ def test_a_known_disagreement_weight_is_found_and_covers_its_level():
     widening = fit_widening(sigma, spread, errors)
     assert widening.position_weight == 2.0 and widening.orientation_weight == 2.0
     assert widening.position_factor == pytest.approx(1.0, abs=0.08)
+    # Gaussian errors: the variance-matched sigma is about the 95%-quantile one, its 6-D 95% threshold chi's
+    assert widening.covariance.variance_ratio == pytest.approx((1.0, 1.0), abs=0.08)
+    assert widening.covariance.threshold("pose", 0.95) == pytest.approx(3.548, rel=0.05)
     fresh = np.stack([gaussian_errors(truth[:, a], rng) for a in (0, 1)], axis=1)
     widened = widening.widened(sigma, spread)
     assert coverage(fresh[:, 0], widened[:, 0], chi3_radius(0.95)) == pytest.approx(0.95, abs=0.015)
@@ -78,6 +85,15 @@ def test_the_widening_survives_the_file_and_a_broken_one_is_refused():
     database = RetrievalDatabase.build(np.eye(3), np.zeros(3), np.zeros((3, 3)), np.tile([1.0, 0, 0, 0], (3, 1)))
     database.widening = SigmaWidening(0.25, 4.0, 1.2, 0.9, 37, 0.95, 2.0, 0.5)
     assert RetrievalDatabase.from_text(database.to_text()).widening == database.widening
+    fit = CovarianceFit((1.5, 0.7), {"position": (2.4, 2.8, 3.5), "orientation": (2.3, 2.6, 3.1),
+                                     "pose": (3.1, 3.5, 4.3)}, 37)
+    database.widening = replace(database.widening, covariance=fit)
+    assert RetrievalDatabase.from_text(database.to_text()).widening.covariance == fit
+    with np.load(io.BytesIO(base64.b64decode(database.to_text()))) as stored:  # older nodes refuse it by number
+        assert int(stored["format"]) == DATABASE_FORMAT > SQUARE_FORMAT
+    assert database.widening.to_dict()["covariance"]["variance_ratio"] == [1.5, 0.7]
+    # eight numbers: written before the covariance fits, which it then lacks
+    assert SigmaWidening.from_array(database.widening.to_array()[:8]).covariance is None
     # six numbers: written before the dissimilarity term, which then weighs nothing
     assert SigmaWidening.from_array(np.array([0.25, 4.0, 1.2, 0.9, 37, 0.95])) == SigmaWidening(0.25, 4.0, 1.2,
                                                                                                 0.9, 37)

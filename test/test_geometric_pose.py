@@ -207,6 +207,10 @@ def test_the_map_file_round_trips_and_refuses_malformed_files(tmp_path, world_ma
     np.savez(tmp_path / "pickle.map.npz", metadata=np.array([{"code": 1}], dtype=object), **arrays,
              feature_offsets=world_map.feature_offsets)
     cases["pickle.map.npz"] = "not a localization map"
+    calibration = {"position": 1.0, "orientation": 1.0, "covariance": {"variance_ratio": [1.0, -1.0]}}
+    np.savez(tmp_path / "covariance.map.npz", metadata=json.dumps({**world_map.metadata, "calibration": calibration}),
+             **arrays, feature_offsets=world_map.feature_offsets)
+    cases["covariance.map.npz"] = "malformed covariance fit"
     for name, expected in cases.items():
         with pytest.raises(MapError, match=expected) as caught:
             LocalizationMap.load(tmp_path / name)
@@ -246,8 +250,8 @@ def test_the_estimator_publishes_the_geometric_pose_with_the_map_beside_the_mode
 
 def test_a_depth_topic_is_refused_without_a_map_or_a_bag(exported, tmp_path):
     run = exported.parent / "run"
-    for extra, expected in (([], "they need --map"), (["--map"], "reads depth images from a bag; this run's data "
-                                                               "is 7scenes")):
+    for extra, expected in (([], "they need --map"),
+                            (["--map"], "reads depth images from a bag; this run's data is 7scenes")):
         result = run_command("export", [str(run), "-o", str(tmp_path / "m.onnx"), "--depth-topic", "/d", *extra])
         assert result.returncode == 2 and expected in result.stderr, result.stderr
     assert not (tmp_path / "m.onnx").exists()

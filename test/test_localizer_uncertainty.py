@@ -192,7 +192,8 @@ def test_tf_mounting_rejects_frames_until_tf_knows_the_camera_then_uses_the_look
 
 
 @pytest.mark.parametrize("calibration", [None, {"position": 0.0, "orientation": 1.3},
-                                         {"position": float("nan"), "orientation": 1.3}])
+                                         {"position": float("nan"), "orientation": 1.3},
+                                         {"position": 0.7, "orientation": 1.3, "covariance": {"levels": [0.95]}}])
 def test_a_model_whose_calibration_is_missing_or_broken_is_refused_in_one_line(tmp_path, calibration):
     from eposenet_core.runtime.model_files import save_onnx
 
@@ -202,7 +203,8 @@ def test_a_model_whose_calibration_is_missing_or_broken_is_refused_in_one_line(t
     save_onnx(payload, path)
     graph = Graph()
     try:
-        with pytest.raises(StartupError, match="carries no calibration|not finite and positive") as refused:
+        with pytest.raises(StartupError, match="carries no calibration|not finite and positive|malformed covariance"
+                           ) as refused:
             Localizer(context=graph.context, parameter_overrides=[Parameter("model_path", value=str(path))])
     finally:
         graph.close()
@@ -255,3 +257,52 @@ def test_the_gate_keeps_lost_frames_off_pose_counts_them_and_never_seeds_from_th
     finally:
         node.close()
         graph.close()
+
+
+@pytest.mark.parametrize("kind", ["variance", "quantile"])
+def test_the_covariance_parameter_publishes_the_variance_matched_or_the_quantile_covariance(fitted_model, kind):
+    """By default the fit's ratios scale every frame's sigma (its covariance by their squares) and
+    /diagnostics states the fit's 95% thresholds; covariance:=quantile publishes the calibrated sigma as is
+    and states none."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    graph, node = start(fitted_model, **({} if kind == "variance" else {"covariance": "quantile"}))
+    try:
+        got = record(graph, "/pose_with_covariance")
+        diagnostics = []
+        graph.node.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 10)
+        graph.send_and_wait(image_message(FRAMES[0], 24_000_000_000))
+        assert wait_until(lambda: bool(got) and bool(diagnostics))
+        scale = np.diag([4.0] * 3 + [0.25] * 3) if kind == "variance" else np.eye(6)
+        expected = expected_covariance(fitted_model, FRAMES[0]) @ scale
+        assert np.allclose(np.array(got[0].pose.covariance).reshape(6, 6), expected, rtol=1e-4, atol=1e-9)
+        values = {v.key: v.value for v in diagnostics[-1].status[0].values}
+        stated = {k: float(v) for k, v in values.items() if "rejection_threshold" in k}
+        assert stated == ({"pose0_rejection_threshold_95": 3.6, "position_rejection_threshold_95": 2.8}
+                          if kind == "variance" else {})
+    finally:
+        node.close()
+        graph.close()
+
+
+def test_a_file_without_a_covariance_fit_goes_out_with_its_quantile_covariance(uncertain_model):
+    graph, node = start(uncertain_model)
+    try:
+        assert node.logic.published.unfitted == ["regression"]  # the tiny model carries no retrieval data
+        assert node.logic.published.thresholds() == {}
+    finally:
+        node.close()
+        graph.close()
+
+
+@pytest.mark.parametrize("name, value, match", [("covariance", "variances", "covariance must be variance or quantile"),
+                                                ("rejection_level", 0.925, "rejection_level must be one of")])
+def test_a_bad_covariance_parameter_is_one_line(tiny_model, name, value, match):
+    graph = Graph()
+    try:
+        with pytest.raises(StartupError, match=match) as refused:
+            Localizer(context=graph.context, parameter_overrides=[Parameter("model_path", value=str(tiny_model)),
+                                                                  Parameter(name, value=value)])
+    finally:
+        graph.close()
+    assert "\n" not in str(refused.value)

@@ -158,3 +158,19 @@ def test_model_info_counts_each_order_with_the_trainers_default_kernels(capsys):
     assert default[0][3] == f"{expected:,}"
     resnet = rows("--group-order", "8", "--kernels", "resnet")
     assert resnet[0][2] == "resnet" and resnet[0][3] != default[0][3]
+
+
+def test_model_info_prints_each_answers_covariance_fit_and_says_when_there_is_none(capsys, fitted_model,
+                                                                                   uncertain_model, tiny_model):
+    from eposenet_core.commands.model_info import main
+
+    assert main(["--model", str(fitted_model)]) == 0
+    fitted = capsys.readouterr().out.splitlines()
+    assert fitted[-1].split()[:3] == ["regression", "2.000,", "0.500"]
+    assert "2.50/2.80/3.40, 2.40/2.70/3.30, 3.30/3.60/4.20 (40)" in fitted[-1]
+    assert main(["--model", str(uncertain_model)]) == 0
+    assert "no covariance fit (exported before it)" in capsys.readouterr().out
+    assert main(["--model", str(tiny_model)]) == 0
+    assert "no per-frame uncertainty" in capsys.readouterr().out
+    assert main(["--model", "/nonexistent/model.onnx"]) == 2
+    assert capsys.readouterr().err.count("\n") == 1

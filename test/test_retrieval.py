@@ -343,7 +343,7 @@ def test_an_onnx_file_with_appearance_keys_finds_each_frame_and_keeps_its_key_ki
 
 
 def test_a_square_keyed_file_keys_the_frames_centred_square_and_refuses_a_batch_without_it(tmp_path):
-    from eposenet_core.runtime.retrieval import DATABASE_FORMAT, SQUARE_VIEW
+    from eposenet_core.runtime.retrieval import SQUARE_FORMAT, SQUARE_VIEW
 
     payload = {**tiny_payload(), "preprocessing": {"image_size": 48, "crop_size": 33}}
     model, preprocessing = model_from_checkpoint(payload)
@@ -369,10 +369,10 @@ def test_a_square_keyed_file_keys_the_frames_centred_square_and_refuses_a_batch_
     crop_keys = canonical_thumbnails(batch, phases)[:, 0]
     assert np.abs(crop_keys - crop_keys[:1]).max() < 1e-5
     with np.load(io.BytesIO(base64.b64decode(database.to_text()))) as stored:
-        assert int(stored["format"]) == DATABASE_FORMAT and str(stored["key_view"]) == SQUARE_VIEW
+        assert int(stored["format"]) == SQUARE_FORMAT and str(stored["key_view"]) == SQUARE_VIEW
     crop_database = RetrievalDatabase.build(crop_keys, phases, positions, upright, keys=APPEARANCE)
     with np.load(io.BytesIO(base64.b64decode(crop_database.to_text()))) as stored:
-        assert int(stored["format"]) < DATABASE_FORMAT and "key_view" not in stored.files  # older nodes read it
+        assert int(stored["format"]) < SQUARE_FORMAT and "key_view" not in stored.files  # older nodes read it
     assert RetrievalDatabase.from_text(crop_database.to_text()).key_view == "crop"
 
 

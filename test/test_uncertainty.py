@@ -146,3 +146,75 @@ def test_training_with_uncertainty_calibrates_exports_and_evaluates(tmp_path):
         rows = list(csv.DictReader(stream))
     assert len(rows) == 8 and all(float(r["position_sigma_m"]) > 0 for r in rows)
     assert len({r["position_sigma_m"] for r in rows}) > 1  # per frame, not one constant
+
+
+def known_scale_errors(n: int) -> np.ndarray:
+    """Error norms [n, 2] of position N(0, 0.3^2 I_3) [m] and orientation N(0, 0.05^2 I_3) [rad]."""
+    rng = np.random.default_rng(5)
+    return np.stack([gaussian_norms(rng, np.full(n, 0.3)), gaussian_norms(rng, np.full(n, 0.05))], axis=1)
+
+
+def test_a_gaussian_sample_of_known_scale_gives_that_scale_as_variance_and_its_chi_square_quantiles():
+    """Position errors N(0, 0.3^2 I), orientation N(0, 0.05^2 I), every raw scale 1: the variance-matched
+    factor is the scale, the quantile (conformal) factor puts the chi distribution's 95% quantile of it at
+    the 95% ball, and each threshold is the chi distribution's quantile (3-D: 2.500 / 2.795 / 3.368; 6-D:
+    3.263 / 3.548 / 4.100)."""
+    errors = known_scale_errors(20000)
+    fit = uncertainty.fit_covariance(errors, np.ones_like(errors))
+    assert fit.variance_ratio == pytest.approx((0.3, 0.05), rel=0.02)
+    chi3, chi6 = (2.500, 2.795, 3.368), (3.263, 3.548, 4.100)
+    for name, expected in (("position", chi3), ("orientation", chi3), ("pose", chi6)):
+        assert fit.thresholds[name] == pytest.approx(expected, rel=0.02)
+    calibrated = uncertainty.fit_calibration(errors[:, 0], errors[:, 1], np.ones_like(errors))
+    assert calibrated["position"] * uncertainty.chi3_radius(0.95) == pytest.approx(0.3 * 2.795, rel=0.02)
+    # a Gaussian's quantile and variance sigmas agree, so the ratio the calibration stores is about 1
+    assert calibrated["covariance"]["variance_ratio"] == pytest.approx([1.0, 1.0], rel=0.03)
+
+
+def heavy_tailed_errors(n: int, seed: int) -> np.ndarray:
+    """Error vectors [n, 6] (position m, orientation rad): 90% of frames good, 10% lost in both, as a
+    localizer's are."""
+    rng = np.random.default_rng(seed)
+    lost = rng.random(n) < 0.1
+    scale = np.where(lost[:, None], [1.0, 0.2], [0.1, 0.02])
+    return rng.normal(0.0, 1.0, (n, 6)) * np.repeat(scale, 3, axis=1)
+
+
+def ekf_rejections(vectors: np.ndarray, sigma: np.ndarray, threshold: float) -> float:
+    """Share of fixes robot_localization rejects: those whose squared Mahalanobis distance under the
+    measurement covariance (the filter's own taken as 0) exceeds threshold^2 (filter_base.cpp,
+    checkMahalanobisThreshold)."""
+    squared = np.sum(vectors ** 2 / np.repeat(sigma, 3) ** 2, axis=1)
+    return float(np.mean(squared >= threshold ** 2))
+
+
+def test_a_simulated_ekf_gate_rejects_the_stated_share_where_a_chi_square_threshold_would_not():
+    calibration = heavy_tailed_errors(20000, seed=2)
+    norms = np.stack([np.linalg.norm(calibration[:, :3], axis=1), np.linalg.norm(calibration[:, 3:], axis=1)], 1)
+    fit = uncertainty.fit_covariance(norms, np.ones_like(norms))
+    new = heavy_tailed_errors(40000, seed=3)
+    published = fit.variance_sigma(np.ones(2))
+    squared_over_d = np.mean(np.sum(new ** 2 / np.repeat(published, 3) ** 2, axis=1)) / 6
+    assert squared_over_d == pytest.approx(1.0, abs=0.08)  # variance-matched on new frames
+    for level in uncertainty.REJECTION_LEVELS:
+        assert ekf_rejections(new, published, fit.threshold("pose", level)) == pytest.approx(1 - level, abs=0.01)
+    # the Gaussian's own threshold on the same covariance rejects well off the stated 5% on such errors
+    assert abs(ekf_rejections(new, published, 3.548) - 0.05) > 0.02
+    # and the quantile covariance is wider than the variance-matched one: an EKF would under-weight the fix
+    quantile = uncertainty.fit_calibration(norms[:, 0], norms[:, 1], np.ones_like(norms))
+    assert quantile["position"] > 1.3 * published[0] and quantile["orientation"] > 1.3 * published[1]
+
+
+def test_a_covariance_fit_survives_its_file_forms_and_a_malformed_one_is_refused():
+    errors = known_scale_errors(200)
+    fit = uncertainty.fit_covariance(errors, np.ones_like(errors))
+    assert uncertainty.CovarianceFit.from_array(fit.to_array()) == fit
+    assert uncertainty.CovarianceFit.from_dict(fit.to_dict()) == fit
+    broken = fit.to_dict()
+    broken["thresholds"]["pose"] = [1.0, float("nan"), 2.0]
+    with pytest.raises(ValueError, match="covariance fit"):
+        uncertainty.CovarianceFit.from_dict(broken)
+    with pytest.raises(ValueError, match="covariance fit"):
+        uncertainty.CovarianceFit.from_dict({**fit.to_dict(), "levels": [0.5, 0.95, 0.99]})
+    with pytest.raises(ValueError, match="covariance fit"):
+        uncertainty.CovarianceFit.from_array(fit.to_array()[:-1])

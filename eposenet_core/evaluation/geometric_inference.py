@@ -13,7 +13,7 @@ from ..data.datasets.base import PoseDataset
 from ..runtime.geometric_pose import GEOMETRIC, GeometricAnswer, GeometricRefiner
 from ..runtime.intrinsics import CameraIntrinsics
 from ..runtime.named_outputs import REFINED, REGRESSION, NamedOutputModel
-from ..runtime.uncertainty import DEFAULT_LEVEL, calibration_warning, conformal_factor
+from ..runtime.uncertainty import DEFAULT_LEVEL, calibration_warning, conformal_factor, fit_covariance
 from ..runtime.vocabulary import Prediction
 from ..geometry import orientation_error_deg
 from .inference import batches, concatenate
@@ -89,9 +89,10 @@ def calibrate_map(model: NamedOutputModel, refiner: GeometricRefiner, val: PoseD
         errors = (np.linalg.norm(geometric.position[accepted] - truth[0][accepted], axis=1),
                   np.radians(orientation_error_deg(geometric.quaternion[accepted], truth[1][accepted])))
         raw = np.array([a.raw_sigma for a in answers if a.accepted])
-        calibration = {"position": conformal_factor(errors[0], raw[:, 0]),
-                       "orientation": conformal_factor(errors[1], raw[:, 1]),
-                       "method": "conformal", "level": DEFAULT_LEVEL, "frames": int(accepted.sum())}
+        factors = np.array([conformal_factor(errors[0], raw[:, 0]), conformal_factor(errors[1], raw[:, 1])])
+        covariance = fit_covariance(np.stack(errors, axis=1), raw * factors)
+        calibration = {"position": float(factors[0]), "orientation": float(factors[1]), "method": "conformal",
+                       "level": DEFAULT_LEVEL, "frames": int(accepted.sum()), "covariance": covariance.to_dict()}
         report.update(geometric_position_m=float(np.median(errors[0])),
                       geometric_orientation_deg=float(np.degrees(np.median(errors[1]))))
         warning = calibration_warning(int(accepted.sum()))

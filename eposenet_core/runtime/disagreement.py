@@ -24,13 +24,13 @@ network's sigma, rescaled for the refined pose. See docs/node.md,
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-from typing import Dict, Optional
+from dataclasses import asdict, dataclass, replace
+from typing import Any, Dict, Optional
 
 import numpy as np
 
 from .. import geometry
-from .uncertainty import DEFAULT_LEVEL, conformal_factor, gaussian_nll
+from .uncertainty import DEFAULT_LEVEL, CovarianceFit, conformal_factor, fit_covariance, gaussian_nll
 from .vocabulary import Prediction
 
 WEIGHT_GRID = (0.0, 0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
@@ -38,8 +38,9 @@ WEIGHT_GRID = (0.0, 0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
 
 @dataclass(frozen=True)
 class SigmaWidening:
-    """Per-axis disagreement and dissimilarity weights and calibration factors of the refined pose's sigma
-    (files from before the dissimilarity term have its weights 0)."""
+    """Per-axis disagreement and dissimilarity weights and calibration factors of the refined pose's sigma,
+    and the covariance fit of that sigma (files from before the dissimilarity term have its weights 0, files
+    from before the covariance fits none)."""
 
     position_weight: float
     orientation_weight: float
@@ -49,25 +50,29 @@ class SigmaWidening:
     level: float = DEFAULT_LEVEL
     position_dissimilarity_weight: float = 0.0
     orientation_dissimilarity_weight: float = 0.0
+    covariance: Optional[CovarianceFit] = None
 
-    def to_dict(self) -> Dict[str, float]:
-        return asdict(self)
+    def to_dict(self) -> Dict[str, Any]:
+        return {**{k: v for k, v in asdict(self).items() if k != "covariance"},
+                **({} if self.covariance is None else {"covariance": self.covariance.to_dict()})}
 
     def to_array(self) -> np.ndarray:
         return np.array([self.position_weight, self.orientation_weight, self.position_factor,
                          self.orientation_factor, self.frames, self.level, self.position_dissimilarity_weight,
-                         self.orientation_dissimilarity_weight], np.float64)
+                         self.orientation_dissimilarity_weight,
+                         *([] if self.covariance is None else self.covariance.to_array())], np.float64)
 
     @classmethod
     def from_array(cls, values: np.ndarray) -> "SigmaWidening":
         values = [float(v) for v in np.asarray(values, np.float64).ravel()]
         if len(values) == 6:  # written before the dissimilarity term
             values += [0.0, 0.0]
-        t_w, q_w, t_f, q_f, frames, level, t_v, q_v = values
+        covariance = CovarianceFit.from_array(values[8:]) if len(values) > 8 else None
+        t_w, q_w, t_f, q_f, frames, level, t_v, q_v = values[:8]
         if not all(np.isfinite([t_w, q_w, t_f, q_f, t_v, q_v])) or min(t_w, q_w, t_v, q_v) < 0 \
                 or min(t_f, q_f) <= 0 or not 0.0 < level < 1.0:
             raise ValueError("the sigma widening in the model file is not finite and positive")
-        return cls(t_w, q_w, t_f, q_f, int(frames), level, t_v, q_v)
+        return cls(t_w, q_w, t_f, q_f, int(frames), level, t_v, q_v, covariance)
 
     def widened(self, sigma: np.ndarray, disagreement_: np.ndarray,
                 dissimilarity: Optional[np.ndarray] = None) -> np.ndarray:
@@ -105,5 +110,6 @@ def fit_widening(sigma: np.ndarray, disagreement_: np.ndarray, errors: np.ndarra
                 if best is None or nll < best[0]:
                     best = (nll, weight, factor, unlike_weight)
         fitted.append(best)
-    return SigmaWidening(fitted[0][1], fitted[1][1], fitted[0][2], fitted[1][2], int(len(errors)), level,
-                         fitted[0][3], fitted[1][3])
+    widening = SigmaWidening(fitted[0][1], fitted[1][1], fitted[0][2], fitted[1][2], int(len(errors)), level,
+                             fitted[0][3], fitted[1][3])
+    return replace(widening, covariance=fit_covariance(errors, widening.widened(sigma, disagreement_, unlike)))

@@ -17,7 +17,7 @@ from .. import geometry
 from .intrinsics import CameraIntrinsics
 from .local_features import detect, match
 from .localization_map import LocalizationMap, MapError, map_path_for
-from .uncertainty import chi3_radius
+from .uncertainty import CovarianceFit, chi3_radius
 
 REFERENCE_WIDTH = 640  # the reprojection threshold is given for frames this wide and scales with the width
 PRIOR_LEVEL = 0.999    # a prior with sigma reaches as far as this ball of its Gaussian
@@ -154,8 +154,15 @@ class GeometricRefiner:
     def __init__(self, lmap: LocalizationMap, settings: GeometricSettings = GeometricSettings()):
         self.map = lmap
         self.settings = settings
-        calibration: Optional[Dict[str, float]] = lmap.metadata.get("calibration")
+        calibration: Optional[Dict[str, Any]] = lmap.metadata.get("calibration")
         self.factors = None if not calibration else np.array([calibration["position"], calibration["orientation"]])
+
+    @property
+    def covariance(self) -> Optional[CovarianceFit]:
+        """The covariance fit of the calibrated geometric sigma; None for a map without one (uncalibrated, or
+        written before the fits)."""
+        fitted = (self.map.metadata.get("calibration") or {}).get("covariance")
+        return None if fitted is None else CovarianceFit.from_dict(fitted)
 
     def features(self, rgb: np.ndarray) -> Features:
         """The frame's local features as the map's were detected: what :meth:`solve` matches. It needs no

@@ -17,6 +17,7 @@ import numpy as np
 
 from .intrinsics import CameraIntrinsics
 from .local_features import DESCRIPTOR_BYTES, DETECTOR
+from .uncertainty import CovarianceFit
 
 MAP_FORMAT = 1
 MAP_SUFFIX = ".map.npz"
@@ -111,6 +112,11 @@ class LocalizationMap:
         calibration, limits = self.metadata.get("calibration"), self.metadata.get("prior_limits")
         if calibration is not None and not _positive(calibration, ("position", "orientation")):
             raise MapError(f"the map's calibration {calibration} lacks finite positive factors")
+        if calibration is not None and "covariance" in calibration:
+            try:
+                CovarianceFit.from_dict(calibration["covariance"])
+            except ValueError as exc:
+                raise MapError(f"the map's calibration carries a {exc}") from None
         if limits is not None and not _positive(dict(enumerate(limits)) if isinstance(limits, list) else None, (0, 1)):
             raise MapError(f"the map's prior limits {limits} are not two positive numbers [m, deg]")
 

@@ -43,10 +43,12 @@ KEY_KINDS = (APPEARANCE, LEARNED)
 _STORED_ARRAYS = ("mean", "projection", "descriptors", "positions", "quaternions", "phases")
 # 1: learned keys only (no format entry); 2: key kinds, query offsets, sigma widening, 12 px appearance keys;
 # 3: the fusion's temperature, appearance keys of any thumbnail side; 4: a rule for rolled queries;
-# 5: appearance keys of the frame's centred square rather than of the network's crop
-DATABASE_FORMAT = 5
+# 5: appearance keys of the frame's centred square rather than of the network's crop; 6: the sigma widening
+# carries its covariance fit (runtime/uncertainty.py, CovarianceFit)
+DATABASE_FORMAT = 6
 ONE_RULE_FORMAT = 3  # a database without a rule for rolled queries is written so, for nodes before format 4
 ROLLED_RULE_FORMAT = 4  # a crop-keyed database with one, for nodes before format 5
+SQUARE_FORMAT = 5  # a square-keyed database without a covariance fit, for nodes before format 6
 # where appearance keys are taken from: the network's input crop (formats 2-4) or the resized frame's largest
 # centred square (format 5), which sees more of the frame (bench/RESULTS.md, "Retrieval key view")
 CROP_VIEW, SQUARE_VIEW = "crop", "square"
@@ -316,8 +318,9 @@ class RetrievalDatabase:
                   and self.rolled_fusion is None)
         fusion = [self.fusion.neighbours, self.fusion.position_weight, self.fusion.orientation_weight]
         square = self.keys == APPEARANCE and self.key_view == SQUARE_VIEW
+        fitted = self.widening is not None and self.widening.covariance is not None
         extra = {} if legacy else {
-            "format": np.array(DATABASE_FORMAT if square else
+            "format": np.array(DATABASE_FORMAT if fitted else SQUARE_FORMAT if square else
                                ONE_RULE_FORMAT if self.rolled_fusion is None else ROLLED_RULE_FORMAT),
             "keys": np.array(self.keys),
             **({"key_view": np.array(SQUARE_VIEW)} if square else {}),

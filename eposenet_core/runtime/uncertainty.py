@@ -18,12 +18,16 @@ onnxruntime.
 from __future__ import annotations
 
 import math
-from typing import Any, Dict, Optional
+from dataclasses import dataclass
+from typing import Any, Dict, Optional, Sequence, Tuple
 
 import numpy as np
 
 CALIBRATIONS = ("conformal", "ml")
 DEFAULT_LEVEL = 0.95  # robot_localization's rejection thresholds and the 95% ellipse sit here
+COVARIANCES = ("variance", "quantile")  # what pose_with_covariance carries (docs/node.md, "Covariance")
+REJECTION_LEVELS = (0.9, 0.95, 0.99)  # the levels a model file states rejection thresholds at
+REJECTION_DIMENSIONS = ("position", "orientation", "pose")  # 3-D, 3-D and both together (6-D)
 
 
 def chi3_coverage(radius: float) -> float:
@@ -93,24 +97,112 @@ def conformal_factor(errors: np.ndarray, scales: np.ndarray, level: float = DEFA
     ceil((n + 1) level)-th smallest normalised error of the n frames, so it holds at least ``level`` of new
     frames exchangeable with them. With fewer than :func:`frames_needed` frames the largest is used (and
     the guarantee is gone: the trainer warns)."""
-    scores = np.sort(normalised_errors(errors, scales))
-    rank = min(math.ceil((len(scores) + 1) * level), len(scores))
-    return float(scores[rank - 1] / chi3_radius(level))
+    return rank_quantile(normalised_errors(errors, scales), level) / chi3_radius(level)
+
+
+def rank_quantile(scores: np.ndarray, level: float) -> float:
+    """The ceil((n + 1) level)-th smallest of n scores (the largest when there are too few): a quantile that
+    holds at least ``level`` of new scores exchangeable with them (split conformal)."""
+    scores = np.sort(np.asarray(scores, np.float64))
+    return float(scores[min(math.ceil((len(scores) + 1) * level), len(scores)) - 1])
+
+
+@dataclass(frozen=True)
+class CovarianceFit:
+    """How a calibrated (quantile) sigma becomes the covariance an EKF weighs, and the Mahalanobis gate that
+    goes with it, fitted on validation errors.
+
+    ``variance_ratio`` (position, orientation) scales the published 95%-quantile sigma to the variance-matched
+    one: squared error over sigma^2 averages 3 per axis (the maximum-likelihood factor). ``thresholds`` holds,
+    per dimension set of :data:`REJECTION_DIMENSIONS` and level of :data:`REJECTION_LEVELS`, the Mahalanobis
+    distance under the variance-matched covariance that the level's share of new frames stays within:
+    robot_localization's ``pose0_rejection_threshold`` (docs/node.md, "Covariance")."""
+
+    variance_ratio: Tuple[float, float]
+    thresholds: Dict[str, Tuple[float, ...]]
+    frames: int
+
+    def variance_sigma(self, sigma: np.ndarray) -> np.ndarray:
+        """The variance-matched sigma (position [m], orientation [rad]) of a quantile ``sigma``."""
+        return np.asarray(sigma, np.float64) * np.asarray(self.variance_ratio)
+
+    def threshold(self, dimensions: str, level: float) -> float:
+        """The Mahalanobis distance that holds ``level`` of new frames over ``dimensions``."""
+        if level not in REJECTION_LEVELS:
+            raise ValueError(f"rejection thresholds are stated at {REJECTION_LEVELS}, not {level}")
+        return self.thresholds[dimensions][REJECTION_LEVELS.index(level)]
+
+    def to_array(self) -> np.ndarray:
+        """(ratios, frames, thresholds by dimension set and level): how a database file carries it."""
+        return np.array([*self.variance_ratio, self.frames,
+                         *[t for name in REJECTION_DIMENSIONS for t in self.thresholds[name]]], np.float64)
+
+    @classmethod
+    def from_array(cls, values: Sequence[float]) -> "CovarianceFit":
+        values = [float(v) for v in np.asarray(values, np.float64).ravel()]
+        levels = len(REJECTION_LEVELS)
+        if len(values) != 3 + levels * len(REJECTION_DIMENSIONS) or not all(math.isfinite(v) and v > 0
+                                                                            for v in values):
+            raise ValueError("covariance fit not finite and positive, or of another size: export the file again")
+        thresholds = {name: tuple(values[3 + i * levels:3 + (i + 1) * levels])
+                      for i, name in enumerate(REJECTION_DIMENSIONS)}
+        return cls((values[0], values[1]), thresholds, int(values[2]))
+
+    def to_dict(self) -> Dict[str, Any]:
+        return {"variance_ratio": list(self.variance_ratio), "levels": list(REJECTION_LEVELS),
+                "thresholds": {k: list(v) for k, v in self.thresholds.items()}, "frames": self.frames}
+
+    @classmethod
+    def from_dict(cls, values: Dict[str, Any]) -> "CovarianceFit":
+        """The fit a file's metadata carries (ValueError when malformed or of other levels)."""
+        try:
+            if [float(v) for v in values["levels"]] != list(REJECTION_LEVELS):
+                raise ValueError
+            return cls.from_array([*values["variance_ratio"], values["frames"],
+                                   *[t for name in REJECTION_DIMENSIONS for t in values["thresholds"][name]]])
+        except (TypeError, KeyError, ValueError):
+            raise ValueError("malformed covariance fit: export the file again") from None
+
+
+def fit_covariance(errors: np.ndarray, sigma: np.ndarray) -> CovarianceFit:
+    """The :class:`CovarianceFit` of validation error norms [N, 2] (position [m], orientation [rad]) and
+    their calibrated sigmas [N, 2]; the isotropic covariances make a norm all a Mahalanobis distance needs."""
+    errors, sigma = np.asarray(errors, np.float64), np.asarray(sigma, np.float64)
+    keep = np.all(np.isfinite(errors) & np.isfinite(sigma) & (sigma > 0), axis=1)
+    if not np.any(keep):
+        raise ValueError("no finite validation errors to fit the covariance on")
+    errors, sigma = errors[keep], sigma[keep]
+    ratio = tuple(max(fit_factor(errors[:, axis], sigma[:, axis]), 1e-12) for axis in (0, 1))
+    squared = (errors / (sigma * np.asarray(ratio))) ** 2
+    by_dimensions = {"position": squared[:, 0], "orientation": squared[:, 1], "pose": squared.sum(axis=1)}
+    thresholds = {name: tuple(max(math.sqrt(rank_quantile(d, level)), 1e-12) for level in REJECTION_LEVELS)
+                  for name, d in by_dimensions.items()}
+    return CovarianceFit(ratio, thresholds, int(len(errors)))
 
 
 def fit_calibration(position_error_m: np.ndarray, orientation_error_rad: np.ndarray, scales: np.ndarray,
                     method: str = "conformal", level: float = DEFAULT_LEVEL) -> Dict[str, Any]:
     """Position and orientation factors fitted on validation errors and uncalibrated scales [B, 2]
-    (``raw_scales`` of the network's log-scales), with how they were fitted."""
+    (``raw_scales`` of the network's log-scales), with how they were fitted and the covariance fit of the
+    sigma they give (:func:`fit_covariance`)."""
     if method not in CALIBRATIONS:
         raise ValueError(f"unknown calibration '{method}' (choose from {', '.join(CALIBRATIONS)})")
 
     def fit(errors: np.ndarray, raw: np.ndarray) -> float:
         return conformal_factor(errors, raw, level) if method == "conformal" else fit_factor(errors, raw)
 
-    return {"position": fit(position_error_m, scales[:, 0]), "orientation": fit(orientation_error_rad, scales[:, 1]),
-            "method": method, **({"level": level} if method == "conformal" else {}),
-            "frames": int(len(np.asarray(position_error_m)))}
+    factors = {"position": fit(position_error_m, scales[:, 0]), "orientation": fit(orientation_error_rad, scales[:, 1])}
+    errors = np.stack([position_error_m, orientation_error_rad], axis=1)
+    covariance = fit_covariance(errors, scales * np.array([factors["position"], factors["orientation"]]))
+    return {**factors, "method": method, **({"level": level} if method == "conformal" else {}),
+            "frames": int(len(np.asarray(position_error_m))), "covariance": covariance.to_dict()}
+
+
+def calibration_covariance(metadata: Dict[str, Any]) -> Optional[CovarianceFit]:
+    """The covariance fit of a model file's regressed sigma, or None (no uncertainty, or a file from before
+    the fits)."""
+    fitted = (metadata.get("uncertainty_calibration") or {}).get("covariance") if metadata.get("uncertainty") else None
+    return None if fitted is None else CovarianceFit.from_dict(fitted)
 
 
 def checked_calibration(metadata: Dict[str, Any]) -> Optional[Dict[str, float]]:
@@ -130,6 +222,11 @@ def checked_calibration(metadata: Dict[str, Any]) -> Optional[Dict[str, float]]:
     if not all(math.isfinite(v) and v > 0 for v in factors.values()):
         raise ValueError(f"the model's uncertainty calibration {factors} is not finite and positive; export it "
                          "again from a checkpoint of its training run")
+    if "covariance" in calibration:
+        try:
+            CovarianceFit.from_dict(calibration["covariance"])
+        except ValueError as exc:
+            raise ValueError(f"the model's uncertainty calibration carries a {exc}") from None
     return factors
 
 

@@ -1,0 +1,60 @@
+"""What ``pose_with_covariance`` carries for a model with per-frame uncertainty: the variance-matched
+covariance an EKF weighs a fix by (the default), or the 95%-quantile one that a 95% ellipse draws; and the
+Mahalanobis thresholds that reject a chosen share of good fixes under the first (docs/node.md, "Covariance").
+
+The calibrated sigma of every answer is a 95% quantile (runtime/uncertainty.py); the file's covariance fit of
+the answer that was published turns it into the variance-matched one. No ROS imports: the node and tests
+share it.
+"""
+from __future__ import annotations
+
+from typing import Dict, List, Optional
+
+import numpy as np
+
+from eposenet_core.runtime.uncertainty import COVARIANCES, REJECTION_LEVELS, CovarianceFit
+
+
+class PublishedCovariance:
+    """The covariance kind (``variance`` or ``quantile``), the covariance fit of each answer the node may
+    publish (None where its file carries none) and the level its rejection thresholds are stated at."""
+
+    def __init__(self, kind: str, fits: Dict[str, Optional[CovarianceFit]], level: float = 0.95):
+        if kind not in COVARIANCES:
+            raise ValueError(f"covariance must be {' or '.join(COVARIANCES)}, not '{kind}'")
+        if level not in REJECTION_LEVELS:
+            raise ValueError(f"rejection_level must be one of {', '.join(f'{v:g}' for v in REJECTION_LEVELS)}, "
+                             f"not {level:g}")
+        self.kind, self.fits, self.level = kind, fits, level
+
+    @property
+    def unfitted(self) -> List[str]:
+        """The answers whose variance-matched covariance is unknown (their files carry no fit): they go out
+        with the quantile covariance."""
+        return sorted(source for source, fit in self.fits.items() if fit is None) if self.kind == "variance" else []
+
+    def sigma(self, sigma: np.ndarray, source: str) -> np.ndarray:
+        """The sigma (position [m], orientation [rad]) whose covariance is published for an answer of
+        ``source`` with calibrated ``sigma``."""
+        fit = self.fits.get(source)
+        return fit.variance_sigma(sigma) if self.kind == "variance" and fit is not None else sigma
+
+    def thresholds(self) -> Dict[str, float]:
+        """The Mahalanobis distances (robot_localization's ``pose0_rejection_threshold``) that keep
+        ``level`` of good fixes over the 6-D pose and over 3-D position, the largest over the answers that may
+        be published; empty for the quantile covariance or without fits."""
+        fits = [fit for fit in self.fits.values() if fit is not None]
+        if self.kind != "variance" or not fits:
+            return {}
+        return {f"pose0_rejection_threshold_{100 * self.level:g}": max(f.threshold("pose", self.level) for f in fits),
+                f"position_rejection_threshold_{100 * self.level:g}": max(f.threshold("position", self.level)
+                                                                          for f in fits)}
+
+    def describe(self) -> str:
+        """One line for the start-up log."""
+        if self.kind == "quantile":
+            return "pose_with_covariance carries the 95%-quantile covariance (covariance:=quantile)"
+        shown = ", ".join(f"{name} {value:.2f}" for name, value in self.thresholds().items())
+        missing = (f"; {', '.join(self.unfitted)} answers carry no covariance fit (files exported before it): "
+                   "they go out with the 95%-quantile covariance, export again") if self.unfitted else ""
+        return f"pose_with_covariance carries the variance-matched covariance ({shown or 'no thresholds'}){missing}"
