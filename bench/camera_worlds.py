@@ -11,8 +11,11 @@ retrieval-refined pose the node publishes, its regression, its lookups by learne
 beside them the 16x12 zero-mean unit-norm grey thumbnail lookup and the mean training pose.
 
 ``--recipe R`` trains each seed once more with one training option changed (colour jitter, a weight
-average, 3x3 kernels, validation runs spread over the recording) and sets its answers beside the
-default's, per condition, with the difference and its interval: the figures a default is decided on.
+average, 3x3 kernels, validation runs spread over the recording, per-frame uncertainty) and sets its
+answers beside the default's, per condition, with the difference and its interval: the figures a default is
+decided on. A recipe with uncertainty adds its sigma's coverage and AUROC against ``same`` per condition.
+``--without-default`` trains the recipe alone and compares it with the per-frame errors the default's
+section saved in ``bench/results/camera_world_<world>.json`` (same seeds, same renders), where it saved them.
 
 Renders and runs are kept under ``bench/runs/worlds/<world>``; ``--resume`` reuses the finished ones, so
 a run killed half-way resumes where it stopped.
@@ -20,6 +23,7 @@ a run killed half-way resumes where it stopped.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -28,9 +32,9 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import cpu_seconds, save_json, train  # noqa: E402
+from common import RESULTS_JSON, cpu_seconds, save_json, train  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
-from retrieval import LEARNED_LOOKUP, run_answers, stacked  # noqa: E402
+from retrieval import LEARNED_LOOKUP, published_predictions, run_answers, stacked  # noqa: E402
 from seed_tables import Errors, compare  # noqa: E402
 from stats import mean_std  # noqa: E402
 
@@ -39,13 +43,15 @@ from eposenet_core.data.camera_world.recording import RecordingSpec, frame_times
 from eposenet_core.data.camera_world.worlds import CONDITIONS, WORLDS  # noqa: E402
 from eposenet_core.data.datasets.seven_scenes import SevenScenesDataset  # noqa: E402
 from eposenet_core.evaluation.baselines import nearest_neighbour_errors  # noqa: E402
-from eposenet_core.evaluation.metrics import mean_pose_errors  # noqa: E402
+from eposenet_core.evaluation.metrics import PoseErrors, mean_pose_errors  # noqa: E402
 from eposenet_core.runtime.named_outputs import LOOKUP, REFINED, REGRESSION  # noqa: E402
+from eposenet_core.runtime.uncertainty import CHI3_COVERAGE, DEFAULT_LEVEL, auroc, chi3_radius, coverage  # noqa: E402
 
 SETTINGS = ("--image-size", "128", "--crop-size", "97", "--width", "0.5", "--workers", "0", "--num-threads", "2")
 # one training option changed from the trainer's defaults, by name (docs/training.md)
 RECIPES = {"default": (), "colour-jitter": ("--colour-jitter", "0.3"), "ema": ("--ema", "0.99"),
-           "resnet-kernels": ("--kernels", "resnet"), "segments": ("--val-split", "segments")}
+           "resnet-kernels": ("--kernels", "resnet"), "segments": ("--val-split", "segments"),
+           "uncertainty": ("--uncertainty",)}
 COLUMNS = ((REFINED, "refined (published)"), (REGRESSION, "regression"), (LEARNED_LOOKUP, "learned-key lookup"),
            (LOOKUP, "thumbnail-key lookup"), ("lookup16x12", "16x12 lookup"), ("mean", "mean pose"))
 
@@ -99,6 +105,54 @@ def add_baselines(errors: Dict[str, Dict[str, Errors]], train_set: SevenScenesDa
                                        np.tile(baseline.orientation_deg, (seeds, 1)))
 
 
+def saved_default(world: str, seeds: int) -> Optional[Dict[str, Dict[str, Errors]]]:
+    """The per-frame errors of the refined pose and the regression that the default's section of ``world``
+    saved, or None where it saved none for ``seeds`` seeds."""
+    path = RESULTS_JSON / f"camera_world_{world}.json"
+    saved = json.loads(path.read_text()).get("frames") if path.exists() else None
+    if not saved or len(saved["same"][REFINED][0]) != seeds:
+        return None
+    return {c: {k: (np.array(p), np.array(o)) for k, (p, o) in answers.items()} for c, answers in saved.items()}
+
+
+def sigma_figures(runs: List[Path], tests: Dict[str, SevenScenesDataset]) -> Optional[Dict[str, Dict[str, list]]]:
+    """Per condition and seed, for runs that predict sigma: the share of the published pose's errors inside its
+    1, 2, 3-sigma and 95% balls per axis, and the AUROC with which its sigma tells the condition's frames from
+    those of ``same`` (0.5 for ``same`` itself); None for runs without sigma."""
+    figures: Dict[str, Dict[str, list]] = {c: {} for c in tests}
+    radii = {**{f"{k} sigma": float(k) for k in CHI3_COVERAGE}, "95% ball": chi3_radius(DEFAULT_LEVEL)}
+    for run in runs:
+        predicted = published_predictions(run, tests)
+        if predicted["same"].sigma is None:
+            return None
+        for condition, test in tests.items():
+            p = predicted[condition]
+            e = PoseErrors.between(p.position, p.quaternion, test.positions, test.quaternions)
+            errors = np.stack([e.position_m, np.radians(e.orientation_deg)], axis=1)
+            for axis, name in enumerate(("position", "orientation")):
+                for ball, radius in radii.items():
+                    figures[condition].setdefault(f"{name} {ball}", []).append(
+                        coverage(errors[:, axis], p.sigma[:, axis], radius))
+                figures[condition].setdefault(f"{name} AUROC", []).append(
+                    auroc(predicted["same"].sigma[:, axis], p.sigma[:, axis]))
+    return figures
+
+
+def sigma_table(figures: Dict[str, Dict[str, list]]) -> List[str]:
+    """Rows: nominal and each condition; per axis the 1/2/3-sigma and 95%-ball coverage and the AUROC against
+    ``same`` (means over seeds)."""
+    lines = ["| condition | position: inside 1 / 2 / 3 sigma, 95% ball | orientation: the same | AUROC against "
+             "`same`, position / orientation sigma |", "|---|---|---|---|"]
+    nominal = " / ".join(f"{CHI3_COVERAGE[k]:.2f}" for k in CHI3_COVERAGE) + f", {DEFAULT_LEVEL:.2f}"
+    lines.append(f"| nominal | {nominal} | {nominal} | 0.5 (no shift), 1 (told apart) |")
+    for condition, f in figures.items():
+        cells = [" / ".join(f"{np.mean(f[f'{axis} {k} sigma']):.2f}" for k in CHI3_COVERAGE)
+                 + f", {np.mean(f[f'{axis} 95% ball']):.2f}" for axis in ("position", "orientation")]
+        aurocs = " / ".join(f"{np.mean(f[f'{axis} AUROC']):.2f}" for axis in ("position", "orientation"))
+        lines.append(f"| {condition} | {cells[0]} | {cells[1]} | {aurocs} |")
+    return lines
+
+
 def table(errors: Dict[str, Dict[str, Errors]]) -> List[str]:
     header = "| condition | " + " | ".join(label for _, label in COLUMNS) + " |"
     lines = [header, "|---" * (len(COLUMNS) + 1) + "|"]
@@ -141,6 +195,8 @@ def main() -> int:
     parser.add_argument("--mapping-frames", type=int, default=300)
     parser.add_argument("--test-frames", type=int, default=120)
     parser.add_argument("--resume", action="store_true", help="reuse finished renders and runs")
+    parser.add_argument("--without-default", action="store_true",
+                        help="with --recipe: train the recipe alone and compare it with the default's saved errors")
     args = parser.parse_args()
     start = time.perf_counter()
     out = Path("bench/runs/worlds") / args.world
@@ -150,7 +206,8 @@ def main() -> int:
     folders = render(args.world, out / "data", args.width, args.mapping_frames, args.test_frames)
     mapping = folders["mapping"]
     length = ("--epochs", str(args.epochs)) if args.epochs else ()
-    recipes = ["default"] if args.recipe == "default" else ["default", args.recipe]
+    alone = args.without_default or args.recipe == "default"
+    recipes = [args.recipe] if alone else ["default", args.recipe]
     timings = {r: [train(run_dir(out, r, args.epochs, seed), (str(mapping), *SETTINGS, *length, *RECIPES[r]),
                          "--seed", str(seed), reuse=args.resume) for seed in range(args.seeds)] for r in recipes}
     train_set = SevenScenesDataset(mapping, "train")
@@ -159,7 +216,11 @@ def main() -> int:
     for per_condition, _ in errors.values():
         add_baselines(per_condition, train_set, tests, args.seeds)
     shown, fusions = errors[args.recipe]
-    lines, figures = findings(shown, errors["default"][0] if args.recipe != "default" else None, args.recipe)
+    default = None if args.recipe == "default" else (
+        saved_default(args.world, args.seeds) if args.without_default else errors["default"][0])
+    lines, figures = findings(shown, default, args.recipe)
+    sigmas = sigma_figures([run_dir(out, args.recipe, args.epochs, s) for s in range(args.seeds)], tests) \
+        if "--uncertainty" in RECIPES[args.recipe] else None
     recipe_timings = timings[args.recipe]
     cpu = cpu_seconds(recipe_timings)
     trainer = " ".join((*SETTINGS, *RECIPES[args.recipe]))
@@ -176,13 +237,22 @@ def main() -> int:
         f"Training CPU time {cpu:.0f} s, wall time of this run of the script {time.perf_counter() - start:.0f} s.",
         "", "Cells: median position / orientation error, mean over seeds (+/- the seed-to-seed std); the 16x12 "
         "lookup and the mean pose do not depend on the seed.", "", *table(shown), "",
+        *([] if default or args.recipe == "default" else [
+            f"The default was not trained again (`--without-default`) and its section saved no per-frame errors: "
+            f"its figures are in the section of `camera_worlds.py --world {args.world}`.", ""]),
         "Differences (first minus second; negative: the first errs less), 95% intervals as in the retrieval "
-        "section:", "", *lines])
+        "section:", "", *lines,
+        *([] if sigmas is None else [
+            "", "The published pose's sigma (widened and calibrated on the validation frames as the export does): "
+            "the share of test frames inside its balls, and how well it tells each condition's frames from those "
+            "of `same`; means over seeds:", "", *sigma_table(sigmas)])])
     print(body)
     write_section(f"camera_world_{name}", body)
     save_json(f"camera_world_{name}", {
         "epochs": args.epochs, "seeds": args.seeds, "recipe": list(RECIPES[args.recipe]), "cpu_s": cpu,
-        "intervals": figures, "fusions": fusions,
+        "intervals": figures, "fusions": fusions, "sigma": sigmas,
+        "frames": {c: {k: [np.round(e[k][axis], 4).tolist() for axis in (0, 1)] for k in (REFINED, REGRESSION)}
+                   for c, e in shown.items()},
         "means": {c: {k: [mean_std(v[0])[0], mean_std(v[1])[0]] for k, v in e.items()} for c, e in shown.items()}})
     return 0
 

@@ -43,6 +43,7 @@ from eposenet_core.evaluation.metrics import PoseErrors  # noqa: E402
 from eposenet_core.runtime.model_files import load_torch_model  # noqa: E402
 from eposenet_core.runtime.named_outputs import LOOKUP, REFINED, REGRESSION  # noqa: E402
 from eposenet_core.runtime.retrieval import APPEARANCE, LEARNED  # noqa: E402
+from eposenet_core.runtime.vocabulary import Prediction  # noqa: E402
 from eposenet_core.evaluation.training_descriptors import build_database  # noqa: E402
 
 Errors = Tuple[np.ndarray, np.ndarray]
@@ -71,12 +72,24 @@ def add_options(parser) -> None:
                         "--seeds)")
 
 
+def exported_model(run: Path):
+    """The model of a run's best checkpoint and the run's splits, as ``eposenet-export`` reopens them."""
+    checkpoint = run / "best.ckpt"
+    return load_torch_model(checkpoint), load_splits(run_options(load_checkpoint(checkpoint)))
+
+
+def published_predictions(run: Path, tests: Dict[str, SyntheticDataset]) -> Dict[str, Prediction]:
+    """Per test set, the refined pose of the run's best checkpoint with the default keys (what the node
+    publishes without a map), with its sigma where the model predicts one."""
+    model, splits = exported_model(run)
+    model.retrieval, _ = build_database(model, splits.train, splits.val, APPEARANCE)
+    return {name: predict_variants_dataset(model, test)[REFINED] for name, test in tests.items()}
+
+
 def run_answers(run: Path, tests: Dict[str, SyntheticDataset]) -> Tuple[Dict[str, Dict[str, PoseErrors]], Dict]:
     """Per test set, the errors of each answer of the run's best checkpoint (both key kinds), and the fitted
     fusion of the default (appearance) keys."""
-    checkpoint = run / "best.ckpt"
-    splits = load_splits(run_options(load_checkpoint(checkpoint)))
-    model = load_torch_model(checkpoint)
+    model, splits = exported_model(run)
     answers: Dict[str, Dict[str, PoseErrors]] = {name: {} for name in tests}
     for keys, prefix in ((LEARNED, f"{LEARNED}_"), (APPEARANCE, "")):
         model.retrieval, report = build_database(model, splits.train, splits.val, keys)
