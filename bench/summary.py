@@ -85,6 +85,14 @@ def world_lines() -> list:
             lines += [f"  - {condition}: {claim('', g['intervals'][f'{condition}_minus_refined'])} | "
                       f"{claim('', g['intervals'][f'{condition}_minus_hloc_like'])}" for condition in CONDITIONS
                       if f"{condition}_minus_refined" in g["intervals"]]
+    f = load("geometric_fallback")
+    if f:
+        lines.append(f"- **Geometric pose where features are scarce** (built-in room, {len(f['seeds'])} seeds), "
+                     "minus the refined pose | minus the hloc-like baseline; never worse than the refined pose is "
+                     "the target:")
+        rolls = sorted({key.rsplit("_minus_", 1)[0] for key in f["intervals"]})
+        lines += [f"  - {roll}: {claim('', f['intervals'][f'{roll}_minus_refined'])} | "
+                  f"{claim('', f['intervals'][f'{roll}_minus_hloc_like'])}" for roll in rolls]
     return lines
 
 
