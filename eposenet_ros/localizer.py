@@ -120,7 +120,7 @@ class LocalizerLogic:
         self.relocalize_timeout = p["relocalize_timeout"]
         self.state = LocalizationState(p["localized_window"], p["localized_threshold"], p["localized_timeout"])
         self.published = PublishedCovariance(p["covariance"], self.estimator.covariance_fits(), p["rejection_level"])
-        if meta.get("uncertainty"):
+        if self.published.fits:
             log = self.node.get_logger().warning if self.published.unfitted else self.node.get_logger().info
             log(self.published.describe())
         self.gate = ConfidenceGate(p["gate_max_position_sigma"], p["gate_max_orientation_sigma"])

@@ -55,6 +55,7 @@ class PublishedCovariance:
         if self.kind == "quantile":
             return "pose_with_covariance carries the 95%-quantile covariance (covariance:=quantile)"
         shown = ", ".join(f"{name} {value:.2f}" for name, value in self.thresholds().items())
-        missing = (f"; {', '.join(self.unfitted)} answers carry no covariance fit (files exported before it): "
-                   "they go out with the 95%-quantile covariance, export again") if self.unfitted else ""
+        missing = (f"; {', '.join(self.unfitted)} answers carry no covariance fit (a file from before the fits: "
+                   "export again from a checkpoint trained since) and go out with the 95%-quantile covariance"
+                   ) if self.unfitted else ""
         return f"pose_with_covariance carries the variance-matched covariance ({shown or 'no thresholds'}){missing}"

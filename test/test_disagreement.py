@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from eposenet_core.runtime.disagreement import SigmaWidening, disagreement, fit_widening
-from eposenet_core.runtime.retrieval import DATABASE_FORMAT, SQUARE_FORMAT, Fusion, RetrievalDatabase
+from eposenet_core.runtime.retrieval import COVARIANCE_FORMAT, SQUARE_FORMAT, Fusion, RetrievalDatabase
 from eposenet_core.runtime.uncertainty import CovarianceFit, chi3_radius, coverage, gaussian_nll
 from eposenet_core.runtime.vocabulary import Prediction
 
@@ -90,7 +90,7 @@ def test_the_widening_survives_the_file_and_a_broken_one_is_refused():
     database.widening = replace(database.widening, covariance=fit)
     assert RetrievalDatabase.from_text(database.to_text()).widening.covariance == fit
     with np.load(io.BytesIO(base64.b64decode(database.to_text()))) as stored:  # older nodes refuse it by number
-        assert int(stored["format"]) == DATABASE_FORMAT > SQUARE_FORMAT
+        assert int(stored["format"]) == COVARIANCE_FORMAT > SQUARE_FORMAT
     assert database.widening.to_dict()["covariance"]["variance_ratio"] == [1.5, 0.7]
     # eight numbers: written before the covariance fits, which it then lacks
     assert SigmaWidening.from_array(database.widening.to_array()[:8]).covariance is None

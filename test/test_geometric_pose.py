@@ -376,3 +376,31 @@ def test_a_keyframe_without_usable_features_gives_no_points():
         keep, points = back_projected(keypoints, np.full((48, 64), np.nan, np.float32), CAMERA.for_size(64, 48),
                                       np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
         assert not keep.any() and points.shape == (0, 3)
+
+
+def test_each_answer_gets_its_own_files_covariance_fit(world_map):
+    """answer_fits: a calibrated map's geometric pose has the map's fit, even for a model without uncertainty
+    (whose refined pose has no sigma); an uncalibrated map's geometric pose shares the refined pose's fit,
+    with whose sigma it goes out; a model with uncertainty but without retrieval answers the regression."""
+    from types import SimpleNamespace
+
+    from eposenet_core.runtime.answer_covariance import answer_fits
+    from eposenet_core.runtime.disagreement import SigmaWidening
+    from eposenet_core.runtime.uncertainty import CovarianceFit
+
+    def fit(ratio):
+        return CovarianceFit((ratio, ratio), {"position": (2.5, 2.8, 3.4), "orientation": (2.4, 2.7, 3.3),
+                                              "pose": (3.3, 3.6, 4.2)}, 40)
+
+    calibrated = GeometricRefiner(replace(world_map, metadata={**world_map.metadata, "calibration": {
+        "position": 1.0, "orientation": 1.0, "covariance": fit(0.5).to_dict()}}))
+    uncalibrated = GeometricRefiner(replace(world_map, metadata={**world_map.metadata, "calibration": None}))
+    plain = SimpleNamespace(metadata={}, retrieval=None)
+    assert answer_fits(plain, True, calibrated) == {GEOMETRIC: fit(0.5)}
+    assert answer_fits(plain, True, uncalibrated) == {}
+    retrieval = SimpleNamespace(widening=SigmaWidening(0.0, 0.0, 1.0, 1.0, 40, covariance=fit(2.0)))
+    uncertain = SimpleNamespace(metadata={"uncertainty": True, "uncertainty_calibration": {
+        "position": 1.0, "orientation": 1.0, "covariance": fit(1.5).to_dict()}}, retrieval=retrieval)
+    assert answer_fits(uncertain, True, calibrated) == {"refined": fit(2.0), GEOMETRIC: fit(0.5)}
+    assert answer_fits(uncertain, True, uncalibrated) == {"refined": fit(2.0), GEOMETRIC: fit(2.0)}
+    assert answer_fits(uncertain, False, None) == {"regression": fit(1.5)}

@@ -169,7 +169,7 @@ def test_model_info_prints_each_answers_covariance_fit_and_says_when_there_is_no
     assert fitted[-1].split()[:3] == ["regression", "2.000,", "0.500"]
     assert "2.50/2.80/3.40, 2.40/2.70/3.30, 3.30/3.60/4.20 (40)" in fitted[-1]
     assert main(["--model", str(uncertain_model)]) == 0
-    assert "no covariance fit (exported before it)" in capsys.readouterr().out
+    assert "no covariance fit (a file from before the fits)" in capsys.readouterr().out
     assert main(["--model", str(tiny_model)]) == 0
     assert "no per-frame uncertainty" in capsys.readouterr().out
     assert main(["--model", "/nonexistent/model.onnx"]) == 2

@@ -251,6 +251,15 @@ def test_a_query_rolled_past_the_limit_takes_the_rolled_rule():
     expected = np.stack([identity[0], roll_quaternions(identity[1], -1.0), identity[2]])
     assert geometry.orientation_error_deg(refined.quaternion, expected).max() < 1e-6
     assert np.allclose(database.refine(regression, queries, phases, Fusion(1, 0.5, 0.0)).position[:, 0], 1.0)
+    # a similarity floor above the queries' (0.963 once the keys are projected) keeps the rolled one on the
+    # plain rule
+    assert database.neighbours(queries, 1)[1][:, 0] == pytest.approx(0.963, abs=1e-3)
+    database.rolled_min_similarity = 0.95
+    assert database.rolled_queries(queries, phases).tolist() == [False, True, False]
+    database.rolled_min_similarity = 0.97
+    assert database.rolled_queries(queries, phases).tolist() == [False, False, False]
+    assert np.allclose(database.refine(regression, queries, phases).position[:, 0], 1.6)
+    database.rolled_min_similarity = -np.inf
     database.rolled_fusion = None
     assert np.allclose(database.refine(regression, queries, phases).position[:, 0], 1.6)
 
@@ -275,6 +284,15 @@ def test_the_rolled_rule_is_stored_and_a_file_without_one_stays_format_3():
     assert stored_format(database) == 4
     assert (again.fusion, again.rolled_fusion) == (database.fusion, database.rolled_fusion)
     assert isinstance(again.rolled_fusion.neighbours, int) and "past 30 deg of roll" in again.describe()
+    database.rolled_min_similarity = -0.2  # a floor, even a negative one: format 7, refused by number before
+    assert stored_format(database) == 7 and RetrievalDatabase.from_text(database.to_text()).rolled_min_similarity \
+        == pytest.approx(-0.2)
+    database.rolled_fusion = None  # without the rule no floor is written: the format of the contents
+    assert stored_format(database) == 3
+    assert RetrievalDatabase.from_text(database.to_text()).rolled_min_similarity == -np.inf
+    database.rolled_fusion, database.rolled_min_similarity = Fusion(4, 0.6, 0.8, 0.01), 1.5
+    with pytest.raises(ValueError, match="rolled similarity floor"):
+        RetrievalDatabase.from_text(database.to_text())
 
 
 def test_mean_quaternion_ignores_the_sign():
@@ -413,6 +431,7 @@ def test_export_fits_a_rule_for_rolled_queries_only_for_a_head_with_a_phase():
     from eposenet_core.data.datasets.synthetic import SyntheticDataset
     from eposenet_core.data.synthetic_scene import SyntheticSpec
     from eposenet_core.data.training_frames import RolledFrames, TrainingFrames
+    from eposenet_core.evaluation.inference import describe_dataset
     from eposenet_core.evaluation.training_descriptors import build_database
 
     train, val = held_out_split(SyntheticDataset(SyntheticSpec(seed=4, width=48, height=36, train_frames=40),
@@ -428,6 +447,13 @@ def test_export_fits_a_rule_for_rolled_queries_only_for_a_head_with_a_phase():
     dense = TorchPoseModel(model.export(), preprocessing, {})
     database, _ = build_database(dense, train, val)
     assert database.rolled_fusion is not None and database.rolled_fusion.neighbours >= 1
+    # the floor: the lower quartile of the validation frames' nearest similarity among the training frames alone
+    training_only = database.first(len(train))
+    _, keys, _ = describe_dataset(dense, val, appearance_offsets=database.query_offsets_deg,
+                                  key_view=database.key_view)
+    nearest = training_only.neighbours(keys, 1)[1][:, 0].astype(np.float64)
+    assert database.rolled_min_similarity == pytest.approx(np.quantile(nearest, 0.25))
+    assert np.mean(nearest >= database.rolled_min_similarity) >= 0.75
     assert build_database(dense, train, val, rolled_rule=False)[0].rolled_fusion is None  # --no-rolled-rule
     payload["model_config"] = {**payload["model_config"], "head": "mlp"}
     torch.manual_seed(0)

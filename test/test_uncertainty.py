@@ -218,3 +218,7 @@ def test_a_covariance_fit_survives_its_file_forms_and_a_malformed_one_is_refused
         uncertainty.CovarianceFit.from_dict({**fit.to_dict(), "levels": [0.5, 0.95, 0.99]})
     with pytest.raises(ValueError, match="covariance fit"):
         uncertainty.CovarianceFit.from_array(fit.to_array()[:-1])
+    shifted = fit.to_dict()  # nine thresholds, but not three per dimension
+    shifted["thresholds"]["position"], shifted["thresholds"]["pose"] = [2.0, 2.5], [3.0, 3.5, 4.0, 4.5]
+    with pytest.raises(ValueError, match="covariance fit"):
+        uncertainty.CovarianceFit.from_dict(shifted)

@@ -31,7 +31,8 @@ def covariance_lines(path: Path) -> List[str]:
                  + ", ".join(REJECTION_DIMENSIONS) + " (frames)")
     for answer, fit in fits.items():
         if fit is None:
-            lines.append(f"{answer:<11} no covariance fit (exported before it): export the file again")
+            lines.append(f"{answer:<11} no covariance fit (a file from before the fits): export again from a "
+                         "checkpoint trained since")
             continue
         ratio = f"{fit.variance_ratio[0]:.3f}, {fit.variance_ratio[1]:.3f}"
         thresholds = ", ".join("/".join(f"{t:.2f}" for t in fit.thresholds[name]) for name in REJECTION_DIMENSIONS)

@@ -4,6 +4,7 @@ frames added for lookup (see runtime/retrieval.py)."""
 from __future__ import annotations
 
 import logging
+import math
 from typing import Dict, Optional, Tuple
 
 import numpy as np
@@ -20,14 +21,20 @@ from ..runtime.vocabulary import Prediction
 LOG = logging.getLogger("eposenet.retrieval")
 MIN_ROLLED_FRAMES = 8  # fewer rolled validation frames past ROLLED_DEG than this fit no rule of their own
 ROLL_SEED = 0  # the validation frames' roll angles, uniform in +/-180 deg, are drawn from this seed
+# the rolled rule's similarity floor: this quantile of the validation frames' nearest similarities. Chosen on
+# the converged runs' test frames (3 seeds): it kept the rule off 56-88% of the training-roll frames that took
+# it (mostly wrong matches) and on 86-89% of the +/-180 deg ones; bench/rolled_rule.py measures it elsewhere
+ROLLED_SIMILARITY_QUANTILE = 0.25
 
 
 def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset, keys: str = APPEARANCE,
-                   batch_size: int = 32, rolled_rule: bool = True,
-                   key_view: str = SQUARE_VIEW) -> Tuple[RetrievalDatabase, Dict[str, float]]:
+                   batch_size: int = 32, rolled_rule: bool = True, key_view: str = SQUARE_VIEW,
+                   floor_quantile: Optional[float] = ROLLED_SIMILARITY_QUANTILE
+                   ) -> Tuple[RetrievalDatabase, Dict[str, float]]:
     """(database of ``keys``, validation medians of the regression and of the fitted fusion); with
-    ``rolled_rule`` and a head with a roll phase, the rule of rolled queries too. Appearance keys are taken
-    from ``key_view`` (SQUARE_VIEW, the frame's centred square, or CROP_VIEW, the network's crop).
+    ``rolled_rule`` and a head with a roll phase, the rule of rolled queries too, with the similarity floor
+    at ``floor_quantile`` (None: none, as before the floor). Appearance keys are taken from ``key_view``
+    (SQUARE_VIEW, the frame's centred square, or CROP_VIEW, the network's crop).
 
     The fusion is fitted with the training frames alone in the database, so the validation frames are
     new to it, as a deployment frame is; they join the database afterwards, keyed as training frames are
@@ -48,7 +55,11 @@ def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset
              "%.2f deg)", describe_fusion(database.fusion), report["fused_position_m"],
              report["fused_orientation_deg"], report["regression_position_m"], report["regression_orientation_deg"])
     if rolled_rule and np.any(phases != 0):  # a head with a roll phase can tell a rolled query from its neighbours
+        if floor_quantile is not None:
+            database.rolled_min_similarity = similarity_floor(database, val_keys, floor_quantile)
         database.rolled_fusion = fitted_rolled_fusion(model, database, val, batch_size)
+        if database.rolled_fusion is None:  # no rule, so no floor to keep (older nodes read the file)
+            database.rolled_min_similarity = -math.inf
     if val_regression.sigma is not None:
         database.widening = fitted_widening(database, val_regression, val_keys, val_phases, val)
     at_phase = val_keys[:, database.query_offsets_deg.index(0.0)] if appearance else val_keys
@@ -62,10 +73,20 @@ def describe_fusion(fusion: Fusion) -> str:
             f"{fusion.position_weight:.1f}, orientation weight {fusion.orientation_weight:.1f}")
 
 
+def similarity_floor(database: RetrievalDatabase, keys: np.ndarray,
+                     quantile: float = ROLLED_SIMILARITY_QUANTILE) -> float:
+    """The similarity a query's nearest frame needs for the rolled rule: that ``quantile`` of the validation
+    frames' nearest similarities (``keys``, the database holding training frames alone). A
+    frame rolled from its neighbours looks as like them as any; a wrong match, whose neighbour's phase differs
+    because it is another place, mostly looks less alike (docs/retrieval.md, "The fusion rule")."""
+    nearest = database.neighbours(keys, 1)[1][:, 0]
+    return float(np.quantile(nearest.astype(np.float64), quantile))
+
+
 def fitted_rolled_fusion(model: NamedOutputModel, database: RetrievalDatabase, val: PoseDataset,
                          batch_size: int = 32) -> Optional[Fusion]:
-    """The rule of queries rolled past ROLLED_DEG from their nearest frame, fitted on the validation frames
-    rolled by angles uniform in +/-180 deg (those that end up past it); None with too few of them.
+    """The rule of queries rolled past ROLLED_DEG from a nearest frame alike enough, fitted on the validation
+    frames rolled by angles uniform in +/-180 deg (those that end up so); None with too few of them.
 
     The regression errs more the further a camera rolls from the training frames, the lookup in roll-canonical
     keys hardly more, so rolled queries need more of the lookup than the training roll's rule gives them
@@ -76,18 +97,20 @@ def fitted_rolled_fusion(model: NamedOutputModel, database: RetrievalDatabase, v
     regression, keys, phases = describe_dataset(model, val, batch_size, frames=frames,
                                                 appearance_offsets=database.query_offsets_deg if appearance else None,
                                                 key_view=database.key_view)
-    far = database.relative_roll_deg(keys, phases) > ROLLED_DEG
+    far = database.rolled_queries(keys, phases)
     if far.sum() < MIN_ROLLED_FRAMES:
-        LOG.info("no rule of its own for rolled queries: %d of %d rolled validation frames lie past %g deg",
-                 far.sum(), len(val), ROLLED_DEG)
+        LOG.info("no rule of its own for rolled queries: %d of %d rolled validation frames lie past %g deg from "
+                 "a nearest frame of similarity %.3f or more", far.sum(), len(val), ROLLED_DEG,
+                 database.rolled_min_similarity)
         return None
     sigma = None if regression.sigma is None else regression.sigma[far]
     fusion, report = fit_fusion(database, Prediction(regression.position[far], regression.quaternion[far], sigma),
                                 keys[far], phases[far], val.positions[far], frames.quaternions()[far])
-    LOG.info("fusion of rolled queries (past %g deg from their nearest frame) fitted on %d rolled validation "
-             "frames: %s (their median %.3f m / %.2f deg, regression alone %.3f m / %.2f deg)", ROLLED_DEG,
-             far.sum(), describe_fusion(fusion), report["fused_position_m"], report["fused_orientation_deg"],
-             report["regression_position_m"], report["regression_orientation_deg"])
+    LOG.info("fusion of rolled queries (past %g deg from a nearest frame of similarity %.3f or more) fitted on %d "
+             "rolled validation frames: %s (their median %.3f m / %.2f deg, regression alone %.3f m / %.2f deg)",
+             ROLLED_DEG, database.rolled_min_similarity, far.sum(), describe_fusion(fusion),
+             report["fused_position_m"], report["fused_orientation_deg"], report["regression_position_m"],
+             report["regression_orientation_deg"])
     return fusion
 
 

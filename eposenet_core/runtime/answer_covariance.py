@@ -12,11 +12,12 @@ from .uncertainty import CovarianceFit, calibration_covariance
 
 def answer_fits(model: Any, refine: bool = True, refiner: Optional[GeometricRefiner] = None
                 ) -> Dict[str, Optional[CovarianceFit]]:
-    """The covariance fit of each answer ``model`` may publish with a sigma (none without uncertainty), None
-    where its file carries no fit: the regression or, with ``refine`` and retrieval data, the refined pose,
-    and with a ``refiner`` the geometric pose."""
-    if not model.metadata.get("uncertainty"):
-        return {}
+    """The covariance fit of each answer ``model`` may publish with a sigma, None where its file carries no
+    fit: the regression or, with ``refine`` and retrieval data, the refined pose (models with uncertainty),
+    and with a ``refiner`` the geometric pose (also without uncertainty, when its map is calibrated)."""
+    calibrated_map = refiner is not None and refiner.factors is not None
+    if not model.metadata.get("uncertainty"):  # only a calibrated map's geometric pose has a sigma then
+        return {GEOMETRIC: refiner.covariance} if calibrated_map else {}
     regression = calibration_covariance(model.metadata)
     retrieval = getattr(model, "retrieval", None)
     if refine and retrieval is not None:
@@ -24,5 +25,5 @@ def answer_fits(model: Any, refine: bool = True, refiner: Optional[GeometricRefi
     else:
         fits = {REGRESSION: regression}
     if refiner is not None:  # an uncalibrated map's geometric pose goes out with its prior's sigma
-        fits[GEOMETRIC] = next(iter(fits.values())) if refiner.factors is None else refiner.covariance
+        fits[GEOMETRIC] = refiner.covariance if calibrated_map else next(iter(fits.values()))
     return fits

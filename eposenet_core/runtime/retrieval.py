@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import base64
 import io
+import math
 from dataclasses import asdict, dataclass, replace
 from typing import Dict, Optional, Sequence, Tuple
 
@@ -44,11 +45,12 @@ _STORED_ARRAYS = ("mean", "projection", "descriptors", "positions", "quaternions
 # 1: learned keys only (no format entry); 2: key kinds, query offsets, sigma widening, 12 px appearance keys;
 # 3: the fusion's temperature, appearance keys of any thumbnail side; 4: a rule for rolled queries;
 # 5: appearance keys of the frame's centred square rather than of the network's crop; 6: the sigma widening
-# carries its covariance fit (runtime/uncertainty.py, CovarianceFit)
-DATABASE_FORMAT = 6
+# carries its covariance fit (runtime/uncertainty.py, CovarianceFit); 7: the rolled rule a similarity floor
+DATABASE_FORMAT = 7
 ONE_RULE_FORMAT = 3  # a database without a rule for rolled queries is written so, for nodes before format 4
 ROLLED_RULE_FORMAT = 4  # a crop-keyed database with one, for nodes before format 5
 SQUARE_FORMAT = 5  # a square-keyed database without a covariance fit, for nodes before format 6
+COVARIANCE_FORMAT = 6  # one with a covariance fit and no similarity floor, for nodes before format 7
 # where appearance keys are taken from: the network's input crop (formats 2-4) or the resized frame's largest
 # centred square (format 5), which sees more of the frame (bench/RESULTS.md, "Retrieval key view")
 CROP_VIEW, SQUARE_VIEW = "crop", "square"
@@ -110,6 +112,9 @@ class RetrievalDatabase:
     widening: Optional[SigmaWidening] = None  # the refined pose's sigma (models with uncertainty)
     rolled_fusion: Optional[Fusion] = None  # the rule of queries rolled past ROLLED_DEG (None: ``fusion``)
     key_view: str = CROP_VIEW  # appearance keys' source: CROP_VIEW or SQUARE_VIEW
+    # a query takes the rolled rule only if its nearest frame is at least this similar (-inf: any); below it a
+    # phase difference is more often another place than a rolled camera (docs/retrieval.md, "The fusion rule")
+    rolled_min_similarity: float = -math.inf
 
     def __post_init__(self) -> None:
         # the exact similarity runs on a float32 copy: converting the float16 store on every frame would
@@ -281,17 +286,25 @@ class RetrievalDatabase:
         the winning offset (0 for heads without a phase, whose offsets stay within +/-30 deg)."""
         return _relative_roll_deg(self.phases, self.neighbours(queries, 1), phases)
 
+    def rolled_queries(self, queries: np.ndarray, phases: np.ndarray) -> np.ndarray:
+        """Which queries [B] the rolled rule is for (where there is one): rolled past :data:`ROLLED_DEG` from a
+        nearest frame at least :attr:`rolled_min_similarity` similar."""
+        return self._rolled(self.neighbours(queries, 1), phases)
+
+    def _rolled(self, found: Tuple[np.ndarray, np.ndarray, np.ndarray], phases: np.ndarray) -> np.ndarray:
+        return (_relative_roll_deg(self.phases, found, phases) > ROLLED_DEG) & (
+            found[1][:, 0] >= self.rolled_min_similarity)
+
     def looked_up(self, queries: np.ndarray, phases: np.ndarray, fusion: Optional[Fusion] = None
                   ) -> Tuple[np.ndarray, np.ndarray, np.ndarray, Tuple[Fusion, ...], np.ndarray]:
         """Each query's retrieved pose and nearest similarity, as :meth:`lookup_with_similarity`, by the
         neighbours and temperature of its rule; with the rules and each query's index into them. Given
-        ``fusion``, every query takes it; else a query rolled past :data:`ROLLED_DEG` from its nearest frame
-        takes ``rolled_fusion`` where there is one, the others ``fusion``. One search serves both rules."""
+        ``fusion``, every query takes it; else a query :meth:`rolled_queries` names takes ``rolled_fusion``
+        where there is one, the others ``fusion``. One search serves both rules."""
         rules = (fusion,) if fusion is not None else (
             (self.fusion,) if self.rolled_fusion is None else (self.fusion, self.rolled_fusion))
         found = self.neighbours(queries, max(rule.neighbours for rule in rules))
-        which = np.zeros(len(found[0]), np.int64) if len(rules) == 1 else (
-            _relative_roll_deg(self.phases, found, phases) > ROLLED_DEG).astype(np.int64)
+        which = np.zeros(len(found[0]), np.int64) if len(rules) == 1 else self._rolled(found, phases).astype(np.int64)
         answers = [self._pose_of(found, phases, rule.neighbours, rule.temperature) for rule in rules]
         positions, quaternions, similarity = (_per_query(which, parts) for parts in zip(*answers))
         return positions, quaternions, similarity, rules, which
@@ -318,16 +331,18 @@ class RetrievalDatabase:
                   and self.rolled_fusion is None)
         fusion = [self.fusion.neighbours, self.fusion.position_weight, self.fusion.orientation_weight]
         square = self.keys == APPEARANCE and self.key_view == SQUARE_VIEW
+        floor = self.rolled_fusion is not None and math.isfinite(self.rolled_min_similarity)
         fitted = self.widening is not None and self.widening.covariance is not None
         extra = {} if legacy else {
-            "format": np.array(DATABASE_FORMAT if fitted else SQUARE_FORMAT if square else
-                               ONE_RULE_FORMAT if self.rolled_fusion is None else ROLLED_RULE_FORMAT),
+            "format": np.array(DATABASE_FORMAT if floor else COVARIANCE_FORMAT if fitted else SQUARE_FORMAT if square
+                               else ONE_RULE_FORMAT if self.rolled_fusion is None else ROLLED_RULE_FORMAT),
             "keys": np.array(self.keys),
             **({"key_view": np.array(SQUARE_VIEW)} if square else {}),
             **({} if self.rolled_fusion is None else
                {"rolled_fusion": np.array(list(asdict(self.rolled_fusion).values()), np.float64)}),
             "query_offsets_deg": np.asarray(self.query_offsets_deg, np.float64),
-            **({} if self.widening is None else {"widening": self.widening.to_array()})}
+            **({} if self.widening is None else {"widening": self.widening.to_array()}),
+            **({"rolled_min_similarity": np.array(self.rolled_min_similarity, np.float64)} if floor else {})}
         np.savez_compressed(buffer, mean=self.mean, projection=self.projection, descriptors=self.descriptors,
                             positions=self.positions, quaternions=self.quaternions, phases=self.phases, **extra,
                             fusion=np.array(fusion if legacy else [*fusion, self.fusion.temperature], np.float64))
@@ -353,6 +368,7 @@ class RetrievalDatabase:
             key_view = str(parts.pop("key_view", CROP_VIEW))  # formats 2-4: keys of the network's crop
             rolled = (Fusion(*[float(v) for v in parts.pop("rolled_fusion").tolist()]) if "rolled_fusion" in parts
                       else None)  # formats 1-3: one rule for every query
+            floor = float(parts.pop("rolled_min_similarity", -math.inf))  # formats 1-6: any similarity
             arrays = {name: parts.pop(name) for name in _STORED_ARRAYS}
             if parts:
                 raise KeyError(", ".join(sorted(parts)))
@@ -368,12 +384,15 @@ class RetrievalDatabase:
                 side_of(arrays["projection"].shape[0])
             except ValueError as exc:
                 raise ValueError(f"the retrieval data in the model file is inconsistent ({exc})") from None
+        if not (floor == -math.inf or -1.0 <= floor <= 1.0):
+            raise ValueError(f"the retrieval data in the model file is inconsistent (rolled similarity floor {floor})")
         if not all(rule.temperature >= 0 and rule.neighbours >= 1 for rule in (fusion, rolled) if rule is not None):
             raise ValueError("the retrieval data in the model file is inconsistent (a fusion rule with a negative "
                              "temperature or no neighbours)")
         # checked first: building the search (a graph past nearest.EXACT_LIMIT frames) is the costly part
         return cls(**arrays, fusion=_whole(fusion), keys=keys, query_offsets_deg=offsets, widening=widening,
-                   rolled_fusion=None if rolled is None else _whole(rolled), key_view=key_view)
+                   rolled_fusion=None if rolled is None else _whole(rolled), key_view=key_view,
+                   rolled_min_similarity=floor)
 
 
 def _whole(fusion: Fusion) -> Fusion:

@@ -156,7 +156,8 @@ class CovarianceFit:
     def from_dict(cls, values: Dict[str, Any]) -> "CovarianceFit":
         """The fit a file's metadata carries (ValueError when malformed or of other levels)."""
         try:
-            if [float(v) for v in values["levels"]] != list(REJECTION_LEVELS):
+            if [float(v) for v in values["levels"]] != list(REJECTION_LEVELS) or any(
+                    len(values["thresholds"][name]) != len(REJECTION_LEVELS) for name in REJECTION_DIMENSIONS):
                 raise ValueError
             return cls.from_array([*values["variance_ratio"], values["frames"],
                                    *[t for name in REJECTION_DIMENSIONS for t in values["thresholds"][name]]])
