@@ -61,3 +61,17 @@ def test_verdicts_follow_the_interval():
     assert verdict(0.1, 0.3) == "contradicted"
     assert verdict(-0.1, 0.1) == "inconclusive"
     assert verdict(0.9, 1.1, threshold=1.2) == "held" and verdict(1.3, 1.5, threshold=1.2) == "contradicted"
+
+
+def test_a_seed_paired_difference_holds_the_hand_computed_paired_t_interval():
+    """Per-seed differences -0.08, -0.07, -0.09: mean -0.08, sd 0.01, so the paired t interval is
+    -0.08 +/- t(0.975, 2) * 0.01 / sqrt(3) = -0.08 +/- 4.302653 * 0.005774 = [-0.10484, -0.05516]; the
+    difference's interval holds it (it takes the wider of that and the bootstrap) and is far narrower than the
+    interval of the same figures taken as independent models."""
+    a, b = seeds_of([0.50, 0.62, 0.55]), seeds_of([0.58, 0.69, 0.64])
+    estimate, low, high = difference(a, b, paired_seeds=True)
+    assert estimate == pytest.approx(-0.08)
+    assert low <= -0.10484 + 1e-5 and high >= -0.05516 - 1e-5
+    assert high < 0  # held: the paired seeds all favour a
+    _, unpaired_low, unpaired_high = difference(a, b)
+    assert unpaired_high > 0 and (high - low) < 0.5 * (unpaired_high - unpaired_low)

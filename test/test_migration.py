@@ -56,6 +56,18 @@ def test_a_run_that_held_out_frames_keeps_its_best():
     assert payload["best"] == 0.5 and payload["log"][0][SCORE_KEY] == 0.9 and payload["migrated"] == []
 
 
+def test_a_version_1_run_trained_with_val_data_keeps_its_best():
+    """--val-data was validated on its own recording, never the test split: a version-1 run without
+    val_fraction that had it keeps its scored rows and best.ckpt (the check fails for the same run without it,
+    test_a_version_1_payload_gets_what_its_run_did)."""
+    old = version_1_payload()
+    old["args"]["val_data"] = "/data/val_recording"
+    old["log"][0][SCORE_KEY] = 0.9
+    payload = migrate(old)
+    assert payload["best"] == 0.5 and payload["log"][0][SCORE_KEY] == 0.9
+    assert not any("test split" in note for note in payload["migrated"])
+
+
 def test_a_version_2_run_keeps_calibrating_by_maximum_likelihood():
     """Version 2 knew one calibration; a resumed run must not switch to today's conformal default."""
     payload = migrate({"version": 2, "args": {"uncertainty": True}, "uncertainty_calibration": {

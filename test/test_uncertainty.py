@@ -137,6 +137,25 @@ def test_training_with_uncertainty_calibrates_exports_and_evaluates(tmp_path):
     assert (calibration["method"], calibration["level"], calibration["frames"]) == ("conformal", 0.95, 5)
     assert "5 validation frames are too few to calibrate sigma at 95%" in result.stderr  # 19 needed
     assert payload["log"][-1]["val_position_sigma_factor"] == calibration["position"]
+    # the factors recomputed from the validation frames' errors and raw scales: orientation in radians (in
+    # degrees its factor would be 57.3 times larger), and the covariance fit of the sigma they give
+    from eposenet_core.commands.train import load_splits, run_options
+    from eposenet_core.evaluation.inference import predict_dataset
+    from eposenet_core.evaluation.metrics import PoseErrors
+    from eposenet_core.runtime.model_files import TorchPoseModel, model_from_checkpoint
+
+    model, preprocessing = model_from_checkpoint(payload)
+    val = load_splits(run_options(payload)).val
+    raw = predict_dataset(TorchPoseModel(model.export(), preprocessing, {}), val)
+    errors = PoseErrors.between(raw.position, raw.quaternion, val.positions, val.quaternions)
+    radians = np.radians(errors.orientation_deg)
+    assert calibration["orientation"] == pytest.approx(uncertainty.conformal_factor(radians, raw.sigma[:, 1]), rel=1e-4)
+    assert calibration["position"] == pytest.approx(uncertainty.conformal_factor(errors.position_m, raw.sigma[:, 0]),
+                                                    rel=1e-4)
+    sigma = raw.sigma * [calibration["position"], calibration["orientation"]]
+    expected = uncertainty.fit_covariance(np.stack([errors.position_m, radians], axis=1), sigma)
+    assert uncertainty.CovarianceFit.from_dict(calibration["covariance"]).variance_ratio == pytest.approx(
+        expected.variance_ratio, rel=1e-4)
     export = run_command("export", [run / "last.ckpt", "-o", onnx_file])
     assert export.returncode == 0, export.stderr
     assert "per-frame uncertainty" in export.stdout
