@@ -117,7 +117,8 @@ def saved_default(world: str, seeds: int) -> Optional[Dict[str, Dict[str, Errors
 
 def sigma_figures(runs: List[Path], tests: Dict[str, SevenScenesDataset]) -> Optional[Dict[str, Dict[str, list]]]:
     """Per condition and seed, for runs that predict sigma: the share of the published pose's errors inside its
-    1, 2, 3-sigma and 95% balls per axis, and the AUROC with which its sigma tells the condition's frames from
+    1, 2, 3-sigma and 95% balls per axis (and inside the 95% ball among the third of frames with the lowest
+    sigma, those a seed or a gate keeps), and the AUROC with which its sigma tells the condition's frames from
     those of ``same`` (0.5 for ``same`` itself); None for runs without sigma."""
     figures: Dict[str, Dict[str, list]] = {c: {} for c in tests}
     radii = {**{f"{k} sigma": float(k) for k in CHI3_COVERAGE}, "95% ball": chi3_radius(DEFAULT_LEVEL)}
@@ -135,19 +136,24 @@ def sigma_figures(runs: List[Path], tests: Dict[str, SevenScenesDataset]) -> Opt
                         coverage(errors[:, axis], p.sigma[:, axis], radius))
                 figures[condition].setdefault(f"{name} AUROC", []).append(
                     auroc(predicted["same"].sigma[:, axis], p.sigma[:, axis]))
+                confident = p.sigma[:, axis] <= np.quantile(p.sigma[:, axis], 1 / 3)  # what a seed or gate keeps
+                figures[condition].setdefault(f"{name} confident third", []).append(
+                    coverage(errors[confident, axis], p.sigma[confident, axis], radii["95% ball"]))
     return figures
 
 
 def sigma_table(figures: Dict[str, Dict[str, list]]) -> List[str]:
     """Rows: nominal and each condition; per axis the 1/2/3-sigma and 95%-ball coverage and the AUROC against
     ``same`` (means over seeds)."""
-    lines = ["| condition | position: inside 1 / 2 / 3 sigma, 95% ball | orientation: the same | AUROC against "
-             "`same`, position / orientation sigma |", "|---|---|---|---|"]
-    nominal = " / ".join(f"{CHI3_COVERAGE[k]:.2f}" for k in CHI3_COVERAGE) + f", {DEFAULT_LEVEL:.2f}"
+    lines = ["| condition | position: inside 1 / 2 / 3 sigma, 95% ball (most confident third) | orientation: the "
+             "same | AUROC against `same`, position / orientation sigma |", "|---|---|---|---|"]
+    level = f"{DEFAULT_LEVEL:.2f}"
+    nominal = " / ".join(f"{CHI3_COVERAGE[k]:.2f}" for k in CHI3_COVERAGE) + f", {level} ({level})"
     lines.append(f"| nominal | {nominal} | {nominal} | 0.5 (no shift), 1 (told apart) |")
     for condition, f in figures.items():
         cells = [" / ".join(f"{np.mean(f[f'{axis} {k} sigma']):.2f}" for k in CHI3_COVERAGE)
-                 + f", {np.mean(f[f'{axis} 95% ball']):.2f}" for axis in ("position", "orientation")]
+                 + f", {np.mean(f[f'{axis} 95% ball']):.2f} ({np.mean(f[f'{axis} confident third']):.2f})"
+                 for axis in ("position", "orientation")]
         aurocs = " / ".join(f"{np.mean(f[f'{axis} AUROC']):.2f}" for axis in ("position", "orientation"))
         lines.append(f"| {condition} | {cells[0]} | {cells[1]} | {aurocs} |")
     return lines
