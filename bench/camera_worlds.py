@@ -118,18 +118,25 @@ def saved_default(world: str, seeds: int) -> Optional[Dict[str, Dict[str, Errors
 def sigma_figures(runs: List[Path], tests: Dict[str, SevenScenesDataset]) -> Optional[Dict[str, Dict[str, list]]]:
     """Per condition and seed, for runs that predict sigma: the share of the published pose's errors inside its
     1, 2, 3-sigma and 95% balls per axis (and inside the 95% ball among the third of frames with the lowest
-    sigma, those a seed or a gate keeps), and the AUROC with which its sigma tells the condition's frames from
-    those of ``same`` (0.5 for ``same`` itself); None for runs without sigma."""
+    sigma, those a seed or a gate keeps), the AUROC with which its sigma tells the condition's frames from
+    those of ``same`` (0.5 for ``same`` itself), and under the variance-matched covariance the 6-D squared
+    Mahalanobis distance over 6 and the share beyond the stated 95% threshold; None for runs without sigma."""
     figures: Dict[str, Dict[str, list]] = {c: {} for c in tests}
     radii = {**{f"{k} sigma": float(k) for k in CHI3_COVERAGE}, "95% ball": chi3_radius(DEFAULT_LEVEL)}
     for run in runs:
-        predicted = published_predictions(run, tests)
+        predicted, fit = published_predictions(run, tests)
         if predicted["same"].sigma is None:
             return None
         for condition, test in tests.items():
             p = predicted[condition]
             e = PoseErrors.between(p.position, p.quaternion, test.positions, test.quaternions)
             errors = np.stack([e.position_m, np.radians(e.orientation_deg)], axis=1)
+            # the 6-D pose under the variance-matched covariance the node publishes: squared Mahalanobis
+            # distance over 6 (1 when variance-matched) and the share an EKF gate at the stated 95% rejects
+            squared = np.sum((errors / fit.variance_sigma(p.sigma)) ** 2, axis=1)
+            figures[condition].setdefault("squared distance / 6", []).append(float(np.mean(squared) / 6))
+            figures[condition].setdefault("rejected at 95%", []).append(
+                float(np.mean(np.sqrt(squared) > fit.threshold("pose", DEFAULT_LEVEL))))
             for axis, name in enumerate(("position", "orientation")):
                 for ball, radius in radii.items():
                     figures[condition].setdefault(f"{name} {ball}", []).append(
@@ -146,16 +153,18 @@ def sigma_table(figures: Dict[str, Dict[str, list]]) -> List[str]:
     """Rows: nominal and each condition; per axis the 1/2/3-sigma and 95%-ball coverage and the AUROC against
     ``same`` (means over seeds)."""
     lines = ["| condition | position: inside 1 / 2 / 3 sigma, 95% ball (most confident third) | orientation: the "
-             "same | AUROC against `same`, position / orientation sigma |", "|---|---|---|---|"]
+             "same | AUROC against `same`, position / orientation sigma | 6-D: squared distance / 6, rejected "
+             "at the stated 95% threshold |", "|---|---|---|---|---|"]
     level = f"{DEFAULT_LEVEL:.2f}"
     nominal = " / ".join(f"{CHI3_COVERAGE[k]:.2f}" for k in CHI3_COVERAGE) + f", {level} ({level})"
-    lines.append(f"| nominal | {nominal} | {nominal} | 0.5 (no shift), 1 (told apart) |")
+    lines.append(f"| nominal | {nominal} | {nominal} | 0.5 (no shift), 1 (told apart) | 1 (0.7-1.5), 0.05 |")
     for condition, f in figures.items():
         cells = [" / ".join(f"{np.mean(f[f'{axis} {k} sigma']):.2f}" for k in CHI3_COVERAGE)
                  + f", {np.mean(f[f'{axis} 95% ball']):.2f} ({np.mean(f[f'{axis} confident third']):.2f})"
                  for axis in ("position", "orientation")]
         aurocs = " / ".join(f"{np.mean(f[f'{axis} AUROC']):.2f}" for axis in ("position", "orientation"))
-        lines.append(f"| {condition} | {cells[0]} | {cells[1]} | {aurocs} |")
+        ekf = f"{np.mean(f['squared distance / 6']):.2f}, {np.mean(f['rejected at 95%']):.2f}"
+        lines.append(f"| {condition} | {cells[0]} | {cells[1]} | {aurocs} | {ekf} |")
     return lines
 
 

@@ -23,7 +23,7 @@ import sys
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import Dict, List, Tuple
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
@@ -43,6 +43,7 @@ from eposenet_core.evaluation.metrics import PoseErrors  # noqa: E402
 from eposenet_core.runtime.model_files import load_torch_model  # noqa: E402
 from eposenet_core.runtime.named_outputs import LOOKUP, REFINED, REGRESSION  # noqa: E402
 from eposenet_core.runtime.retrieval import APPEARANCE, LEARNED  # noqa: E402
+from eposenet_core.runtime.uncertainty import CovarianceFit  # noqa: E402
 from eposenet_core.runtime.vocabulary import Prediction  # noqa: E402
 from eposenet_core.evaluation.training_descriptors import build_database  # noqa: E402
 
@@ -78,12 +79,16 @@ def exported_model(run: Path):
     return load_torch_model(checkpoint), load_splits(run_options(load_checkpoint(checkpoint)))
 
 
-def published_predictions(run: Path, tests: Dict[str, SyntheticDataset]) -> Dict[str, Prediction]:
+def published_predictions(run: Path, tests: Dict[str, SyntheticDataset]
+                          ) -> Tuple[Dict[str, Prediction], Optional[CovarianceFit]]:
     """Per test set, the refined pose of the run's best checkpoint with the default keys (what the node
-    publishes without a map), with its sigma where the model predicts one."""
+    publishes without a map), with its sigma where the model predicts one; and that sigma's covariance fit
+    (None without uncertainty)."""
     model, splits = exported_model(run)
     model.retrieval, _ = build_database(model, splits.train, splits.val, APPEARANCE)
-    return {name: predict_variants_dataset(model, test)[REFINED] for name, test in tests.items()}
+    widening = model.retrieval.widening
+    return ({name: predict_variants_dataset(model, test)[REFINED] for name, test in tests.items()},
+            None if widening is None else widening.covariance)
 
 
 def run_answers(run: Path, tests: Dict[str, SyntheticDataset]) -> Tuple[Dict[str, Dict[str, PoseErrors]], Dict]:
