@@ -12,7 +12,7 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
-from eposenet_core.runtime.uncertainty import COVARIANCES, REJECTION_LEVELS, CovarianceFit
+from eposenet_core.runtime.uncertainty import CovarianceFit
 
 
 class PublishedCovariance:
@@ -20,11 +20,7 @@ class PublishedCovariance:
     publish (None where its file carries none) and the level its rejection thresholds are stated at."""
 
     def __init__(self, kind: str, fits: Dict[str, Optional[CovarianceFit]], level: float = 0.95):
-        if kind not in COVARIANCES:
-            raise ValueError(f"covariance must be {' or '.join(COVARIANCES)}, not '{kind}'")
-        if level not in REJECTION_LEVELS:
-            raise ValueError(f"rejection_level must be one of {', '.join(f'{v:g}' for v in REJECTION_LEVELS)}, "
-                             f"not {level:g}")
+        """``kind`` of COVARIANCES and ``level`` of REJECTION_LEVELS, as the node's parameter checks leave them."""
         self.kind, self.fits, self.level = kind, fits, level
 
     @property
