@@ -51,7 +51,7 @@ SETTINGS = ("--image-size", "128", "--crop-size", "97", "--width", "0.5", "--wor
 # one training option changed from the trainer's defaults, by name (docs/training.md)
 RECIPES = {"default": (), "colour-jitter": ("--colour-jitter", "0.3"), "ema": ("--ema", "0.99"),
            "resnet-kernels": ("--kernels", "resnet"), "segments": ("--val-split", "segments"),
-           "uncertainty": ("--uncertainty",)}
+           "uncertainty": ("--uncertainty",), "calibration-off": ("--calibration-frames", "0")}
 COLUMNS = ((REFINED, "refined (published)"), (REGRESSION, "regression"), (LEARNED_LOOKUP, "learned-key lookup"),
            (LOOKUP, "thumbnail-key lookup"), ("lookup16x12", "16x12 lookup"), ("mean", "mean pose"))
 

@@ -63,11 +63,13 @@ def train(run: Path, settings: Sequence[str], *extra: str, reuse: bool = True) -
 
 # trainer options that say where and how fast a run goes, not what it learns
 _PLACE_OPTIONS = ("out", "quiet", "device", "num_threads", "workers", "cache_dir", "dist_timeout")
+# options whose default the trainer resolves once it has counted the frames, and stores resolved
+_RESOLVED_OPTIONS = ("epochs",)
 
 
 def same_config(run: Path, options: Sequence[str]) -> bool:
     """Whether ``run``'s last checkpoint was trained with what ``options`` mean to today's trainer (its
-    defaults included; options it resolves itself, such as the default --epochs, are not compared). The
+    defaults included; options it resolves and stores resolved, the default --epochs, are not compared). The
     checkpoint's options are read as the trainer reads them to resume: an option added since takes its
     default, which is what the run did without it (runtime/migration.py)."""
     from eposenet_core.commands.train import parse_run_args, run_options
@@ -84,7 +86,7 @@ def same_config(run: Path, options: Sequence[str]) -> bool:
         return list(value) if isinstance(value, (tuple, list)) else value
 
     return all(plain(stored.get(key)) == plain(value) for key, value in wanted.items()
-               if value is not None and key not in _PLACE_OPTIONS)
+               if not (value is None and key in _RESOLVED_OPTIONS) and key not in _PLACE_OPTIONS)
 
 
 def _progress(run: Path) -> Dict[str, float]:

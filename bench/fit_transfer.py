@@ -51,7 +51,8 @@ def answers(run: Path, test: SevenScenesDataset) -> Dict[str, Dict]:
     out: Dict[str, Dict] = {}
     for checkpoint in ("best", "last"):
         model = load_torch_model(run / f"{checkpoint}.ckpt")
-        model.retrieval, _ = build_database(model, splits.train, splits.val, APPEARANCE)
+        model.retrieval, _ = build_database(model, splits.train, splits.val, APPEARANCE,
+                                            calibration=splits.calibration)
         database = model.retrieval
         regression, keys, phases = describe_dataset(model, test, appearance_offsets=database.query_offsets_deg)
         on_test, _ = fit_fusion(database, regression, keys, phases, test.positions, test.quaternions)

@@ -62,7 +62,8 @@ def seed_answers(run: Path, tests: Dict[str, PoseDataset], intrinsics: Optional[
     default what the training data records."""
     splits = load_splits(run_options(load_checkpoint(run / "best.ckpt")))
     model = load_torch_model(run / "best.ckpt")
-    model.retrieval, _ = build_database(model, splits.train, splits.val, APPEARANCE)
+    model.retrieval, _ = build_database(model, splits.train, splits.val, APPEARANCE,
+                                        calibration=splits.calibration)
     started = time.perf_counter()
     lmap = build_map(splits.train, model.retrieval.positions, model.retrieval.quaternions,
                      intrinsics or dataset_intrinsics(splits.train))
@@ -73,7 +74,7 @@ def seed_answers(run: Path, tests: Dict[str, PoseDataset], intrinsics: Optional[
     stats = {"frames": len(splits.train), "keyframes": len(lmap), "points": len(lmap.points), "build_s": built_s,
              "bytes": size}
     refiner = GeometricRefiner(lmap)
-    report = calibrate_map(model, refiner, splits.val, len(splits.train))
+    report = calibrate_map(model, refiner, splits.calibrating, len(splits.train))
     print(f"{run.name}: map of {len(lmap)} keyframes, {len(lmap.points)} points; validation {report}", flush=True)
     errors, fallbacks = {}, {}
     for condition, test in tests.items():
@@ -87,10 +88,12 @@ def seed_answers(run: Path, tests: Dict[str, PoseDataset], intrinsics: Optional[
 
 def baseline_answers(refiner: GeometricRefiner, splits, test: PoseDataset) -> Tuple[Dict, float]:
     """The hloc-like baseline and the 16x12 lookup on ``test``: candidates from the 16x12 lookup over the
-    database frames (training, then validation frames), its nearest frame's pose where PnP fails."""
-    database = np.concatenate([thumbnails(splits.train), thumbnails(splits.val)])
-    positions = np.concatenate([splits.train.positions, splits.val.positions])
-    quaternions = np.concatenate([splits.train.quaternions, splits.val.quaternions])
+    database frames (training, validation, then calibration frames, as the model's), its nearest frame's pose
+    where PnP fails."""
+    held = [d for d in (splits.train, splits.val, splits.calibration) if d is not None]
+    database = np.concatenate([thumbnails(d) for d in held])
+    positions = np.concatenate([d.positions for d in held])
+    quaternions = np.concatenate([d.quaternions for d in held])
     queries = thumbnails(test)
     distances = (queries ** 2).sum(1)[:, None] - 2 * queries @ database.T + (database ** 2).sum(1)[None]
     order = np.argsort(distances, axis=1)[:, :refiner.settings.retrieved_frames]

@@ -85,7 +85,8 @@ def published_predictions(run: Path, tests: Dict[str, SyntheticDataset]
     publishes without a map), with its sigma where the model predicts one; and that sigma's covariance fit
     (None without uncertainty)."""
     model, splits = exported_model(run)
-    model.retrieval, _ = build_database(model, splits.train, splits.val, APPEARANCE)
+    model.retrieval, _ = build_database(model, splits.train, splits.val, APPEARANCE,
+                                        calibration=splits.calibration)
     widening = model.retrieval.widening
     return ({name: predict_variants_dataset(model, test)[REFINED] for name, test in tests.items()},
             None if widening is None else widening.covariance)
@@ -97,7 +98,8 @@ def run_answers(run: Path, tests: Dict[str, SyntheticDataset]) -> Tuple[Dict[str
     model, splits = exported_model(run)
     answers: Dict[str, Dict[str, PoseErrors]] = {name: {} for name in tests}
     for keys, prefix in ((LEARNED, f"{LEARNED}_"), (APPEARANCE, "")):
-        model.retrieval, report = build_database(model, splits.train, splits.val, keys)
+        model.retrieval, report = build_database(model, splits.train, splits.val, keys,
+                                                 calibration=splits.calibration)
         for name, test in tests.items():
             for k, p in predict_variants_dataset(model, test).items():
                 key = k if k == REGRESSION else prefix + k

@@ -97,7 +97,7 @@ def answerers(run: Path, checkpoint: str) -> Dict[str, Tuple[object, object, np.
     regression = load_pose_model(run / checkpoint)
     refined = load_torch_model(run / checkpoint)
     splits = load_splits(run_options(load_checkpoint(run / checkpoint)))
-    database, _ = build_database(refined, splits.train, splits.val)
+    database, _ = build_database(refined, splits.train, splits.val, calibration=splits.calibration)
     before = len(splits.train)
     refined_val = load_torch_model(run / checkpoint)
     refined_val.retrieval = dataclasses.replace(

@@ -40,6 +40,58 @@ def test_a_known_disagreement_weight_is_found_and_covers_its_level():
         gaussian_nll(fresh[:, 0], widened[:, 0]) + 0.3
 
 
+def test_a_calibration_split_keeps_the_weights_and_rescales_the_factors_on_its_own_frames():
+    """Weights fitted on frames whose errors are twice those of the calibration frames: calibrated on the latter,
+    the factors halve, the weights stay, and the 95% ball covers the calibration frames' level."""
+    from eposenet_core.runtime.disagreement import calibrated_widening
+
+    rng = np.random.default_rng(2)
+    sigma, spread = np.full((2000, 2), 0.1), rng.exponential(0.5, size=(2000, 2))
+    truth = np.sqrt(sigma ** 2 + (2.0 * spread) ** 2)
+    errors = np.stack([gaussian_errors(truth[:, a], rng) for a in (0, 1)], axis=1)
+    fitted = fit_widening(sigma, spread, 2.0 * errors)
+    calibrated = calibrated_widening(fitted, sigma, spread, errors)
+    assert (calibrated.position_weight, calibrated.orientation_weight) == (fitted.position_weight,
+                                                                           fitted.orientation_weight)
+    assert calibrated.position_factor == pytest.approx(fitted.position_factor / 2, rel=0.1)
+    assert calibrated.frames == 2000 and calibrated.covariance is not None
+    widened = calibrated.widened(sigma, spread)
+    assert coverage(errors[:, 0], widened[:, 0], chi3_radius(0.95)) == pytest.approx(0.95, abs=0.01)
+    assert coverage(errors[:, 0], fitted.widened(sigma, spread)[:, 0], chi3_radius(0.95)) > 0.99  # not rescaled
+
+
+def test_export_calibrates_the_widening_on_the_calibration_frames_and_keys_them_last():
+    """build_database with calibration frames: the weights are those the validation frames fit, the factors
+    those the calibration frames give, and the calibration frames join the database after the validation ones."""
+    from conftest import tiny_payload
+
+    from eposenet_core.data.datasets.base import calibration_split, held_out_split
+    from eposenet_core.data.datasets.synthetic import SyntheticDataset
+    from eposenet_core.data.synthetic_scene import SyntheticSpec
+    from eposenet_core.evaluation.inference import describe_dataset
+    from eposenet_core.evaluation.training_descriptors import build_database, refined_terms
+    from eposenet_core.runtime.disagreement import calibrated_widening
+    from eposenet_core.runtime.model_files import TorchPoseModel, model_from_checkpoint
+
+    model, preprocessing = model_from_checkpoint(tiny_payload(uncertainty=True))
+    dense = TorchPoseModel(model.export(), preprocessing, {})
+    train, val = held_out_split(SyntheticDataset(SyntheticSpec(seed=4, width=48, height=36, train_frames=48),
+                                                 "train"), 0.2)
+    train, calibration = calibration_split(train, 12, "tail")
+    plain, _ = build_database(dense, train, val, rolled_rule=False)
+    database, _ = build_database(dense, train, val, rolled_rule=False, calibration=calibration)
+    assert len(database) == len(train) + len(val) + len(calibration)
+    assert np.allclose(database.positions[-len(calibration):], calibration.positions)
+    assert database.widening.frames == len(calibration) and plain.widening.frames == len(val)
+    assert database.widening.position_weight == plain.widening.position_weight
+    regression, keys, phases = describe_dataset(dense, calibration, appearance_offsets=database.query_offsets_deg,
+                                                key_view=database.key_view)
+    expected = calibrated_widening(plain.widening, regression.sigma,
+                                   *refined_terms(plain.first(len(train)), regression, keys, phases, calibration))
+    assert database.widening.position_factor == pytest.approx(expected.position_factor, rel=1e-6)
+    assert database.widening.position_factor != pytest.approx(plain.widening.position_factor, rel=1e-3)
+
+
 def test_a_known_dissimilarity_weight_is_found_beside_the_disagreement():
     """Errors that grow with how unlike the training frames a frame looks: the fit finds that weight (4 m and
     4 rad per unit of dissimilarity) beside the disagreement's (1), and without the term it fits worse."""

@@ -28,7 +28,7 @@ def version_1_payload():
 
 def test_a_version_1_payload_gets_what_its_run_did():
     payload = migrate(version_1_payload())
-    assert payload["version"] == CHECKPOINT_VERSION == 4
+    assert payload["version"] == CHECKPOINT_VERSION == 5
     assert {k: payload["model_config"][k] for k in ("head", "backbone", "kernels", "uncertainty")} == {
         "head": "mlp", "backbone": "escnn", "kernels": "resnet", "uncertainty": False}
     assert payload["args"]["head"] == "mlp" and payload["args"]["val_split"] == "tail"
@@ -87,14 +87,23 @@ def test_a_version_3_run_had_no_phase_jitter_and_keeps_training_without_it():
     assert current["args"]["phase_jitter"] == 22.5
 
 
+def test_a_version_4_run_had_no_calibration_split_and_reopens_its_data_as_it_trained():
+    """Today's default holds calibration frames out of the training frames; reopening an older run's data
+    that way would take frames it trained on for calibration."""
+    payload = migrate({"version": 4, "args": {"head": "equivariant"}, "uncertainty_calibration": None})
+    assert payload["args"]["calibration_frames"] == 0
+    current = migrate({"version": 5, "args": {"calibration_frames": None}, "uncertainty_calibration": None})
+    assert current["args"]["calibration_frames"] is None
+
+
 def test_files_of_every_version_load_and_a_newer_one_is_refused(tmp_path):
     torch.save(version_1_payload(), tmp_path / "v1.ckpt")
     assert load_checkpoint(tmp_path / "v1.ckpt")["args"]["val_split"] == "tail"
-    save_checkpoint(tmp_path / "v4.ckpt", {"model_config": {}, "epoch": 1})
-    assert load_checkpoint(tmp_path / "v4.ckpt")["version"] == CHECKPOINT_VERSION
-    torch.save({**version_1_payload(), "version": 5}, tmp_path / "v5.ckpt")
-    with pytest.raises(CheckpointError, match=r"v5.ckpt: checkpoint version 5 is not supported"):
-        load_checkpoint(tmp_path / "v5.ckpt")
+    save_checkpoint(tmp_path / "v5.ckpt", {"model_config": {}, "epoch": 1})
+    assert load_checkpoint(tmp_path / "v5.ckpt")["version"] == CHECKPOINT_VERSION
+    torch.save({**version_1_payload(), "version": 6}, tmp_path / "v6.ckpt")
+    with pytest.raises(CheckpointError, match=r"v6.ckpt: checkpoint version 6 is not supported"):
+        load_checkpoint(tmp_path / "v6.ckpt")
     broken = version_1_payload()
     del broken["model_config"]
     torch.save(broken, tmp_path / "broken.ckpt")

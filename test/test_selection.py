@@ -81,6 +81,50 @@ def test_segments_split_spreads_runs_and_keeps_their_neighbours_out_of_training(
         held_out_split(Poses([0] * 4), 0.1, "segments")
 
 
+def root_indices(dataset) -> set:
+    """The frames of the underlying dataset that a chain of subsets holds."""
+    indices = np.arange(len(dataset))
+    while hasattr(dataset, "base"):
+        indices, dataset = dataset.indices[indices], dataset.base
+    return set(indices.tolist())
+
+
+def disjoint(*splits) -> bool:
+    sets = [root_indices(s) for s in splits]
+    return all(not a & b for i, a in enumerate(sets) for b in sets[i + 1:])
+
+
+@pytest.mark.parametrize("mode", ["tail", "segments", "sequence"])
+def test_the_calibration_split_is_disjoint_from_training_and_validation(mode):
+    from eposenet_core.data.datasets.base import SubsetDataset, calibration_split
+
+    data = Poses(sum(([k] * 300 for k in range(4)), []))
+    train, val = held_out_split(data, 0.1, mode)
+    train, calibration = calibration_split(train, 100, mode)
+    assert disjoint(train, val, calibration) and 80 <= len(calibration) <= 120
+    if mode == "sequence":  # a whole recording more would leave two to train on: the tail of each instead
+        assert set(calibration.sequence_ids.tolist()) == {0, 1, 2}
+    shared = SubsetDataset(calibration.base, np.append(calibration.indices, train.indices[0]))
+    assert not disjoint(train, val, shared)  # the check sees one shared frame
+    with pytest.raises(ValueError, match="at most half"):
+        calibration_split(train, len(train) // 2 + 1, mode)
+
+
+def test_the_default_calibration_split_takes_200_frames_where_the_data_allows():
+    from eposenet_core.commands.train import load_splits, parse_run_args
+    from eposenet_core.data.datasets.base import default_calibration_frames
+
+    assert [default_calibration_frames(n) for n in (150, 300, 1000, 4000)] == [0, 30, 100, 200]
+    assert default_calibration_frames(60, "validation") == 30
+    options = ["--out", "unused", "--synthetic-size", "24", "18", "--train-frames", "300"]
+    splits = load_splits(parse_run_args(options))
+    # 26 of the 263 training frames, rounded per recording
+    assert 26 <= len(splits.calibration) <= 28 and disjoint(splits.train, splits.val, splits.calibration)
+    assert len(splits.train) + len(splits.val) + len(splits.calibration) == 300
+    off = load_splits(parse_run_args([*options, "--calibration-frames", "0"]))
+    assert off.calibration is None and off.calibrating is off.val and len(off.train) + len(off.val) == 300
+
+
 def test_sequence_split_needs_two_sequences():
     with pytest.raises(ValueError, match="two or more sequences"):
         held_out_split(Poses([0] * 10), 0.1, "sequence")

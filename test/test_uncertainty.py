@@ -6,8 +6,12 @@ import pytest
 import torch
 from cli_harness import run_command
 
+from eposenet_core.commands.train import load_splits, run_options
+from eposenet_core.evaluation.inference import predict_dataset
+from eposenet_core.evaluation.metrics import PoseErrors
 from eposenet_core.runtime import uncertainty
 from eposenet_core.runtime.checkpoint import load_checkpoint
+from eposenet_core.runtime.model_files import TorchPoseModel, model_from_checkpoint
 from eposenet_core.training.loss import LearnedWeightsLoss
 
 
@@ -46,7 +50,20 @@ def test_the_calibration_warns_until_the_corrected_rank_is_below_the_largest_err
     assert "no coverage guarantee" in uncertainty.calibration_warning(18)
     assert "only through their largest error" in uncertainty.calibration_warning(37)  # ceil(38 * 0.95) = 37
     assert "only through their largest error" in uncertainty.calibration_warning(38)  # ceil(39 * 0.95) = 38
-    assert uncertainty.calibration_warning(39) is None  # ceil(40 * 0.95) = 38 < 39
+    assert "loosely: its 95% ball holds 88-99% of new frames" in uncertainty.calibration_warning(39)  # 38 < 39
+    assert "200 frames: 92-97%" in uncertainty.calibration_warning(199)
+    assert uncertainty.calibration_warning(uncertainty.CALIBRATION_FRAMES) is None
+
+
+def test_the_coverage_range_is_that_of_the_conformal_rank_over_many_calibrations():
+    """A new frame's score is below the calibration's k-th smallest of n with probability the k-th order statistic
+    of n uniforms; 20000 simulated calibrations of 39 frames put its 5-95% range where coverage_range says, and
+    one rank lower would not."""
+    draws = np.sort(np.random.default_rng(3).uniform(size=(20000, 39)), axis=1)
+    simulated = np.quantile(draws[:, 37], [0.05, 0.95])  # ceil(40 * 0.95) = 38th smallest
+    assert uncertainty.coverage_range(39) == pytest.approx(tuple(simulated), abs=0.004)
+    one_lower = np.quantile(draws[:, 36], [0.05, 0.95])
+    assert uncertainty.coverage_range(39)[0] - one_lower[0] > 0.01
 
 
 def test_the_conformal_factor_takes_the_corrected_rank():
@@ -129,26 +146,29 @@ def test_training_with_uncertainty_calibrates_exports_and_evaluates(tmp_path):
     data = ["--scene-seed", "3", "--synthetic-size", "40", "24", "--train-frames", "40", "--test-frames", "8"]
     result = run_command("train", [*data, "--image-size", "36", "--crop-size", "33", "--width", "0.125", "--mlp-dims",
                                    "16", "16", "--batch-size", "8", "--lr", "1e-3", "--quiet", "--num-threads", "1",
-                                   "--workers", "0", "--epochs", "2", "--uncertainty", "--out", run])
+                                   "--workers", "0", "--epochs", "2", "--uncertainty", "--calibration-frames", "8",
+                                   "--out", run])
     assert result.returncode == 0, result.stderr
     payload = load_checkpoint(run / "last.ckpt")
     calibration = payload["uncertainty_calibration"]
     assert calibration["position"] > 0 and calibration["orientation"] > 0
-    assert (calibration["method"], calibration["level"], calibration["frames"]) == ("conformal", 0.95, 5)
-    assert "5 validation frames are too few to calibrate sigma at 95%" in result.stderr  # 19 needed
+    splits = load_splits(run_options(payload))
+    assert (calibration["method"], calibration["level"], calibration["frames"]) == ("conformal", 0.95, 7)
+    assert len(splits.calibration) == 7  # 8 asked, rounded per recording
+    assert "7 calibration frames are too few to calibrate sigma at 95%" in result.stderr  # 19 needed
     assert payload["log"][-1]["val_position_sigma_factor"] == calibration["position"]
-    # the factors recomputed from the validation frames' errors and raw scales: orientation in radians (in
-    # degrees its factor would be 57.3 times larger), and the covariance fit of the sigma they give
-    from eposenet_core.commands.train import load_splits, run_options
-    from eposenet_core.evaluation.inference import predict_dataset
-    from eposenet_core.evaluation.metrics import PoseErrors
-    from eposenet_core.runtime.model_files import TorchPoseModel, model_from_checkpoint
-
+    # the factors recomputed from the calibration frames' errors and raw scales (the validation frames' would
+    # give others): orientation in radians (in degrees its factor would be 57.3 times larger), and the
+    # covariance fit of the sigma they give
     model, preprocessing = model_from_checkpoint(payload)
-    val = load_splits(run_options(payload)).val
+    val = splits.calibration
     raw = predict_dataset(TorchPoseModel(model.export(), preprocessing, {}), val)
     errors = PoseErrors.between(raw.position, raw.quaternion, val.positions, val.quaternions)
     radians = np.radians(errors.orientation_deg)
+    on_val = predict_dataset(TorchPoseModel(model.export(), preprocessing, {}), splits.val)
+    val_errors = PoseErrors.between(on_val.position, on_val.quaternion, splits.val.positions, splits.val.quaternions)
+    assert calibration["position"] != pytest.approx(uncertainty.conformal_factor(val_errors.position_m,
+                                                                                 on_val.sigma[:, 0]), rel=1e-4)
     assert calibration["orientation"] == pytest.approx(uncertainty.conformal_factor(radians, raw.sigma[:, 1]), rel=1e-4)
     assert calibration["position"] == pytest.approx(uncertainty.conformal_factor(errors.position_m, raw.sigma[:, 0]),
                                                     rel=1e-4)

@@ -60,7 +60,7 @@ def run_database(payload: Dict[str, Any], model, preprocessing, keys: str = APPE
                                 "export with --no-retrieval, or put the data back") from exc
     dense = TorchPoseModel(model.export(), preprocessing, export_metadata(payload))
     dense.retrieval, _ = build_database(dense, splits.train, splits.val, keys, rolled_rule=rolled_rule,
-                                        key_view=key_view)
+                                        key_view=key_view, calibration=splits.calibration)
     return dense, splits
 
 
@@ -76,8 +76,8 @@ def depth_from_topic(dataset: PoseDataset, topic: str) -> None:
 
 def localization_map(dense: TorchPoseModel, splits, intrinsics: Optional[List[float]], path: Path,
                      placement: str = "auto") -> str:
-    """Build the run's localization map, fit its calibration on the validation frames, write it to ``path``;
-    one line saying what it holds and what validation measured."""
+    """Build the run's localization map, fit its calibration on the calibration frames (the validation frames
+    where the run holds none out), write it to ``path``; one line saying what it holds and what they measured."""
     camera = dataset_intrinsics(splits.train)
     size = splits.train.load_image(0).shape
     if intrinsics is not None:
@@ -89,9 +89,10 @@ def localization_map(dense: TorchPoseModel, splits, intrinsics: Optional[List[fl
     database = dense.retrieval
     lmap = build_map(splits.train, database.positions, database.quaternions, camera, placement=placement)
     refiner = GeometricRefiner(lmap)
-    report = calibrate_map(dense, refiner, splits.val, len(splits.train))
+    report = calibrate_map(dense, refiner, splits.calibrating, len(splits.train))
     lmap.save(path)
-    measured = (f"validation: {report['accepted']} of {report['frames']} frames localized geometrically"
+    held_out = "validation" if splits.calibration is None else "calibration"
+    measured = (f"{held_out}: {report['accepted']} of {report['frames']} frames localized geometrically"
                 + (f", median {report['geometric_position_m']:.3f} m / {report['geometric_orientation_deg']:.2f} deg"
                    if "geometric_position_m" in report else ""))
     return (f"wrote {path} ({len(lmap)} keyframes, {len(lmap.points)} points by {lmap.metadata['placement']}; "

@@ -25,7 +25,9 @@ from ..models.backbone import KERNELS
 from ..runtime.checkpoint import LAST_NAME, load_checkpoint
 from .common import add_dataset_arguments, dataset_options, run_cli
 from ..data.datasets import open_dataset
-from ..data.datasets.base import VALIDATION_SPLITS, SubsetDataset, held_out_split
+from ..data.datasets.base import (CALIBRATION_FRAMES, CALIBRATION_SHARE, MIN_CALIBRATION_FRAMES, VALIDATION_SPLITS,
+                                  SubsetDataset, calibration_split, default_calibration_frames, held_out_split,
+                                  resolved_split)
 from ..runtime.devices import DEVICE_HELP
 from ..training.distributed import DistContext
 from ..models.heads import HEADS
@@ -60,6 +62,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "--val-fraction of each recording; 'segments' --val-fraction of each recording "
                         "as 6 runs spread over it, the frames beside each run kept out of training; 'auto' "
                         "is 'sequence' for data of 3 or more recordings, else 'tail'")
+    parser.add_argument("--calibration-frames", type=int, metavar="N",
+                        help="frames held out for calibrating sigma alone, apart from those that choose best.ckpt "
+                        "and fit the export's fusion: from the validation data with --val-data, else from the "
+                        "training frames as --val-split holds out (its 'sequence' as 'tail'); 0: calibrate on the "
+                        f"validation frames (default: {CALIBRATION_FRAMES} where the data allows, at most "
+                        f"{CALIBRATION_SHARE['training']:.0%} of the training frames, none below "
+                        f"{MIN_CALIBRATION_FRAMES}; docs/training.md)")
     parser.add_argument("--train-fraction", type=float, default=1.0,
                         help="train on this fraction of the training frames, evenly spaced through the sequence")
     parser.add_argument("--epochs", type=int, help=f"passes over the training frames (default: enough for "
@@ -153,25 +162,44 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def load_splits(args: TrainConfig) -> Splits:
-    """Training data and validation data: ``--val-data``, or frames held out of the training split."""
+    """Training data, validation data (``--val-data``, or frames held out of the training split) and the
+    calibration frames (held out of the validation data with ``--val-data``, else of the training frames)."""
     options = dataset_options(args)
     train = open_dataset(args.data, "train", options)
+    calibration = None
     if args.val_data is not None:
         val = open_dataset(args.val_data, "train", options)
+        frames = calibration_count(args, len(val), "validation")
+        if frames:
+            val, calibration = calibration_split(val, frames, "auto")
     else:
-        train, val = held_out_split(train, args.val_fraction, args.val_split)
+        mode = resolved_split(train, args.val_split)
+        train, val = held_out_split(train, args.val_fraction, mode)
+        frames = calibration_count(args, len(train), "training")
+        if frames:
+            train, calibration = calibration_split(train, frames, mode)
     if args.train_fraction < 1.0:
         keep = max(1, int(round(len(train) * args.train_fraction)))
         train = SubsetDataset(train, np.unique(np.linspace(0, len(train) - 1, keep).round().astype(np.int64)))
     if len(train) == 0 or len(val) == 0:
         raise ValueError("training and validation data must each hold at least one frame")
-    return Splits(train, val)
+    return Splits(train, val, calibration)
+
+
+def calibration_count(args: TrainConfig, frames: int, source: str) -> int:
+    """The calibration split's size: ``--calibration-frames``, or the default for ``frames`` frames of
+    ``source``."""
+    if args.calibration_frames is None:
+        return default_calibration_frames(frames, source)
+    return args.calibration_frames
 
 
 def validate_args(args: TrainConfig) -> None:
     for name in ("epochs", "batch_size", "image_size", "crop_size", "group_order", "validate_every"):
         if getattr(args, name) is not None and getattr(args, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 1")
+    if args.calibration_frames is not None and args.calibration_frames < 0:
+        raise ValueError("--calibration-frames must be >= 0 (0: calibrate on the validation frames)")
     if args.warmup_epochs < 0:
         raise ValueError("--warmup-epochs must be >= 0")
     if not 0 <= args.ema < 1:
@@ -255,11 +283,15 @@ def explicit_options(parser: argparse.ArgumentParser, argv: List[str]) -> set:
     return given
 
 
-def warn_if_too_few_to_calibrate(args: TrainConfig, frames: int) -> None:
-    """One warning when the validation frames are too few for a tight conformal calibration."""
-    warning = calibration_warning(frames) if args.uncertainty and args.calibration == "conformal" else None
+def warn_if_too_few_to_calibrate(args: TrainConfig, splits: Splits) -> None:
+    """One warning when the frames that calibrate sigma are too few for a tight calibration."""
+    if splits.calibration is None:
+        LOG.warning("no calibration split: sigma is calibrated on the %d validation frames that also choose "
+                    "best.ckpt and the fusion, so new frames fall outside it more often than stated; give "
+                    "--calibration-frames N or more data", len(splits.val))
+    warning = calibration_warning(len(splits.calibrating))
     if warning:
-        LOG.warning("%s; hold out more (--val-fraction, --val-data)", warning)
+        LOG.warning("%s; hold out more (--calibration-frames, --val-data)", warning)
 
 
 def main(argv: Optional[List[str]] = None) -> int:
@@ -278,9 +310,10 @@ def main(argv: Optional[List[str]] = None) -> int:
     dist_ctx.initialise(resolve_device(args.device), args.dist_timeout)
     try:
         splits = load_splits(args)
-        warn_if_too_few_to_calibrate(args, len(splits.val))
-        LOG.info("training on %s (%d frames), validating on %d frames, %s backbone, N=%d, %s head, width %g, %s, "
-                 "%d process(es)", splits.train.summary().get("format"), len(splits.train), len(splits.val),
+        warn_if_too_few_to_calibrate(args, splits)
+        LOG.info("training on %s (%d frames), validating on %d frames, calibrating on %d, %s backbone, N=%d, %s "
+                 "head, width %g, %s, %d process(es)", splits.train.summary().get("format"), len(splits.train),
+                 len(splits.val), len(splits.calibrating),
                  args.backbone, args.group_order, args.head, args.width, args.device, dist_ctx.world_size)
         trainer = Trainer(args, run_dir, splits, dist_ctx)
         if args.resume is not None:

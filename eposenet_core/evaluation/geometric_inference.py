@@ -66,10 +66,10 @@ def _stacked(parts: List[Prediction]) -> Prediction:
 
 def calibrate_map(model: NamedOutputModel, refiner: GeometricRefiner, val: PoseDataset, training_frames: int,
                   intrinsics: Optional[CameraIntrinsics] = None) -> Dict[str, float]:
-    """Fit the map's calibration and prior limits on the validation frames (in the map's metadata) with the
-    database cut to the ``training_frames`` before them, so that a validation frame neither retrieves itself
-    (its refined pose would err nothing) nor matches itself; the report gives what was fitted and the
-    validation medians."""
+    """Fit the map's calibration and prior limits on the held-out frames ``val`` (the run's calibration frames,
+    or its validation frames; in the map's metadata) with the database cut to the ``training_frames`` before
+    them, so that a held-out frame neither retrieves itself (its refined pose would err nothing) nor matches
+    itself; the report gives what was fitted and the held-out frames' medians."""
     held_out = copy.copy(model)
     held_out.retrieval = model.retrieval.first(training_frames)
     variants, answers = geometric_dataset(held_out, refiner, val, intrinsics, check_prior=False)
@@ -99,7 +99,7 @@ def calibrate_map(model: NamedOutputModel, refiner: GeometricRefiner, val: PoseD
         if warning:
             LOG.warning("geometric sigma: %s", warning)
     else:
-        LOG.warning("geometric sigma left uncalibrated: %d of %d validation frames localized geometrically",
+        LOG.warning("geometric sigma left uncalibrated: %d of %d held-out frames localized geometrically",
                     accepted.sum(), len(val))
     refiner.map.metadata.update(calibration=calibration, prior_limits=limits)
     refiner.factors = None if calibration is None else np.array([calibration["position"], calibration["orientation"]])

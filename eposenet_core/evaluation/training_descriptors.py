@@ -13,7 +13,7 @@ from ..data.datasets.base import PoseDataset
 from ..data.training_frames import RolledFrames
 from .inference import describe_dataset
 from ..runtime.named_outputs import NamedOutputModel
-from ..runtime.disagreement import SigmaWidening, disagreement, fit_widening
+from ..runtime.disagreement import SigmaWidening, calibrated_widening, disagreement, fit_widening
 from ..runtime.retrieval import (APPEARANCE, ROLLED_DEG, SQUARE_VIEW, Fusion, RetrievalDatabase, fit_fusion,
                                  fuse_each)
 from ..runtime.vocabulary import Prediction
@@ -29,8 +29,8 @@ ROLLED_SIMILARITY_QUANTILE = 0.25
 
 def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset, keys: str = APPEARANCE,
                    batch_size: int = 32, rolled_rule: bool = True, key_view: str = SQUARE_VIEW,
-                   floor_quantile: Optional[float] = ROLLED_SIMILARITY_QUANTILE
-                   ) -> Tuple[RetrievalDatabase, Dict[str, float]]:
+                   floor_quantile: Optional[float] = ROLLED_SIMILARITY_QUANTILE,
+                   calibration: Optional[PoseDataset] = None) -> Tuple[RetrievalDatabase, Dict[str, float]]:
     """(database of ``keys``, validation medians of the regression and of the fitted fusion); with
     ``rolled_rule`` and a head with a roll phase, the rule of rolled queries too, with the similarity floor
     at ``floor_quantile`` (None: none, as before the floor). Appearance keys are taken from ``key_view``
@@ -38,7 +38,9 @@ def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset
 
     The fusion is fitted with the training frames alone in the database, so the validation frames are
     new to it, as a deployment frame is; they join the database afterwards, keyed as training frames are
-    (appearance keys at their phase alone).
+    (appearance keys at their phase alone). The sigma widening's weights are fitted on the validation frames
+    too, its factors and covariance fit on the ``calibration`` frames where given (which join the database
+    last), so no frame that fitted a choice calibrates it.
     """
     LOG.info("keying %d training and %d validation frames for retrieval (%s keys)", len(train), len(val), keys)
     appearance = keys == APPEARANCE
@@ -62,8 +64,20 @@ def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset
             database.rolled_min_similarity = -math.inf
     if val_regression.sigma is not None:
         database.widening = fitted_widening(database, val_regression, val_keys, val_phases, val)
-    at_phase = val_keys[:, database.query_offsets_deg.index(0.0)] if appearance else val_keys
-    database.add(at_phase, val_phases, val.positions, val.quaternions)
+    held_out = [(val, val_keys, val_phases)]
+    if calibration is not None:
+        regression, calibration_keys, calibration_phases = describe_dataset(
+            model, calibration, batch_size, appearance_offsets=database.query_offsets_deg if appearance else None,
+            key_view=database.key_view)
+        if database.widening is not None:
+            terms = refined_terms(database, regression, calibration_keys, calibration_phases, calibration)
+            database.widening = calibrated_widening(database.widening, regression.sigma, *terms)
+            LOG.info("sigma of the refined pose calibrated on %d calibration frames: factors %.3g and %.3g",
+                     len(calibration), database.widening.position_factor, database.widening.orientation_factor)
+        held_out.append((calibration, calibration_keys, calibration_phases))
+    for frames, frame_keys, frame_phases in held_out:
+        at_phase = frame_keys[:, database.query_offsets_deg.index(0.0)] if appearance else frame_keys
+        database.add(at_phase, frame_phases, frames.positions, frames.quaternions)
     return database, report
 
 
@@ -117,13 +131,20 @@ def fitted_rolled_fusion(model: NamedOutputModel, database: RetrievalDatabase, v
 def fitted_widening(database: RetrievalDatabase, regression: Prediction, keys: np.ndarray, phases: np.ndarray,
                     val: PoseDataset) -> SigmaWidening:
     """The sigma widening of the refined pose, fitted on the validation frames (not yet in the database)."""
-    positions, quaternions, similarity, rules, which = database.looked_up(keys, phases)
-    refined = fuse_each(regression, positions, quaternions, rules, which)
-    errors = disagreement(refined, val.positions, val.quaternions)  # the refined pose's distance to the truth
-    widening = fit_widening(regression.sigma, disagreement(regression, positions, quaternions), errors,
-                            1.0 - similarity)
+    widening = fit_widening(regression.sigma, *refined_terms(database, regression, keys, phases, val))
     LOG.info("sigma of the refined pose fitted on validation: disagreement weights %.3g (position) and %.3g "
              "(orientation), dissimilarity weights %.3g and %.3g, factors %.3g and %.3g", widening.position_weight,
              widening.orientation_weight, widening.position_dissimilarity_weight,
              widening.orientation_dissimilarity_weight, widening.position_factor, widening.orientation_factor)
     return widening
+
+
+def refined_terms(database: RetrievalDatabase, regression: Prediction, keys: np.ndarray, phases: np.ndarray,
+                  frames: PoseDataset) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What the widening of the refined pose is fitted from, for held-out ``frames`` (not in the database): the
+    regression's disagreement with the neighbours [B, 2], the refined pose's errors [B, 2] (m, rad) and the
+    dissimilarity to the nearest frame [B]."""
+    positions, quaternions, similarity, rules, which = database.looked_up(keys, phases)
+    refined = fuse_each(regression, positions, quaternions, rules, which)
+    errors = disagreement(refined, frames.positions, frames.quaternions)  # the refined pose's distance to the truth
+    return disagreement(regression, positions, quaternions), errors, 1.0 - similarity

@@ -105,11 +105,20 @@ def fit_widening(sigma: np.ndarray, disagreement_: np.ndarray, errors: np.ndarra
             for unlike_weight in unlike_grid:
                 raw = np.sqrt(sigma[:, axis] ** 2 + (weight * disagreement_[:, axis]) ** 2
                               + (unlike_weight * unlike) ** 2)
-                factor = conformal_factor(errors[:, axis], raw, level)
-                nll = gaussian_nll(errors[:, axis], factor * raw)
+                nll = gaussian_nll(errors[:, axis], conformal_factor(errors[:, axis], raw, level) * raw)
                 if best is None or nll < best[0]:
-                    best = (nll, weight, factor, unlike_weight)
+                    best = (nll, weight, unlike_weight)
         fitted.append(best)
-    widening = SigmaWidening(fitted[0][1], fitted[1][1], fitted[0][2], fitted[1][2], int(len(errors)), level,
-                             fitted[0][3], fitted[1][3])
-    return replace(widening, covariance=fit_covariance(errors, widening.widened(sigma, disagreement_, unlike)))
+    weights = SigmaWidening(fitted[0][1], fitted[1][1], 1.0, 1.0, 0, level, fitted[0][2], fitted[1][2])
+    return calibrated_widening(weights, sigma, disagreement_, errors, unlike)
+
+
+def calibrated_widening(widening: SigmaWidening, sigma: np.ndarray, disagreement_: np.ndarray, errors: np.ndarray,
+                        dissimilarity: Optional[np.ndarray] = None) -> SigmaWidening:
+    """``widening``'s weights with factors and covariance fit calibrated on these frames' refined ``errors``
+    [B, 2] (m, rad): the frames that fitted the weights, or a calibration split of their own."""
+    weights = replace(widening, position_factor=1.0, orientation_factor=1.0)
+    raw = weights.widened(sigma, disagreement_, dissimilarity)
+    factors = [conformal_factor(errors[:, axis], raw[:, axis], widening.level) for axis in (0, 1)]
+    out = replace(weights, position_factor=factors[0], orientation_factor=factors[1], frames=int(len(errors)))
+    return replace(out, covariance=fit_covariance(errors, out.widened(sigma, disagreement_, dissimilarity)))

@@ -24,6 +24,9 @@ and its calibration the ``method`` it was fitted with.
 Version 3 had no phase jitter: its ``args`` get ``phase_jitter: 0`` (what it trained with), so a resumed
 run goes on without it and a benchmark does not take it for a run of today's default.
 
+Version 4 had no calibration split: its ``args`` get ``calibration_frames: 0``, so reopening its data (export,
+benchmarks) keeps the training frames it trained on and calibrates on its validation frames, as it did.
+
 Each step that changes how a resumed run behaves leaves a sentence in
 ``payload["migrated"]``, which ``eposenet-train --resume`` logs.
 """
@@ -32,7 +35,7 @@ from __future__ import annotations
 import math
 from typing import Any, Dict, List
 
-CHECKPOINT_VERSION = 4
+CHECKPOINT_VERSION = 5
 SCORE_KEY = "val_score"  # the selection score of a log row (training/selection.py)
 _MODEL_DEFAULTS = {"head": "mlp", "backbone": "escnn", "kernels": "resnet", "uncertainty": False}
 
@@ -50,6 +53,8 @@ def migrate(payload: Dict[str, Any]) -> Dict[str, Any]:
         _from_version_2(payload)
     if version <= 3 and payload.get("args") is not None:
         payload["args"].setdefault("phase_jitter", 0.0)
+    if version <= 4 and payload.get("args") is not None:
+        payload["args"].setdefault("calibration_frames", 0)
     payload["migrated"] = notes
     payload["version"] = CHECKPOINT_VERSION
     return payload

@@ -46,6 +46,8 @@ def chi3_radius(level: float) -> float:
     return 0.5 * (low + high)
 
 
+# calibration frames from which a conformal sigma's coverage varies by about +/-2.5 points at 95%, no warning
+CALIBRATION_FRAMES = 200
 # the nominal coverage of the k-sigma ball of a 3-D isotropic Gaussian, k = 1, 2, 3
 CHI3_COVERAGE = {k: chi3_coverage(k) for k in (1, 2, 3)}
 
@@ -56,21 +58,51 @@ def frames_needed(level: float) -> int:
     return math.ceil(level / (1.0 - level) - 1e-9)
 
 
+def coverage_range(frames: int, level: float = DEFAULT_LEVEL, spread: float = 0.9) -> Tuple[float, float]:
+    """The central ``spread`` range of the share of new frames inside the ``level`` ball when split conformal
+    calibrates on ``frames`` frames: that share is Beta(k, frames + 1 - k), k = min(frames, ceil((frames + 1)
+    level)), over the draws of the calibration frames (Angelopoulos & Bates 2021, section 3.2)."""
+    rank = min(frames, math.ceil((frames + 1) * level - 1e-9))
+
+    def below(x: float) -> float:  # P(Beta(rank, frames + 1 - rank) <= x) = P(Binomial(frames, x) >= rank)
+        if x <= 0.0 or x >= 1.0:
+            return float(x >= 1.0)
+        return sum(math.exp(math.lgamma(frames + 1) - math.lgamma(j + 1) - math.lgamma(frames - j + 1)
+                            + j * math.log(x) + (frames - j) * math.log1p(-x)) for j in range(rank, frames + 1))
+
+    def quantile(q: float) -> float:
+        low, high = 0.0, 1.0
+        for _ in range(60):
+            middle = 0.5 * (low + high)
+            low, high = (middle, high) if below(middle) < q else (low, middle)
+        return 0.5 * (low + high)
+
+    return quantile(0.5 - spread / 2), quantile(0.5 + spread / 2)
+
+
 def calibration_warning(frames: int, level: float = DEFAULT_LEVEL) -> Optional[str]:
-    """What a conformal calibration on ``frames`` validation frames cannot promise, or None when it can.
+    """What a conformal calibration on ``frames`` frames cannot promise, in one line, or None from
+    :data:`CALIBRATION_FRAMES` on.
 
     Below :func:`frames_needed` there is no guarantee; until the corrected rank falls below the largest error
-    (2 * frames_needed + 1 frames: 39 at 95%), the largest validation error sets sigma and more than ``level``
-    of new frames fall inside its ball (bench/RESULTS.md: 0.99 at 95% on 37 frames)."""
+    (2 * frames_needed + 1 frames: 39 at 95%), the largest calibration error sets sigma and more than ``level``
+    of new frames fall inside its ball (bench/RESULTS.md: 0.99 at 95% on 37 frames). Beyond, the share still
+    varies with the frames drawn (:func:`coverage_range`)."""
+    if frames >= CALIBRATION_FRAMES:
+        return None
     needed = frames_needed(level)
+    low, high = coverage_range(frames, level)
+    wide, narrow = coverage_range(CALIBRATION_FRAMES, level)
+    achievable = (f"its {100 * level:.0f}% ball holds {100 * low:.0f}-{100 * high:.0f}% of new frames (9 calibrations "
+                  f"in 10; {CALIBRATION_FRAMES} frames: {100 * wide:.0f}-{100 * narrow:.0f}%)")
     if frames < needed:
-        return (f"{frames} validation frames are too few to calibrate sigma at {100 * level:.0f}% (split conformal "
-                f"needs {needed}): the largest validation error sets it, with no coverage guarantee")
+        return (f"{frames} calibration frames are too few to calibrate sigma at {100 * level:.0f}% (split conformal "
+                f"needs {needed}): the largest calibration error sets it, with no coverage guarantee")
     if math.ceil((frames + 1) * level) >= frames:
-        return (f"{frames} validation frames calibrate sigma at {100 * level:.0f}% only through their largest "
-                f"error, so more than {100 * level:.0f}% of new frames will fall inside its ball (sigma too large); "
-                f"{2 * needed + 1} or more give a tighter calibration")
-    return None
+        return (f"{frames} calibration frames calibrate sigma at {100 * level:.0f}% only through their largest "
+                f"error, so more than {100 * level:.0f}% of new frames will fall inside its ball (sigma too large): "
+                f"{achievable}")
+    return f"{frames} calibration frames calibrate sigma at {100 * level:.0f}% loosely: {achievable}"
 
 
 def raw_scales(log_scale: np.ndarray) -> np.ndarray:

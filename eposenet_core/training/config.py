@@ -27,6 +27,7 @@ class TrainConfig:
     val_data: Optional[Path]
     val_fraction: float
     val_split: str
+    calibration_frames: Optional[int]  # None: the default count (data/datasets/base.py)
     train_fraction: float
     image_topic: Optional[str]
     pose_topic: Optional[str]

@@ -43,10 +43,16 @@ VALIDATION_FRACTION = 0.1
 
 @dataclass
 class Splits:
-    """Training and validation datasets and a description of both."""
+    """Training and validation datasets, and the calibration frames when the run holds some out."""
 
     train: PoseDataset
     val: PoseDataset
+    calibration: Optional[PoseDataset] = None
+
+    @property
+    def calibrating(self) -> PoseDataset:
+        """The frames every sigma calibration is fitted on: the calibration split, else the validation frames."""
+        return self.val if self.calibration is None else self.calibration
 
 
 def default_head(group_order: int) -> str:
@@ -160,7 +166,7 @@ class Trainer:
                                            roll_deg=config.roll_augment, cache_dir=cache, name=f"train-{dist_ctx.rank}",
                                            colour_jitter=config.colour_jitter)
         self.validator = Validator(splits.val, self.preprocessing, dist_ctx, max(self.local_batch, 32), cache,
-                                   config.calibration)
+                                   config.calibration, splits.calibration if config.uncertainty else None)
         self.reference = Reference.between(splits.train, splits.val)
         LOG.info("best.ckpt: %s; mean-pose baseline %.3f m, %.1f deg", CRITERION, self.reference.position_m,
                  self.reference.orientation_deg)
