@@ -27,6 +27,7 @@
     initialpose_max_orientation_sigma: 0.2   # rad
     gate_max_position_sigma: 0.0             # m; frames above it are lost: pose_with_covariance only (0: off)
     gate_max_orientation_sigma: 0.0          # rad; the same for orientation (0: off)
+    gate_dimensions: pose                    # what the limits test: pose (any direction) or planar (x-y, yaw)
     relocalize_timeout: 10.0                 # s the relocalize service waits for a seed before it answers failure
     localized_window: 10                     # frames the localized state is decided on
     localized_threshold: 7                   # localized once 7 of the last 10 pass the gate, lost once 7 fail it

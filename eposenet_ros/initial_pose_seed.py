@@ -1,8 +1,9 @@
 """When to seed a localization stack (AMCL's /initialpose) from the node's poses (no ROS imports).
 
 A kidnapped or freshly started robot needs one good global pose; the seed is
-the first frame whose calibrated standard deviations are both below their
-thresholds, sent once. A relocalize request arms it again: the next such frame
+the first frame that passes the confidence gate and whose calibrated
+standard deviations over what AMCL takes (x-y and yaw of the published pose,
+``confidence_gate.fused_sigma``) are both below their thresholds, sent once. A relocalize request arms it again: the next such frame
 is sent, and the request learns that it was (docs/node.md, "Relocalize on
 demand").
 """
@@ -29,8 +30,8 @@ class SeedRequest:
 
 
 class InitialPoseSeed:
-    """Accepts exactly one frame per arming: the first ungated one with position sigma [m] and orientation
-    sigma [rad] below both limits. It is armed from the start; :meth:`arm` arms it again."""
+    """Accepts exactly one frame per arming: the first ungated one with x-y sigma [m] and yaw sigma [rad]
+    below both limits. It is armed from the start; :meth:`arm` arms it again."""
 
     def __init__(self, max_position_sigma: float, max_orientation_sigma: float):
         self.limits = ConfidenceGate(max_position_sigma, max_orientation_sigma)
@@ -42,8 +43,8 @@ class InitialPoseSeed:
         self.best: Optional[np.ndarray] = None  # the sigma of the most confident of them (by position)
 
     def take(self, sigma: Optional[np.ndarray], gated: bool = False) -> bool:
-        """True for the frame to send (then never again until armed); ``sigma`` is (position, orientation) or
-        None; a frame the confidence gate held back (``gated``) is counted but never sent."""
+        """True for the frame to send (then never again until armed); ``sigma`` is (x-y, yaw) or None; a
+        frame the confidence gate held back (``gated``) is counted but never sent."""
         if sigma is None:
             return False
         with self._lock:
@@ -86,5 +87,5 @@ class InitialPoseSeed:
                 return "no frame with a calibrated sigma arrived"
             limits = self.limits
             return (f"{self.seen} frame(s) arrived, none ungated and within {limits.max_position_sigma:g} m and "
-                    f"{limits.max_orientation_sigma:g} rad; the most confident had position sigma "
-                    f"{self.best[0]:.3f} m and orientation sigma {self.best[1]:.3f} rad")
+                    f"{limits.max_orientation_sigma:g} rad; the most confident had x-y sigma "
+                    f"{self.best[0]:.3f} m and yaw sigma {self.best[1]:.3f} rad")

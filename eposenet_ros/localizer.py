@@ -34,7 +34,7 @@ from eposenet_core.runtime.vocabulary import CheckpointError
 from eposenet_core.runtime.loader import describe_model
 from eposenet_core.runtime.uncertainty import covariance_6x6
 
-from .confidence_gate import ConfidenceGate
+from .confidence_gate import ConfidenceGate, fused_sigma
 from .frame_slot import LatestFrameSlot
 from .initial_pose_seed import InitialPoseSeed
 from .localization_state import LocalizationState
@@ -124,6 +124,7 @@ class LocalizerLogic:
             log = self.node.get_logger().warning if self.published.unfitted else self.node.get_logger().info
             log(self.published.describe())
         self.gate = ConfidenceGate(p["gate_max_position_sigma"], p["gate_max_orientation_sigma"])
+        self.gate_dimensions = p["gate_dimensions"]
         if self.gate.enabled and not meta.get("uncertainty"):
             raise StartupError("gate_max_position_sigma / gate_max_orientation_sigma need a model trained with "
                                "--uncertainty: a fixed covariance cannot tell a lost frame from a good one")
@@ -265,8 +266,8 @@ class LocalizerLogic:
         sigma = seed.cancel(armed)  # a frame taken just as the wait ended still counts
         if sigma is not None:
             response.success = True
-            response.message = (f"seeded {self.seed_pub.topic_name}: position sigma {sigma[0]:.3f} m, "
-                                f"orientation sigma {np.degrees(sigma[1]):.2f} deg")
+            response.message = (f"seeded {self.seed_pub.topic_name}: x-y sigma {sigma[0]:.3f} m, "
+                                f"yaw sigma {np.degrees(sigma[1]):.2f} deg")
         else:
             why = "the node stopped answering frames" if not self.accepting else seed.why_not()
             response.success = False
@@ -315,12 +316,15 @@ class LocalizerLogic:
             # a model trained with --uncertainty gives each frame its own calibrated covariance
             covariance = self.covariance if estimate.sigma is None else covariance_6x6(
                 self.published.sigma(estimate.sigma, estimate.source))
+            # the gate's and the seed's limits are stated on the calibrated (95%-quantile) sigma
+            stated = None if estimate.sigma is None else covariance_6x6(estimate.sigma)
             mounting = self.mounting if self.tf_mounting is None else self.tf_mounting.mounting_for(header.frame_id)
             if mounting is not None:
                 covariance = mounting.base_covariance(covariance, quaternion)
+                stated = None if stated is None else mounting.base_covariance(stated, quaternion)
                 position, quaternion = mounting.base_pose(position, quaternion)
             pose, with_cov = pose_messages(header.stamp, self.frame_id, position, quaternion, covariance)
-            confident = self.gate.passes(estimate.sigma)
+            confident = self.gate.passes(None if stated is None else fused_sigma(stated, self.gate_dimensions))
             stamp_ns = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
             if confident and self.tf is not None:
                 try:
@@ -335,11 +339,11 @@ class LocalizerLogic:
             else:
                 self.stats.frame_gated()
             self.pose_cov_pub.publish(with_cov)
-            if self.seed is not None and self.seed.take(estimate.sigma, gated=not confident):
+            planar = None if stated is None else fused_sigma(stated, "planar")  # AMCL's x, y and yaw
+            if self.seed is not None and self.seed.take(planar, gated=not confident):
                 self.seed_pub.publish(with_cov)
-                self.node.get_logger().info(f"seeded {self.seed_pub.topic_name}: position sigma "
-                                            f"{estimate.sigma[0]:.3f} m, orientation sigma "
-                                            f"{np.degrees(estimate.sigma[1]):.2f} deg")
+                self.node.get_logger().info(f"seeded {self.seed_pub.topic_name}: x-y sigma {planar[0]:.3f} m, "
+                                            f"yaw sigma {np.degrees(planar[1]):.2f} deg")
             latency = (self.node.get_clock().now().nanoseconds - stamp_ns) / 1e9
             if estimate.fallback_detail:
                 self._warn(estimate.fallback, "the geometric pose failed, the refined pose was published: "

@@ -19,6 +19,8 @@ from eposenet_core.runtime.geometric_pose import GeometricSettings
 from eposenet_core.runtime.mounting import Mounting
 from eposenet_core.runtime.uncertainty import COVARIANCES, REJECTION_LEVELS
 
+from .confidence_gate import GATE_DIMENSIONS
+
 DEFAULTS: Dict[str, Any] = {
     "model_path": "",
     "allow_torchscript": False,
@@ -45,6 +47,7 @@ DEFAULTS: Dict[str, Any] = {
     "initialpose_max_orientation_sigma": 0.2,
     "gate_max_position_sigma": 0.0,
     "gate_max_orientation_sigma": 0.0,
+    "gate_dimensions": "pose",
     "relocalize_timeout": 10.0,
     "localized_window": 10,
     "localized_threshold": 7,
@@ -126,6 +129,9 @@ DESCRIPTIONS = {
                                            "never a seed (0: off; needs --uncertainty)", number=True),
     "gate_max_orientation_sigma": _descriptor("the same gate on the orientation standard deviation [rad] (0: off)",
                                               number=True),
+    "gate_dimensions": _descriptor("what the gate's limits test, on the published (base) pose: 'pose', the "
+                                   "largest sigma of any position direction and of any rotation, or 'planar', of "
+                                   "any x-y direction and of the yaw (AMCL, two_d_mode)"),
     "relocalize_timeout": _descriptor("seconds the relocalize service waits for a frame to seed "
                                       "initialpose_topic from before it answers failure", number=True),
     "localized_window": _descriptor("frames the localized state is decided on", integer=(1, 1000)),
@@ -189,6 +195,9 @@ def read_settings(node: Node) -> LocalizerSettings:
         raise StartupError(f"parameter image_qos must be sensor_data or reliable, not '{p['image_qos']}'")
     if p["covariance"] not in COVARIANCES:
         raise StartupError(f"parameter covariance must be {' or '.join(COVARIANCES)}, not '{p['covariance']}'")
+    if p["gate_dimensions"] not in GATE_DIMENSIONS:
+        raise StartupError(f"parameter gate_dimensions must be {' or '.join(GATE_DIMENSIONS)}, "
+                           f"not '{p['gate_dimensions']}'")
     if p["rejection_level"] not in REJECTION_LEVELS:
         raise StartupError(f"parameter rejection_level must be one of {', '.join(map(str, REJECTION_LEVELS))}, "
                            f"not {p['rejection_level']:g}")

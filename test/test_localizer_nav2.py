@@ -14,6 +14,9 @@ from std_srvs.srv import Trigger
 
 from eposenet_core import geometry
 from eposenet_core.runtime.loader import load_pose_model
+from eposenet_core.runtime.mounting import Mounting
+from eposenet_core.runtime.uncertainty import covariance_6x6
+from eposenet_ros.confidence_gate import fused_sigma
 from eposenet_ros.localizer import Localizer
 from eposenet_ros.localizer_parameters import StartupError
 from eposenet_ros.managed_localizer import ManagedLocalizer
@@ -24,13 +27,25 @@ FRAMES = [RNG.integers(0, 256, size=(40, 48, 3), dtype=np.uint8) for _ in range(
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+def position_sigmas(model_file, mounting=None):
+    """The frames' indices, least confident in position first, and their position sigmas as the gate tests them
+    (with ``mounting``, the base pose's)."""
+    model = load_pose_model(model_file)
+    sigmas = []
+    for frame in FRAMES:
+        answer = model.predict(model.preprocessing.for_inference(frame))
+        covariance = covariance_6x6(answer.sigma[0])
+        if mounting is not None:
+            covariance = Mounting.from_parameter(mounting).base_covariance(covariance, answer.quaternion[0])
+        sigmas.append(float(fused_sigma(covariance)[0]))
+    order = sorted(range(3), key=lambda k: -sigmas[k])
+    return order, [sigmas[k] for k in order]
+
+
 @pytest.fixture(scope="module")
 def by_confidence(uncertain_model):
     """The frames' indices, least confident in position first, and their position sigmas."""
-    model = load_pose_model(uncertain_model)
-    sigmas = [float(model.predict(model.preprocessing.for_inference(f)).sigma[0][0]) for f in FRAMES]
-    order = sorted(range(3), key=lambda k: -sigmas[k])
-    return order, [sigmas[k] for k in order]
+    return position_sigmas(uncertain_model)
 
 
 def between(sigmas):
@@ -84,7 +99,7 @@ def test_relocalize_sends_exactly_one_seed_from_a_confident_frame(uncertain_mode
         time.sleep(0.5)
         assert [s.header.stamp.nanosec for s in seeds] == [1, 3]
         response = answer.result()
-        assert response.success and f"position sigma {sigmas[2]:.3f} m" in response.message
+        assert response.success and f"x-y sigma {sigmas[2]:.3f} m" in response.message
     finally:
         node.close()
         graph.close()
@@ -106,7 +121,7 @@ def test_relocalize_times_out_with_the_reason(uncertain_model, by_confidence):
         assert wait_until(answer.done)
         unsure = answer.result()
         assert not unsure.success and "1 frame(s) arrived" in unsure.message
-        assert f"position sigma {sigmas[2]:.3f} m" in unsure.message
+        assert f"x-y sigma {sigmas[2]:.3f} m" in unsure.message
     finally:
         node.close()
         graph.close()
@@ -205,12 +220,12 @@ def as_pose(transform):
 
 
 @pytest.fixture
-def with_odometry(uncertain_model, by_confidence):
-    """A localizer broadcasting map -> odom with a gate between the frames, the odometry publisher, and the
-    broadcasts it sends."""
+def with_odometry(uncertain_model):
+    """A localizer broadcasting map -> odom with a gate between the frames (the base pose's sigmas, which the
+    lever arm widens), the odometry publisher, and the broadcasts it sends."""
     from tf2_msgs.msg import TFMessage
 
-    order, sigmas = by_confidence
+    order, sigmas = position_sigmas(uncertain_model, MOUNTING)
     graph, node = start(uncertain_model, publish_tf=True, camera_mounting=MOUNTING, tf_publish_rate=20.0,
                         gate_max_position_sigma=between(sigmas), transform_tolerance=0.1)
     odometry = graph.node.create_publisher(TFMessage, "/tf", QoSProfile(depth=100,

@@ -296,7 +296,8 @@ def test_a_file_without_a_covariance_fit_goes_out_with_its_quantile_covariance(u
 
 
 @pytest.mark.parametrize("name, value, match", [("covariance", "variances", "covariance must be variance or quantile"),
-                                                ("rejection_level", 0.925, "rejection_level must be one of")])
+                                                ("rejection_level", 0.925, "rejection_level must be one of"),
+                                                ("gate_dimensions", "2d", "gate_dimensions must be pose or planar")])
 def test_a_bad_covariance_parameter_is_one_line(tiny_model, name, value, match):
     graph = Graph()
     try:
