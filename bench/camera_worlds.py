@@ -258,7 +258,7 @@ def main() -> int:
         "Differences (first minus second; negative: the first errs less), 95% intervals as in the retrieval "
         "section:", "", *lines,
         *([] if sigmas is None else [
-            "", "The published pose's sigma (widened and calibrated on the validation frames as the export does): "
+            "", "The published pose's sigma (widened and calibrated on the held-out frames as the export does): "
             "the share of test frames inside its balls, and how well it tells each condition's frames from those "
             "of `same`; means over seeds:", "", *sigma_table(sigmas)])])
     print(body)

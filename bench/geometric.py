@@ -75,7 +75,7 @@ def seed_answers(run: Path, tests: Dict[str, PoseDataset], intrinsics: Optional[
              "bytes": size}
     refiner = GeometricRefiner(lmap)
     report = calibrate_map(model, refiner, splits.calibrating, len(splits.train))
-    print(f"{run.name}: map of {len(lmap)} keyframes, {len(lmap.points)} points; validation {report}", flush=True)
+    print(f"{run.name}: map of {len(lmap)} keyframes, {len(lmap.points)} points; held-out frames {report}", flush=True)
     errors, fallbacks = {}, {}
     for condition, test in tests.items():
         variants, outcomes = geometric_dataset(model, refiner, test)

@@ -50,7 +50,8 @@ def answers(run: Path, tests: Dict[str, SevenScenesDataset]) -> Dict:
     model = load_torch_model(checkpoint)
     out: Dict = {}
     for view in VIEWS:
-        model.retrieval, _ = build_database(model, splits.train, splits.val, APPEARANCE, key_view=view)
+        model.retrieval, _ = build_database(model, splits.train, splits.val, APPEARANCE, key_view=view,
+                                            calibration=splits.calibration)
         errors = {}
         for condition, test in tests.items():
             variants = predict_variants_dataset(model, test)

@@ -46,7 +46,8 @@ RULES = ("without the floor", "with the floor")
 def rule_answers(run: Path, tests: Dict[str, PoseDataset]) -> Dict[str, Dict[str, Tuple[PoseErrors, float]]]:
     """Per test set and rule, the refined pose's errors and the share of frames that took the rolled rule."""
     model, splits = exported_model(run)
-    databases = {rule: build_database(model, splits.train, splits.val, APPEARANCE, floor_quantile=quantile)[0]
+    databases = {rule: build_database(model, splits.train, splits.val, APPEARANCE, floor_quantile=quantile,
+                                      calibration=splits.calibration)[0]
                  for rule, quantile in zip(RULES, (None, 0.25))}
     answers: Dict[str, Dict[str, Tuple[PoseErrors, float]]] = {name: {} for name in tests}
     for name, test in tests.items():

@@ -2,17 +2,18 @@
 
 E-PoseNet N=8 trains with ``--uncertainty`` once per seed (the accuracy
 protocol's settings); its calibration factors come from the held-out
-validation frames. On the synthetic test frames and on the test frames of a
+calibration frames (the validation frames of a run trained before the
+calibration split). On the synthetic test frames and on the test frames of a
 scene it never saw (another scene seed), it measures: the fraction of frames
 whose position (and orientation) error lies inside the 1-, 2- and 3-sigma
 balls against the nominal 3-D Gaussian values; the mean negative
 log-likelihood against the best constant covariance fitted on the same
-validation frames; the median error of the 50% most confident frames against
+held-out frames; the median error of the 50% most confident frames against
 all frames; and the AUROC with which sigma tells the unseen scene's frames
 from the test frames. Each figure is given for both calibrations of the same
 trained model: the split-conformal factors the checkpoint carries (the
 default, fitted at 95%) and maximum-likelihood factors refitted on the same
-validation frames (``--calibration ml``); their 95%-ball coverage is the level
+held-out frames (``--calibration ml``); their 95%-ball coverage is the level
 a Mahalanobis gate uses. Under each named shift of the test frames
 (eposenet_core/data/scene_shifts.py: lighting, occluders, motion blur) and
 on the unseen scene it reports how much the error grows, how coverage at the
@@ -89,10 +90,10 @@ def shape_figures(val: dict, test: dict) -> dict:
 
 
 def answerers(run: Path, checkpoint: str) -> Dict[str, Tuple[object, object, np.ndarray]]:
-    """Per answer, (model for the validation frames, model for the rest, calibration factors): the regression
+    """Per answer, (model for the held-out frames, model for the rest, calibration factors): the regression
     with the checkpoint's calibration, and the retrieval-refined pose (appearance keys) with its sigma widened
-    by the disagreement, built as ``eposenet-export --retrieval`` builds it; its validation frames are
-    answered before they join the database, as the widening was fitted."""
+    by the disagreement, built as ``eposenet-export --retrieval`` builds it; its held-out (calibration or
+    validation) frames are answered before they join the database, as the widening was calibrated."""
     calibration = load_checkpoint(run / checkpoint)["uncertainty_calibration"]
     regression = load_pose_model(run / checkpoint)
     refined = load_torch_model(run / checkpoint)
@@ -158,7 +159,7 @@ def answer_figures(run: Path, checkpoint: str, tests: Dict[str, object]) -> Dict
     splits = load_splits(run_options(load_checkpoint(run / checkpoint)))
     for answer, (val_model, model, factors) in answerers(run, checkpoint).items():
         frames = {name: frame_figures(model, factors, dataset) for name, dataset in tests.items()}
-        val = frame_figures(val_model, factors, splits.val)
+        val = frame_figures(val_model, factors, splits.calibrating)
         figures = {**seed_figures(val, frames["test"], frames["unseen"]), **shape_figures(val, frames["test"])}
         for name in SHIFTS:
             figures.update(shift_figures(frames["test"], frames[name], name))
@@ -208,7 +209,7 @@ def main() -> int:
     per_likelihood = {name: [answer_figures(out / f"{k}_s{s}", protocol.checkpoint, tests) for s in seeds]
                       for name, k in keys.items()}
     per_seed = per_likelihood["laplace"]
-    val_frames = len(load_splits(run_options(load_checkpoint(out / f"{key}_s0" / protocol.checkpoint))).val)
+    val_frames = len(load_splits(run_options(load_checkpoint(out / f"{key}_s0" / protocol.checkpoint))).calibrating)
     figures = {a: {k: [f[a][k] for f in per_seed] for k in per_seed[0][a]} for a in ANSWERS}
     rows = ["| figure | regression: position | orientation | refined: position | orientation | target |",
             "|---|---|---|---|---|---|"]
@@ -221,12 +222,13 @@ def main() -> int:
                     "constant's |")
     for k, nominal in [*CHI3_COVERAGE.items(), (95, DEFAULT_LEVEL)]:
         ellipsoid = "95% ellipsoid" if k == 95 else f"{k}-sigma ellipsoid"
-        rows.append(f"| 3x3 shape fitted on validation, conformal: inside the {ellipsoid} | "
+        rows.append(f"| 3x3 shape fitted on the held-out frames, conformal: inside the {ellipsoid} | "
                     f"{cells(figures, 'shaped_{axis}_coverage_' + str(k))} | {nominal:.3f} +/- 0.05 |")
     rows += [f"| bound: largest gap to nominal at 1/2/3 sigma of the best factor fitted on the test frames | "
              f"{cells(figures, '{axis}_best_gap')} | <= 0.05 |",
              f"| bound, with the test frames' own 3x3 shape | {cells(figures, '{axis}_shaped_best_gap')} | <= 0.05 |",
-             f"| NLL, best constant sigma (fitted on validation) | {cells(figures, '{axis}_nll_constant')} | - |",
+             f"| NLL, best constant sigma (fitted on the held-out frames) | "
+             f"{cells(figures, '{axis}_nll_constant')} | - |",
              f"| median error of the 50% most confident / all | {cells(figures, '{axis}_confident_half_ratio')} | "
              "<= 0.7 |",
              f"| bound: the same with the frames ranked by their own error | "
@@ -266,14 +268,15 @@ def main() -> int:
         "## Per-frame uncertainty (`bench/uncertainty.py`)", "", f"Machine: {machine()}  ",
         f"Command: `{command_line()}`  ",
         f"Model: {model.label}, trained with `--uncertainty`. Protocol: {protocol.about}. Seeds {seeds}; "
-        f"calibrated on the run's {val_frames} validation frames, tested on {len(test)} test frames and on "
+        f"calibrated on the run's {val_frames} held-out frames (its calibration split, or its validation frames "
+        f"for a run without one), tested on {len(test)} test frames and on "
         f"{len(unseen)} test frames of scene seed {args.unseen_scene_seed} (never trained on). Two answers of each "
         "trained model: its regression with the checkpoint's sigma, and the retrieval-refined pose (appearance "
         "keys) whose sigma is widened by the regression-retrieval disagreement and calibrated again "
         f"(runtime/disagreement.py). Training CPU time {cpu:.0f} s; wall time {time.perf_counter() - start:.0f} s.",
         "", "Cells: mean +/- std over seeds. Nominal coverage is that of a 3-D isotropic Gaussian "
         "(the error norm inside k sigma). The 3x3-shape rows publish sigma^2 times a map-frame shape (trace 3) "
-        "fitted with the factor on the validation frames, and count the Mahalanobis norm inside k. The bound rows "
+        "fitted with the factor on the held-out frames, and count the Mahalanobis norm inside k. The bound rows "
         "ask whether any calibration factor could meet the 5-point target: they fit it on the test frames "
         "themselves, to the smallest largest gap at 1, 2 and 3 sigma (a bound no calibration reaches, since it "
         "never sees those frames); the confident half's bound ranks the frames by their own error, which no sigma "

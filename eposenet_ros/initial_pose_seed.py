@@ -3,9 +3,9 @@
 A kidnapped or freshly started robot needs one good global pose; the seed is
 the first frame that passes the confidence gate and whose calibrated
 standard deviations over what AMCL takes (x-y and yaw of the published pose,
-``confidence_gate.fused_sigma``) are both below their thresholds, sent once. A relocalize request arms it again: the next such frame
-is sent, and the request learns that it was (docs/node.md, "Relocalize on
-demand").
+``confidence_gate.fused_sigma``) are both below their thresholds, sent once.
+A relocalize request arms it again: the next such frame is sent, and the
+request learns that it was (docs/node.md, "Relocalize on demand").
 """
 from __future__ import annotations
 

@@ -77,7 +77,7 @@ def test_export_calibrates_the_widening_on_the_calibration_frames_and_keys_them_
     dense = TorchPoseModel(model.export(), preprocessing, {})
     train, val = held_out_split(SyntheticDataset(SyntheticSpec(seed=4, width=48, height=36, train_frames=48),
                                                  "train"), 0.2)
-    train, calibration = calibration_split(train, 12, "tail")
+    train, calibration = calibration_split(train, 12)
     plain, _ = build_database(dense, train, val, rolled_rule=False)
     database, _ = build_database(dense, train, val, rolled_rule=False, calibration=calibration)
     assert len(database) == len(train) + len(val) + len(calibration)

@@ -100,14 +100,15 @@ def test_the_calibration_split_is_disjoint_from_training_and_validation(mode):
 
     data = Poses(sum(([k] * 300 for k in range(4)), []))
     train, val = held_out_split(data, 0.1, mode)
-    train, calibration = calibration_split(train, 100, mode)
-    assert disjoint(train, val, calibration) and 80 <= len(calibration) <= 120
-    if mode == "sequence":  # a whole recording more would leave two to train on: the tail of each instead
-        assert set(calibration.sequence_ids.tolist()) == {0, 1, 2}
+    before = len(train)
+    train, calibration = calibration_split(train, 100)
+    assert disjoint(train, val, calibration) and 96 <= len(calibration) <= 104
+    assert len(train) == before - len(calibration)  # the tail of each recording: no guard frames lost
+    assert set(calibration.sequence_ids.tolist()) == set(train.sequence_ids.tolist())
     shared = SubsetDataset(calibration.base, np.append(calibration.indices, train.indices[0]))
     assert not disjoint(train, val, shared)  # the check sees one shared frame
     with pytest.raises(ValueError, match="at most half"):
-        calibration_split(train, len(train) // 2 + 1, mode)
+        calibration_split(train, len(train) // 2 + 1)
 
 
 def test_the_default_calibration_split_takes_200_frames_where_the_data_allows():

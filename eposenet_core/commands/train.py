@@ -26,8 +26,7 @@ from ..runtime.checkpoint import LAST_NAME, load_checkpoint
 from .common import add_dataset_arguments, dataset_options, run_cli
 from ..data.datasets import open_dataset
 from ..data.datasets.base import (CALIBRATION_FRAMES, CALIBRATION_SHARE, MIN_CALIBRATION_FRAMES, VALIDATION_SPLITS,
-                                  SubsetDataset, calibration_split, default_calibration_frames, held_out_split,
-                                  resolved_split)
+                                  SubsetDataset, calibration_split, default_calibration_frames, held_out_split)
 from ..runtime.devices import DEVICE_HELP
 from ..training.distributed import DistContext
 from ..models.heads import HEADS
@@ -64,8 +63,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "is 'sequence' for data of 3 or more recordings, else 'tail'")
     parser.add_argument("--calibration-frames", type=int, metavar="N",
                         help="frames held out for calibrating sigma alone, apart from those that choose best.ckpt "
-                        "and fit the export's fusion: from the validation data with --val-data, else from the "
-                        "training frames as --val-split holds out (its 'sequence' as 'tail'); 0: calibrate on the "
+                        "and fit the export's fusion: the tail of each recording of the validation data with "
+                        "--val-data, else of the training frames the validation split leaves; 0: calibrate on the "
                         f"validation frames (default: {CALIBRATION_FRAMES} where the data allows, at most "
                         f"{CALIBRATION_SHARE['training']:.0%} of the training frames, none below "
                         f"{MIN_CALIBRATION_FRAMES}; docs/training.md)")
@@ -171,13 +170,12 @@ def load_splits(args: TrainConfig) -> Splits:
         val = open_dataset(args.val_data, "train", options)
         frames = calibration_count(args, len(val), "validation")
         if frames:
-            val, calibration = calibration_split(val, frames, "auto")
+            val, calibration = calibration_split(val, frames)
     else:
-        mode = resolved_split(train, args.val_split)
-        train, val = held_out_split(train, args.val_fraction, mode)
+        train, val = held_out_split(train, args.val_fraction, args.val_split)
         frames = calibration_count(args, len(train), "training")
         if frames:
-            train, calibration = calibration_split(train, frames, mode)
+            train, calibration = calibration_split(train, frames)
     if args.train_fraction < 1.0:
         keep = max(1, int(round(len(train) * args.train_fraction)))
         train = SubsetDataset(train, np.unique(np.linspace(0, len(train) - 1, keep).round().astype(np.int64)))
@@ -284,12 +282,15 @@ def explicit_options(parser: argparse.ArgumentParser, argv: List[str]) -> set:
 
 
 def warn_if_too_few_to_calibrate(args: TrainConfig, splits: Splits) -> None:
-    """One warning when the frames that calibrate sigma are too few for a tight calibration."""
-    if splits.calibration is None:
-        LOG.warning("no calibration split: sigma is calibrated on the %d validation frames that also choose "
-                    "best.ckpt and the fusion, so new frames fall outside it more often than stated; give "
-                    "--calibration-frames N or more data", len(splits.val))
-    warning = calibration_warning(len(splits.calibrating))
+    """For a run with uncertainty, one warning when sigma is calibrated on the frames that choose (the data
+    too small for a calibration split of its own) and one when its conformal calibration is loose."""
+    if not args.uncertainty:
+        return
+    if splits.calibration is None and args.calibration_frames is None:
+        LOG.warning("no calibration split (too few frames): sigma is calibrated on the %d validation frames that "
+                    "also choose best.ckpt and the fusion, so new frames fall outside it more often than stated; "
+                    "give --calibration-frames N or more data", len(splits.val))
+    warning = calibration_warning(len(splits.calibrating)) if args.calibration == "conformal" else None
     if warning:
         LOG.warning("%s; hold out more (--calibration-frames, --val-data)", warning)
 

@@ -29,7 +29,8 @@ def checkpoint_payload(trainer: Any) -> Dict[str, Any]:
         "args": trainer.config.to_checkpoint(),
         "preprocessing": trainer.preprocessing.to_dict(),
         "data_summary": {"train": trainer.splits.train.summary(), "val": trainer.splits.val.summary(),
-                         "calibration": trainer.splits.calibrating.summary()},
+                         **({} if trainer.splits.calibration is None
+                            else {"calibration": trainer.splits.calibration.summary()})},
         "position_mean": [float(v) for v in trainer.position_mean],
         "position_scale": [float(v) for v in trainer.position_scale],
         "log": trainer.log.rows,

@@ -134,9 +134,10 @@ def held_out_split(dataset: PoseDataset, fraction: float, mode: str = "auto"
         raise ValueError(f"validation fraction must be in (0, 1), got {fraction}")
     if mode not in VALIDATION_SPLITS:
         raise ValueError(f"validation split must be one of {', '.join(VALIDATION_SPLITS)}, got '{mode}'")
-    ids = _sequence_ids(dataset)
+    ids = dataset.sequence_ids if dataset.sequence_ids is not None else np.zeros(len(dataset), dtype=np.int64)
     sequences = list(dict.fromkeys(ids.tolist()))  # in order of appearance
-    mode = resolved_split(dataset, mode)
+    if mode == "auto":
+        mode = "sequence" if len(sequences) > MIN_TRAINING_SEQUENCES else "tail"
     held = np.zeros(len(dataset), dtype=bool)
     if mode == "sequence":
         if len(sequences) < 2:
@@ -160,24 +161,14 @@ def held_out_split(dataset: PoseDataset, fraction: float, mode: str = "auto"
     return SubsetDataset(dataset, np.flatnonzero(~held & ~guard)), SubsetDataset(dataset, np.flatnonzero(held))
 
 
-def _sequence_ids(dataset: PoseDataset) -> np.ndarray:
-    """Each frame's sequence id; a dataset without them is one sequence."""
-    return dataset.sequence_ids if dataset.sequence_ids is not None else np.zeros(len(dataset), dtype=np.int64)
-
-
-def resolved_split(dataset: PoseDataset, mode: str) -> str:
-    """The way :func:`held_out_split` holds frames of ``dataset`` out under ``mode`` ('auto' resolved)."""
-    if mode != "auto":
-        return mode
-    return "sequence" if len(np.unique(_sequence_ids(dataset))) > MIN_TRAINING_SEQUENCES else "tail"
-
-
 # a calibration split of its own (docs/training.md): CALIBRATION_FRAMES by default where the data allows, and at
 # most this share of the frames it is taken from (the training frames left by validation, or the validation data
 # of --val-data), so a small dataset keeps its training frames
 CALIBRATION_SHARE = {"training": 0.1, "validation": 0.5}
 # a default split smaller than this is not held out: calibration falls back to the validation frames
 MIN_CALIBRATION_FRAMES = 20
+# (a run stores --calibration-frames as given, None for this default, and reopens its data by the rule below:
+# changing the rule changes the frames of every stored run, so it needs a checkpoint version and a migration)
 
 
 def default_calibration_frames(frames: int, source: str = "training") -> int:
@@ -186,15 +177,15 @@ def default_calibration_frames(frames: int, source: str = "training") -> int:
     return count if count >= MIN_CALIBRATION_FRAMES else 0
 
 
-def calibration_split(dataset: PoseDataset, frames: int, mode: str) -> Tuple[SubsetDataset, SubsetDataset]:
-    """(rest, calibration): about ``frames`` frames of ``dataset`` held out as :func:`held_out_split` holds
-    out validation frames under ``mode``, except that 'sequence' becomes 'tail', since a whole recording
-    more would leave most data with one or two to train on (docs/training.md, "The calibration split")."""
+def calibration_split(dataset: PoseDataset, frames: int) -> Tuple[SubsetDataset, SubsetDataset]:
+    """(rest, calibration): about ``frames`` frames of ``dataset`` held out as the tail of each of its
+    sequences (rounded per sequence). Whole sequences would leave most data one or two to train on, and spread
+    segments with their guards would cost three times the frames they hold (docs/training.md, "The
+    calibration split")."""
     if not 0 < frames <= len(dataset) // 2:
         raise ValueError(f"--calibration-frames {frames}: give 0 (calibrate on the validation frames) or at most "
                          f"half of the {len(dataset)} frames it is taken from")
-    mode = resolved_split(dataset, mode)
-    return held_out_split(dataset, frames / len(dataset), "tail" if mode == "sequence" else mode)
+    return held_out_split(dataset, frames / len(dataset), "tail")
 
 
 def _hold_segments(members: np.ndarray, fraction: float, held: np.ndarray, guard: np.ndarray) -> None:
