@@ -36,6 +36,7 @@ from eposenet_core.runtime.uncertainty import covariance_6x6
 
 from .confidence_gate import ConfidenceGate, fused_sigma
 from .frame_slot import LatestFrameSlot
+from .frame_transport import large_frame_warning
 from .initial_pose_seed import InitialPoseSeed
 from .localization_state import LocalizationState
 from .map_odom import MapOdom
@@ -147,6 +148,8 @@ class LocalizerLogic:
 
         image_qos = qos_profile_sensor_data if p["image_qos"] == "sensor_data" else \
             QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+        self.best_effort = image_qos.reliability == ReliabilityPolicy.BEST_EFFORT
+        self.rmw = rclpy.get_rmw_implementation_identifier()
         out_qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.pose_pub = publisher(PoseStamped, "pose", out_qos)
         self.pose_cov_pub = publisher(PoseWithCovarianceStamped, "pose_with_covariance", out_qos)
@@ -288,6 +291,10 @@ class LocalizerLogic:
         if slot is None or not self.accepting:  # a managed node that is not active answers no frames
             return
         self.stats.frame_received()
+        if not compressed:
+            warning = large_frame_warning(len(message.data), self.best_effort, self.rmw)
+            if warning:
+                self._warn("large_frame", warning)
         slot.put((message, compressed), time.monotonic())
 
     # -- worker side -----------------------------------------------------------------------------

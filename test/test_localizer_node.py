@@ -96,6 +96,15 @@ def test_the_camera_is_subscribed_best_effort_by_default(localizer):
         assert info.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
 
 
+def test_a_raw_frame_larger_than_fast_dds_shared_memory_segment_is_warned_about(localizer):
+    """The test peer publishes reliable, so a 640x480 frame arrives (and is then refused as too large for
+    this node's max_image_pixels); the best-effort subscription is what makes it worth a warning."""
+    graph, node = localizer
+    assert "large_frame" not in node.logic._last_warning  # the small frames of the other tests
+    large = image_message(np.zeros((480, 640, 3), np.uint8), 3_000_000_000)
+    assert wait_until(lambda: (graph.image_pub.publish(large), "large_frame" in node.logic._last_warning)[1], 10.0)
+
+
 def test_same_picture_in_any_colour_encoding_gives_the_same_pose(localizer):
     graph, _ = localizer
     poses = [pose_vector(graph.send_and_wait(image_message(PICTURE, 3_000_000_000 + i, enc)))
