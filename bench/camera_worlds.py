@@ -51,7 +51,7 @@ SETTINGS = ("--image-size", "128", "--crop-size", "97", "--width", "0.5", "--wor
 # one training option changed from the trainer's defaults, by name (docs/training.md)
 RECIPES = {"default": (), "colour-jitter": ("--colour-jitter", "0.3"), "ema": ("--ema", "0.99"),
            "resnet-kernels": ("--kernels", "resnet"), "segments": ("--val-split", "segments"),
-           "uncertainty": ("--uncertainty",)}
+           "uncertainty": ("--uncertainty",), "calibration-off": ("--calibration-frames", "0")}
 COLUMNS = ((REFINED, "refined (published)"), (REGRESSION, "regression"), (LEARNED_LOOKUP, "learned-key lookup"),
            (LOOKUP, "thumbnail-key lookup"), ("lookup16x12", "16x12 lookup"), ("mean", "mean pose"))
 
@@ -258,7 +258,7 @@ def main() -> int:
         "Differences (first minus second; negative: the first errs less), 95% intervals as in the retrieval "
         "section:", "", *lines,
         *([] if sigmas is None else [
-            "", "The published pose's sigma (widened and calibrated on the validation frames as the export does): "
+            "", "The published pose's sigma (widened and calibrated on the held-out frames as the export does): "
             "the share of test frames inside its balls, and how well it tells each condition's frames from those "
             "of `same`; means over seeds:", "", *sigma_table(sigmas)])])
     print(body)

@@ -28,7 +28,9 @@ def checkpoint_payload(trainer: Any) -> Dict[str, Any]:
         "epoch": trainer.epoch,
         "args": trainer.config.to_checkpoint(),
         "preprocessing": trainer.preprocessing.to_dict(),
-        "data_summary": {"train": trainer.splits.train.summary(), "val": trainer.splits.val.summary()},
+        "data_summary": {"train": trainer.splits.train.summary(), "val": trainer.splits.val.summary(),
+                         **({} if trainer.splits.calibration is None
+                            else {"calibration": trainer.splits.calibration.summary()})},
         "position_mean": [float(v) for v in trainer.position_mean],
         "position_scale": [float(v) for v in trainer.position_scale],
         "log": trainer.log.rows,

@@ -6,6 +6,8 @@ from typing import Dict, Iterator, Optional, Tuple
 
 import numpy as np
 
+from ...runtime.uncertainty import CALIBRATION_FRAMES
+
 
 @dataclass
 class PosedFrame:
@@ -157,6 +159,33 @@ def held_out_split(dataset: PoseDataset, fraction: float, mode: str = "auto"
     if not held.any():
         raise ValueError(f"too few frames ({len(dataset)}) to hold out validation frames; pass --val-data")
     return SubsetDataset(dataset, np.flatnonzero(~held & ~guard)), SubsetDataset(dataset, np.flatnonzero(held))
+
+
+# a calibration split of its own (docs/training.md): CALIBRATION_FRAMES by default where the data allows, and at
+# most this share of the frames it is taken from (the training frames left by validation, or the validation data
+# of --val-data), so a small dataset keeps its training frames
+CALIBRATION_SHARE = {"training": 0.1, "validation": 0.5}
+# a default split smaller than this is not held out: calibration falls back to the validation frames
+MIN_CALIBRATION_FRAMES = 20
+# (a run stores --calibration-frames as given, None for this default, and reopens its data by the rule below:
+# changing the rule changes the frames of every stored run, so it needs a checkpoint version and a migration)
+
+
+def default_calibration_frames(frames: int, source: str = "training") -> int:
+    """How many of ``frames`` frames the default calibration split holds out (0: none, too few)."""
+    count = min(CALIBRATION_FRAMES, int(CALIBRATION_SHARE[source] * frames))
+    return count if count >= MIN_CALIBRATION_FRAMES else 0
+
+
+def calibration_split(dataset: PoseDataset, frames: int) -> Tuple[SubsetDataset, SubsetDataset]:
+    """(rest, calibration): about ``frames`` frames of ``dataset`` held out as the tail of each of its
+    sequences (rounded per sequence). Whole sequences would leave most data one or two to train on, and spread
+    segments with their guards would cost three times the frames they hold (docs/training.md, "The
+    calibration split")."""
+    if not 0 < frames <= len(dataset) // 2:
+        raise ValueError(f"--calibration-frames {frames}: give 0 (calibrate on the validation frames) or at most "
+                         f"half of the {len(dataset)} frames it is taken from")
+    return held_out_split(dataset, frames / len(dataset), "tail")
 
 
 def _hold_segments(members: np.ndarray, fraction: float, held: np.ndarray, guard: np.ndarray) -> None:
