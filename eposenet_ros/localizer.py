@@ -346,7 +346,7 @@ class LocalizerLogic:
             else:
                 self.stats.frame_gated()
             self.pose_cov_pub.publish(with_cov)
-            planar = None if stated is None else fused_sigma(stated, "planar")  # AMCL's x, y and yaw
+            planar = None if self.seed is None or stated is None else fused_sigma(stated, "planar")  # AMCL's x, y, yaw
             if self.seed is not None and self.seed.take(planar, gated=not confident):
                 self.seed_pub.publish(with_cov)
                 self.node.get_logger().info(f"seeded {self.seed_pub.topic_name}: x-y sigma {planar[0]:.3f} m, "
