@@ -52,6 +52,7 @@ SETTINGS = ("--image-size", "128", "--crop-size", "97", "--width", "0.5", "--wor
 RECIPES = {"default": (), "colour-jitter": ("--colour-jitter", "0.3"), "ema": ("--ema", "0.99"),
            "resnet-kernels": ("--kernels", "resnet"), "segments": ("--val-split", "segments"),
            "uncertainty": ("--uncertainty",), "calibration-off": ("--calibration-frames", "0")}
+MAPPING_FRAMES = 300
 COLUMNS = ((REFINED, "refined (published)"), (REGRESSION, "regression"), (LEARNED_LOOKUP, "learned-key lookup"),
            (LOOKUP, "thumbnail-key lookup"), ("lookup16x12", "16x12 lookup"), ("mean", "mean pose"))
 
@@ -207,14 +208,18 @@ def main() -> int:
     parser.add_argument("--recipe", choices=RECIPES, default="default",
                         help="train with this option changed and compare with the default (default: the default)")
     parser.add_argument("--width", type=int, default=320, help="rendered width (default 320x240)")
-    parser.add_argument("--mapping-frames", type=int, default=300)
+    parser.add_argument("--mapping-frames", type=int, default=MAPPING_FRAMES,
+                        help="frames of the mapping recording (a length other than the default keeps its own "
+                             "runs and section: WORLD_mN)")
     parser.add_argument("--test-frames", type=int, default=120)
     parser.add_argument("--resume", action="store_true", help="reuse finished renders and runs")
     parser.add_argument("--without-default", action="store_true",
                         help="with --recipe: train the recipe alone and compare it with the default's saved errors")
     args = parser.parse_args()
     start = time.perf_counter()
-    out = Path("bench/runs/worlds") / args.world
+    # a mapping recording of another length is another world's data: its runs and section apart
+    world = args.world if args.mapping_frames == MAPPING_FRAMES else f"{args.world}_m{args.mapping_frames}"
+    out = Path("bench/runs/worlds") / world
     if not args.resume and out.exists():
         import shutil
         shutil.rmtree(out)
@@ -232,18 +237,18 @@ def main() -> int:
         add_baselines(per_condition, train_set, tests, args.seeds)
     shown, fusions = errors[args.recipe]
     default = None if args.recipe == "default" else (
-        saved_default(args.world, args.seeds) if args.without_default else errors["default"][0])
+        saved_default(world, args.seeds) if args.without_default else errors["default"][0])
     lines, figures = findings(shown, default, args.recipe)
     sigmas = sigma_figures([run_dir(out, args.recipe, args.epochs, s) for s in range(args.seeds)], tests) \
         if "--uncertainty" in RECIPES[args.recipe] else None
     recipe_timings = timings[args.recipe]
     cpu = cpu_seconds(recipe_timings)
     trainer = " ".join((*SETTINGS, *RECIPES[args.recipe]))
-    name = args.world if args.recipe == "default" else f"{args.world}_{args.recipe}"
+    name = world if args.recipe == "default" else f"{world}_{args.recipe}"
     changed = " ".join(RECIPES[args.recipe])
     title = "the default model" if args.recipe == "default" else f"`{changed}` against the default"
     body = "\n".join([
-        f"## Camera-like world `{args.world}`: {title} per condition (`bench/camera_worlds.py`)", "",
+        f"## Camera-like world `{world}`: {title} per condition (`bench/camera_worlds.py`)", "",
         f"Machine: {machine()}  ", f"Command: `{command_line()}`  ",
         f"{len(train_set)} mapping frames (the trainer holds out its validation frames), {len(tests['same'])} test "
         f"frames of a route the mapping never took, per condition; rendered at {args.width} px wide; trainer "
@@ -254,7 +259,8 @@ def main() -> int:
         "lookup and the mean pose do not depend on the seed.", "", *table(shown), "",
         *([] if default or args.recipe == "default" else [
             f"The default was not trained again (`--without-default`) and its section saved no per-frame errors: "
-            f"its figures are in the section of `camera_worlds.py --world {args.world}`.", ""]),
+            f"its figures are in the section of `camera_worlds.py --world {args.world}`"
+            f"{'' if world == args.world else ' --mapping-frames ' + str(args.mapping_frames)}`.", ""]),
         "Differences (first minus second; negative: the first errs less), 95% intervals as in the retrieval "
         "section:", "", *lines,
         *([] if sigmas is None else [
