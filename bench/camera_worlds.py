@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Dict, List, Optional, Tuple
 
 import numpy as np
+from scipy.stats import chi2
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import RESULTS_JSON, cpu_seconds, save_json, train  # noqa: E402
@@ -45,7 +46,9 @@ from eposenet_core.data.datasets.seven_scenes import SevenScenesDataset  # noqa:
 from eposenet_core.evaluation.baselines import nearest_neighbour_errors  # noqa: E402
 from eposenet_core.evaluation.metrics import PoseErrors, mean_pose_errors  # noqa: E402
 from eposenet_core.runtime.named_outputs import LOOKUP, REFINED, REGRESSION  # noqa: E402
-from eposenet_core.runtime.uncertainty import CHI3_COVERAGE, DEFAULT_LEVEL, auroc, chi3_radius, coverage  # noqa: E402
+from eposenet_core.runtime.uncertainty import (CHI3_COVERAGE, DEFAULT_LEVEL, PLANAR, CovarianceFit, auroc,  # noqa: E402
+                                               chi3_radius, coverage)
+from eposenet_ros.localizer_parameters import DEFAULTS as LOCALIZER_DEFAULTS  # noqa: E402
 
 SETTINGS = ("--image-size", "128", "--crop-size", "97", "--width", "0.5", "--workers", "0", "--num-threads", "2")
 # one training option changed from the trainer's defaults, by name (docs/training.md)
@@ -53,6 +56,7 @@ RECIPES = {"default": (), "colour-jitter": ("--colour-jitter", "0.3"), "ema": ("
            "resnet-kernels": ("--kernels", "resnet"), "segments": ("--val-split", "segments"),
            "uncertainty": ("--uncertainty",), "calibration-off": ("--calibration-frames", "0")}
 MAPPING_FRAMES = 300
+UNSEEN = "unseen scene"  # another world's frames, for the AUROC of sigma against a scene never trained on
 COLUMNS = ((REFINED, "refined (published)"), (REGRESSION, "regression"), (LEARNED_LOOKUP, "learned-key lookup"),
            (LOOKUP, "thumbnail-key lookup"), ("lookup16x12", "16x12 lookup"), ("mean", "mean pose"))
 
@@ -116,28 +120,48 @@ def saved_default(world: str, seeds: int) -> Optional[Dict[str, Dict[str, Errors
     return {c: {k: (np.array(p), np.array(o)) for k, (p, o) in answers.items()} for c, answers in saved.items()}
 
 
+def ekf_figures(errors: np.ndarray, planar: np.ndarray, sigma: np.ndarray, fit: CovarianceFit) -> Dict[str, float]:
+    """What robot_localization and AMCL meet in the published (variance-matched) covariance of frames with
+    these error norms [N, 2] (m, rad), planar errors [N, 2] (x-y m, yaw rad) and quantile ``sigma`` [N, 2]: per
+    fused set (the 6-D pose, and x, y, yaw as ``two_d_mode`` fuses them) the squared Mahalanobis distance over
+    d (1 when variance-matched) and the share of fixes robot_localization's gate rejects at the threshold
+    the model states for 95% and at sqrt(chi2_d(0.95)); and the seeds the node's default seed limits let
+    through (their share of frames) with the share whose x, y lie inside the seed's 3-sigma circle and
+    whose yaw lies within 3 sigma."""
+    variance = fit.variance_sigma(sigma)
+    out: Dict[str, float] = {}
+    for name, norms, d in (("pose", errors, 6), (PLANAR, planar, 3)):
+        squared = np.sum((norms / variance) ** 2, axis=1)
+        out[f"{name} squared / d"] = float(np.mean(squared) / d)
+        out[f"{name} rejected"] = float(np.mean(np.sqrt(squared) > fit.threshold(name, DEFAULT_LEVEL)))
+        out[f"{name} rejected at chi"] = float(np.mean(squared > chi2.ppf(DEFAULT_LEVEL, d)))
+    sent = (sigma[:, 0] <= LOCALIZER_DEFAULTS["initialpose_max_position_sigma"]) & (
+        sigma[:, 1] <= LOCALIZER_DEFAULTS["initialpose_max_orientation_sigma"])
+    out["seeds"] = float(np.mean(sent))
+    inside = np.all(planar[sent] <= 3.0 * variance[sent], axis=1)
+    out["seeds inside 3 sigma"] = float(np.mean(inside)) if np.any(sent) else float("nan")
+    return out
+
+
 def sigma_figures(runs: List[Path], tests: Dict[str, SevenScenesDataset]) -> Optional[Dict[str, Dict[str, list]]]:
     """Per condition and seed, for runs that predict sigma: the share of the published pose's errors inside its
     1, 2, 3-sigma and 95% balls per axis (and inside the 95% ball among the third of frames with the lowest
     sigma, those a seed or a gate keeps), the AUROC with which its sigma tells the condition's frames from
-    those of ``same`` (0.5 for ``same`` itself), and under the variance-matched covariance the 6-D squared
-    Mahalanobis distance over 6 and the share beyond the stated 95% threshold; None for runs without sigma."""
+    those of ``same`` (0.5 for ``same`` itself) and, in ``unseen``, from another world's (a scene the
+    training never saw), and :func:`ekf_figures`; None for runs without sigma."""
+    unseen = unseen_scene(tests)
     figures: Dict[str, Dict[str, list]] = {c: {} for c in tests}
     radii = {**{f"{k} sigma": float(k) for k in CHI3_COVERAGE}, "95% ball": chi3_radius(DEFAULT_LEVEL)}
     for run in runs:
-        predicted, fit = published_predictions(run, tests)
+        predicted, fit = published_predictions(run, {**tests, **({} if unseen is None else {UNSEEN: unseen})})
         if predicted["same"].sigma is None:
             return None
         for condition, test in tests.items():
             p = predicted[condition]
             e = PoseErrors.between(p.position, p.quaternion, test.positions, test.quaternions)
             errors = np.stack([e.position_m, np.radians(e.orientation_deg)], axis=1)
-            # the 6-D pose under the variance-matched covariance the node publishes: squared Mahalanobis
-            # distance over 6 (1 when variance-matched) and the share an EKF gate at the stated 95% rejects
-            squared = np.sum((errors / fit.variance_sigma(p.sigma)) ** 2, axis=1)
-            figures[condition].setdefault("squared distance / 6", []).append(float(np.mean(squared) / 6))
-            figures[condition].setdefault("rejected at 95%", []).append(
-                float(np.mean(np.sqrt(squared) > fit.threshold("pose", DEFAULT_LEVEL))))
+            for name, value in ekf_figures(errors, e.planar, p.sigma, fit).items():
+                figures[condition].setdefault(name, []).append(value)
             for axis, name in enumerate(("position", "orientation")):
                 for ball, radius in radii.items():
                     figures[condition].setdefault(f"{name} {ball}", []).append(
@@ -147,25 +171,67 @@ def sigma_figures(runs: List[Path], tests: Dict[str, SevenScenesDataset]) -> Opt
                 confident = p.sigma[:, axis] <= np.quantile(p.sigma[:, axis], 1 / 3)  # what a seed or gate keeps
                 figures[condition].setdefault(f"{name} confident third", []).append(
                     coverage(errors[confident, axis], p.sigma[confident, axis], radii["95% ball"]))
+                if unseen is not None:
+                    figures[condition].setdefault(f"{name} AUROC unseen", []).append(
+                        auroc(p.sigma[:, axis], predicted[UNSEEN].sigma[:, axis]))
     return figures
+
+
+def unseen_name(tests: Dict[str, SevenScenesDataset]) -> str:
+    unseen = unseen_scene(tests)
+    return "none rendered" if unseen is None else f"the `same` test frames of `{unseen.scene.parent.parent.name}`"
+
+
+def unseen_scene(tests: Dict[str, SevenScenesDataset]) -> Optional[SevenScenesDataset]:
+    """Another world's ``same`` test frames, where they are rendered (bench/runs/worlds): a scene the
+    training never saw, whose frames a sigma should tell from the test route's."""
+    here = tests["same"].scene.resolve()
+    for folder in sorted(Path("bench/runs/worlds").glob("*/data/same")):
+        if folder.resolve() != here and (folder / "TestSplit.txt").exists() and not folder.is_symlink():
+            return SevenScenesDataset(folder, "test")
+    return None
+
+
+def per_seed(values: list) -> str:
+    return "/".join(f"{v:.2f}" for v in values)
+
+
+def ekf_table(figures: Dict[str, Dict[str, list]]) -> List[str]:
+    """Rows: nominal and each condition; per fused set the squared distance over d and the rejected shares
+    at the stated 95% threshold and at chi's, every seed (seed 0/1/2); the AMCL seeds."""
+    chi = {d: float(np.sqrt(chi2.ppf(DEFAULT_LEVEL, d))) for d in (6, 3)}
+    lines = ["| condition | 6-D: squared distance / 6 | rejected at the stated 95% threshold (at "
+             f"{chi[6]:.2f}) | x, y, yaw: squared distance / 3 | rejected at the stated 95% (at {chi[3]:.2f}) | "
+             "AMCL seeds: share of frames, inside 3 sigma |", "|---|---|---|---|---|---|"]
+    lines.append("| target | 0.7-1.5 every seed | 0.05 +/- 0.03 every seed | 0.7-1.5 | 0.05 +/- 0.03 | "
+                 "-, at least 0.99 |")
+    for condition, f in figures.items():
+        cells = [f"{per_seed(f[f'{name} squared / d'])} | {per_seed(f[f'{name} rejected'])} "
+                 f"({per_seed(f[f'{name} rejected at chi'])})" for name in ("pose", PLANAR)]
+        lines.append(f"| {condition} | {cells[0]} | {cells[1]} | {per_seed(f['seeds'])}, "
+                     f"{per_seed(f['seeds inside 3 sigma'])} |")
+    return lines
 
 
 def sigma_table(figures: Dict[str, Dict[str, list]]) -> List[str]:
     """Rows: nominal and each condition; per axis the 1/2/3-sigma and 95%-ball coverage and the AUROC against
-    ``same`` (means over seeds)."""
+    ``same`` and against an unseen scene (means over seeds)."""
     lines = ["| condition | position: inside 1 / 2 / 3 sigma, 95% ball (most confident third) | orientation: the "
-             "same | AUROC against `same`, position / orientation sigma | 6-D: squared distance / 6, rejected "
-             "at the stated 95% threshold |", "|---|---|---|---|---|"]
+             "same | AUROC, position / orientation sigma: against `same` (against an unseen scene) |",
+             "|---|---|---|---|"]
     level = f"{DEFAULT_LEVEL:.2f}"
     nominal = " / ".join(f"{CHI3_COVERAGE[k]:.2f}" for k in CHI3_COVERAGE) + f", {level} ({level})"
-    lines.append(f"| nominal | {nominal} | {nominal} | 0.5 (no shift), 1 (told apart) | 1 (0.7-1.5), 0.05 |")
+    lines.append(f"| nominal | {nominal} | {nominal} | 0.5 (no shift), 1 (told apart); target against an unseen "
+                 "scene: at least 0.9 |")
     for condition, f in figures.items():
         cells = [" / ".join(f"{np.mean(f[f'{axis} {k} sigma']):.2f}" for k in CHI3_COVERAGE)
                  + f", {np.mean(f[f'{axis} 95% ball']):.2f} ({np.mean(f[f'{axis} confident third']):.2f})"
                  for axis in ("position", "orientation")]
         aurocs = " / ".join(f"{np.mean(f[f'{axis} AUROC']):.2f}" for axis in ("position", "orientation"))
-        ekf = f"{np.mean(f['squared distance / 6']):.2f}, {np.mean(f['rejected at 95%']):.2f}"
-        lines.append(f"| {condition} | {cells[0]} | {cells[1]} | {aurocs} | {ekf} |")
+        if "position AUROC unseen" in f:
+            aurocs += " (" + " / ".join(f"{np.mean(f[f'{axis} AUROC unseen']):.2f}"
+                                        for axis in ("position", "orientation")) + ")"
+        lines.append(f"| {condition} | {cells[0]} | {cells[1]} | {aurocs} |")
     return lines
 
 
@@ -266,7 +332,13 @@ def main() -> int:
         *([] if sigmas is None else [
             "", "The published pose's sigma (widened and calibrated on the held-out frames as the export does): "
             "the share of test frames inside its balls, and how well it tells each condition's frames from those "
-            "of `same`; means over seeds:", "", *sigma_table(sigmas)])])
+            f"of `same` and from those of an unseen scene ({unseen_name(tests)}); means over seeds:", "",
+            *sigma_table(sigmas), "", "What robot_localization and AMCL meet in the published (variance-matched) "
+            "covariance: per fused set the squared Mahalanobis distance over d and the share of fixes its gate "
+            "rejects at the threshold the model states for 95%, and at sqrt(chi2_d(0.95)), every seed (0/1/2); "
+            "the seeds the node's default limits (`initialpose_max_*_sigma`) let through, as a share of frames, "
+            "and the share of them whose x, y lie inside the seed's 3-sigma circle and yaw within 3 sigma:", "",
+            *ekf_table(sigmas)])])
     print(body)
     write_section(f"camera_world_{name}", body)
     save_json(f"camera_world_{name}", {

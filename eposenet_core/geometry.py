@@ -121,6 +121,18 @@ def orientation_error_deg(q: np.ndarray, q_gt: np.ndarray) -> np.ndarray:
     return np.degrees(2.0 * np.arccos(np.clip(dot, 0.0, 1.0)))
 
 
+def planar_error(t: np.ndarray, q: np.ndarray, t_gt: np.ndarray, q_gt: np.ndarray) -> np.ndarray:
+    """(..., 2): the x-y position error [m] and the yaw error [rad], the rotation error's component about the
+    world's z axis (up, REP-103): what a planar consumer (AMCL, robot_localization's ``two_d_mode``) compares.
+    The rotation error is the world-frame one, R(q) R(q_gt)^T, as a covariance's rotation block reads it."""
+    xy = np.linalg.norm(np.asarray(t, np.float64)[..., :2] - np.asarray(t_gt, np.float64)[..., :2], axis=-1)
+    error = quaternion_multiply(q, quaternion_conjugate(q_gt))
+    half_sine = np.linalg.norm(error[..., 1:], axis=-1)
+    # rotation vector = angle * axis; its z component is the yaw error
+    scale = np.where(half_sine > 1e-12, 2.0 * np.arctan2(half_sine, error[..., 0]) / np.maximum(half_sine, 1e-12), 2.0)
+    return np.stack([xy, np.abs(scale * error[..., 3])], axis=-1)
+
+
 def pose_from_7scenes(matrix: np.ndarray) -> Pose:
     """Pose from a 7-Scenes ``frame-XXXXXX.pose.txt`` 4x4 matrix, which is already camera-to-world."""
     m = np.asarray(matrix, dtype=np.float64)

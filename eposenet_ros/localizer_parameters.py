@@ -110,7 +110,8 @@ DESCRIPTIONS = {
                               "'variance', the variance-matched covariance an EKF weighs (robot_localization), "
                               "or 'quantile', the one whose 95% ellipse holds 95% of fixes"),
     "rejection_level": _descriptor("share of good fixes the stated rejection thresholds keep (0.9, 0.95 or "
-                                   "0.99): logged at start and in /diagnostics as pose0_rejection_threshold_*",
+                                   "0.99): logged at start and in /diagnostics as pose0_, position_ and "
+                                   "planar_rejection_threshold_*",
                                    number=True),
     "diagnostics_period": _descriptor("seconds between /diagnostics messages", number=True),
     "camera_mounting": _descriptor("camera pose in the base frame [x, y, z, qx, qy, qz, qw]; when set, pose "

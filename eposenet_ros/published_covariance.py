@@ -12,7 +12,7 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
-from eposenet_core.runtime.uncertainty import CovarianceFit
+from eposenet_core.runtime.uncertainty import PLANAR, CovarianceFit
 
 
 class PublishedCovariance:
@@ -37,14 +37,16 @@ class PublishedCovariance:
 
     def thresholds(self) -> Dict[str, float]:
         """The Mahalanobis distances (robot_localization's ``pose0_rejection_threshold``) that keep
-        ``level`` of good fixes over the 6-D pose and over 3-D position, the largest over the answers that may
-        be published; empty for the quantile covariance or without fits."""
+        ``level`` of good fixes over the 6-D pose, over 3-D position and over (x, y, yaw) (``two_d_mode``), the
+        largest over the answers that may be published; empty for the quantile covariance or without fits,
+        and no planar one where a fit from before it states none."""
         fits = [fit for fit in self.fits.values() if fit is not None]
         if self.kind != "variance" or not fits:
             return {}
-        return {f"pose0_rejection_threshold_{100 * self.level:g}": max(f.threshold("pose", self.level) for f in fits),
-                f"position_rejection_threshold_{100 * self.level:g}": max(f.threshold("position", self.level)
-                                                                          for f in fits)}
+        stated = {name: [f.threshold(dimensions, self.level) for f in fits]
+                  for name, dimensions in (("pose0", "pose"), ("position", "position"), ("planar", PLANAR))}
+        return {f"{name}_rejection_threshold_{100 * self.level:g}": max(values)
+                for name, values in stated.items() if None not in values}
 
     def describe(self) -> str:
         """One line for the start-up log."""

@@ -95,7 +95,8 @@ def fitted_model(tmp_path_factory):
     from eposenet_core.runtime.uncertainty import CovarianceFit
 
     payload = tiny_payload(uncertainty=True)
-    thresholds = {"position": (2.5, 2.8, 3.4), "orientation": (2.4, 2.7, 3.3), "pose": (3.3, 3.6, 4.2)}
+    thresholds = {"position": (2.5, 2.8, 3.4), "orientation": (2.4, 2.7, 3.3), "pose": (3.3, 3.6, 4.2),
+                  "planar": (2.6, 2.9, 3.5)}
     payload["uncertainty_calibration"]["covariance"] = CovarianceFit((2.0, 0.5), thresholds, 40).to_dict()
     path = tmp_path_factory.mktemp("model") / "fitted.onnx"
     save_onnx(payload, path)

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from eposenet_core.runtime.disagreement import SigmaWidening, disagreement, fit_widening
-from eposenet_core.runtime.retrieval import COVARIANCE_FORMAT, SQUARE_FORMAT, Fusion, RetrievalDatabase
+from eposenet_core.runtime.retrieval import (COVARIANCE_FORMAT, DATABASE_FORMAT, FLOOR_FORMAT, SQUARE_FORMAT, Fusion,
+                                             RetrievalDatabase)
 from eposenet_core.runtime.uncertainty import CovarianceFit, chi3_radius, coverage, gaussian_nll
 from eposenet_core.runtime.vocabulary import Prediction
 
@@ -143,6 +144,12 @@ def test_the_widening_survives_the_file_and_a_broken_one_is_refused():
     assert RetrievalDatabase.from_text(database.to_text()).widening.covariance == fit
     with np.load(io.BytesIO(base64.b64decode(database.to_text()))) as stored:  # older nodes refuse it by number
         assert int(stored["format"]) == COVARIANCE_FORMAT > SQUARE_FORMAT
+    planar = replace(fit, thresholds={**fit.thresholds, "planar": (2.5, 2.9, 3.6)})
+    database.widening = replace(database.widening, covariance=planar)
+    assert RetrievalDatabase.from_text(database.to_text()).widening.covariance == planar
+    with np.load(io.BytesIO(base64.b64decode(database.to_text()))) as stored:  # nodes before the planar fit
+        assert int(stored["format"]) == DATABASE_FORMAT > FLOOR_FORMAT
+    database.widening = replace(database.widening, covariance=fit)
     assert database.widening.to_dict()["covariance"]["variance_ratio"] == [1.5, 0.7]
     # eight numbers: written before the covariance fits, which it then lacks
     assert SigmaWidening.from_array(database.widening.to_array()[:8]).covariance is None

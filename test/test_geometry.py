@@ -98,3 +98,18 @@ def test_cambridge_rotation_is_transposed_to_camera_to_world():
 def test_degenerate_quaternion_is_rejected():
     with pytest.raises(ValueError):
         g.canonical_quaternion([0, 0, 0, 0])
+
+
+def test_the_planar_error_is_the_x_y_distance_and_the_rotation_about_the_world_up_axis():
+    """A heading error of 0.3 rad about the world's z is all yaw, whatever the camera's tilt; a tilt error is
+    none; the camera's own axes (its z looks forward) would give the wrong answer for a tilted camera."""
+    tilted = g.quaternion_from_axis_angle([1.0, 0.0, 0.0], 1.2)
+    turned = g.quaternion_multiply(g.quaternion_from_axis_angle([0.0, 0.0, 1.0], 0.3), tilted)
+    truth = np.stack([tilted, g.quaternion_from_axis_angle([1.0, 0.0, 0.0], 1.0)])
+    errors = g.planar_error(np.array([[1.0, 2.0, 5.0]] * 2), np.stack([turned, tilted]), np.zeros((2, 3)), truth)
+    assert np.allclose(errors, [[np.sqrt(5.0), 0.3], [np.sqrt(5.0), 0.0]], atol=1e-9)
+    in_camera_axes = g.quaternion_multiply(g.quaternion_conjugate(tilted), turned)  # R_gt^T R
+    half_sine = np.linalg.norm(in_camera_axes[1:])
+    assert abs(2.0 * np.arcsin(half_sine) * in_camera_axes[3] / half_sine) < 0.2  # misses most of the yaw
+    yawed = g.quaternion_from_axis_angle([0.0, 0.0, 1.0], -3.0)
+    assert g.planar_error(np.zeros(3), yawed, np.zeros(3), [1.0, 0.0, 0.0, 0.0])[1] == pytest.approx(3.0)

@@ -278,8 +278,8 @@ def test_the_covariance_parameter_publishes_the_variance_matched_or_the_quantile
         assert np.allclose(np.array(got[0].pose.covariance).reshape(6, 6), expected, rtol=1e-4, atol=1e-9)
         values = {v.key: v.value for v in diagnostics[-1].status[0].values}
         stated = {k: float(v) for k, v in values.items() if "rejection_threshold" in k}
-        assert stated == ({"pose0_rejection_threshold_95": 3.6, "position_rejection_threshold_95": 2.8}
-                          if kind == "variance" else {})
+        assert stated == ({"pose0_rejection_threshold_95": 3.6, "position_rejection_threshold_95": 2.8,
+                           "planar_rejection_threshold_95": 2.9} if kind == "variance" else {})
     finally:
         node.close()
         graph.close()

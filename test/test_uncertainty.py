@@ -244,6 +244,44 @@ def test_a_simulated_ekf_gate_rejects_the_stated_share_where_a_chi_square_thresh
     assert quantile["position"] > 1.3 * published[0] and quantile["orientation"] > 1.3 * published[1]
 
 
+def norms_and_planar(vectors: np.ndarray):
+    """(norms [n, 2], planar errors [n, 2]) of error vectors [n, 6] (position m, orientation rad, world
+    frame): what fit_covariance takes."""
+    norms = np.stack([np.linalg.norm(vectors[:, :3], axis=1), np.linalg.norm(vectors[:, 3:], axis=1)], 1)
+    return norms, np.stack([np.linalg.norm(vectors[:, :2], axis=1), np.abs(vectors[:, 5])], 1)
+
+
+def planar_ekf_rejections(vectors: np.ndarray, sigma: np.ndarray, threshold: float) -> float:
+    """The share a ``two_d_mode`` filter rejects: robot_localization's test over x, y and yaw alone."""
+    planar_sigma = np.array([sigma[0], sigma[0], sigma[1]])
+    return float(np.mean(np.sum(vectors[:, [0, 1, 5]] ** 2 / planar_sigma ** 2, axis=1) >= threshold ** 2))
+
+
+def test_the_planar_thresholds_are_chi_quantiles_for_a_gaussian_and_a_planar_gate_rejects_their_share():
+    """Gaussian errors: x, y and yaw are three Gaussian axes, so the planar thresholds are chi_3's
+    (2.500 / 2.795 / 3.368). On heavy-tailed errors a simulated two_d_mode gate at the stated threshold
+    rejects the stated share; chi_3's 95% threshold does not."""
+    rng = np.random.default_rng(7)
+    gaussian = rng.normal(size=(20000, 6)) * np.repeat([0.3, 0.05], 3)
+    norms, planar = norms_and_planar(gaussian)
+    fit = uncertainty.fit_covariance(norms, np.ones_like(norms), planar)
+    assert fit.thresholds["planar"] == pytest.approx((2.500, 2.795, 3.368), rel=0.02)
+    norms, planar = norms_and_planar(heavy_tailed_errors(20000, seed=2))
+    fit = uncertainty.fit_covariance(norms, np.ones_like(norms), planar)
+    new = heavy_tailed_errors(40000, seed=3)
+    published = fit.variance_sigma(np.ones(2))
+    for level in uncertainty.REJECTION_LEVELS:
+        assert planar_ekf_rejections(new, published, fit.threshold("planar", level)) == pytest.approx(
+            1 - level, abs=0.01)
+    assert abs(planar_ekf_rejections(new, published, 2.795) - 0.05) > 0.02
+    # without the planar errors the fit states none, and a file's fit from before them still loads
+    before = uncertainty.fit_covariance(norms, np.ones_like(norms))
+    assert before.threshold("planar", 0.95) is None and before.dimensions == ("position", "orientation", "pose")
+    assert uncertainty.CovarianceFit.from_array(before.to_array()) == before
+    assert uncertainty.CovarianceFit.from_dict(before.to_dict()) == before
+    assert uncertainty.CovarianceFit.from_array(fit.to_array()) == fit
+
+
 def test_a_covariance_fit_survives_its_file_forms_and_a_malformed_one_is_refused():
     errors = known_scale_errors(200)
     fit = uncertainty.fit_covariance(errors, np.ones_like(errors))

@@ -35,7 +35,8 @@ def covariance_lines(path: Path) -> List[str]:
                          "checkpoint trained since")
             continue
         ratio = f"{fit.variance_ratio[0]:.3f}, {fit.variance_ratio[1]:.3f}"
-        thresholds = ", ".join("/".join(f"{t:.2f}" for t in fit.thresholds[name]) for name in REJECTION_DIMENSIONS)
+        thresholds = ", ".join("/".join(f"{t:.2f}" for t in fit.thresholds[name]) if name in fit.thresholds
+                               else "none (a fit from before the planar thresholds)" for name in REJECTION_DIMENSIONS)
         lines.append(f"{answer:<11} {ratio:>26}  {thresholds} ({fit.frames})")
     return lines
 

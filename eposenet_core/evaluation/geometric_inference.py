@@ -15,7 +15,7 @@ from ..runtime.intrinsics import CameraIntrinsics
 from ..runtime.named_outputs import REFINED, REGRESSION, NamedOutputModel
 from ..runtime.uncertainty import DEFAULT_LEVEL, calibration_warning, conformal_factor, fit_covariance
 from ..runtime.vocabulary import Prediction
-from ..geometry import orientation_error_deg
+from ..geometry import orientation_error_deg, planar_error
 from .inference import batches, concatenate
 
 LOG = logging.getLogger("eposenet.geometric")
@@ -90,7 +90,9 @@ def calibrate_map(model: NamedOutputModel, refiner: GeometricRefiner, val: PoseD
                   np.radians(orientation_error_deg(geometric.quaternion[accepted], truth[1][accepted])))
         raw = np.array([a.raw_sigma for a in answers if a.accepted])
         factors = np.array([conformal_factor(errors[0], raw[:, 0]), conformal_factor(errors[1], raw[:, 1])])
-        covariance = fit_covariance(np.stack(errors, axis=1), raw * factors)
+        planar = planar_error(geometric.position[accepted], geometric.quaternion[accepted], truth[0][accepted],
+                              truth[1][accepted])
+        covariance = fit_covariance(np.stack(errors, axis=1), raw * factors, planar)
         calibration = {"position": float(factors[0]), "orientation": float(factors[1]), "method": "conformal",
                        "level": DEFAULT_LEVEL, "frames": int(accepted.sum()), "covariance": covariance.to_dict()}
         report.update(geometric_position_m=float(np.median(errors[0])),

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Dict, List, Sequence, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -18,16 +18,19 @@ def threshold_key(metres: float, degrees: float) -> str:
 
 @dataclass
 class PoseErrors:
-    """Position (m) and orientation (deg) errors of each frame."""
+    """Position (m) and orientation (deg) errors of each frame; where made from poses, also the planar ones
+    [N, 2] (x-y m, yaw rad: :func:`geometry.planar_error`) that the (x, y, yaw) rejection threshold ranks."""
 
     position_m: np.ndarray
     orientation_deg: np.ndarray
+    planar: Optional[np.ndarray] = None
 
     @classmethod
     def between(cls, positions: np.ndarray, quaternions: np.ndarray, positions_gt: np.ndarray,
                 quaternions_gt: np.ndarray) -> "PoseErrors":
         return cls(geometry.position_error(positions, positions_gt),
-                   geometry.orientation_error_deg(quaternions, quaternions_gt))
+                   geometry.orientation_error_deg(quaternions, quaternions_gt),
+                   geometry.planar_error(positions, quaternions, positions_gt, quaternions_gt))
 
     def summary(self) -> Dict[str, float]:
         """Medians, means, frame count and threshold fractions (keys as in summary.json)."""

@@ -11,6 +11,7 @@ import numpy as np
 
 from ..data.datasets.base import PoseDataset
 from ..data.training_frames import RolledFrames
+from ..geometry import planar_error
 from .inference import describe_dataset
 from ..runtime.named_outputs import NamedOutputModel
 from ..runtime.disagreement import SigmaWidening, calibrated_widening, disagreement, fit_widening
@@ -140,11 +141,12 @@ def fitted_widening(database: RetrievalDatabase, regression: Prediction, keys: n
 
 
 def refined_terms(database: RetrievalDatabase, regression: Prediction, keys: np.ndarray, phases: np.ndarray,
-                  frames: PoseDataset) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+                  frames: PoseDataset) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """What the widening of the refined pose is fitted from, for held-out ``frames`` (not in the database): the
-    regression's disagreement with the neighbours [B, 2], the refined pose's errors [B, 2] (m, rad) and the
-    dissimilarity to the nearest frame [B]."""
+    regression's disagreement with the neighbours [B, 2], the refined pose's errors [B, 2] (m, rad), the
+    dissimilarity to the nearest frame [B] and the refined pose's planar errors [B, 2] (x-y m, yaw rad)."""
     positions, quaternions, similarity, rules, which = database.looked_up(keys, phases)
     refined = fuse_each(regression, positions, quaternions, rules, which)
     errors = disagreement(refined, frames.positions, frames.quaternions)  # the refined pose's distance to the truth
-    return disagreement(regression, positions, quaternions), errors, 1.0 - similarity
+    planar = planar_error(refined.position, refined.quaternion, frames.positions, frames.quaternions)
+    return disagreement(regression, positions, quaternions), errors, 1.0 - similarity, planar

@@ -93,9 +93,10 @@ def disagreement(regression: Prediction, positions: np.ndarray, quaternions: np.
 
 
 def fit_widening(sigma: np.ndarray, disagreement_: np.ndarray, errors: np.ndarray,
-                 dissimilarity: Optional[np.ndarray] = None, level: float = DEFAULT_LEVEL) -> SigmaWidening:
+                 dissimilarity: Optional[np.ndarray] = None, planar: Optional[np.ndarray] = None,
+                 level: float = DEFAULT_LEVEL) -> SigmaWidening:
     """The widening that best fits the refined pose's validation ``errors`` [B, 2] (m, rad); without
-    ``dissimilarity`` [B] its weights stay 0."""
+    ``dissimilarity`` [B] its weights stay 0; ``planar`` as :func:`calibrated_widening` takes it."""
     unlike = np.zeros(len(errors)) if dissimilarity is None else np.asarray(dissimilarity, np.float64)
     unlike_grid = (0.0,) if dissimilarity is None else WEIGHT_GRID
     fitted = []
@@ -110,15 +111,17 @@ def fit_widening(sigma: np.ndarray, disagreement_: np.ndarray, errors: np.ndarra
                     best = (nll, weight, unlike_weight)
         fitted.append(best)
     weights = SigmaWidening(fitted[0][1], fitted[1][1], 1.0, 1.0, 0, level, fitted[0][2], fitted[1][2])
-    return calibrated_widening(weights, sigma, disagreement_, errors, unlike)
+    return calibrated_widening(weights, sigma, disagreement_, errors, unlike, planar)
 
 
 def calibrated_widening(widening: SigmaWidening, sigma: np.ndarray, disagreement_: np.ndarray, errors: np.ndarray,
-                        dissimilarity: Optional[np.ndarray] = None) -> SigmaWidening:
+                        dissimilarity: Optional[np.ndarray] = None,
+                        planar: Optional[np.ndarray] = None) -> SigmaWidening:
     """``widening``'s weights with factors and covariance fit calibrated on these frames' refined ``errors``
-    [B, 2] (m, rad): the frames that fitted the weights, or a calibration split of their own."""
+    [B, 2] (m, rad): the frames that fitted the weights, or a calibration split of their own; with their
+    ``planar`` errors [B, 2] (geometry.planar_error) the fit states (x, y, yaw) thresholds too."""
     weights = replace(widening, position_factor=1.0, orientation_factor=1.0)
     raw = weights.widened(sigma, disagreement_, dissimilarity)
     factors = [conformal_factor(errors[:, axis], raw[:, axis], widening.level) for axis in (0, 1)]
     out = replace(weights, position_factor=factors[0], orientation_factor=factors[1], frames=int(len(errors)))
-    return replace(out, covariance=fit_covariance(errors, out.widened(sigma, disagreement_, dissimilarity)))
+    return replace(out, covariance=fit_covariance(errors, out.widened(sigma, disagreement_, dissimilarity), planar))

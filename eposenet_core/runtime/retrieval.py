@@ -32,6 +32,7 @@ from . import nearest
 from .appearance import QUERY_OFFSETS_DEG, canonical_thumbnails, side_of
 from .disagreement import SigmaWidening, disagreement
 from .vocabulary import Prediction
+from .uncertainty import PLANAR
 
 RETRIEVAL_KEY = "eposenet_retrieval"  # ONNX metadata entry (and TorchScript extra file) holding the database
 PROJECTED_DIMS = 128  # whitened PCA dimensions kept: 100k frames then take 25 MB as float16
@@ -45,8 +46,10 @@ _STORED_ARRAYS = ("mean", "projection", "descriptors", "positions", "quaternions
 # 1: learned keys only (no format entry); 2: key kinds, query offsets, sigma widening, 12 px appearance keys;
 # 3: the fusion's temperature, appearance keys of any thumbnail side; 4: a rule for rolled queries;
 # 5: appearance keys of the frame's centred square rather than of the network's crop; 6: the sigma widening
-# carries its covariance fit (runtime/uncertainty.py, CovarianceFit); 7: the rolled rule a similarity floor
-DATABASE_FORMAT = 7
+# carries its covariance fit (runtime/uncertainty.py, CovarianceFit); 7: the rolled rule a similarity floor;
+# 8: the covariance fit states (x, y, yaw) thresholds
+DATABASE_FORMAT = 8
+FLOOR_FORMAT = 7  # one whose covariance fit states no planar thresholds, for nodes before format 8
 ONE_RULE_FORMAT = 3  # a database without a rule for rolled queries is written so, for nodes before format 4
 ROLLED_RULE_FORMAT = 4  # a crop-keyed database with one, for nodes before format 5
 SQUARE_FORMAT = 5  # a square-keyed database without a covariance fit, for nodes before format 6
@@ -333,9 +336,11 @@ class RetrievalDatabase:
         square = self.keys == APPEARANCE and self.key_view == SQUARE_VIEW
         floor = self.rolled_fusion is not None and math.isfinite(self.rolled_min_similarity)
         fitted = self.widening is not None and self.widening.covariance is not None
+        planar = fitted and PLANAR in self.widening.covariance.thresholds
         extra = {} if legacy else {
-            "format": np.array(DATABASE_FORMAT if floor else COVARIANCE_FORMAT if fitted else SQUARE_FORMAT if square
-                               else ONE_RULE_FORMAT if self.rolled_fusion is None else ROLLED_RULE_FORMAT),
+            "format": np.array(DATABASE_FORMAT if planar else FLOOR_FORMAT if floor else COVARIANCE_FORMAT if fitted
+                               else SQUARE_FORMAT if square else ONE_RULE_FORMAT if self.rolled_fusion is None
+                               else ROLLED_RULE_FORMAT),
             "keys": np.array(self.keys),
             **({"key_view": np.array(SQUARE_VIEW)} if square else {}),
             **({} if self.rolled_fusion is None else

@@ -27,7 +27,10 @@ CALIBRATIONS = ("conformal", "ml")
 DEFAULT_LEVEL = 0.95  # robot_localization's rejection thresholds and the 95% ellipse sit here
 COVARIANCES = ("variance", "quantile")  # what pose_with_covariance carries (docs/node.md, "Covariance")
 REJECTION_LEVELS = (0.9, 0.95, 0.99)  # the levels a model file states rejection thresholds at
-REJECTION_DIMENSIONS = ("position", "orientation", "pose")  # 3-D, 3-D and both together (6-D)
+# 3-D, 3-D, both together (6-D) and (x, y, yaw), what a planar consumer fuses; files from before the last
+# state no planar thresholds
+REJECTION_DIMENSIONS = ("position", "orientation", "pose", "planar")
+PLANAR = REJECTION_DIMENSIONS[-1]
 
 
 def chi3_coverage(radius: float) -> float:
@@ -148,7 +151,8 @@ class CovarianceFit:
     one: squared error over sigma^2 averages 3 per axis (the maximum-likelihood factor). ``thresholds`` holds,
     per dimension set of :data:`REJECTION_DIMENSIONS` and level of :data:`REJECTION_LEVELS`, the Mahalanobis
     distance under the variance-matched covariance that the level's share of new frames stays within:
-    robot_localization's ``pose0_rejection_threshold`` (docs/node.md, "Covariance")."""
+    robot_localization's ``pose0_rejection_threshold`` (docs/node.md, "Covariance"). The planar set is
+    missing from fits made before it."""
 
     variance_ratio: Tuple[float, float]
     thresholds: Dict[str, Tuple[float, ...]]
@@ -158,26 +162,34 @@ class CovarianceFit:
         """The variance-matched sigma (position [m], orientation [rad]) of a quantile ``sigma``."""
         return np.asarray(sigma, np.float64) * np.asarray(self.variance_ratio)
 
-    def threshold(self, dimensions: str, level: float) -> float:
-        """The Mahalanobis distance that holds ``level`` of new frames over ``dimensions``."""
+    @property
+    def dimensions(self) -> Tuple[str, ...]:
+        """The dimension sets this fit states thresholds for (no planar one in a fit from before it)."""
+        return tuple(name for name in REJECTION_DIMENSIONS if name in self.thresholds)
+
+    def threshold(self, dimensions: str, level: float) -> Optional[float]:
+        """The Mahalanobis distance that holds ``level`` of new frames over ``dimensions`` (None for the planar
+        set of a fit made before it)."""
         if level not in REJECTION_LEVELS:
             raise ValueError(f"rejection thresholds are stated at {REJECTION_LEVELS}, not {level}")
-        return self.thresholds[dimensions][REJECTION_LEVELS.index(level)]
+        stated = self.thresholds.get(dimensions)
+        return None if stated is None else stated[REJECTION_LEVELS.index(level)]
 
     def to_array(self) -> np.ndarray:
         """(ratios, frames, thresholds by dimension set and level): how a database file carries it."""
         return np.array([*self.variance_ratio, self.frames,
-                         *[t for name in REJECTION_DIMENSIONS for t in self.thresholds[name]]], np.float64)
+                         *[t for name in self.dimensions for t in self.thresholds[name]]], np.float64)
 
     @classmethod
     def from_array(cls, values: Sequence[float]) -> "CovarianceFit":
         values = [float(v) for v in np.asarray(values, np.float64).ravel()]
         levels = len(REJECTION_LEVELS)
-        if len(values) != 3 + levels * len(REJECTION_DIMENSIONS) or not all(math.isfinite(v) and v > 0
-                                                                            for v in values):
+        sets = (len(values) - 3) / levels
+        if sets not in (len(REJECTION_DIMENSIONS) - 1, len(REJECTION_DIMENSIONS)) or not all(
+                math.isfinite(v) and v > 0 for v in values):
             raise ValueError("covariance fit not finite and positive, or of another size: export the file again")
         thresholds = {name: tuple(values[3 + i * levels:3 + (i + 1) * levels])
-                      for i, name in enumerate(REJECTION_DIMENSIONS)}
+                      for i, name in enumerate(REJECTION_DIMENSIONS[:int(sets)])}
         return cls((values[0], values[1]), thresholds, int(values[2]))
 
     def to_dict(self) -> Dict[str, Any]:
@@ -188,36 +200,45 @@ class CovarianceFit:
     def from_dict(cls, values: Dict[str, Any]) -> "CovarianceFit":
         """The fit a file's metadata carries (ValueError when malformed or of other levels)."""
         try:
+            names = [name for name in REJECTION_DIMENSIONS if name != PLANAR or name in values["thresholds"]]
             if [float(v) for v in values["levels"]] != list(REJECTION_LEVELS) or any(
-                    len(values["thresholds"][name]) != len(REJECTION_LEVELS) for name in REJECTION_DIMENSIONS):
+                    len(values["thresholds"][name]) != len(REJECTION_LEVELS) for name in names):
                 raise ValueError
             return cls.from_array([*values["variance_ratio"], values["frames"],
-                                   *[t for name in REJECTION_DIMENSIONS for t in values["thresholds"][name]]])
+                                   *[t for name in names for t in values["thresholds"][name]]])
         except (TypeError, KeyError, ValueError):
             raise ValueError("malformed covariance fit: export the file again") from None
 
 
-def fit_covariance(errors: np.ndarray, sigma: np.ndarray) -> CovarianceFit:
+def fit_covariance(errors: np.ndarray, sigma: np.ndarray, planar: Optional[np.ndarray] = None) -> CovarianceFit:
     """The :class:`CovarianceFit` of validation error norms [N, 2] (position [m], orientation [rad]) and
-    their calibrated sigmas [N, 2]; the isotropic covariances make a norm all a Mahalanobis distance needs."""
+    their calibrated sigmas [N, 2]; the isotropic covariances make a norm all a Mahalanobis distance needs:
+    the norms of the x-y position and the yaw error (``planar`` [N, 2], geometry.planar_error) for the
+    (x, y, yaw) thresholds, which a fit without them does not state."""
     errors, sigma = np.asarray(errors, np.float64), np.asarray(sigma, np.float64)
+    planar = None if planar is None else np.asarray(planar, np.float64)
     keep = np.all(np.isfinite(errors) & np.isfinite(sigma) & (sigma > 0), axis=1)
+    if planar is not None:
+        keep &= np.all(np.isfinite(planar), axis=1)
     if not np.any(keep):
         raise ValueError("no finite validation errors to fit the covariance on")
     errors, sigma = errors[keep], sigma[keep]
     ratio = tuple(max(fit_factor(errors[:, axis], sigma[:, axis]), 1e-12) for axis in (0, 1))
     squared = (errors / (sigma * np.asarray(ratio))) ** 2
     by_dimensions = {"position": squared[:, 0], "orientation": squared[:, 1], "pose": squared.sum(axis=1)}
+    if planar is not None:
+        by_dimensions[PLANAR] = np.sum((planar[keep] / (sigma * np.asarray(ratio))) ** 2, axis=1)
     thresholds = {name: tuple(max(math.sqrt(rank_quantile(d, level)), 1e-12) for level in REJECTION_LEVELS)
                   for name, d in by_dimensions.items()}
     return CovarianceFit(ratio, thresholds, int(len(errors)))
 
 
 def fit_calibration(position_error_m: np.ndarray, orientation_error_rad: np.ndarray, scales: np.ndarray,
-                    method: str = "conformal", level: float = DEFAULT_LEVEL) -> Dict[str, Any]:
+                    method: str = "conformal", level: float = DEFAULT_LEVEL,
+                    planar: Optional[np.ndarray] = None) -> Dict[str, Any]:
     """Position and orientation factors fitted on validation errors and uncalibrated scales [B, 2]
     (``raw_scales`` of the network's log-scales), with how they were fitted and the covariance fit of the
-    sigma they give (:func:`fit_covariance`)."""
+    sigma they give (:func:`fit_covariance`, with the ``planar`` errors where given)."""
     if method not in CALIBRATIONS:
         raise ValueError(f"unknown calibration '{method}' (choose from {', '.join(CALIBRATIONS)})")
 
@@ -226,7 +247,7 @@ def fit_calibration(position_error_m: np.ndarray, orientation_error_rad: np.ndar
 
     factors = {"position": fit(position_error_m, scales[:, 0]), "orientation": fit(orientation_error_rad, scales[:, 1])}
     errors = np.stack([position_error_m, orientation_error_rad], axis=1)
-    covariance = fit_covariance(errors, scales * np.array([factors["position"], factors["orientation"]]))
+    covariance = fit_covariance(errors, scales * np.array([factors["position"], factors["orientation"]]), planar)
     return {**factors, "method": method, **({"level": level} if method == "conformal" else {}),
             "frames": int(len(np.asarray(position_error_m))), "covariance": covariance.to_dict()}
 

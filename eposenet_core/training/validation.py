@@ -71,6 +71,6 @@ class Validator:
         if self.calibrating is not self.scored:
             errors, scales = self.calibrating.predict(dense, self.batch_size)
         calibration = fit_calibration(errors.position_m, np.radians(errors.orientation_deg), scales,
-                                      self.calibration)
+                                      self.calibration, planar=errors.planar)
         stats.update({f"val_{k}_sigma_factor": calibration[k] for k in ("position", "orientation")})
         return stats, calibration
