@@ -86,6 +86,12 @@ def render(world: str, out: Path, width: int, mapping_frames: int, test_frames: 
     return folders
 
 
+def world_name(world: str, mapping_frames: int) -> str:
+    """Where a world's renders, runs and section live: a mapping recording of another length than the default
+    is another data set, kept apart (``WORLD_mN``)."""
+    return world if mapping_frames == MAPPING_FRAMES else f"{world}_m{mapping_frames}"
+
+
 def run_dir(out: Path, recipe: str, epochs: Optional[int], seed: int) -> Path:
     """Where one seed's run of ``recipe`` lives (the default recipe keeps the names of earlier runs)."""
     tag = f"e{epochs}" if epochs else "default"
@@ -283,8 +289,7 @@ def main() -> int:
                         help="with --recipe: train the recipe alone and compare it with the default's saved errors")
     args = parser.parse_args()
     start = time.perf_counter()
-    # a mapping recording of another length is another world's data: its runs and section apart
-    world = args.world if args.mapping_frames == MAPPING_FRAMES else f"{args.world}_m{args.mapping_frames}"
+    world = world_name(args.world, args.mapping_frames)
     out = Path("bench/runs/worlds") / world
     if not args.resume and out.exists():
         import shutil

@@ -1,24 +1,29 @@
 """Benchmark: do the choices made on the validation frames transfer to a route the training never took?
 
-The export makes two choices on the run's validation frames: the checkpoint (best.ckpt, the best
+The export makes its choices on the run's held-out frames: the checkpoint (best.ckpt, the best
 validation score) and the fusion rule (neighbours, temperature, the lookup's weights; fitted as
-``eposenet-export --retrieval`` fits it). For each seed's default run of ``bench/camera_worlds.py`` this
+``eposenet-export --retrieval`` fits it) on the validation frames; the rule of rolled queries on them rolled
+in +/-180 deg; for a model with uncertainty the refined sigma's widening weights on the validation frames
+and its calibration factors on the calibration frames. For each seed's run of ``bench/camera_worlds.py`` this
 script sets each choice beside the one a user who could see the test route would make: last.ckpt beside
-best.ckpt, and the fusion fitted on the test route itself (in-sample: the most the rule can give) beside
-the one fitted on validation; with the test errors of each and the difference, 95% intervals paired by
-seed. Run ``bench/camera_worlds.py --world W`` first: it renders the data and trains the runs.
+best.ckpt, the fusion fitted on the test route itself (in-sample: the most the rule can give) beside
+the one fitted on validation, the rolled rule fitted on the ``handheld`` route's rolled frames, the
+widening weights and factors fitted on the test route; with the test errors (or, for sigma, the test
+coverage and likelihood) of each and the difference, 95% intervals paired by seed. Run
+``bench/camera_worlds.py --world W`` (with the same ``--recipe``, ``--epochs`` and ``--mapping-frames``)
+first: it renders the data and trains the runs.
 """
 from __future__ import annotations
 
 import argparse
 import sys
 from pathlib import Path
-from typing import Dict, List
+from typing import Dict, List, Optional
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from camera_worlds import RECIPES, run_dir  # noqa: E402
+from camera_worlds import MAPPING_FRAMES, RECIPES, run_dir, world_name  # noqa: E402
 from common import save_json  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
 from retrieval import stacked  # noqa: E402
@@ -31,11 +36,14 @@ from eposenet_core.data.datasets.seven_scenes import SevenScenesDataset  # noqa:
 from eposenet_core.evaluation.baselines import nearest_neighbour_errors  # noqa: E402
 from eposenet_core.evaluation.inference import describe_dataset, predict_variants_dataset  # noqa: E402
 from eposenet_core.evaluation.metrics import PoseErrors  # noqa: E402
-from eposenet_core.evaluation.training_descriptors import build_database  # noqa: E402
+from eposenet_core.evaluation.training_descriptors import MIN_ROLLED_FRAMES, build_database, refined_terms  # noqa: E402
+from eposenet_core.runtime.disagreement import calibrated_widening, fit_widening  # noqa: E402
 from eposenet_core.runtime.checkpoint import load_checkpoint  # noqa: E402
 from eposenet_core.runtime.model_files import load_torch_model  # noqa: E402
 from eposenet_core.runtime.named_outputs import LOOKUP, REFINED, REGRESSION  # noqa: E402
 from eposenet_core.runtime.retrieval import APPEARANCE, fit_fusion  # noqa: E402
+from eposenet_core.runtime.uncertainty import DEFAULT_LEVEL, chi3_radius, coverage, gaussian_nll  # noqa: E402
+from eposenet_core.runtime.vocabulary import Prediction  # noqa: E402
 
 # (row key, what the published pose is made of)
 CHOICES = (("best_val", "best.ckpt, fusion fitted on validation (what the export ships)"),
@@ -65,6 +73,77 @@ def answers(run: Path, test: SevenScenesDataset) -> Dict[str, Dict]:
     return out
 
 
+def rolled_transfer(run: Path, handheld: SevenScenesDataset) -> Optional[Dict[str, PoseErrors]]:
+    """The handheld route's published-pose errors with the rolled rule the export fitted on rolled validation
+    frames (``shipped``) and with one fitted on the handheld frames that take it (``on_test``); None where
+    the export fitted no rule of its own or too few handheld frames take one."""
+    splits = load_splits(run_options(load_checkpoint(run / "best.ckpt")))
+    model = load_torch_model(run / "best.ckpt")
+    model.retrieval, _ = build_database(model, splits.train, splits.val, APPEARANCE, calibration=splits.calibration)
+    database = model.retrieval
+    if database.rolled_fusion is None:
+        return None
+    regression, keys, phases = describe_dataset(model, handheld, appearance_offsets=database.query_offsets_deg)
+    far = database.rolled_queries(keys, phases)
+    if far.sum() < MIN_ROLLED_FRAMES:
+        return None
+    sigma = None if regression.sigma is None else regression.sigma[far]
+    on_test, _ = fit_fusion(database, Prediction(regression.position[far], regression.quaternion[far], sigma),
+                            keys[far], phases[far], handheld.positions[far], handheld.quaternions[far])
+    out = {}
+    for name, rule in (("shipped", database.rolled_fusion), ("on_test", on_test)):
+        database.rolled_fusion = rule
+        refined = predict_variants_dataset(model, handheld)[REFINED]
+        out[name] = PoseErrors.between(refined.position, refined.quaternion, handheld.positions, handheld.quaternions)
+    return out
+
+
+def sigma_transfer(run: Path, test: SevenScenesDataset) -> Optional[Dict[str, List[float]]]:
+    """For a run with uncertainty, the refined sigma's choices against the test route's own: the 95%-ball
+    coverage per axis with the shipped factors (calibration frames) and the factors' ratio to those that
+    would calibrate the test route; and the test route's Gaussian NLL per frame (both axes, nats) with the
+    shipped widening weights and with weights fitted on the test route, each with factors calibrated on the
+    test route, so that the weights alone differ."""
+    splits = load_splits(run_options(load_checkpoint(run / "best.ckpt")))
+    model = load_torch_model(run / "best.ckpt")
+    model.retrieval, _ = build_database(model, splits.train, splits.val, APPEARANCE, calibration=splits.calibration)
+    shipped = model.retrieval.widening
+    if shipped is None:
+        return None
+    regression, keys, phases = describe_dataset(model, test, appearance_offsets=model.retrieval.query_offsets_deg)
+    spread, errors, unlike, planar = refined_terms(model.retrieval, regression, keys, phases, test)
+    on_test = calibrated_widening(shipped, regression.sigma, spread, errors, unlike, planar)
+    fitted_on_test = fit_widening(regression.sigma, spread, errors, unlike, planar)
+
+    def nll(widening) -> float:
+        sigma = widening.widened(regression.sigma, spread, unlike)
+        return sum(gaussian_nll(errors[:, axis], sigma[:, axis]) for axis in (0, 1))
+
+    sigma = shipped.widened(regression.sigma, spread, unlike)
+    return {"coverage": [coverage(errors[:, axis], sigma[:, axis], chi3_radius(DEFAULT_LEVEL)) for axis in (0, 1)],
+            "factor_ratio": [shipped.position_factor / on_test.position_factor,
+                             shipped.orientation_factor / on_test.orientation_factor],
+            "nll_shipped_weights": [nll(on_test)], "nll_test_weights": [nll(fitted_on_test)],
+            "weights": [shipped.position_weight, shipped.orientation_weight, fitted_on_test.position_weight,
+                        fitted_on_test.orientation_weight]}
+
+
+def sigma_table(sigmas: List[Dict[str, List[float]]]) -> List[str]:
+    """The refined sigma's choices per seed, as :func:`sigma_transfer` measured them."""
+    lines = ["", "The refined pose's sigma, per seed: the test route's coverage of the 95% ball with the factors "
+             "the calibration frames gave (target 0.95), those factors over the ones that would calibrate the test "
+             "route, and the test route's Gaussian NLL per frame (nats, both axes) with the widening weights fitted "
+             "on validation minus with weights fitted on the test route (each calibrated on the test route; "
+             "positive: the shipped weights fit it worse):", "",
+             "| seed | 95% ball holds, position / orientation | shipped factor / test route's | NLL difference | "
+             "disagreement weights, shipped -> test route's |", "|---|---|---|---|---|"]
+    for seed, s in enumerate(sigmas):
+        lines.append(f"| {seed} | {s['coverage'][0]:.2f} / {s['coverage'][1]:.2f} | {s['factor_ratio'][0]:.2f} / "
+                     f"{s['factor_ratio'][1]:.2f} | {s['nll_shipped_weights'][0] - s['nll_test_weights'][0]:+.3f} | "
+                     f"{s['weights'][0]:.1f}/{s['weights'][1]:.1f} -> {s['weights'][2]:.1f}/{s['weights'][3]:.1f} |")
+    return lines
+
+
 def fusion_text(fusions: List[Dict]) -> str:
     """The fusion each seed took: neighbours k, temperature T, the lookup's position / orientation weights."""
     return "; ".join(f"k{f['neighbours']} T{f['temperature']:g} w{f['position_weight']:.1f}/"
@@ -82,13 +161,18 @@ def main() -> int:
     parser.add_argument("--condition", choices=CONDITIONS, default="same")
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--recipe", choices=RECIPES, default="default", help="whose runs (default: the default's)")
+    parser.add_argument("--epochs", type=int, help="the runs' training length (default: the trainer's default)")
+    parser.add_argument("--mapping-frames", type=int, default=MAPPING_FRAMES, help="the runs' mapping recording")
     args = parser.parse_args()
-    out = Path("bench/runs/worlds") / args.world
-    runs = [run_dir(out, args.recipe, None, seed) for seed in range(args.seeds)]
+    world = world_name(args.world, args.mapping_frames)
+    out = Path("bench/runs/worlds") / world
+    runs = [run_dir(out, args.recipe, args.epochs, seed) for seed in range(args.seeds)]
     missing = [str(run) for run in runs if not (run / "timing.json").exists()]
     if missing:
+        length = f" --epochs {args.epochs}" if args.epochs else ""
         print(f"fit_transfer: no finished run in {', '.join(missing)}; run bench/camera_worlds.py --world "
-              f"{args.world} --seeds {args.seeds} --recipe {args.recipe} first", file=sys.stderr)
+              f"{args.world} --seeds {args.seeds} --recipe {args.recipe}{length} --mapping-frames "
+              f"{args.mapping_frames} first", file=sys.stderr)
         return 1
     test = SevenScenesDataset(out / "data" / args.condition, "test")
     train_set = SevenScenesDataset(out / "data" / "mapping", "train")
@@ -110,24 +194,41 @@ def main() -> int:
                         ("best_val", "last_val", "best.ckpt minus last.ckpt, fusion fitted on validation")):
         line, figures[f"{a}_minus_{b}"] = compare(claim, published[a], published[b], paired_seeds=True)
         findings.append(line)
+    rolled = [rolled_transfer(run, SevenScenesDataset(out / "data" / "handheld", "test")) for run in runs]
+    if all(r is not None for r in rolled):
+        line, figures["rolled_shipped_minus_on_test"] = compare(
+            "under handheld, the rolled rule fitted on rolled validation frames minus one fitted on the handheld "
+            "route's rolled frames", stacked([r["shipped"] for r in rolled]), stacked([r["on_test"] for r in rolled]),
+            paired_seeds=True)
+        findings.append(line)
+    else:
+        findings.append(f"- the rolled rule: {sum(r is None for r in rolled)} of {len(runs)} seeds fitted none of "
+                        f"their own or too few handheld frames take it, so there is no comparison")
+    sigmas = [sigma_transfer(run, test) for run in runs]
+    sigma_lines = [] if any(s is None for s in sigmas) else sigma_table(sigmas)
     splits = load_splits(run_options(load_checkpoint(runs[0] / "best.ckpt")))
     body = "\n".join([
         f"## Do the export's choices transfer to a new route? World `{args.world}`, condition `{args.condition}`, "
         f"recipe `{args.recipe}` (`bench/fit_transfer.py`)", "", f"Machine: {machine()}  ",
         f"Command: `{command_line()}`  ",
-        f"The runs of `bench/camera_worlds.py --world {args.world} --recipe {args.recipe}` (seeds "
-        f"{list(range(args.seeds))}); {len(splits.train)} training and {len(splits.val)} validation frames "
+        f"The runs of `bench/camera_worlds.py --world {args.world} --recipe {args.recipe}"
+        f"{f' --epochs {args.epochs}' if args.epochs else ''}"
+        f"{'' if world == args.world else f' --mapping-frames {args.mapping_frames}'}` (seeds "
+        f"{list(range(args.seeds))}); {len(splits.train)} training, {len(splits.val)} validation and "
+        f"{len(splits.calibration) if splits.calibration is not None else 0} calibration frames "
         f"(`--val-split {splits_mode(runs[0])}`), "
         f"{len(test)} test frames. A fusion fitted on the test route is fitted and scored on the same frames: "
         "the most any rule could give, not a figure a user can reach.", "",
         "Cells: median error on the test route, mean +/- std over seeds.", "", *lines, "",
         "The cost of each choice (first minus second; positive: the shipped choice errs more), published pose, "
-        "paired by seed:", "", *findings])
+        "paired by seed:", "", *findings, *sigma_lines])
     print(body)
-    name = f"fit_transfer_{args.world}_{args.condition}" + ("" if args.recipe == "default" else f"_{args.recipe}")
+    name = f"fit_transfer_{world}_{args.condition}" + ("" if args.recipe == "default" else f"_{args.recipe}") + (
+        f"_e{args.epochs}" if args.epochs else "")
     write_section(name, body)
     save_json(name, {
-        "intervals": figures, "fusions": {key: [r[key]["fusion"] for r in per_run] for key, _ in CHOICES},
+        "sigma": sigmas, "intervals": figures,
+        "fusions": {key: [r[key]["fusion"] for r in per_run] for key, _ in CHOICES},
         "means": {key: [mean_std(v[0])[0], mean_std(v[1])[0]] for key, v in published.items()}})
     return 0
 
