@@ -167,7 +167,7 @@ def test_model_info_prints_each_answers_covariance_fit_and_says_when_there_is_no
     assert main(["--model", str(fitted_model)]) == 0
     fitted = capsys.readouterr().out.splitlines()
     assert fitted[-1].split()[:3] == ["regression", "2.000,", "0.500"]
-    assert "2.50/2.80/3.40, 2.40/2.70/3.30, 3.30/3.60/4.20 (40)" in fitted[-1]
+    assert "2.50/2.80/3.40, 2.40/2.70/3.30, 3.30/3.60/4.20, 2.60/2.90/3.50 (40)" in fitted[-1]
     assert main(["--model", str(uncertain_model)]) == 0
     assert "no covariance fit (a file from before the fits)" in capsys.readouterr().out
     assert main(["--model", str(tiny_model)]) == 0
