@@ -111,7 +111,8 @@ def sigma_transfer(run: Path, test: SevenScenesDataset) -> Optional[Dict[str, Li
     if shipped is None:
         return None
     regression, keys, phases = describe_dataset(model, test, appearance_offsets=model.retrieval.query_offsets_deg)
-    spread, errors, unlike, planar = refined_terms(model.retrieval, regression, keys, phases, test)
+    spread, errors, unlike, planar = refined_terms(model.retrieval, regression, keys, phases,
+                                                   (test.positions, test.quaternions))
     on_test = calibrated_widening(shipped, regression.sigma, spread, errors, unlike, planar)
     fitted_on_test = fit_widening(regression.sigma, spread, errors, unlike, planar)
 

@@ -88,9 +88,79 @@ def test_export_calibrates_the_widening_on_the_calibration_frames_and_keys_them_
     regression, keys, phases = describe_dataset(dense, calibration, appearance_offsets=database.query_offsets_deg,
                                                 key_view=database.key_view)
     expected = calibrated_widening(plain.widening, regression.sigma,
-                                   *refined_terms(plain.first(len(train)), regression, keys, phases, calibration))
+                                   *refined_terms(plain.first(len(train)), regression, keys, phases,
+                                                  (calibration.positions, calibration.quaternions)))
     assert database.widening.position_factor == pytest.approx(expected.position_factor, rel=1e-6)
     assert database.widening.position_factor != pytest.approx(plain.widening.position_factor, rel=1e-3)
+
+
+def test_weights_fitted_on_rolled_frames_too_cover_them_and_factors_from_the_plain_keep_their_level():
+    """Plain frames err as the network's sigma says; rolled ones, far from their neighbours, err with the
+    disagreement (weight 2). Weights fitted on the plain frames alone leave the rolled ones uncovered; fitted
+    on both (the export's rule) they cover most, and factors calibrated on the plain frames keep theirs at 95%."""
+    from eposenet_core.runtime.disagreement import calibrated_widening
+
+    rng = np.random.default_rng(3)
+    sigma = np.full((3000, 2), 0.1)
+    plain_spread, rolled_spread = rng.exponential(0.02, (3000, 2)), rng.exponential(0.5, (3000, 2))
+    plain = np.stack([gaussian_errors(sigma[:, a], rng) for a in (0, 1)], axis=1)
+    truth = np.sqrt(sigma ** 2 + (2.0 * rolled_spread) ** 2)
+    rolled = np.stack([gaussian_errors(truth[:, a], rng) for a in (0, 1)], axis=1)
+    radius = chi3_radius(0.95)
+    alone = fit_widening(sigma, plain_spread, plain)
+    weights = fit_widening(np.concatenate([sigma, sigma]), np.concatenate([plain_spread, rolled_spread]),
+                           np.concatenate([plain, rolled]))
+    both = calibrated_widening(weights, sigma, plain_spread, plain)
+    for widening in (alone, both):
+        assert coverage(plain[:, 0], widening.widened(sigma, plain_spread)[:, 0], radius) == pytest.approx(0.95,
+                                                                                                           abs=0.01)
+    covered = {name: coverage(rolled[:, 0], w.widened(sigma, rolled_spread)[:, 0], radius)
+               for name, w in (("alone", alone), ("both", both))}
+    assert both.position_weight >= 1.5 and covered["both"] > 0.8 and covered["alone"] < 0.5
+
+
+def test_export_fits_the_widening_weights_on_plain_and_rolled_validation_frames():
+    """build_database with a head that has a roll phase: the weights are those the validation frames and the
+    same frames rolled fit together, the factors those the plain validation frames give."""
+    import torch
+    from conftest import TINY_CALIBRATION
+
+    from eposenet_core.data.datasets.base import held_out_split
+    from eposenet_core.data.datasets.synthetic import SyntheticDataset
+    from eposenet_core.data.synthetic_scene import SyntheticSpec
+    from eposenet_core.evaluation.inference import describe_dataset
+    from eposenet_core.evaluation.training_descriptors import RolledValidation, build_database, refined_terms
+    from eposenet_core.models.epose_net import EPoseNet, ModelConfig
+    from eposenet_core.runtime.disagreement import calibrated_widening
+    from eposenet_core.runtime.model_files import TorchPoseModel, model_from_checkpoint, model_state
+
+    torch.manual_seed(0)
+    config = ModelConfig(group_order=8, width=0.125, mlp_dims=(16, 16), head="equivariant", uncertainty=True)
+    network = EPoseNet(config)
+    with torch.no_grad():
+        network.head.log_scale.weight.normal_(0.0, 2.0)
+    model, preprocessing = model_from_checkpoint({
+        "model_config": config.to_dict(), "model": model_state(network), "data_summary": {},
+        "preprocessing": {"image_size": 36, "crop_size": 33}, "uncertainty_calibration": dict(TINY_CALIBRATION)})
+    dense = TorchPoseModel(model.export(), preprocessing, {})
+    train, val = held_out_split(SyntheticDataset(SyntheticSpec(seed=4, width=48, height=36, train_frames=48),
+                                                 "train"), 0.3)
+    database, _ = build_database(dense, train, val)
+    assert np.any(database.phases != 0)  # a head with a roll phase: the rolled frames are described
+    fitted_on = database.first(len(train))  # the database the fits saw: training frames, rules and floor
+    regression, keys, phases = describe_dataset(dense, val, appearance_offsets=database.query_offsets_deg,
+                                                key_view=database.key_view)
+    rolled = RolledValidation.describe(dense, fitted_on, val)
+    plain_terms = refined_terms(fitted_on, regression, keys, phases, (val.positions, val.quaternions))
+    rolled_terms = refined_terms(fitted_on, rolled.regression, rolled.keys, rolled.phases,
+                                 (val.positions, rolled.quaternions))
+    weights = fit_widening(np.concatenate([regression.sigma, rolled.regression.sigma]),
+                           *[np.concatenate(pair) for pair in zip(plain_terms, rolled_terms)])
+    expected = calibrated_widening(weights, regression.sigma, *plain_terms)
+    assert database.widening.frames == len(val)
+    for name in ("position_weight", "orientation_weight", "position_dissimilarity_weight", "position_factor",
+                 "orientation_factor"):
+        assert getattr(database.widening, name) == pytest.approx(getattr(expected, name), rel=1e-6), name
 
 
 def test_a_known_dissimilarity_weight_is_found_beside_the_disagreement():

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import logging
 import math
+from dataclasses import dataclass
 from typing import Dict, Optional, Tuple
 
 import numpy as np
@@ -57,21 +58,24 @@ def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset
     LOG.info("fusion fitted on validation: %s (validation median %.3f m / %.2f deg, regression alone %.3f m / "
              "%.2f deg)", describe_fusion(database.fusion), report["fused_position_m"],
              report["fused_orientation_deg"], report["regression_position_m"], report["regression_orientation_deg"])
+    rolled = None
     if rolled_rule and np.any(phases != 0):  # a head with a roll phase can tell a rolled query from its neighbours
         if floor_quantile is not None:
             database.rolled_min_similarity = similarity_floor(database, val_keys, floor_quantile)
-        database.rolled_fusion = fitted_rolled_fusion(model, database, val, batch_size)
+        rolled = RolledValidation.describe(model, database, val, batch_size)
+        database.rolled_fusion = fitted_rolled_fusion(database, rolled, val)
         if database.rolled_fusion is None:  # no rule, so no floor to keep (older nodes read the file)
             database.rolled_min_similarity = -math.inf
     if val_regression.sigma is not None:
-        database.widening = fitted_widening(database, val_regression, val_keys, val_phases, val)
+        database.widening = fitted_widening(database, val_regression, val_keys, val_phases, val, rolled)
     held_out = [(val, val_keys, val_phases)]
     if calibration is not None:
         regression, calibration_keys, calibration_phases = describe_dataset(
             model, calibration, batch_size, appearance_offsets=database.query_offsets_deg if appearance else None,
             key_view=database.key_view)
         if database.widening is not None:
-            terms = refined_terms(database, regression, calibration_keys, calibration_phases, calibration)
+            terms = refined_terms(database, regression, calibration_keys, calibration_phases,
+                                  (calibration.positions, calibration.quaternions))
             database.widening = calibrated_widening(database.widening, regression.sigma, *terms)
             LOG.info("sigma of the refined pose calibrated on %d calibration frames: factors %.3g and %.3g",
                      len(calibration), database.widening.position_factor, database.widening.orientation_factor)
@@ -98,29 +102,46 @@ def similarity_floor(database: RetrievalDatabase, keys: np.ndarray,
     return float(np.quantile(nearest.astype(np.float64), quantile))
 
 
-def fitted_rolled_fusion(model: NamedOutputModel, database: RetrievalDatabase, val: PoseDataset,
-                         batch_size: int = 32) -> Optional[Fusion]:
-    """The rule of queries rolled past ROLLED_DEG from a nearest frame alike enough, fitted on the validation
-    frames rolled by angles uniform in +/-180 deg (those that end up so); None with too few of them.
+@dataclass
+class RolledValidation:
+    """The validation frames rolled by angles uniform in +/-180 deg (seed :data:`ROLL_SEED`), as the network
+    and the database's keys see them: their regression, keys and phases, and their true orientations."""
+
+    regression: Prediction
+    keys: np.ndarray
+    phases: np.ndarray
+    quaternions: np.ndarray
+
+    @classmethod
+    def describe(cls, model: NamedOutputModel, database: RetrievalDatabase, val: PoseDataset,
+                 batch_size: int = 32) -> "RolledValidation":
+        angles = np.random.default_rng(ROLL_SEED).uniform(-180.0, 180.0, len(val))
+        frames = RolledFrames(val, model.preprocessing, angles)
+        appearance = database.keys == APPEARANCE
+        regression, keys, phases = describe_dataset(
+            model, val, batch_size, frames=frames, appearance_offsets=database.query_offsets_deg if appearance
+            else None, key_view=database.key_view)
+        return cls(regression, keys, phases, frames.quaternions())
+
+
+def fitted_rolled_fusion(database: RetrievalDatabase, rolled: RolledValidation,
+                         val: PoseDataset) -> Optional[Fusion]:
+    """The rule of queries rolled past ROLLED_DEG from a nearest frame alike enough, fitted on the ``rolled``
+    validation frames that end up so; None with too few of them.
 
     The regression errs more the further a camera rolls from the training frames, the lookup in roll-canonical
     keys hardly more, so rolled queries need more of the lookup than the training roll's rule gives them
     (docs/retrieval.md, "The fusion rule")."""
-    angles = np.random.default_rng(ROLL_SEED).uniform(-180.0, 180.0, len(val))
-    frames = RolledFrames(val, model.preprocessing, angles)
-    appearance = database.keys == APPEARANCE
-    regression, keys, phases = describe_dataset(model, val, batch_size, frames=frames,
-                                                appearance_offsets=database.query_offsets_deg if appearance else None,
-                                                key_view=database.key_view)
-    far = database.rolled_queries(keys, phases)
+    far = database.rolled_queries(rolled.keys, rolled.phases)
     if far.sum() < MIN_ROLLED_FRAMES:
         LOG.info("no rule of its own for rolled queries: %d of %d rolled validation frames lie past %g deg from "
                  "a nearest frame of similarity %.3f or more", far.sum(), len(val), ROLLED_DEG,
                  database.rolled_min_similarity)
         return None
+    regression = rolled.regression
     sigma = None if regression.sigma is None else regression.sigma[far]
     fusion, report = fit_fusion(database, Prediction(regression.position[far], regression.quaternion[far], sigma),
-                                keys[far], phases[far], val.positions[far], frames.quaternions()[far])
+                                rolled.keys[far], rolled.phases[far], val.positions[far], rolled.quaternions[far])
     LOG.info("fusion of rolled queries (past %g deg from a nearest frame of similarity %.3f or more) fitted on %d "
              "rolled validation frames: %s (their median %.3f m / %.2f deg, regression alone %.3f m / %.2f deg)",
              ROLLED_DEG, database.rolled_min_similarity, far.sum(), describe_fusion(fusion),
@@ -130,23 +151,36 @@ def fitted_rolled_fusion(model: NamedOutputModel, database: RetrievalDatabase, v
 
 
 def fitted_widening(database: RetrievalDatabase, regression: Prediction, keys: np.ndarray, phases: np.ndarray,
-                    val: PoseDataset) -> SigmaWidening:
-    """The sigma widening of the refined pose, fitted on the validation frames (not yet in the database)."""
-    widening = fit_widening(regression.sigma, *refined_terms(database, regression, keys, phases, val))
-    LOG.info("sigma of the refined pose fitted on validation: disagreement weights %.3g (position) and %.3g "
-             "(orientation), dissimilarity weights %.3g and %.3g, factors %.3g and %.3g", widening.position_weight,
+                    val: PoseDataset, rolled: Optional[RolledValidation] = None) -> SigmaWidening:
+    """The sigma widening of the refined pose, fitted on the validation frames (not yet in the database):
+    its weights on them and, where given, on them ``rolled`` too, so that a rolled camera's larger
+    disagreement widens its sigma as much as it errs; its factors on the plain frames alone, the frames a
+    calibration promises coverage for (docs/node.md, "The pose it answers")."""
+    terms = refined_terms(database, regression, keys, phases, (val.positions, val.quaternions))
+    if rolled is None:
+        widening = fit_widening(regression.sigma, *terms)
+    else:
+        rolled_terms = refined_terms(database, rolled.regression, rolled.keys, rolled.phases,
+                                     (val.positions, rolled.quaternions))
+        both = [np.concatenate(pair) for pair in zip(terms, rolled_terms)]
+        weights = fit_widening(np.concatenate([regression.sigma, rolled.regression.sigma]), *both)
+        widening = calibrated_widening(weights, regression.sigma, *terms)
+    LOG.info("sigma of the refined pose fitted on %d validation frames%s: disagreement weights %.3g (position) and "
+             "%.3g (orientation), dissimilarity weights %.3g and %.3g, factors %.3g and %.3g", len(val),
+             "" if rolled is None else " and the same rolled", widening.position_weight,
              widening.orientation_weight, widening.position_dissimilarity_weight,
              widening.orientation_dissimilarity_weight, widening.position_factor, widening.orientation_factor)
     return widening
 
 
 def refined_terms(database: RetrievalDatabase, regression: Prediction, keys: np.ndarray, phases: np.ndarray,
-                  frames: PoseDataset) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """What the widening of the refined pose is fitted from, for held-out ``frames`` (not in the database): the
-    regression's disagreement with the neighbours [B, 2], the refined pose's errors [B, 2] (m, rad), the
-    dissimilarity to the nearest frame [B] and the refined pose's planar errors [B, 2] (x-y m, yaw rad)."""
+                  truth: Tuple[np.ndarray, np.ndarray]) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """What the widening of the refined pose is fitted from, for held-out frames (not in the database) of true
+    (positions, quaternions) ``truth``: the regression's disagreement with the neighbours [B, 2], the refined
+    pose's errors [B, 2] (m, rad), the dissimilarity to the nearest frame [B] and the refined pose's planar
+    errors [B, 2] (x-y m, yaw rad)."""
     positions, quaternions, similarity, rules, which = database.looked_up(keys, phases)
     refined = fuse_each(regression, positions, quaternions, rules, which)
-    errors = disagreement(refined, frames.positions, frames.quaternions)  # the refined pose's distance to the truth
-    planar = planar_error(refined.position, refined.quaternion, frames.positions, frames.quaternions)
+    errors = disagreement(refined, *truth)  # the refined pose's distance to the truth
+    planar = planar_error(refined.position, refined.quaternion, *truth)
     return disagreement(regression, positions, quaternions), errors, 1.0 - similarity, planar
