@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import re
 import sys
 import time
 from pathlib import Path
@@ -56,6 +58,8 @@ RECIPES = {"default": (), "colour-jitter": ("--colour-jitter", "0.3"), "ema": ("
            "resnet-kernels": ("--kernels", "resnet"), "segments": ("--val-split", "segments"),
            "uncertainty": ("--uncertainty",), "calibration-off": ("--calibration-frames", "0")}
 MAPPING_FRAMES = 300
+# a Gaussian's share inside the 3-sigma circle in x, y and within 3 sigma in yaw
+AMCL_GAUSSIAN = (1.0 - math.exp(-4.5)) * math.erf(3.0 / math.sqrt(2.0))
 UNSEEN = "unseen scene"  # another world's frames, for the AUROC of sigma against a scene never trained on
 COLUMNS = ((REFINED, "refined (published)"), (REGRESSION, "regression"), (LEARNED_LOOKUP, "learned-key lookup"),
            (LOOKUP, "thumbnail-key lookup"), ("lookup16x12", "16x12 lookup"), ("mean", "mean pose"))
@@ -139,7 +143,8 @@ def ekf_figures(errors: np.ndarray, planar: np.ndarray, sigma: np.ndarray, fit: 
     for name, norms, d in (("pose", errors, 6), (PLANAR, planar, 3)):
         squared = np.sum((norms / variance) ** 2, axis=1)
         out[f"{name} squared / d"] = float(np.mean(squared) / d)
-        out[f"{name} rejected"] = float(np.mean(np.sqrt(squared) > fit.threshold(name, DEFAULT_LEVEL)))
+        stated = fit.threshold(name, DEFAULT_LEVEL)  # None: a fit from before the planar thresholds
+        out[f"{name} rejected"] = float("nan") if stated is None else float(np.mean(np.sqrt(squared) > stated))
         out[f"{name} rejected at chi"] = float(np.mean(squared > chi2.ppf(DEFAULT_LEVEL, d)))
     sent = (sigma[:, 0] <= LOCALIZER_DEFAULTS["initialpose_max_position_sigma"]) & (
         sigma[:, 1] <= LOCALIZER_DEFAULTS["initialpose_max_orientation_sigma"])
@@ -191,9 +196,12 @@ def unseen_name(tests: Dict[str, SevenScenesDataset]) -> str:
 def unseen_scene(tests: Dict[str, SevenScenesDataset]) -> Optional[SevenScenesDataset]:
     """Another world's ``same`` test frames, where they are rendered (bench/runs/worlds): a scene the
     training never saw, whose frames a sigma should tell from the test route's."""
-    here = tests["same"].scene.resolve()
+    def world(folder: Path) -> str:  # room_m2500/data/same is the room's
+        return re.sub(r"_m\d+$", "", folder.parent.parent.name)
+
+    here = world(tests["same"].scene.resolve())
     for folder in sorted(Path("bench/runs/worlds").glob("*/data/same")):
-        if folder.resolve() != here and (folder / "TestSplit.txt").exists() and not folder.is_symlink():
+        if world(folder.resolve()) != here and (folder / "TestSplit.txt").exists():
             return SevenScenesDataset(folder, "test")
     return None
 
@@ -210,7 +218,7 @@ def ekf_table(figures: Dict[str, Dict[str, list]]) -> List[str]:
              f"{chi[6]:.2f}) | x, y, yaw: squared distance / 3 | rejected at the stated 95% (at {chi[3]:.2f}) | "
              "AMCL seeds: share of frames, inside 3 sigma |", "|---|---|---|---|---|---|"]
     lines.append("| target | 0.7-1.5 every seed | 0.05 +/- 0.03 every seed | 0.7-1.5 | 0.05 +/- 0.03 | "
-                 "-, at least 0.99 |")
+                 f"-, at least 0.99 (Gaussian errors: {AMCL_GAUSSIAN:.3f}) |")
     for condition, f in figures.items():
         cells = [f"{per_seed(f[f'{name} squared / d'])} | {per_seed(f[f'{name} rejected'])} "
                  f"({per_seed(f[f'{name} rejected at chi'])})" for name in ("pose", PLANAR)]
@@ -330,7 +338,7 @@ def main() -> int:
         "lookup and the mean pose do not depend on the seed.", "", *table(shown), "",
         *([] if default or args.recipe == "default" else [
             f"The default was not trained again (`--without-default`) and its section saved no per-frame errors: "
-            f"its figures are in the section of `camera_worlds.py --world {args.world}`"
+            f"its figures are in the section of `camera_worlds.py --world {args.world}"
             f"{'' if world == args.world else ' --mapping-frames ' + str(args.mapping_frames)}`.", ""]),
         "Differences (first minus second; negative: the first errs less), 95% intervals as in the retrieval "
         "section:", "", *lines,

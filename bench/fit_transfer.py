@@ -40,7 +40,7 @@ from eposenet_core.evaluation.training_descriptors import MIN_ROLLED_FRAMES, bui
 from eposenet_core.runtime.disagreement import calibrated_widening, fit_widening  # noqa: E402
 from eposenet_core.runtime.checkpoint import load_checkpoint  # noqa: E402
 from eposenet_core.runtime.model_files import load_torch_model  # noqa: E402
-from eposenet_core.runtime.named_outputs import LOOKUP, REFINED, REGRESSION  # noqa: E402
+from eposenet_core.runtime.named_outputs import LOOKUP, REFINED, REGRESSION, NamedOutputModel  # noqa: E402
 from eposenet_core.runtime.retrieval import APPEARANCE, fit_fusion  # noqa: E402
 from eposenet_core.runtime.uncertainty import DEFAULT_LEVEL, chi3_radius, coverage, gaussian_nll  # noqa: E402
 from eposenet_core.runtime.vocabulary import Prediction  # noqa: E402
@@ -73,14 +73,20 @@ def answers(run: Path, test: SevenScenesDataset) -> Dict[str, Dict]:
     return out
 
 
-def rolled_transfer(run: Path, handheld: SevenScenesDataset) -> Optional[Dict[str, PoseErrors]]:
-    """The handheld route's published-pose errors with the rolled rule the export fitted on rolled validation
-    frames (``shipped``) and with one fitted on the handheld frames that take it (``on_test``); None where
-    the export fitted no rule of its own or too few handheld frames take one."""
+def shipped_model(run: Path) -> NamedOutputModel:
+    """The run's best.ckpt with the database the export builds (appearance keys)."""
     splits = load_splits(run_options(load_checkpoint(run / "best.ckpt")))
     model = load_torch_model(run / "best.ckpt")
     model.retrieval, _ = build_database(model, splits.train, splits.val, APPEARANCE, calibration=splits.calibration)
+    return model
+
+
+def rolled_transfer(model: NamedOutputModel, handheld: SevenScenesDataset) -> Optional[Dict[str, PoseErrors]]:
+    """The handheld route's published-pose errors with the rolled rule the export fitted on rolled validation
+    frames (``shipped``) and with one fitted on the handheld frames that take it (``on_test``); None where
+    the export fitted no rule of its own or too few handheld frames take one. ``model``'s rule is kept."""
     database = model.retrieval
+    shipped = database.rolled_fusion
     if database.rolled_fusion is None:
         return None
     regression, keys, phases = describe_dataset(model, handheld, appearance_offsets=database.query_offsets_deg)
@@ -91,22 +97,20 @@ def rolled_transfer(run: Path, handheld: SevenScenesDataset) -> Optional[Dict[st
     on_test, _ = fit_fusion(database, Prediction(regression.position[far], regression.quaternion[far], sigma),
                             keys[far], phases[far], handheld.positions[far], handheld.quaternions[far])
     out = {}
-    for name, rule in (("shipped", database.rolled_fusion), ("on_test", on_test)):
+    for name, rule in (("shipped", shipped), ("on_test", on_test)):
         database.rolled_fusion = rule
         refined = predict_variants_dataset(model, handheld)[REFINED]
         out[name] = PoseErrors.between(refined.position, refined.quaternion, handheld.positions, handheld.quaternions)
+    database.rolled_fusion = shipped
     return out
 
 
-def sigma_transfer(run: Path, test: SevenScenesDataset) -> Optional[Dict[str, List[float]]]:
+def sigma_transfer(model: NamedOutputModel, test: SevenScenesDataset) -> Optional[Dict[str, List[float]]]:
     """For a run with uncertainty, the refined sigma's choices against the test route's own: the 95%-ball
     coverage per axis with the shipped factors (calibration frames) and the factors' ratio to those that
     would calibrate the test route; and the test route's Gaussian NLL per frame (both axes, nats) with the
     shipped widening weights and with weights fitted on the test route, each with factors calibrated on the
     test route, so that the weights alone differ."""
-    splits = load_splits(run_options(load_checkpoint(run / "best.ckpt")))
-    model = load_torch_model(run / "best.ckpt")
-    model.retrieval, _ = build_database(model, splits.train, splits.val, APPEARANCE, calibration=splits.calibration)
     shipped = model.retrieval.widening
     if shipped is None:
         return None
@@ -195,7 +199,8 @@ def main() -> int:
                         ("best_val", "last_val", "best.ckpt minus last.ckpt, fusion fitted on validation")):
         line, figures[f"{a}_minus_{b}"] = compare(claim, published[a], published[b], paired_seeds=True)
         findings.append(line)
-    rolled = [rolled_transfer(run, SevenScenesDataset(out / "data" / "handheld", "test")) for run in runs]
+    models = [shipped_model(run) for run in runs]
+    rolled = [rolled_transfer(model, SevenScenesDataset(out / "data" / "handheld", "test")) for model in models]
     if all(r is not None for r in rolled):
         line, figures["rolled_shipped_minus_on_test"] = compare(
             "under handheld, the rolled rule fitted on rolled validation frames minus one fitted on the handheld "
@@ -205,7 +210,7 @@ def main() -> int:
     else:
         findings.append(f"- the rolled rule: {sum(r is None for r in rolled)} of {len(runs)} seeds fitted none of "
                         f"their own or too few handheld frames take it, so there is no comparison")
-    sigmas = [sigma_transfer(run, test) for run in runs]
+    sigmas = [sigma_transfer(model, test) for model in models]
     sigma_lines = [] if any(s is None for s in sigmas) else sigma_table(sigmas)
     splits = load_splits(run_options(load_checkpoint(runs[0] / "best.ckpt")))
     body = "\n".join([

@@ -56,4 +56,8 @@ class PublishedCovariance:
         missing = (f"; {', '.join(self.unfitted)} answers carry no covariance fit (a file from before the fits: "
                    "export again from a checkpoint trained since) and go out with the 95%-quantile covariance"
                    ) if self.unfitted else ""
+        unplanar = sorted(source for source, fit in self.fits.items()
+                          if fit is not None and PLANAR not in fit.thresholds)
+        missing += (f"; {', '.join(unplanar)} answers' fits state no (x, y, yaw) threshold (files from before them: "
+                    "export again), so none is stated") if unplanar else ""
         return f"pose_with_covariance carries the variance-matched covariance ({shown or 'no thresholds'}){missing}"

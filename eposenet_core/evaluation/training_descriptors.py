@@ -41,8 +41,9 @@ def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset
     The fusion is fitted with the training frames alone in the database, so the validation frames are
     new to it, as a deployment frame is; they join the database afterwards, keyed as training frames are
     (appearance keys at their phase alone). The sigma widening's weights are fitted on the validation frames
-    too, its factors and covariance fit on the ``calibration`` frames where given (which join the database
-    last), so no frame that fitted a choice calibrates it.
+    too (and, for a head with a roll phase, on them rolled), its factors and covariance fit on the
+    ``calibration`` frames where given (which join the database last), so no frame that fitted a choice
+    calibrates it.
     """
     LOG.info("keying %d training and %d validation frames for retrieval (%s keys)", len(train), len(val), keys)
     appearance = keys == APPEARANCE
@@ -58,11 +59,14 @@ def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset
     LOG.info("fusion fitted on validation: %s (validation median %.3f m / %.2f deg, regression alone %.3f m / "
              "%.2f deg)", describe_fusion(database.fusion), report["fused_position_m"],
              report["fused_orientation_deg"], report["regression_position_m"], report["regression_orientation_deg"])
-    rolled = None
-    if rolled_rule and np.any(phases != 0):  # a head with a roll phase can tell a rolled query from its neighbours
+    # a head with a roll phase can tell a rolled query from its neighbours: the rolled frames fit its rule and,
+    # with uncertainty, the widening
+    phased = bool(np.any(phases != 0))
+    rolled = (RolledValidation.describe(model, database, val, batch_size)
+              if phased and (rolled_rule or val_regression.sigma is not None) else None)
+    if rolled_rule and phased:
         if floor_quantile is not None:
             database.rolled_min_similarity = similarity_floor(database, val_keys, floor_quantile)
-        rolled = RolledValidation.describe(model, database, val, batch_size)
         database.rolled_fusion = fitted_rolled_fusion(database, rolled, val)
         if database.rolled_fusion is None:  # no rule, so no floor to keep (older nodes read the file)
             database.rolled_min_similarity = -math.inf
