@@ -107,12 +107,12 @@ def covariance_lines() -> list:
     AMCL meet in the published covariance on the test route (`same`), issue 35's targets."""
     lines = []
     for path in sorted(RESULTS_JSON.glob("camera_world_*uncertainty*.json")):
-        c = json.loads(path.read_text())
+        c = load(path.stem)
         same = (c.get("sigma") or {}).get("same", {})
         if "pose squared / d" not in same:
             continue  # a section from before the EKF figures
         lines.append(
-            f"- **The published covariance on `{path.stem[len('camera_world_'):]}`** ({c['seeds']} seeds, test "
+            f"- **The published covariance on `{path.stem.removeprefix('camera_world_')}`** ({c['seeds']} seeds, test "
             f"route `same`, every seed): 6-D squared distance / 6 {within(same['pose squared / d'], 0.7, 1.5)}, "
             f"rejected at the stated 95% threshold {within(same['pose rejected'], 0.02, 0.08)}; x, y, yaw: "
             f"{within(same['planar squared / d'], 0.7, 1.5)}, {within(same['planar rejected'], 0.02, 0.08)}; "
@@ -129,11 +129,11 @@ def fusion_lines() -> list:
     regression per condition (issue 35: at most 1.05)."""
     lines = []
     for path in sorted(RESULTS_JSON.glob("camera_world_*.json")):
-        c = json.loads(path.read_text())
+        c = load(path.stem)
         length = f"{c['epochs']} epochs" if c.get("epochs") else "default length"
         ratios = ", ".join(f"{condition} {m['refined'][0] / min(m['lookup'][0], m['regression'][0]):.2f}"
                            for condition, m in c["means"].items())
-        lines.append(f"  - `{path.stem[len('camera_world_'):]}` ({length}): {ratios}")
+        lines.append(f"  - `{path.stem.removeprefix('camera_world_')}` ({length}): {ratios}")
     return ["- **The published position over the better of the model's own lookup and its regression** "
             "(bench/camera_worlds.py, mean of seeds' medians; target at most 1.05):", *lines] if lines else []
 
