@@ -6,7 +6,7 @@
 mapping and 120 test frames. The trainer's defaults train on the mapping recording with the sizes a new
 user on 2 CPU cores takes (``--image-size 128 --crop-size 97 --width 0.5``) for ``--epochs`` (default: the
 trainer's default length). For each seed's run the export's answers are computed as ``eposenet-export``
-builds them (best.ckpt; fusion fitted on the validation frames held out of the mapping recording): the
+builds them (last.ckpt; fusion fitted on the validation frames held out of the mapping recording): the
 retrieval-refined pose the node publishes, its regression, its lookups by learned and by thumbnail keys;
 beside them the 16x12 zero-mean unit-norm grey thumbnail lookup and the mean training pose.
 

@@ -9,7 +9,7 @@ each kind of retrieval key (appearance: the input crop's thumbnail turned
 upright by the roll phase, the export default; learned: the network's own
 descriptor) the database and the fusion rule are built exactly as
 ``eposenet-export --retrieval`` builds them (training frames keyed by the
-run's best checkpoint, fusion fitted on its validation frames, which then
+run's last checkpoint, fusion fitted on its validation frames, which then
 join the database), and each test frame gets the regression and, per key
 kind, the lookup of the nearest frame and the refined pose. The test frames follow
 trajectories the training never took, with the training roll (+/-10 deg) and
@@ -35,7 +35,7 @@ from seed_tables import compare  # noqa: E402
 from stats import mean_std  # noqa: E402
 
 from eposenet_core.evaluation.baselines import baseline_rows, nearest_neighbour_errors  # noqa: E402
-from eposenet_core.runtime.checkpoint import load_checkpoint  # noqa: E402
+from eposenet_core.runtime.checkpoint import load_checkpoint, resolve_checkpoint  # noqa: E402
 from eposenet_core.commands.train import load_splits, run_options  # noqa: E402
 from eposenet_core.data.datasets.synthetic import SyntheticDataset  # noqa: E402
 from eposenet_core.evaluation.inference import predict_variants_dataset  # noqa: E402
@@ -74,14 +74,15 @@ def add_options(parser) -> None:
 
 
 def exported_model(run: Path):
-    """The model of a run's best checkpoint and the run's splits, as ``eposenet-export`` reopens them."""
-    checkpoint = run / "best.ckpt"
+    """The model of the checkpoint a run folder means (last.ckpt) and the run's splits, as ``eposenet-export``
+    reopens them."""
+    checkpoint = resolve_checkpoint(run)
     return load_torch_model(checkpoint), load_splits(run_options(load_checkpoint(checkpoint)))
 
 
 def published_predictions(run: Path, tests: Dict[str, SyntheticDataset]
                           ) -> Tuple[Dict[str, Prediction], Optional[CovarianceFit]]:
-    """Per test set, the refined pose of the run's best checkpoint with the default keys (what the node
+    """Per test set, the refined pose of the run's exported checkpoint with the default keys (what the node
     publishes without a map), with its sigma where the model predicts one; and that sigma's covariance fit
     (None without uncertainty)."""
     model, splits = exported_model(run)
@@ -93,7 +94,7 @@ def published_predictions(run: Path, tests: Dict[str, SyntheticDataset]
 
 
 def run_answers(run: Path, tests: Dict[str, SyntheticDataset]) -> Tuple[Dict[str, Dict[str, PoseErrors]], Dict]:
-    """Per test set, the errors of each answer of the run's best checkpoint (both key kinds), and the fitted
+    """Per test set, the errors of each answer of the run's exported checkpoint (both key kinds), and the fitted
     fusion of the default (appearance) keys."""
     model, splits = exported_model(run)
     answers: Dict[str, Dict[str, PoseErrors]] = {name: {} for name in tests}

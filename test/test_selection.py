@@ -139,3 +139,15 @@ def test_warm_up_rises_linearly_then_the_cosine_runs_to_zero():
     assert factors[2:] == pytest.approx([0.5 * (1 + math.cos(math.pi * k / 4)) for k in range(5)])
     assert [learning_rate_factor(e, 4, "constant") for e in range(4)] == [1.0] * 4
     assert learning_rate_factor(0, 4, "cosine") == 1.0  # no warm-up: the first epoch at the full rate
+
+
+def test_a_run_folder_means_its_last_checkpoint_and_falls_back_to_its_best(tmp_path):
+    """The cosine schedule's end is what a run folder gives eval, export and the node (docs/training.md, "The
+    run folder"); a folder holding only best.ckpt still loads. Fails if the folder resolved to best.ckpt."""
+    from eposenet_core.runtime.checkpoint import load_checkpoint, save_checkpoint
+
+    save_checkpoint(tmp_path / "best.ckpt", {"epoch": 3})
+    assert load_checkpoint(tmp_path)["epoch"] == 3
+    save_checkpoint(tmp_path / "last.ckpt", {"epoch": 9})
+    assert load_checkpoint(tmp_path)["epoch"] == 9
+    assert load_checkpoint(tmp_path / "best.ckpt")["epoch"] == 3

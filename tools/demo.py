@@ -49,7 +49,7 @@ def main() -> int:
          [BIN / "eposenet-train", bags / "train", "--out", run,
           "--epochs", str(args.epochs), "--time-budget", str(args.time_budget), "--seed", str(args.seed),
           *TRAIN_SETTINGS], start)
-    # the run folder means best.ckpt, chosen on frames held out of the training bag, never the test bag
+    # the run folder means last.ckpt, the end of the cosine schedule (docs/training.md, "The run folder")
     step("3/6 exporting the escnn model to ONNX with its retrieval data and a localization map (the node runs it "
          "with onnxruntime, without torch)", [BIN / "eposenet-export", run, "-o", model, "--map"], start,
          stdout=subprocess.DEVNULL)

@@ -1,6 +1,6 @@
 """``eposenet-eval MODEL [DATA] --out DIR``: errors of a model on a dataset, as a table, files and plots.
 
-MODEL is a checkpoint, a run folder (its best checkpoint) or an exported
+MODEL is a checkpoint, a run folder (its last checkpoint) or an exported
 model; DATA is any dataset format (default: the synthetic scene). The table
 shows the regressed pose and, for a model file with retrieval data, the
 lookup in the file's retrieval keys and the refined pose (the node's

@@ -40,13 +40,18 @@ def save_checkpoint(path: Path, payload: Dict[str, Any]) -> None:
 
 
 def resolve_checkpoint(path: Path) -> Path:
-    """A checkpoint file, or the best checkpoint of a run folder (falling back to the last one)."""
+    """A checkpoint file, or a run folder's last checkpoint (falling back to its best one).
+
+    The last checkpoint ends the cosine schedule; best.ckpt is chosen on validation frames beside the
+    training route, and on a new route it erred more than last.ckpt in every run measured
+    (docs/training.md, "The run folder").
+    """
     path = Path(path)
     if path.is_dir():
-        for name in (BEST_NAME, LAST_NAME):
+        for name in (LAST_NAME, BEST_NAME):
             if (path / name).is_file():
                 return path / name
-        raise CheckpointError(f"{path}: run folder holds no {BEST_NAME} or {LAST_NAME}")
+        raise CheckpointError(f"{path}: run folder holds no {LAST_NAME} or {BEST_NAME}")
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint")
     return path

@@ -168,7 +168,7 @@ def save_onnx(payload: Dict[str, Any], path: Path, retrieval: Optional[Retrieval
 
 def load_torch_model(path: Path, device: str = "cpu", allow_torchscript: bool = False,
                      num_threads: int = 0) -> TorchPoseModel:
-    """A checkpoint or run folder (its best checkpoint), or an allowed TorchScript file, ready to run.
+    """A checkpoint or run folder (its last checkpoint), or an allowed TorchScript file, ready to run.
 
     Checkpoints are exported on load, so inference always runs the dense network.
     """

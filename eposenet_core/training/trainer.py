@@ -278,11 +278,12 @@ class Trainer:
         return self.log.rows[-1] if self.log.rows else {}
 
     def warn_if_untrained(self) -> None:
-        """A warning when even the best checkpoint is barely better than answering the mean pose."""
-        if self.log.best_index < 0:
+        """A warning when the final checkpoint (what a run folder means) is barely better than answering the
+        mean pose."""
+        final = self.log.rows[-1] if self.log.rows else {}
+        if "val_median_position_m" not in final:
             return
-        best = self.log.rows[self.log.best_index]
-        warning = untrained_warning(best["val_median_position_m"], best["val_median_orientation_deg"],
+        warning = untrained_warning(final["val_median_position_m"], final["val_median_orientation_deg"],
                                     self.reference)
         if warning:
-            LOG.warning("best.ckpt (epoch %d): %s", best["epoch"], warning)
+            LOG.warning("%s (epoch %d): %s", LAST_NAME, final["epoch"], warning)
