@@ -1,17 +1,17 @@
 """Benchmark: do the choices made on the validation frames transfer to a route the training never took?
 
-The export makes its choices on the run's held-out frames: the checkpoint (best.ckpt, the best
-validation score) and the fusion rule (neighbours, temperature, the lookup's weights; fitted as
-``eposenet-export --retrieval`` fits it) on the validation frames; the rule of rolled queries on them rolled
-in +/-180 deg; for a model with uncertainty the refined sigma's widening weights on the validation frames
-and its calibration factors on the calibration frames. For each seed's run of ``bench/camera_worlds.py`` this
-script sets each choice beside the one a user who could see the test route would make: last.ckpt beside
-best.ckpt, the fusion fitted on the test route itself (in-sample: the most the rule can give) beside
-the one fitted on validation, the rolled rule fitted on the ``handheld`` route's rolled frames, the
-widening weights and factors fitted on the test route; with the test errors (or, for sigma, the test
-coverage and likelihood) of each and the difference, 95% intervals paired by seed. Run
-``bench/camera_worlds.py --world W`` (with the same ``--recipe``, ``--epochs`` and ``--mapping-frames``)
-first: it renders the data and trains the runs.
+The export makes its choices on the run's held-out frames: the checkpoint (last.ckpt, the end of the cosine
+schedule; best.ckpt, the best validation score, beside it) and the fusion rule (neighbours, temperature, the
+lookup's weights; fitted as ``eposenet-export --retrieval`` fits it) on the validation frames; the rule of
+rolled queries on them rolled in +/-180 deg; for a model with uncertainty the refined sigma's widening weights
+on the validation frames and its calibration factors on the calibration frames. For each seed's run of
+``bench/camera_worlds.py`` this script sets each choice beside the one a user who could see the test route
+would make (and beside another choice a user can make: ``--fusion-weights correlated``): best.ckpt beside
+last.ckpt, the fusion fitted on the test route itself (in-sample: the most the rule can give) beside the one
+fitted on validation, the rolled rule fitted on the ``handheld`` route's rolled frames, the widening weights
+and factors fitted on the test route; with the test errors (or, for sigma, the test coverage and likelihood)
+of each and the difference, 95% intervals paired by seed. Run ``bench/camera_worlds.py --world W`` (with the
+same ``--recipe``, ``--epochs`` and ``--mapping-frames``) first: it renders the data and trains the runs.
 """
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ from common import save_json  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
 from retrieval import stacked  # noqa: E402
 from seed_tables import compare  # noqa: E402
-from stats import mean_std  # noqa: E402
+from stats import mean_std, seed_medians  # noqa: E402
 
 from eposenet_core.commands.train import load_splits, run_options  # noqa: E402
 from eposenet_core.data.camera_world.worlds import CONDITIONS, WORLDS  # noqa: E402
@@ -38,45 +38,50 @@ from eposenet_core.evaluation.inference import describe_dataset, predict_variant
 from eposenet_core.evaluation.metrics import PoseErrors  # noqa: E402
 from eposenet_core.evaluation.training_descriptors import MIN_ROLLED_FRAMES, build_database, refined_terms  # noqa: E402
 from eposenet_core.runtime.disagreement import calibrated_widening, fit_widening  # noqa: E402
-from eposenet_core.runtime.checkpoint import load_checkpoint  # noqa: E402
+from eposenet_core.runtime.checkpoint import load_checkpoint, resolve_checkpoint  # noqa: E402
 from eposenet_core.runtime.model_files import load_torch_model  # noqa: E402
 from eposenet_core.runtime.named_outputs import LOOKUP, REFINED, REGRESSION, NamedOutputModel  # noqa: E402
-from eposenet_core.runtime.retrieval import APPEARANCE, fit_fusion  # noqa: E402
+from eposenet_core.runtime.retrieval import APPEARANCE, CORRELATED, INDEPENDENT, fit_fusion  # noqa: E402
 from eposenet_core.runtime.uncertainty import DEFAULT_LEVEL, chi3_radius, coverage, gaussian_nll  # noqa: E402
 from eposenet_core.runtime.vocabulary import Prediction  # noqa: E402
 
 # (row key, what the published pose is made of)
-CHOICES = (("best_val", "best.ckpt, fusion fitted on validation (what the export ships)"),
+CHOICES = (("last_val", "last.ckpt, fusion fitted on validation (what the export ships)"),
+           ("last_test", "last.ckpt, fusion fitted on the test route"),
+           ("best_val", "best.ckpt, fusion fitted on validation"),
            ("best_test", "best.ckpt, fusion fitted on the test route"),
-           ("last_val", "last.ckpt, fusion fitted on validation"),
-           ("last_test", "last.ckpt, fusion fitted on the test route"))
+           ("correlated_val", "last.ckpt, correlated weights fitted on validation (`--fusion-weights correlated`)"),
+           ("correlated_test", "last.ckpt, correlated weights fitted on the test route"))
+# (row key prefix, checkpoint, how the fusion's weights are fitted)
+BUILDS = (("last", "last", INDEPENDENT), ("best", "best", INDEPENDENT), ("correlated", "last", CORRELATED))
 
 
 def answers(run: Path, test: SevenScenesDataset) -> Dict[str, Dict]:
-    """Per checkpoint and fusion choice, the test errors of the published pose (and, per checkpoint, of the
-    regression and the thumbnail-key lookup), and the fusion each choice took."""
-    splits = load_splits(run_options(load_checkpoint(run / "best.ckpt")))
+    """Per checkpoint and fusion choice (BUILDS), the test errors of the published pose (and of the regression
+    and the thumbnail-key lookup), and the fusion each choice took."""
+    splits = load_splits(run_options(load_checkpoint(run)))
     out: Dict[str, Dict] = {}
-    for checkpoint in ("best", "last"):
+    for prefix, checkpoint, weights in BUILDS:
         model = load_torch_model(run / f"{checkpoint}.ckpt")
         model.retrieval, _ = build_database(model, splits.train, splits.val, APPEARANCE,
-                                            calibration=splits.calibration)
+                                            calibration=splits.calibration, fusion_weights=weights)
         database = model.retrieval
         regression, keys, phases = describe_dataset(model, test, appearance_offsets=database.query_offsets_deg)
-        on_test, _ = fit_fusion(database, regression, keys, phases, test.positions, test.quaternions)
+        on_test, _ = fit_fusion(database, regression, keys, phases, test.positions, test.quaternions,
+                                weights=weights)
         for fitted, fusion in (("val", database.fusion), ("test", on_test)):
             database.fusion = fusion
             variants = predict_variants_dataset(model, test)
             errors = {k: PoseErrors.between(variants[k].position, variants[k].quaternion, test.positions,
                                             test.quaternions) for k in (REFINED, REGRESSION, LOOKUP)}
-            out[f"{checkpoint}_{fitted}"] = {"errors": errors, "fusion": fusion.to_dict()}
+            out[f"{prefix}_{fitted}"] = {"errors": errors, "fusion": fusion.to_dict()}
     return out
 
 
 def shipped_model(run: Path) -> NamedOutputModel:
-    """The run's best.ckpt with the database the export builds (appearance keys)."""
-    splits = load_splits(run_options(load_checkpoint(run / "best.ckpt")))
-    model = load_torch_model(run / "best.ckpt")
+    """The checkpoint the export takes from the run folder, with the database it builds (appearance keys)."""
+    splits = load_splits(run_options(load_checkpoint(run)))
+    model = load_torch_model(resolve_checkpoint(run))
     model.retrieval, _ = build_database(model, splits.train, splits.val, APPEARANCE, calibration=splits.calibration)
     return model
 
@@ -157,7 +162,7 @@ def fusion_text(fusions: List[Dict]) -> str:
 
 def splits_mode(run: Path) -> str:
     """The run's --val-split as the trainer resolved it for this data."""
-    return run_options(load_checkpoint(run / "best.ckpt")).val_split
+    return run_options(load_checkpoint(run)).val_split
 
 
 def main() -> int:
@@ -195,8 +200,10 @@ def main() -> int:
     lines.append(f"| 16x12 grey lookup | {np.median(lookup16.position_m):.3f} m / "
                  f"{np.median(lookup16.orientation_deg):.1f} deg | | | |")
     findings, figures = [], {}
-    for a, b, claim in (("best_val", "best_test", "fusion fitted on validation minus fitted on the test route"),
-                        ("best_val", "last_val", "best.ckpt minus last.ckpt, fusion fitted on validation")):
+    for a, b, claim in (("last_val", "last_test", "fusion fitted on validation minus fitted on the test route"),
+                        ("last_val", "best_val", "last.ckpt minus best.ckpt, fusion fitted on validation"),
+                        ("correlated_val", "last_val", "correlated minus independent weights, last.ckpt, fitted on "
+                         "validation")):
         line, figures[f"{a}_minus_{b}"] = compare(claim, published[a], published[b], paired_seeds=True)
         findings.append(line)
     models = [shipped_model(run) for run in runs]
@@ -212,7 +219,7 @@ def main() -> int:
                         f"their own or too few handheld frames take it, so there is no comparison")
     sigmas = [sigma_transfer(model, test) for model in models]
     sigma_lines = [] if any(s is None for s in sigmas) else sigma_table(sigmas)
-    splits = load_splits(run_options(load_checkpoint(runs[0] / "best.ckpt")))
+    splits = load_splits(run_options(load_checkpoint(runs[0])))
     body = "\n".join([
         f"## Do the export's choices transfer to a new route? World `{args.world}`, condition `{args.condition}`, "
         f"recipe `{args.recipe}` (`bench/fit_transfer.py`)", "", f"Machine: {machine()}  ",
@@ -226,7 +233,7 @@ def main() -> int:
         f"{len(test)} test frames. A fusion fitted on the test route is fitted and scored on the same frames: "
         "the most any rule could give, not a figure a user can reach.", "",
         "Cells: median error on the test route, mean +/- std over seeds.", "", *lines, "",
-        "The cost of each choice (first minus second; positive: the shipped choice errs more), published pose, "
+        "The cost of each choice (first minus second; positive: the first errs more), published pose, "
         "paired by seed:", "", *findings, *sigma_lines])
     print(body)
     name = f"fit_transfer_{world}_{args.condition}" + ("" if args.recipe == "default" else f"_{args.recipe}") + (
@@ -235,7 +242,10 @@ def main() -> int:
     save_json(name, {
         "sigma": sigmas, "intervals": figures,
         "fusions": {key: [r[key]["fusion"] for r in per_run] for key, _ in CHOICES},
-        "means": {key: [mean_std(v[0])[0], mean_std(v[1])[0]] for key, v in published.items()}})
+        "means": {key: [mean_std(v[0])[0], mean_std(v[1])[0]] for key, v in published.items()},
+        # per seed (m, deg), so that later sections can pool paired differences over worlds
+        "seed_medians": {key: np.stack([seed_medians(v[0]), seed_medians(v[1])], axis=1).tolist()
+                         for key, v in published.items()}})
     return 0
 
 

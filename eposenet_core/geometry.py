@@ -154,6 +154,15 @@ def pose_to_matrix(t: np.ndarray, q: np.ndarray) -> np.ndarray:
     return m
 
 
+def rotation_vector(q: np.ndarray) -> np.ndarray:
+    """Axis times angle [rad] (in [0, pi]) of (w, x, y, z) quaternions [..., 4]: the rotation's tangent vector."""
+    q = canonical_quaternion(np.asarray(q, dtype=np.float64))
+    vector = q[..., 1:]
+    norm = np.linalg.norm(vector, axis=-1, keepdims=True)
+    angle = 2.0 * np.arctan2(norm, q[..., :1])
+    return np.where(norm > 1e-12, vector * angle / np.maximum(norm, 1e-12), 2.0 * vector)
+
+
 def slerp(q0: np.ndarray, q1: np.ndarray, fraction: np.ndarray) -> np.ndarray:
     """Spherical linear interpolation from ``q0`` (fraction 0) to ``q1`` (fraction 1), shortest arc."""
     q0 = canonical_quaternion(q0)

@@ -113,3 +113,12 @@ def test_the_planar_error_is_the_x_y_distance_and_the_rotation_about_the_world_u
     assert abs(2.0 * np.arcsin(half_sine) * in_camera_axes[3] / half_sine) < 0.2  # misses most of the yaw
     yawed = g.quaternion_from_axis_angle([0.0, 0.0, 1.0], -3.0)
     assert g.planar_error(np.zeros(3), yawed, np.zeros(3), [1.0, 0.0, 0.0, 0.0])[1] == pytest.approx(3.0)
+
+
+def test_rotation_vector_is_axis_times_angle_in_radians_for_either_sign():
+    """30 deg about z is (0, 0, pi/6) from q and from -q; the identity is zero; 180 deg about x is (pi, 0, 0).
+    (A vector of degrees, or of the quaternion's half angle, fails the first.)"""
+    q = g.quaternion_from_axis_angle(np.array([0.0, 0.0, 1.0]), np.radians(30.0))
+    assert np.allclose(g.rotation_vector(np.stack([q, -q])), [[0.0, 0.0, np.pi / 6]] * 2)
+    assert np.allclose(g.rotation_vector(np.array([1.0, 0.0, 0.0, 0.0])), 0.0)
+    assert np.allclose(g.rotation_vector(np.array([0.0, 1.0, 0.0, 0.0])), [np.pi, 0.0, 0.0])

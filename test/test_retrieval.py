@@ -23,6 +23,7 @@ from eposenet_core.runtime.named_outputs import LOOKUP, REFINED, REGRESSION
 from eposenet_core.runtime.onnx_runner import OnnxPoseModel
 from eposenet_core.runtime.retrieval import (
     APPEARANCE,
+    CORRELATED,
     KEY_VIEWS,
     RETRIEVAL_KEY,
     Fusion,
@@ -214,21 +215,52 @@ def test_fit_fusion_weighs_regression_and_lookup_by_their_validation_errors():
     assert abs(report["fused_position_m"] - 0.2) < 1e-6
 
 
-def test_fit_fusion_keeps_its_weights_where_they_do_not_beat_the_regression():
-    """Regression a metre and 10 deg off, the lookup 1.2 m and 12 deg off the same way: blending them raises the
-    validation medians, yet the inverse-variance weights, 1 / (1 + 1.2^2) = 0.4 on the grid, stand. A fit that
-    fell back to the regression alone there (weights 0) switched on a few dozen frames' noise
-    (docs/retrieval.md, "The fusion rule")."""
+def same_way_errors():
+    """Five places whose regression errs 1 m and 10 deg and whose lookup errs 1.2 m and 12 deg the same way:
+    (database, regression, true positions, true quaternions)."""
     truth = np.array([[0.0, 0.0, 0.0], [3.0, 0.0, 0.0], [0.0, 3.0, 0.0], [3.0, 3.0, 0.0], [6.0, 0.0, 0.0]])
     off = np.array([1.0, 0.0, 0.0])
     truth_q = np.tile([1.0, 0.0, 0.0, 0.0], (5, 1))
     database = RetrievalDatabase.build(np.eye(5), np.zeros(5), truth + 1.2 * off,
                                        roll_quaternions(truth_q, np.full(5, np.radians(12.0))))
     regression = Prediction(truth + off, roll_quaternions(truth_q, np.full(5, np.radians(10.0))))
+    return database, regression, truth, truth_q
+
+
+def test_fit_fusion_keeps_its_weights_where_they_do_not_beat_the_regression():
+    """Regression a metre and 10 deg off, the lookup 1.2 m and 12 deg off the same way: blending them raises the
+    validation medians, yet the inverse-variance weights, 1 / (1 + 1.2^2) = 0.4 on the grid, stand. A fit that
+    fell back to the regression alone there (weights 0) switched on a few dozen frames' noise
+    (docs/retrieval.md, "The fusion rule")."""
+    database, regression, truth, truth_q = same_way_errors()
     fusion, report = fit_fusion(database, regression, np.eye(5), np.zeros(5), truth, truth_q, neighbour_choices=(1,))
     assert (fusion.position_weight, fusion.orientation_weight) == (0.4, 0.4)
     assert abs(report["fused_position_m"] - 1.08) < 1e-6 and abs(report["fused_orientation_deg"] - 10.8) < 1e-6
     assert abs(report["regression_position_m"] - 1.0) < 1e-6
+
+
+def test_correlated_fusion_weights_follow_the_direction_of_the_errors():
+    """The cases above with weights=CORRELATED: a lookup erring the regression's way (1.2 m and 12 deg beyond
+    its 1 m and 10 deg) gets nothing, where the independent rule gave it 0.4; one erring the other way (+0.5 m
+    against -1 m) gets sum a.(a - b) / sum |a - b|^2 = 1.5 / 2.25 = 0.67, 0.7 on the grid, and the fused pose
+    errs 0.05 m; a frame whose lookup is 40 m off (above TRIM_QUANTILE) does not move the weight."""
+    database, regression, truth, truth_q = same_way_errors()
+    fusion, report = fit_fusion(database, regression, np.eye(5), np.zeros(5), truth, truth_q, neighbour_choices=(1,),
+                                weights=CORRELATED)
+    assert (fusion.position_weight, fusion.orientation_weight) == (0.0, 0.0)
+    assert abs(report["fused_position_m"] - 1.0) < 1e-6 and abs(report["fused_orientation_deg"] - 10.0) < 1e-6
+    truth = np.concatenate([truth, truth + [0.0, 0.0, 2.0]])
+    identity = np.tile([1.0, 0.0, 0.0, 0.0], (10, 1))
+    stored = truth + [0.5, 0.0, 0.0]
+    stored[7] = truth[7] + [40.0, 0.0, 0.0]
+    database = RetrievalDatabase.build(np.eye(10), np.zeros(10), stored, identity)
+    regression = Prediction(truth - [1.0, 0.0, 0.0], identity)
+    fusion, report = fit_fusion(database, regression, np.eye(10), np.zeros(10), truth, identity,
+                                neighbour_choices=(1,), weights=CORRELATED)
+    assert (fusion.position_weight, fusion.orientation_weight) == (0.7, 0.0)
+    assert abs(report["fused_position_m"] - 0.05) < 1e-6
+    with pytest.raises(ValueError, match="fusion weights must be one of independent, correlated"):
+        fit_fusion(database, regression, np.eye(10), np.zeros(10), truth, identity, weights="median")
 
 
 def test_a_query_rolled_past_the_limit_takes_the_rolled_rule():

@@ -27,7 +27,8 @@ from .common import run_cli
 from ..runtime.model_files import TorchPoseModel, export_metadata, model_from_checkpoint, save_onnx, save_torchscript
 from ..runtime.loader import describe_model, load_pose_model
 from ..runtime.vocabulary import DESCRIPTOR_OUTPUT, PHASE_OUTPUT, names_of_outputs
-from ..runtime.retrieval import APPEARANCE, KEY_KINDS, KEY_VIEWS, LEARNED, SQUARE_VIEW
+from ..runtime.retrieval import (APPEARANCE, FUSION_WEIGHTS, INDEPENDENT, KEY_KINDS, KEY_VIEWS, LEARNED,
+                                 SQUARE_VIEW)
 from ..evaluation.training_descriptors import build_database
 from ..evaluation.geometric_inference import calibrate_map
 from ..evaluation.map_building import PLACEMENTS, build_map
@@ -46,9 +47,11 @@ WRITERS = {"onnx": save_onnx, "torchscript": save_torchscript}
 
 
 def run_database(payload: Dict[str, Any], model, preprocessing, keys: str = APPEARANCE,
-                 rolled_rule: bool = True, key_view: str = SQUARE_VIEW) -> Tuple[TorchPoseModel, Any]:
+                 rolled_rule: bool = True, key_view: str = SQUARE_VIEW,
+                 fusion_weights: str = INDEPENDENT) -> Tuple[TorchPoseModel, Any]:
     """The dense model of the run behind ``payload`` with its retrieval database (of ``keys``, with a rule for
-    rolled queries unless ``rolled_rule`` is false), and the run's splits it was built from."""
+    rolled queries unless ``rolled_rule`` is false, weights by ``fusion_weights``), and the run's splits it was
+    built from."""
     if "args" not in payload:
         raise ValueError("this checkpoint does not record its training data, which retrieval needs; export "
                          "with --no-retrieval")
@@ -60,7 +63,8 @@ def run_database(payload: Dict[str, Any], model, preprocessing, keys: str = APPE
                                 "export with --no-retrieval, or put the data back") from exc
     dense = TorchPoseModel(model.export(), preprocessing, export_metadata(payload))
     dense.retrieval, _ = build_database(dense, splits.train, splits.val, keys, rolled_rule=rolled_rule,
-                                        key_view=key_view, calibration=splits.calibration)
+                                        key_view=key_view, calibration=splits.calibration,
+                                        fusion_weights=fusion_weights)
     return dense, splits
 
 
@@ -125,7 +129,7 @@ def largest_difference(model, exported, probe: np.ndarray) -> float:
 
 def main(argv: Optional[List[str]] = None) -> int:
     parser = argparse.ArgumentParser(prog="eposenet-export", description=__doc__.split("\n\n")[0])
-    parser.add_argument("checkpoint", type=Path, help="checkpoint file or run folder (its best checkpoint)")
+    parser.add_argument("checkpoint", type=Path, help="checkpoint file or run folder (its last checkpoint)")
     parser.add_argument("-o", "--output", type=Path, required=True, help="file to write (model.onnx)")
     parser.add_argument("--format", choices=sorted(WRITERS), default="onnx")
     parser.add_argument("--retrieval", action=argparse.BooleanOptionalAction, default=True,
@@ -141,6 +145,12 @@ def main(argv: Optional[List[str]] = None) -> int:
                         "30 deg from their nearest training frame (more accurate on a camera that rolls; "
                         "--no-rolled-rule keeps one rule, whose tail is a little shorter on a camera that never "
                         "rolls; docs/retrieval.md#the-fusion-rule)")
+    parser.add_argument("--fusion-weights", choices=FUSION_WEIGHTS,
+                        help="how the lookup's weights are fitted on the validation frames: 'independent', the "
+                        "inverse-variance weight of two independent estimates from their median errors; "
+                        "'correlated', the least-squares weight of their error vectors, which gives the lookup "
+                        "nothing where it errs the way the regression does (default: independent; "
+                        "docs/retrieval.md#the-fusion-rule)")
     parser.add_argument("--key-view", choices=KEY_VIEWS,
                         help="where appearance keys are taken from: 'square', the resized frame's largest centred "
                         "square; 'crop', the network's input crop, as files before format 5 (default: square; "
@@ -166,6 +176,8 @@ def main(argv: Optional[List[str]] = None) -> int:
         raise ValueError("--key-view chooses where appearance keys come from; it needs --retrieval-keys appearance")
     if args.retrieval_keys is not None and not args.retrieval:
         raise ValueError("--retrieval-keys chooses the retrieval keys; with --no-retrieval there are none")
+    if args.fusion_weights is not None and not args.retrieval:
+        raise ValueError("--fusion-weights shapes the retrieval fusion; with --no-retrieval there is none")
     if not args.rolled_rule and not args.retrieval:
         raise ValueError("--no-rolled-rule shapes the retrieval fusion; with --no-retrieval there is none")
     payload = load_checkpoint(args.checkpoint)
@@ -175,7 +187,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     if (args.intrinsics is not None or args.map_points != "auto" or args.depth_topic) and not args.map:
         raise ValueError("--intrinsics, --map-points and --depth-topic describe the localization map; they need --map")
     dense, splits = (run_database(payload, model, preprocessing, args.retrieval_keys or APPEARANCE, args.rolled_rule,
-                                  args.key_view or SQUARE_VIEW) if args.retrieval else (None, None))
+                                  args.key_view or SQUARE_VIEW, args.fusion_weights or INDEPENDENT)
+                     if args.retrieval else (None, None))
     retrieval = None if dense is None else dense.retrieval
     if args.depth_topic:
         depth_from_topic(splits.train, args.depth_topic)

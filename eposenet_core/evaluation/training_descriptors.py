@@ -16,8 +16,8 @@ from ..geometry import planar_error
 from .inference import describe_dataset
 from ..runtime.named_outputs import NamedOutputModel
 from ..runtime.disagreement import SigmaWidening, calibrated_widening, disagreement, fit_widening
-from ..runtime.retrieval import (APPEARANCE, ROLLED_DEG, SQUARE_VIEW, Fusion, RetrievalDatabase, fit_fusion,
-                                 fuse_each)
+from ..runtime.retrieval import (APPEARANCE, INDEPENDENT, ROLLED_DEG, SQUARE_VIEW, Fusion, RetrievalDatabase,
+                                 fit_fusion, fuse_each)
 from ..runtime.vocabulary import Prediction
 
 LOG = logging.getLogger("eposenet.retrieval")
@@ -32,8 +32,10 @@ ROLLED_SIMILARITY_QUANTILE = 0.25
 def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset, keys: str = APPEARANCE,
                    batch_size: int = 32, rolled_rule: bool = True, key_view: str = SQUARE_VIEW,
                    floor_quantile: Optional[float] = ROLLED_SIMILARITY_QUANTILE,
-                   calibration: Optional[PoseDataset] = None) -> Tuple[RetrievalDatabase, Dict[str, float]]:
-    """(database of ``keys``, validation medians of the regression and of the fitted fusion); with
+                   calibration: Optional[PoseDataset] = None,
+                   fusion_weights: str = INDEPENDENT) -> Tuple[RetrievalDatabase, Dict[str, float]]:
+    """(database of ``keys``, validation medians of the regression and of the fitted fusion, whose weights
+    follow ``fusion_weights``, see runtime/retrieval.py's fit_fusion); with
     ``rolled_rule`` and a head with a roll phase, the rule of rolled queries too, with the similarity floor
     at ``floor_quantile`` (None: none, as before the floor). Appearance keys are taken from ``key_view``
     (SQUARE_VIEW, the frame's centred square, or CROP_VIEW, the network's crop).
@@ -55,7 +57,7 @@ def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset
         model, val, batch_size, appearance_offsets=database.query_offsets_deg if appearance else None,
         key_view=database.key_view)
     database.fusion, report = fit_fusion(database, val_regression, val_keys, val_phases,
-                                         val.positions, val.quaternions)
+                                         val.positions, val.quaternions, weights=fusion_weights)
     LOG.info("fusion fitted on validation: %s (validation median %.3f m / %.2f deg, regression alone %.3f m / "
              "%.2f deg)", describe_fusion(database.fusion), report["fused_position_m"],
              report["fused_orientation_deg"], report["regression_position_m"], report["regression_orientation_deg"])
@@ -67,7 +69,7 @@ def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset
     if rolled_rule and phased:
         if floor_quantile is not None:
             database.rolled_min_similarity = similarity_floor(database, val_keys, floor_quantile)
-        database.rolled_fusion = fitted_rolled_fusion(database, rolled, val)
+        database.rolled_fusion = fitted_rolled_fusion(database, rolled, val, fusion_weights)
         if database.rolled_fusion is None:  # no rule, so no floor to keep (older nodes read the file)
             database.rolled_min_similarity = -math.inf
     if val_regression.sigma is not None:
@@ -129,7 +131,7 @@ class RolledValidation:
 
 
 def fitted_rolled_fusion(database: RetrievalDatabase, rolled: RolledValidation,
-                         val: PoseDataset) -> Optional[Fusion]:
+                         val: PoseDataset, weights: str = INDEPENDENT) -> Optional[Fusion]:
     """The rule of queries rolled past ROLLED_DEG from a nearest frame alike enough, fitted on the ``rolled``
     validation frames that end up so; None with too few of them.
 
@@ -145,7 +147,8 @@ def fitted_rolled_fusion(database: RetrievalDatabase, rolled: RolledValidation,
     regression = rolled.regression
     sigma = None if regression.sigma is None else regression.sigma[far]
     fusion, report = fit_fusion(database, Prediction(regression.position[far], regression.quaternion[far], sigma),
-                                rolled.keys[far], rolled.phases[far], val.positions[far], rolled.quaternions[far])
+                                rolled.keys[far], rolled.phases[far], val.positions[far], rolled.quaternions[far],
+                                weights=weights)
     LOG.info("fusion of rolled queries (past %g deg from a nearest frame of similarity %.3f or more) fitted on %d "
              "rolled validation frames: %s (their median %.3f m / %.2f deg, regression alone %.3f m / %.2f deg)",
              ROLLED_DEG, database.rolled_min_similarity, far.sum(), describe_fusion(fusion),

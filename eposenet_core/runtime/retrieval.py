@@ -40,6 +40,14 @@ NEIGHBOUR_CHOICES = (1, 2, 4, 8, 16)
 # softmax temperatures of the neighbours' weights (cosine similarity units); 0: their plain mean
 TEMPERATURE_CHOICES = (0.0, 0.005, 0.01, 0.02, 0.05)
 WEIGHT_GRID = np.round(np.linspace(0.0, 1.0, 11), 2)
+# how fit_fusion sets the lookup's weights from the held-out frames' errors: as for two independent estimates
+# (a ratio of medians), or the least-squares weight of the two error vectors with their correlation
+# (docs/retrieval.md, "The fusion rule")
+INDEPENDENT, CORRELATED = "independent", "correlated"
+FUSION_WEIGHTS = (INDEPENDENT, CORRELATED)
+# the correlated weights leave out the frames whose regression or lookup error lies above this quantile of its
+# own: a wrong match metres away would otherwise set the weight of every frame
+TRIM_QUANTILE = 0.9
 APPEARANCE, LEARNED = "appearance", "learned"
 KEY_KINDS = (APPEARANCE, LEARNED)
 _STORED_ARRAYS = ("mean", "projection", "descriptors", "positions", "quaternions", "phases")
@@ -438,26 +446,35 @@ def _relative_roll_deg(frame_phases: np.ndarray, found: Tuple[np.ndarray, np.nda
 def fit_fusion(database: RetrievalDatabase, regression: Prediction, queries: np.ndarray, phases: np.ndarray,
                positions_gt: np.ndarray, quaternions_gt: np.ndarray,
                neighbour_choices: Sequence[int] = NEIGHBOUR_CHOICES,
-               temperature_choices: Sequence[float] = TEMPERATURE_CHOICES) -> Tuple[Fusion, Dict[str, float]]:
+               temperature_choices: Sequence[float] = TEMPERATURE_CHOICES,
+               weights: str = INDEPENDENT) -> Tuple[Fusion, Dict[str, float]]:
     """The fusion rule that best answers held-out frames, and its validation medians.
 
-    For each neighbour count and temperature, each weight is the inverse-variance one of two independent
-    estimates, ``m_regression^2 / (m_regression^2 + m_lookup^2)`` with m the validation median error of each
-    (rounded to the weight grid): one ratio of medians, where choosing the weight by the fused median over a
-    grid followed the noise of a few dozen frames (bench/RESULTS.md, "Retrieval-refined pose"). The count and
-    temperature are then chosen by the sum of the fused pose's two medians, each relative to the
-    regression's, so neither unit dominates (ties go to fewer neighbours and the lower temperature). The
+    For each neighbour count and temperature the weights come from the frames' errors in one closed form,
+    rounded to the weight grid: choosing them by the fused median over a grid followed the noise of a few
+    dozen frames (bench/RESULTS.md, "Retrieval-refined pose"). ``weights`` INDEPENDENT takes the
+    inverse-variance weight of two independent estimates, ``m_regression^2 / (m_regression^2 + m_lookup^2)``
+    with m the median error of each; CORRELATED the least-squares weight of the error vectors a (regression)
+    and b (lookup), ``sum a.(a - b) / sum |a - b|^2`` over the frames below TRIM_QUANTILE of both errors
+    (orientation errors as rotation vectors), which is 0 where the lookup errs the same way and no less.
+    The count and temperature are then chosen by the sum of the fused pose's two medians, each relative to
+    the regression's, so neither unit dominates (ties go to fewer neighbours and the lower temperature). The
     weights stand even where no pair beats the regression on these frames: falling back to the regression
     alone there was a switch on a few dozen frames' noise, and cost test accuracy and seed spread
     (docs/retrieval.md, "The fusion rule").
     """
+    if weights not in FUSION_WEIGHTS:
+        raise ValueError(f"fusion weights must be one of {', '.join(FUSION_WEIGHTS)}, got '{weights}'")
     base = _medians(regression.position, regression.quaternion, positions_gt, quaternions_gt)
     best: Tuple[float, Fusion, Dict[str, float]] = (float("inf"), Fusion(1, 0.0, 0.0), base)
     counts = sorted({min(k, len(database)) for k in neighbour_choices})
     for k, temperature in [(k, t) for k in counts for t in sorted(set(temperature_choices)) if k > 1 or t == 0]:
         looked_t, looked_q = database.lookup(queries, phases, k, temperature)
-        looked = _medians(looked_t, looked_q, positions_gt, quaternions_gt)
-        w_t, w_q = (_inverse_variance_weight(base[key], looked[key]) for key in ("position_m", "orientation_deg"))
+        if weights == CORRELATED:
+            w_t, w_q = _correlated_weights(regression, looked_t, looked_q, positions_gt, quaternions_gt)
+        else:
+            looked = _medians(looked_t, looked_q, positions_gt, quaternions_gt)
+            w_t, w_q = (_inverse_variance_weight(base[key], looked[key]) for key in ("position_m", "orientation_deg"))
         fusion = Fusion(k, w_t, w_q, float(temperature))
         fused = fuse(regression, looked_t, looked_q, fusion)
         medians = _medians(fused.position, fused.quaternion, positions_gt, quaternions_gt)
@@ -473,6 +490,33 @@ def _inverse_variance_weight(regression_error: float, lookup_error: float) -> fl
     """The lookup's weight on the grid: regression_error^2 / (regression_error^2 + lookup_error^2)."""
     a, b = regression_error ** 2, lookup_error ** 2
     weight = a / (a + b) if a + b > 0 else 0.0
+    return _on_grid(weight)
+
+
+def _correlated_weights(regression: Prediction, positions: np.ndarray, quaternions: np.ndarray,
+                        positions_gt: np.ndarray, quaternions_gt: np.ndarray) -> Tuple[float, float]:
+    """The lookup's least-squares (position, orientation) weights on the grid (see :func:`fit_fusion`)."""
+    def error_vectors(q: np.ndarray) -> np.ndarray:
+        return geometry.rotation_vector(geometry.quaternion_multiply(geometry.quaternion_conjugate(quaternions_gt),
+                                                                     q))
+
+    pairs = ((regression.position - positions_gt, positions - positions_gt),
+             (error_vectors(regression.quaternion), error_vectors(quaternions)))
+    return tuple(_least_squares_weight(a, b) for a, b in pairs)
+
+
+def _least_squares_weight(a: np.ndarray, b: np.ndarray) -> float:
+    """The w in [0, 1] on the grid that minimises sum |a + w (b - a)|^2 over the frames whose |a| and |b| lie
+    at or below TRIM_QUANTILE of their own."""
+    norm_a, norm_b = np.linalg.norm(a, axis=1), np.linalg.norm(b, axis=1)
+    kept = (norm_a <= np.quantile(norm_a, TRIM_QUANTILE)) & (norm_b <= np.quantile(norm_b, TRIM_QUANTILE))
+    a, b = a[kept], b[kept]
+    spread = float(np.sum((a - b) ** 2))
+    weight = float(np.sum(a * (a - b))) / spread if spread > 0 else 0.0
+    return _on_grid(min(max(weight, 0.0), 1.0))
+
+
+def _on_grid(weight: float) -> float:
     return float(WEIGHT_GRID[np.argmin(np.abs(WEIGHT_GRID - weight))])
 
 
