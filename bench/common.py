@@ -151,22 +151,23 @@ PROTOCOLS = {
         "position error, since the score of both errors) has not improved for 40 epochs; the best validation "
         "checkpoint is tested", 0.25),
     # A new user's first run: the trainer's defaults, on a scene no setting was chosen on, at the sizes 2 CPU
-    # cores force; best.ckpt (what export takes) is tested.
+    # cores force; what export takes from the run folder (last.ckpt since 2026-12-23, best.ckpt before) is tested.
     "new_user": Protocol(
         "new_user", ("--image-size", "68", "--crop-size", "65", "--train-frames", "300", "--scene-seed", "11",
                      "--workers", "0", "--num-threads", "2"),
-        SyntheticSpec(seed=11, train_frames=300), "best.ckpt",
+        SyntheticSpec(seed=11, train_frames=300), "last.ckpt",
         "new-user protocol: the trainer's defaults except what 2 CPU cores force (68 px images, 65 px crops, "
         "width 0.25, 300 frames) on synthetic scene 11, which no default or benchmark was tuned on; the "
-        "default validation split, best.ckpt tested", 0.25),
+        "default validation split, last.ckpt (what export takes; best.ckpt in sections before 2026-12-23) "
+        "tested", 0.25),
     # The sizes of issue 19's new-user trial (128 px, 97 px crops, width 0.5), for bench/short_run.py.
     "new_user_wide": Protocol(
         "new_user_wide", ("--image-size", "128", "--crop-size", "97", "--train-frames", "300", "--scene-seed",
                           "11", "--workers", "0", "--num-threads", "2"),
-        SyntheticSpec(seed=11, train_frames=300), "best.ckpt",
+        SyntheticSpec(seed=11, train_frames=300), "last.ckpt",
         "wide new-user protocol: the trainer's defaults except the sizes issue 19's trial used on 2 CPU cores "
         "(128 px images, 97 px crops, width 0.5, 300 frames) on synthetic scene 11; the default validation "
-        "split, best.ckpt tested", 0.5),
+        "split, last.ckpt (what export takes; best.ckpt in sections before 2026-12-23) tested", 0.5),
     # The earlier sweeps' budget: a fixed number of epochs on more frames, the last checkpoint tested.
     "short": Protocol(
         "short", ("--image-size", "68", "--crop-size", "65", "--width", "0.5", "--mlp-dims", "256", "512",

@@ -2,7 +2,7 @@
 
 Each model is trained once per seed with the trainer's defaults and only what
 2 CPU cores force (68 px images, 65 px crops, width 0.25, 300 frames of
-synthetic scene 11, which no benchmark or default was chosen on); best.ckpt,
+synthetic scene 11, which no benchmark or default was chosen on); last.ckpt,
 what ``eposenet-export RUN`` exports, is tested. The default E-PoseNet (N=8,
 equivariant head) and the paper's MLP head on the same backbone run under the
 default length and under the 30 epochs that were the default before it, so the
@@ -107,7 +107,7 @@ def main() -> int:
     errors = {name: seed_errors(out, variant.key, protocol, seeds, test) for name, variant in chosen.items()}
     labels = {n: v.label for n, v in chosen.items()}
     for name in REFINED_VARIANTS:  # the pose a file exported with --retrieval answers
-        errors[f"{name}_refined"] = refined_errors(out, chosen[name].key, seeds, test)
+        errors[f"{name}_refined"] = refined_errors(out, chosen[name].key, seeds, test, protocol.checkpoint)
         labels[f"{name}_refined"] = f"{chosen[name].label}, retrieval-refined"
         timings[f"{name}_refined"] = timings[name]
     baselines = dict(baseline_rows(train_set, test))

@@ -26,10 +26,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from camera_worlds import run_dir  # noqa: E402
 from common import save_json  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
+from retrieval import exported_model  # noqa: E402
 from seed_tables import Errors, compare, within  # noqa: E402
 from stats import mean_std  # noqa: E402
 
-from eposenet_core.commands.train import load_splits, run_options  # noqa: E402
 from eposenet_core.data.camera_calibration import dataset_intrinsics  # noqa: E402
 from eposenet_core.data.camera_world.worlds import CONDITIONS, WORLDS  # noqa: E402
 from eposenet_core.data.datasets.base import PoseDataset  # noqa: E402
@@ -39,11 +39,9 @@ from eposenet_core.evaluation.geometric_inference import calibrate_map, geometri
 from eposenet_core.evaluation.map_building import build_map  # noqa: E402
 from eposenet_core.evaluation.metrics import PoseErrors  # noqa: E402
 from eposenet_core.evaluation.training_descriptors import build_database  # noqa: E402
-from eposenet_core.runtime.checkpoint import load_checkpoint  # noqa: E402
 from eposenet_core.runtime.geometric_pose import GEOMETRIC, GeometricRefiner  # noqa: E402
 from eposenet_core.runtime.intrinsics import CameraIntrinsics  # noqa: E402
 from eposenet_core.runtime.local_features import detect  # noqa: E402
-from eposenet_core.runtime.model_files import load_torch_model  # noqa: E402
 from eposenet_core.runtime.named_outputs import REFINED, REGRESSION  # noqa: E402
 from eposenet_core.runtime.retrieval import APPEARANCE  # noqa: E402
 
@@ -60,8 +58,7 @@ def seed_answers(run: Path, tests: Dict[str, PoseDataset], intrinsics: Optional[
     run, and each condition's fallback reasons (shares of its frames); with the run's refiner and splits (for
     the baseline) and what its map holds and cost (build time, file size). ``intrinsics``: the camera's, by
     default what the training data records."""
-    splits = load_splits(run_options(load_checkpoint(run / "best.ckpt")))
-    model = load_torch_model(run / "best.ckpt")
+    model, splits = exported_model(run)
     model.retrieval, _ = build_database(model, splits.train, splits.val, APPEARANCE,
                                         calibration=splits.calibration)
     started = time.perf_counter()

@@ -3,7 +3,7 @@
 A model's appearance keys are 12x12 thumbnails of what it sees; ``eposenet-export --key-view`` takes
 them from the network's input crop (97 of 128 px: files before format 5) or from the resized frame's
 largest centred square (the default). For each seed's default run of ``bench/camera_worlds.py`` this
-script builds both databases from the run's best checkpoint, fits each one's fusion on the run's
+script builds both databases from the checkpoint the export takes (last.ckpt), fits each one's fusion on the run's
 validation frames as the export does, and answers every condition's test route with each: the
 thumbnail-key lookup alone and the published (refined) pose, beside the regression and the 16x12
 lookup a user would write. Differences are square minus crop, paired by seed. Run
@@ -23,7 +23,7 @@ from camera_worlds import run_dir  # noqa: E402
 from common import save_json  # noqa: E402
 from fit_transfer import fusion_text, splits_mode  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
-from retrieval import stacked  # noqa: E402
+from retrieval import exported_model, stacked  # noqa: E402
 from seed_tables import compare  # noqa: E402
 from stats import mean_std  # noqa: E402
 
@@ -35,7 +35,6 @@ from eposenet_core.evaluation.inference import predict_variants_dataset  # noqa:
 from eposenet_core.evaluation.metrics import PoseErrors  # noqa: E402
 from eposenet_core.evaluation.training_descriptors import build_database  # noqa: E402
 from eposenet_core.runtime.checkpoint import load_checkpoint  # noqa: E402
-from eposenet_core.runtime.model_files import load_torch_model  # noqa: E402
 from eposenet_core.runtime.named_outputs import LOOKUP, REFINED, REGRESSION  # noqa: E402
 from eposenet_core.runtime.retrieval import APPEARANCE, CROP_VIEW, SQUARE_VIEW  # noqa: E402
 
@@ -44,10 +43,8 @@ VIEWS = (CROP_VIEW, SQUARE_VIEW)
 
 def answers(run: Path, tests: Dict[str, SevenScenesDataset]) -> Dict:
     """Per key view: the fitted fusion and, per condition, the errors of the lookup, the refined pose and the
-    regression of the run's best checkpoint."""
-    checkpoint = run / "best.ckpt"
-    splits = load_splits(run_options(load_checkpoint(checkpoint)))
-    model = load_torch_model(checkpoint)
+    regression of the checkpoint the export takes from the run folder."""
+    model, splits = exported_model(run)
     out: Dict = {}
     for view in VIEWS:
         model.retrieval, _ = build_database(model, splits.train, splits.val, APPEARANCE, key_view=view,
@@ -98,12 +95,12 @@ def main() -> int:
                 f"`{condition}`, {label}: square keys minus crop keys", got[SQUARE_VIEW, answer],
                 got[CROP_VIEW, answer], paired_seeds=True)
             findings.append(line)
-    splits = load_splits(run_options(load_checkpoint(runs[0] / "best.ckpt")))
+    splits = load_splits(run_options(load_checkpoint(runs[0])))
     fusions = [f"{view} keys: {fusion_text([r[view]['fusion'] for r in per_run])}" for view in VIEWS]
     body = "\n".join([
         f"## Retrieval key view: crop or centred square, world `{args.world}` (`bench/key_view.py`)", "",
         f"Machine: {machine()}  ", f"Command: `{command_line()}`  ",
-        f"The best checkpoints of `bench/camera_worlds.py --world {args.world}` (seeds {list(range(args.seeds))}), "
+        f"The exported checkpoints of `bench/camera_worlds.py --world {args.world}` (seeds {list(range(args.seeds))}), "
         f"each with both databases; {len(splits.train)} training and {len(splits.val)} validation frames "
         f"(`--val-split {splits_mode(runs[0])}`, where each database's fusion is fitted), "
         f"{len(tests['same'])} test frames per condition.", "",

@@ -55,7 +55,7 @@ def main() -> int:
     errors: Dict[str, Dict[str, Dict[str, Tuple[np.ndarray, np.ndarray]]]] = {}
     for name, (extra, _) in OPTIONS.items():
         key = model.key if not extra else f"{model.key}_{name}"
-        per_run = [run_answers(out / f"{key}_s{s}", tests)[0] for s in seeds]
+        per_run = [run_answers(out / f"{key}_s{s}", tests, protocol.checkpoint)[0] for s in seeds]
         errors[name] = {t: {a: stacked([r[t][a] for r in per_run]) for a in ANSWERS} for t in tests}
     lines = ["| recipe | answer | " + " | ".join(f"{about}: m, deg" for about in TESTS.values()) + " |",
              "|---|---|" + "---|" * len(TESTS)]

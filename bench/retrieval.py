@@ -73,10 +73,10 @@ def add_options(parser) -> None:
                         "--seeds)")
 
 
-def exported_model(run: Path):
-    """The model of the checkpoint a run folder means (last.ckpt) and the run's splits, as ``eposenet-export``
-    reopens them."""
-    checkpoint = resolve_checkpoint(run)
+def exported_model(run: Path, checkpoint_name: Optional[str] = None):
+    """The model of the run's checkpoint ``checkpoint_name`` (None: what the run folder means, last.ckpt, as
+    ``eposenet-export RUN`` takes it; a protocol names its own, bench/common.py) and the run's splits."""
+    checkpoint = resolve_checkpoint(run) if checkpoint_name is None else run / checkpoint_name
     return load_torch_model(checkpoint), load_splits(run_options(load_checkpoint(checkpoint)))
 
 
@@ -93,10 +93,11 @@ def published_predictions(run: Path, tests: Dict[str, SyntheticDataset]
             None if widening is None else widening.covariance)
 
 
-def run_answers(run: Path, tests: Dict[str, SyntheticDataset]) -> Tuple[Dict[str, Dict[str, PoseErrors]], Dict]:
-    """Per test set, the errors of each answer of the run's exported checkpoint (both key kinds), and the fitted
-    fusion of the default (appearance) keys."""
-    model, splits = exported_model(run)
+def run_answers(run: Path, tests: Dict[str, SyntheticDataset], checkpoint_name: Optional[str] = None
+                ) -> Tuple[Dict[str, Dict[str, PoseErrors]], Dict]:
+    """Per test set, the errors of each answer of the run's checkpoint (``exported_model``'s; both key kinds),
+    and the fitted fusion of the default (appearance) keys."""
+    model, splits = exported_model(run, checkpoint_name)
     answers: Dict[str, Dict[str, PoseErrors]] = {name: {} for name in tests}
     for keys, prefix in ((LEARNED, f"{LEARNED}_"), (APPEARANCE, "")):
         model.retrieval, report = build_database(model, splits.train, splits.val, keys,
@@ -113,10 +114,11 @@ def stacked(per_seed: List[PoseErrors]) -> Errors:
     return np.stack([e.position_m for e in per_seed]), np.stack([e.orientation_deg for e in per_seed])
 
 
-def refined_errors(out: Path, key: str, seeds: List[int], test: SyntheticDataset) -> Errors:
-    """Errors on ``test`` of the retrieval-refined pose of each seed's run of ``key``, the pose a file exported
-    with --retrieval answers (appearance keys)."""
-    return stacked([run_answers(out / f"{key}_s{s}", {"test": test})[0]["test"][REFINED] for s in seeds])
+def refined_errors(out: Path, key: str, seeds: List[int], test: SyntheticDataset, checkpoint_name: str) -> Errors:
+    """Errors on ``test`` of the retrieval-refined pose of each seed's run of ``key`` at ``checkpoint_name``
+    (the protocol's), the pose a file exported with --retrieval answers (appearance keys)."""
+    return stacked([run_answers(out / f"{key}_s{s}", {"test": test}, checkpoint_name)[0]["test"][REFINED]
+                    for s in seeds])
 
 
 def table(rows: List[Tuple[str, Errors]], baselines: Dict[str, Dict[str, float]]) -> str:
@@ -148,7 +150,7 @@ def main() -> int:
     answers: Dict[str, Dict[str, Dict[str, Errors]]] = {}
     fusions: Dict[str, List[Dict]] = {}
     for name, model in chosen.items():
-        per_run = [run_answers(out / f"{model.key}_s{s}", tests) for s in seeds[name]]
+        per_run = [run_answers(out / f"{model.key}_s{s}", tests, protocol.checkpoint) for s in seeds[name]]
         fusions[name] = [fusion for _, fusion in per_run]
         answers[name] = {roll: {k: stacked([a[roll][k] for a, _ in per_run]) for k in ANSWERS} for roll in tests}
     sections, findings, figures, claims_text = [], [], {}, {}

@@ -20,7 +20,7 @@ import sys
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import Dict, List, Tuple
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
@@ -43,9 +43,11 @@ MODEL = "n8_eq"  # the trainer's default model in bench/retrieval.py
 RULES = ("without the floor", "with the floor")
 
 
-def rule_answers(run: Path, tests: Dict[str, PoseDataset]) -> Dict[str, Dict[str, Tuple[PoseErrors, float]]]:
-    """Per test set and rule, the refined pose's errors and the share of frames that took the rolled rule."""
-    model, splits = exported_model(run)
+def rule_answers(run: Path, tests: Dict[str, PoseDataset], checkpoint_name: Optional[str] = None
+                 ) -> Dict[str, Dict[str, Tuple[PoseErrors, float]]]:
+    """Per test set and rule, the refined pose's errors (of ``checkpoint_name``, None: what the run folder
+    means) and the share of frames that took the rolled rule."""
+    model, splits = exported_model(run, checkpoint_name)
     databases = {rule: build_database(model, splits.train, splits.val, APPEARANCE, floor_quantile=quantile,
                                       calibration=splits.calibration)[0]
                  for rule, quantile in zip(RULES, (None, 0.25))}
@@ -97,10 +99,11 @@ def main() -> int:
     table = ["| run set, test | rolled share, before | median, before | mean, before | p90 orientation, before "
              "| rolled share, floor | median, floor | mean, floor | p90 orientation, floor |", "|---" * 9 + "|"]
     lines, findings, figures = rows("converged (chosen on)",
-                                    [rule_answers(out / f"{model.key}_s{s}", synthetic) for s in seeds])
+                                    [rule_answers(out / f"{model.key}_s{s}", synthetic, protocol.checkpoint)
+                                     for s in seeds])
     world = Path("bench/runs/worlds/room")
     world_runs = [run_dir(world, "default", args.world_epochs, s) for s in seeds]
-    missing = [str(r) for r in world_runs if not (r / "best.ckpt").exists()]
+    missing = [str(r) for r in world_runs if not (r / "timing.json").exists()]
     if not missing:
         tests = {c: SevenScenesDataset(world / "data" / c, "test") for c in ("same", "handheld")}
         more = rows("room world (not chosen on)", [rule_answers(run, tests) for run in world_runs])

@@ -3,7 +3,7 @@
 Both heads of E-PoseNet N=8, the default equivariant head and the paper's mlp head, each with the default
 kernels (escnn's e2wrn choice, 5x5) and with ResNet18's 3x3 (``--kernels resnet``), train 40 epochs with
 the trainer's defaults and only the sizes that trial used on 2 CPU cores (128 px images, 97 px crops,
-width 0.5; 300 frames of synthetic scene 11, which no default was tuned on); best.ckpt, what
+width 0.5; 300 frames of synthetic scene 11, which no default was tuned on); last.ckpt, what
 ``eposenet-export RUN`` exports, is tested; both heads with the default kernels also answer
 retrieval-refined, as ``eposenet-export --retrieval`` builds it. Prints and writes the table beside the lookup
 baselines, the seed-paired differences, and every model's validation curves against optimiser steps
@@ -51,7 +51,7 @@ def main() -> int:
     errors = {name: seed_errors(out, model.key, protocol, seeds, test) for name, model in models.items()}
     labels = {name: model.label for name, model in models.items()}
     for name in REFINED_VARIANTS:
-        errors[f"{name}_refined"] = refined_errors(out, models[name].key, seeds, test)
+        errors[f"{name}_refined"] = refined_errors(out, models[name].key, seeds, test, protocol.checkpoint)
         labels[f"{name}_refined"] = f"{labels[name]}, retrieval-refined"
         timings[f"{name}_refined"] = timings[name]
     baselines = dict(baseline_rows(train_set, test))

@@ -155,7 +155,8 @@ def pose_to_matrix(t: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 
 def rotation_vector(q: np.ndarray) -> np.ndarray:
-    """Axis times angle [rad] (in [0, pi]) of (w, x, y, z) quaternions [..., 4]: the rotation's tangent vector."""
+    """Axis times angle [rad] (in [0, pi]) of (w, x, y, z) quaternions [..., 4]: the rotation's tangent vector
+    (a rotation just past pi is the one just short of it about the opposite axis)."""
     q = canonical_quaternion(np.asarray(q, dtype=np.float64))
     vector = q[..., 1:]
     norm = np.linalg.norm(vector, axis=-1, keepdims=True)

@@ -7,19 +7,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
 
-from error_vectors import camera_frame_errors, map_frame_errors, rotation_vectors  # noqa: E402
+from error_vectors import camera_frame_errors, map_frame_errors  # noqa: E402
 
 from eposenet_core import geometry  # noqa: E402
 
 TRUTH = geometry.quaternion_from_axis_angle(np.array([1.0, 2.0, 0.5]), 1.1)[None]
 ROLL = geometry.quaternion_from_axis_angle(np.array([0.0, 0.0, 1.0]), 0.3)[None]
-
-
-def test_rotation_vectors_are_axis_times_angle():
-    axis = np.array([0.0, 0.6, 0.8])
-    assert np.allclose(rotation_vectors(geometry.quaternion_from_axis_angle(axis, 2.5)[None]), 2.5 * axis)
-    assert np.allclose(rotation_vectors(np.array([[1.0, 0.0, 0.0, 0.0]])), 0.0)
-    assert np.allclose(rotation_vectors(-geometry.quaternion_from_axis_angle(axis, 0.4)[None]), 0.4 * axis)
 
 
 def test_a_camera_roll_is_a_z_error_in_the_camera_frame_only():

@@ -122,3 +122,5 @@ def test_rotation_vector_is_axis_times_angle_in_radians_for_either_sign():
     assert np.allclose(g.rotation_vector(np.stack([q, -q])), [[0.0, 0.0, np.pi / 6]] * 2)
     assert np.allclose(g.rotation_vector(np.array([1.0, 0.0, 0.0, 0.0])), 0.0)
     assert np.allclose(g.rotation_vector(np.array([0.0, 1.0, 0.0, 0.0])), [np.pi, 0.0, 0.0])
+    axis = np.array([0.0, 0.6, 0.8])
+    assert np.allclose(g.rotation_vector(g.quaternion_from_axis_angle(axis, 2.5)[None]), [2.5 * axis])

@@ -481,11 +481,15 @@ def test_export_fits_a_rule_for_rolled_queries_only_for_a_head_with_a_phase():
     assert database.rolled_fusion is not None and database.rolled_fusion.neighbours >= 1
     # the floor: the lower quartile of the validation frames' nearest similarity among the training frames alone
     training_only = database.first(len(train))
-    _, keys, _ = describe_dataset(dense, val, appearance_offsets=database.query_offsets_deg,
-                                  key_view=database.key_view)
+    regression, keys, phases = describe_dataset(dense, val, appearance_offsets=database.query_offsets_deg,
+                                                key_view=database.key_view)
     nearest = training_only.neighbours(keys, 1)[1][:, 0].astype(np.float64)
     assert database.rolled_min_similarity == pytest.approx(np.quantile(nearest, 0.25))
     assert np.mean(nearest >= database.rolled_min_similarity) >= 0.75
+    # --fusion-weights correlated reaches the fit of the training roll's rule
+    correlated = fit_fusion(training_only, regression, keys, phases, val.positions, val.quaternions,
+                            weights=CORRELATED)[0]
+    assert build_database(dense, train, val, fusion_weights=CORRELATED)[0].fusion == correlated
     assert build_database(dense, train, val, rolled_rule=False)[0].rolled_fusion is None  # --no-rolled-rule
     payload["model_config"] = {**payload["model_config"], "head": "mlp"}
     torch.manual_seed(0)

@@ -1,4 +1,5 @@
-"""How a run picks best.ckpt and its validation frames: a score of both errors, whole held-out sequences."""
+"""How a run picks best.ckpt and its validation frames (a score of both errors, whole held-out sequences),
+and which checkpoint a run folder means."""
 import math
 
 import numpy as np

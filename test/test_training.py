@@ -127,6 +127,9 @@ def test_export_without_the_training_data_says_to_pass_no_retrieval(tmp_path, un
     assert result.returncode == 2 and result.stderr.strip().count("\n") == 0
     assert "--no-retrieval" in result.stderr and not (tmp_path / "model.onnx").exists()
     assert run_command("export", [moved, "-o", tmp_path / "model.onnx", "--no-retrieval"]).returncode == 0
+    result = run_command("export", [moved, "-o", tmp_path / "model.onnx", "--no-retrieval", "--fusion-weights",
+                                    "correlated"])
+    assert result.returncode == 2 and "--fusion-weights shapes the retrieval fusion" in result.stderr
 
 
 def test_eval_gives_the_same_errors_on_the_onnx_file_and_the_checkpoint(tmp_path, uninterrupted):

@@ -61,7 +61,7 @@ def short_run(tmp_path_factory):
 
 
 def test_evaluating_a_run_folder_answers_its_regression_and_writes_every_report(short_run, tmp_path):
-    """A run folder is evaluated from its best checkpoint (the regression: a checkpoint carries no retrieval
+    """A run folder is evaluated from its last checkpoint (the regression: a checkpoint carries no retrieval
     data), and the trainer has learned: the regression's position is below the mean pose's on new frames
     (0.80x when written; 8 epochs are short for this head, hence the loose bound), every report written."""
     out = tmp_path / "eval"

@@ -149,7 +149,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                         help="how the lookup's weights are fitted on the validation frames: 'independent', the "
                         "inverse-variance weight of two independent estimates from their median errors; "
                         "'correlated', the least-squares weight of their error vectors, which gives the lookup "
-                        "nothing where it errs the way the regression does (default: independent; "
+                        "nothing where it errs the regression's way and no less (default: independent; "
                         "docs/retrieval.md#the-fusion-rule)")
     parser.add_argument("--key-view", choices=KEY_VIEWS,
                         help="where appearance keys are taken from: 'square', the resized frame's largest centred "

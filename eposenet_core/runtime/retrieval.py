@@ -455,7 +455,7 @@ def fit_fusion(database: RetrievalDatabase, regression: Prediction, queries: np.
     dozen frames (bench/RESULTS.md, "Retrieval-refined pose"). ``weights`` INDEPENDENT takes the
     inverse-variance weight of two independent estimates, ``m_regression^2 / (m_regression^2 + m_lookup^2)``
     with m the median error of each; CORRELATED the least-squares weight of the error vectors a (regression)
-    and b (lookup), ``sum a.(a - b) / sum |a - b|^2`` over the frames below TRIM_QUANTILE of both errors
+    and b (lookup), ``sum a.(a - b) / sum |a - b|^2`` over the frames at or below TRIM_QUANTILE of both errors
     (orientation errors as rotation vectors), which is 0 where the lookup errs the same way and no less.
     The count and temperature are then chosen by the sum of the fused pose's two medians, each relative to
     the regression's, so neither unit dominates (ties go to fewer neighbours and the lower temperature). The
@@ -508,6 +508,8 @@ def _correlated_weights(regression: Prediction, positions: np.ndarray, quaternio
 def _least_squares_weight(a: np.ndarray, b: np.ndarray) -> float:
     """The w in [0, 1] on the grid that minimises sum |a + w (b - a)|^2 over the frames whose |a| and |b| lie
     at or below TRIM_QUANTILE of their own."""
+    if len(a) == 0:
+        return 0.0
     norm_a, norm_b = np.linalg.norm(a, axis=1), np.linalg.norm(b, axis=1)
     kept = (norm_a <= np.quantile(norm_a, TRIM_QUANTILE)) & (norm_b <= np.quantile(norm_b, TRIM_QUANTILE))
     a, b = a[kept], b[kept]
