@@ -144,6 +144,7 @@ def ekf_figures(errors: np.ndarray, planar: np.ndarray, sigma: np.ndarray, fit: 
         squared = np.sum((norms / variance) ** 2, axis=1)
         out[f"{name} squared / d"] = float(np.mean(squared) / d)
         stated = fit.threshold(name, DEFAULT_LEVEL)  # None: a fit from before the planar thresholds
+        out[f"{name} threshold"] = float("nan") if stated is None else stated  # what docs/node.md tells users to set
         out[f"{name} rejected"] = float("nan") if stated is None else float(np.mean(np.sqrt(squared) > stated))
         out[f"{name} rejected at chi"] = float(np.mean(squared > chi2.ppf(DEFAULT_LEVEL, d)))
     sent = (sigma[:, 0] <= LOCALIZER_DEFAULTS["initialpose_max_position_sigma"]) & (

@@ -6,7 +6,7 @@ lookup's weights; fitted as ``eposenet-export --retrieval`` fits it) on the vali
 rolled queries on them rolled in +/-180 deg; for a model with uncertainty the refined sigma's widening weights
 on the validation frames and its calibration factors on the calibration frames. For each seed's run of
 ``bench/camera_worlds.py`` this script sets each choice beside the one a user who could see the test route
-would make (and beside another choice a user can make: ``--fusion-weights correlated``): best.ckpt beside
+would make (and beside another choice a user can make: ``--fusion-weights independent``): best.ckpt beside
 last.ckpt, the fusion fitted on the test route itself (in-sample: the most the rule can give) beside the one
 fitted on validation, the rolled rule fitted on the ``handheld`` route's rolled frames, the widening weights
 and factors fitted on the test route; with the test errors (or, for sigma, the test coverage and likelihood)
@@ -41,7 +41,7 @@ from eposenet_core.runtime.disagreement import calibrated_widening, fit_widening
 from eposenet_core.runtime.checkpoint import load_checkpoint, resolve_checkpoint  # noqa: E402
 from eposenet_core.runtime.model_files import load_torch_model  # noqa: E402
 from eposenet_core.runtime.named_outputs import LOOKUP, REFINED, REGRESSION, NamedOutputModel  # noqa: E402
-from eposenet_core.runtime.retrieval import APPEARANCE, CORRELATED, INDEPENDENT, fit_fusion  # noqa: E402
+from eposenet_core.runtime.retrieval import APPEARANCE, DEFAULT_FUSION_WEIGHTS, INDEPENDENT, fit_fusion  # noqa: E402
 from eposenet_core.runtime.uncertainty import DEFAULT_LEVEL, chi3_radius, coverage, gaussian_nll  # noqa: E402
 from eposenet_core.runtime.vocabulary import Prediction  # noqa: E402
 
@@ -50,10 +50,12 @@ CHOICES = (("last_val", "last.ckpt, fusion fitted on validation (what the export
            ("last_test", "last.ckpt, fusion fitted on the test route"),
            ("best_val", "best.ckpt, fusion fitted on validation"),
            ("best_test", "best.ckpt, fusion fitted on the test route"),
-           ("correlated_val", "last.ckpt, correlated weights fitted on validation (`--fusion-weights correlated`)"),
-           ("correlated_test", "last.ckpt, correlated weights fitted on the test route"))
+           ("independent_val", "last.ckpt, independent weights fitted on validation (`--fusion-weights "
+            "independent`)"),
+           ("independent_test", "last.ckpt, independent weights fitted on the test route"))
 # (row key prefix, checkpoint, how the fusion's weights are fitted)
-BUILDS = (("last", "last", INDEPENDENT), ("best", "best", INDEPENDENT), ("correlated", "last", CORRELATED))
+BUILDS = (("last", "last", DEFAULT_FUSION_WEIGHTS), ("best", "best", DEFAULT_FUSION_WEIGHTS),
+          ("independent", "last", INDEPENDENT))
 
 
 def answers(run: Path, test: SevenScenesDataset) -> Dict[str, Dict]:
@@ -202,7 +204,7 @@ def main() -> int:
     findings, figures = [], {}
     for a, b, claim in (("last_val", "last_test", "fusion fitted on validation minus fitted on the test route"),
                         ("last_val", "best_val", "last.ckpt minus best.ckpt, fusion fitted on validation"),
-                        ("correlated_val", "last_val", "correlated minus independent weights, last.ckpt, fitted on "
+                        ("independent_val", "last_val", "independent minus correlated weights, last.ckpt, fitted on "
                          "validation")):
         line, figures[f"{a}_minus_{b}"] = compare(claim, published[a], published[b], paired_seeds=True)
         findings.append(line)

@@ -24,6 +24,7 @@ from eposenet_core.runtime.onnx_runner import OnnxPoseModel
 from eposenet_core.runtime.retrieval import (
     APPEARANCE,
     CORRELATED,
+    INDEPENDENT,
     KEY_VIEWS,
     RETRIEVAL_KEY,
     Fusion,
@@ -210,7 +211,8 @@ def test_fit_fusion_weighs_regression_and_lookup_by_their_validation_errors():
     identity = np.tile([1.0, 0.0, 0.0, 0.0], (5, 1))
     database = RetrievalDatabase.build(np.eye(5), np.zeros(5), truth + [0.5, 0.0, 0.0], identity)
     regression = Prediction(truth - [1.0, 0.0, 0.0], identity)
-    fusion, report = fit_fusion(database, regression, np.eye(5), np.zeros(5), truth, identity, neighbour_choices=(1,))
+    fusion, report = fit_fusion(database, regression, np.eye(5), np.zeros(5), truth, identity, neighbour_choices=(1,),
+                                weights=INDEPENDENT)
     assert (fusion.neighbours, fusion.position_weight, fusion.orientation_weight) == (1, 0.8, 0.0)
     assert abs(report["fused_position_m"] - 0.2) < 1e-6
 
@@ -233,17 +235,19 @@ def test_fit_fusion_keeps_its_weights_where_they_do_not_beat_the_regression():
     fell back to the regression alone there (weights 0) switched on a few dozen frames' noise
     (docs/retrieval.md, "The fusion rule")."""
     database, regression, truth, truth_q = same_way_errors()
-    fusion, report = fit_fusion(database, regression, np.eye(5), np.zeros(5), truth, truth_q, neighbour_choices=(1,))
+    fusion, report = fit_fusion(database, regression, np.eye(5), np.zeros(5), truth, truth_q, neighbour_choices=(1,),
+                                weights=INDEPENDENT)
     assert (fusion.position_weight, fusion.orientation_weight) == (0.4, 0.4)
     assert abs(report["fused_position_m"] - 1.08) < 1e-6 and abs(report["fused_orientation_deg"] - 10.8) < 1e-6
     assert abs(report["regression_position_m"] - 1.0) < 1e-6
 
 
 def test_correlated_fusion_weights_follow_the_direction_of_the_errors():
-    """The cases above with weights=CORRELATED: a lookup erring the regression's way (1.2 m and 12 deg beyond
-    its 1 m and 10 deg) gets nothing, where the independent rule gave it 0.4; one erring the other way (+0.5 m
-    against -1 m) gets sum a.(a - b) / sum |a - b|^2 = 1.5 / 2.25 = 0.67, 0.7 on the grid, and the fused pose
-    errs 0.05 m; a frame whose lookup is 40 m off (above TRIM_QUANTILE) does not move the weight."""
+    """The cases above with weights=CORRELATED (the default): a lookup erring the regression's way (1.2 m and
+    12 deg beyond its 1 m and 10 deg) gets nothing, where the independent rule gave it 0.4; one erring the
+    other way (+0.5 m against -1 m) gets sum a.(a - b) / sum |a - b|^2 = 1.5 / 2.25 = 0.67, 0.7 on the grid,
+    and the fused pose errs 0.05 m; a frame whose lookup is 40 m off (above TRIM_QUANTILE) does not move the
+    weight."""
     database, regression, truth, truth_q = same_way_errors()
     fusion, report = fit_fusion(database, regression, np.eye(5), np.zeros(5), truth, truth_q, neighbour_choices=(1,),
                                 weights=CORRELATED)
@@ -259,7 +263,7 @@ def test_correlated_fusion_weights_follow_the_direction_of_the_errors():
                                 neighbour_choices=(1,), weights=CORRELATED)
     assert (fusion.position_weight, fusion.orientation_weight) == (0.7, 0.0)
     assert abs(report["fused_position_m"] - 0.05) < 1e-6
-    with pytest.raises(ValueError, match="fusion weights must be one of independent, correlated"):
+    with pytest.raises(ValueError, match="fusion weights must be one of correlated, independent"):
         fit_fusion(database, regression, np.eye(10), np.zeros(10), truth, identity, weights="median")
 
 
@@ -486,10 +490,10 @@ def test_export_fits_a_rule_for_rolled_queries_only_for_a_head_with_a_phase():
     nearest = training_only.neighbours(keys, 1)[1][:, 0].astype(np.float64)
     assert database.rolled_min_similarity == pytest.approx(np.quantile(nearest, 0.25))
     assert np.mean(nearest >= database.rolled_min_similarity) >= 0.75
-    # --fusion-weights correlated reaches the fit of the training roll's rule
-    correlated = fit_fusion(training_only, regression, keys, phases, val.positions, val.quaternions,
-                            weights=CORRELATED)[0]
-    assert build_database(dense, train, val, fusion_weights=CORRELATED)[0].fusion == correlated
+    # --fusion-weights reaches the fit of the training roll's rule (independent: the default is correlated)
+    independent = fit_fusion(training_only, regression, keys, phases, val.positions, val.quaternions,
+                             weights=INDEPENDENT)[0]
+    assert build_database(dense, train, val, fusion_weights=INDEPENDENT)[0].fusion == independent
     assert build_database(dense, train, val, rolled_rule=False)[0].rolled_fusion is None  # --no-rolled-rule
     payload["model_config"] = {**payload["model_config"], "head": "mlp"}
     torch.manual_seed(0)

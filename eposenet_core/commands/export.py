@@ -27,8 +27,8 @@ from .common import run_cli
 from ..runtime.model_files import TorchPoseModel, export_metadata, model_from_checkpoint, save_onnx, save_torchscript
 from ..runtime.loader import describe_model, load_pose_model
 from ..runtime.vocabulary import DESCRIPTOR_OUTPUT, PHASE_OUTPUT, names_of_outputs
-from ..runtime.retrieval import (APPEARANCE, FUSION_WEIGHTS, INDEPENDENT, KEY_KINDS, KEY_VIEWS, LEARNED,
-                                 SQUARE_VIEW)
+from ..runtime.retrieval import (APPEARANCE, DEFAULT_FUSION_WEIGHTS, FUSION_WEIGHTS, KEY_KINDS, KEY_VIEWS,
+                                 LEARNED, SQUARE_VIEW)
 from ..evaluation.training_descriptors import build_database
 from ..evaluation.geometric_inference import calibrate_map
 from ..evaluation.map_building import PLACEMENTS, build_map
@@ -48,7 +48,7 @@ WRITERS = {"onnx": save_onnx, "torchscript": save_torchscript}
 
 def run_database(payload: Dict[str, Any], model, preprocessing, keys: str = APPEARANCE,
                  rolled_rule: bool = True, key_view: str = SQUARE_VIEW,
-                 fusion_weights: str = INDEPENDENT) -> Tuple[TorchPoseModel, Any]:
+                 fusion_weights: str = DEFAULT_FUSION_WEIGHTS) -> Tuple[TorchPoseModel, Any]:
     """The dense model of the run behind ``payload`` with its retrieval database (of ``keys``, with a rule for
     rolled queries unless ``rolled_rule`` is false, weights by ``fusion_weights``), and the run's splits it was
     built from."""
@@ -146,11 +146,11 @@ def main(argv: Optional[List[str]] = None) -> int:
                         "--no-rolled-rule keeps one rule, whose tail is a little shorter on a camera that never "
                         "rolls; docs/retrieval.md#the-fusion-rule)")
     parser.add_argument("--fusion-weights", choices=FUSION_WEIGHTS,
-                        help="how the lookup's weights are fitted on the validation frames: 'independent', the "
-                        "inverse-variance weight of two independent estimates from their median errors; "
-                        "'correlated', the least-squares weight of their error vectors, which gives the lookup "
-                        "nothing where it errs the regression's way and no less (default: independent; "
-                        "docs/retrieval.md#the-fusion-rule)")
+                        help="how the lookup's weights are fitted on the validation frames: 'correlated', the "
+                        "least-squares weight of the regression's and the lookup's error vectors, which gives the "
+                        "lookup nothing where it errs the regression's way and no less; 'independent', the "
+                        "inverse-variance weight of two independent estimates from their median errors, the "
+                        "default until 2026-12-23 (default: correlated; docs/retrieval.md#the-fusion-rule)")
     parser.add_argument("--key-view", choices=KEY_VIEWS,
                         help="where appearance keys are taken from: 'square', the resized frame's largest centred "
                         "square; 'crop', the network's input crop, as files before format 5 (default: square; "
@@ -187,7 +187,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     if (args.intrinsics is not None or args.map_points != "auto" or args.depth_topic) and not args.map:
         raise ValueError("--intrinsics, --map-points and --depth-topic describe the localization map; they need --map")
     dense, splits = (run_database(payload, model, preprocessing, args.retrieval_keys or APPEARANCE, args.rolled_rule,
-                                  args.key_view or SQUARE_VIEW, args.fusion_weights or INDEPENDENT)
+                                  args.key_view or SQUARE_VIEW, args.fusion_weights or DEFAULT_FUSION_WEIGHTS)
                      if args.retrieval else (None, None))
     retrieval = None if dense is None else dense.retrieval
     if args.depth_topic:

@@ -16,7 +16,7 @@ from ..geometry import planar_error
 from .inference import describe_dataset
 from ..runtime.named_outputs import NamedOutputModel
 from ..runtime.disagreement import SigmaWidening, calibrated_widening, disagreement, fit_widening
-from ..runtime.retrieval import (APPEARANCE, INDEPENDENT, ROLLED_DEG, SQUARE_VIEW, Fusion, RetrievalDatabase,
+from ..runtime.retrieval import (APPEARANCE, DEFAULT_FUSION_WEIGHTS, ROLLED_DEG, SQUARE_VIEW, Fusion, RetrievalDatabase,
                                  fit_fusion, fuse_each)
 from ..runtime.vocabulary import Prediction
 
@@ -33,7 +33,7 @@ def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset
                    batch_size: int = 32, rolled_rule: bool = True, key_view: str = SQUARE_VIEW,
                    floor_quantile: Optional[float] = ROLLED_SIMILARITY_QUANTILE,
                    calibration: Optional[PoseDataset] = None,
-                   fusion_weights: str = INDEPENDENT) -> Tuple[RetrievalDatabase, Dict[str, float]]:
+                   fusion_weights: str = DEFAULT_FUSION_WEIGHTS) -> Tuple[RetrievalDatabase, Dict[str, float]]:
     """(database of ``keys``, validation medians of the regression and of the fitted fusion, whose weights
     follow ``fusion_weights``, see runtime/retrieval.py's fit_fusion); with
     ``rolled_rule`` and a head with a roll phase, the rule of rolled queries too, with the similarity floor
@@ -131,7 +131,7 @@ class RolledValidation:
 
 
 def fitted_rolled_fusion(database: RetrievalDatabase, rolled: RolledValidation,
-                         val: PoseDataset, weights: str = INDEPENDENT) -> Optional[Fusion]:
+                         val: PoseDataset, weights: str = DEFAULT_FUSION_WEIGHTS) -> Optional[Fusion]:
     """The rule of queries rolled past ROLLED_DEG from a nearest frame alike enough, fitted on the ``rolled``
     validation frames that end up so; None with too few of them.
 

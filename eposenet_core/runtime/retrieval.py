@@ -40,11 +40,12 @@ NEIGHBOUR_CHOICES = (1, 2, 4, 8, 16)
 # softmax temperatures of the neighbours' weights (cosine similarity units); 0: their plain mean
 TEMPERATURE_CHOICES = (0.0, 0.005, 0.01, 0.02, 0.05)
 WEIGHT_GRID = np.round(np.linspace(0.0, 1.0, 11), 2)
-# how fit_fusion sets the lookup's weights from the held-out frames' errors: as for two independent estimates
-# (a ratio of medians), or the least-squares weight of the two error vectors with their correlation
-# (docs/retrieval.md, "The fusion rule")
+# how fit_fusion sets the lookup's weights from the held-out frames' errors: the least-squares weight of the two
+# error vectors with their correlation (the default), or as for two independent estimates (a ratio of medians,
+# the default until 2026-12-23; docs/retrieval.md, "The fusion rule")
 INDEPENDENT, CORRELATED = "independent", "correlated"
-FUSION_WEIGHTS = (INDEPENDENT, CORRELATED)
+FUSION_WEIGHTS = (CORRELATED, INDEPENDENT)
+DEFAULT_FUSION_WEIGHTS = CORRELATED
 # the correlated weights leave out the frames whose regression or lookup error lies above this quantile of its
 # own: a wrong match metres away would otherwise set the weight of every frame
 TRIM_QUANTILE = 0.9
@@ -447,16 +448,17 @@ def fit_fusion(database: RetrievalDatabase, regression: Prediction, queries: np.
                positions_gt: np.ndarray, quaternions_gt: np.ndarray,
                neighbour_choices: Sequence[int] = NEIGHBOUR_CHOICES,
                temperature_choices: Sequence[float] = TEMPERATURE_CHOICES,
-               weights: str = INDEPENDENT) -> Tuple[Fusion, Dict[str, float]]:
+               weights: str = DEFAULT_FUSION_WEIGHTS) -> Tuple[Fusion, Dict[str, float]]:
     """The fusion rule that best answers held-out frames, and its validation medians.
 
     For each neighbour count and temperature the weights come from the frames' errors in one closed form,
     rounded to the weight grid: choosing them by the fused median over a grid followed the noise of a few
     dozen frames (bench/RESULTS.md, "Retrieval-refined pose"). ``weights`` INDEPENDENT takes the
     inverse-variance weight of two independent estimates, ``m_regression^2 / (m_regression^2 + m_lookup^2)``
-    with m the median error of each; CORRELATED the least-squares weight of the error vectors a (regression)
-    and b (lookup), ``sum a.(a - b) / sum |a - b|^2`` over the frames at or below TRIM_QUANTILE of both errors
-    (orientation errors as rotation vectors), which is 0 where the lookup errs the same way and no less.
+    with m the median error of each; CORRELATED (the default) the least-squares weight of the error vectors a
+    (regression) and b (lookup), ``sum a.(a - b) / sum |a - b|^2`` over the frames at or below TRIM_QUANTILE
+    of both errors (orientation errors as rotation vectors), which is 0 where the lookup errs the same way and
+    no less.
     The count and temperature are then chosen by the sum of the fused pose's two medians, each relative to
     the regression's, so neither unit dominates (ties go to fewer neighbours and the lower temperature). The
     weights stand even where no pair beats the regression on these frames: falling back to the regression
@@ -507,12 +509,14 @@ def _correlated_weights(regression: Prediction, positions: np.ndarray, quaternio
 
 def _least_squares_weight(a: np.ndarray, b: np.ndarray) -> float:
     """The w in [0, 1] on the grid that minimises sum |a + w (b - a)|^2 over the frames whose |a| and |b| lie
-    at or below TRIM_QUANTILE of their own."""
+    at or below TRIM_QUANTILE of their own (over every frame where none does: a handful of frames can trim
+    each other away)."""
     if len(a) == 0:
         return 0.0
     norm_a, norm_b = np.linalg.norm(a, axis=1), np.linalg.norm(b, axis=1)
     kept = (norm_a <= np.quantile(norm_a, TRIM_QUANTILE)) & (norm_b <= np.quantile(norm_b, TRIM_QUANTILE))
-    a, b = a[kept], b[kept]
+    if kept.any():
+        a, b = a[kept], b[kept]
     spread = float(np.sum((a - b) ** 2))
     weight = float(np.sum(a * (a - b))) / spread if spread > 0 else 0.0
     return _on_grid(min(max(weight, 0.0), 1.0))
