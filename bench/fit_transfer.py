@@ -18,7 +18,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
@@ -38,7 +38,7 @@ from eposenet_core.evaluation.inference import describe_dataset, predict_variant
 from eposenet_core.evaluation.metrics import PoseErrors  # noqa: E402
 from eposenet_core.evaluation.training_descriptors import MIN_ROLLED_FRAMES, build_database, refined_terms  # noqa: E402
 from eposenet_core.runtime.disagreement import calibrated_widening, fit_widening  # noqa: E402
-from eposenet_core.runtime.checkpoint import load_checkpoint, resolve_checkpoint  # noqa: E402
+from eposenet_core.runtime.checkpoint import load_checkpoint  # noqa: E402
 from eposenet_core.runtime.model_files import load_torch_model  # noqa: E402
 from eposenet_core.runtime.named_outputs import LOOKUP, REFINED, REGRESSION, NamedOutputModel  # noqa: E402
 from eposenet_core.runtime.retrieval import APPEARANCE, DEFAULT_FUSION_WEIGHTS, INDEPENDENT, fit_fusion  # noqa: E402
@@ -56,13 +56,16 @@ CHOICES = (("last_val", "last.ckpt, fusion fitted on validation (what the export
 # (row key prefix, checkpoint, how the fusion's weights are fitted)
 BUILDS = (("last", "last", DEFAULT_FUSION_WEIGHTS), ("best", "best", DEFAULT_FUSION_WEIGHTS),
           ("independent", "last", INDEPENDENT))
+SHIPPED = "last"  # the build a run folder exports with the default options
 
 
-def answers(run: Path, test: SevenScenesDataset) -> Dict[str, Dict]:
+def answers(run: Path, test: SevenScenesDataset) -> Tuple[Dict[str, Dict], NamedOutputModel]:
     """Per checkpoint and fusion choice (BUILDS), the test errors of the published pose (and of the regression
-    and the thumbnail-key lookup), and the fusion each choice took."""
+    and the thumbnail-key lookup), and the fusion each choice took; and the model the export ships (last.ckpt
+    with the database it builds, appearance keys, its fusion the one fitted on validation)."""
     splits = load_splits(run_options(load_checkpoint(run)))
     out: Dict[str, Dict] = {}
+    shipped = None
     for prefix, checkpoint, weights in BUILDS:
         model = load_torch_model(run / f"{checkpoint}.ckpt")
         model.retrieval, _ = build_database(model, splits.train, splits.val, APPEARANCE,
@@ -71,21 +74,17 @@ def answers(run: Path, test: SevenScenesDataset) -> Dict[str, Dict]:
         regression, keys, phases = describe_dataset(model, test, appearance_offsets=database.query_offsets_deg)
         on_test, _ = fit_fusion(database, regression, keys, phases, test.positions, test.quaternions,
                                 weights=weights)
-        for fitted, fusion in (("val", database.fusion), ("test", on_test)):
+        on_validation = database.fusion
+        for fitted, fusion in (("val", on_validation), ("test", on_test)):
             database.fusion = fusion
             variants = predict_variants_dataset(model, test)
             errors = {k: PoseErrors.between(variants[k].position, variants[k].quaternion, test.positions,
                                             test.quaternions) for k in (REFINED, REGRESSION, LOOKUP)}
             out[f"{prefix}_{fitted}"] = {"errors": errors, "fusion": fusion.to_dict()}
-    return out
-
-
-def shipped_model(run: Path) -> NamedOutputModel:
-    """The checkpoint the export takes from the run folder, with the database it builds (appearance keys)."""
-    splits = load_splits(run_options(load_checkpoint(run)))
-    model = load_torch_model(resolve_checkpoint(run))
-    model.retrieval, _ = build_database(model, splits.train, splits.val, APPEARANCE, calibration=splits.calibration)
-    return model
+        database.fusion = on_validation
+        if prefix == SHIPPED:
+            shipped = model
+    return out, shipped
 
 
 def rolled_transfer(model: NamedOutputModel, handheld: SevenScenesDataset) -> Optional[Dict[str, PoseErrors]]:
@@ -188,7 +187,7 @@ def main() -> int:
         return 1
     test = SevenScenesDataset(out / "data" / args.condition, "test")
     train_set = SevenScenesDataset(out / "data" / "mapping", "train")
-    per_run = [answers(run, test) for run in runs]
+    per_run, models = (list(built) for built in zip(*[answers(run, test) for run in runs]))
     published = {key: stacked([r[key]["errors"][REFINED] for r in per_run]) for key, _ in CHOICES}
     lookup16 = nearest_neighbour_errors(train_set, test)
     lines = ["| choice | published pose | regression | thumbnail-key lookup | fusion per seed |",
@@ -208,7 +207,6 @@ def main() -> int:
                          "validation")):
         line, figures[f"{a}_minus_{b}"] = compare(claim, published[a], published[b], paired_seeds=True)
         findings.append(line)
-    models = [shipped_model(run) for run in runs]
     rolled = [rolled_transfer(model, SevenScenesDataset(out / "data" / "handheld", "test")) for model in models]
     if all(r is not None for r in rolled):
         line, figures["rolled_shipped_minus_on_test"] = compare(
