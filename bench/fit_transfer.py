@@ -10,7 +10,8 @@ would make (and beside another choice a user can make: ``--fusion-weights indepe
 last.ckpt, the fusion fitted on the test route itself (in-sample: the most the rule can give) beside the one
 fitted on validation, the rolled rule fitted on the ``handheld`` route's rolled frames, the widening weights
 and factors fitted on the test route; with the test errors (or, for sigma, the test coverage and likelihood)
-of each and the difference, 95% intervals paired by seed. Run ``bench/camera_worlds.py --world W`` (with the
+of each and the difference, 95% intervals paired by seed; and the refined sigma calibrated per sigma bin
+(``eposenet-export --sigma-bins``) beside the one factor per axis the export ships. Run ``bench/camera_worlds.py --world W`` (with the
 same ``--recipe``, ``--epochs`` and ``--mapping-frames``) first: it renders the data and trains the runs.
 """
 from __future__ import annotations
@@ -23,7 +24,7 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from camera_worlds import MAPPING_FRAMES, RECIPES, run_dir, world_name  # noqa: E402
+from camera_worlds import MAPPING_FRAMES, RECIPES, ekf_figures, run_dir, world_name  # noqa: E402
 from common import save_json  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
 from retrieval import stacked  # noqa: E402
@@ -57,6 +58,7 @@ CHOICES = (("last_val", "last.ckpt, fusion fitted on validation (what the export
 BUILDS = (("last", "last", DEFAULT_FUSION_WEIGHTS), ("best", "best", DEFAULT_FUSION_WEIGHTS),
           ("independent", "last", INDEPENDENT))
 SHIPPED = "last"  # the build a run folder exports with the default options
+SIGMA_BINS = 3  # the bins set beside the shipped one-factor calibration: thirds, as the confident third is
 
 
 def answers(run: Path, test: SevenScenesDataset) -> Tuple[Dict[str, Dict], NamedOutputModel]:
@@ -139,6 +141,58 @@ def sigma_transfer(model: NamedOutputModel, test: SevenScenesDataset) -> Optiona
                         fitted_on_test.orientation_weight]}
 
 
+def binned_transfer(model: NamedOutputModel, run: Path, test: SevenScenesDataset) -> Optional[Dict[str, Dict]]:
+    """For a run with uncertainty, the test route's figures with the refined sigma the export ships (one factor
+    per axis) and with the same widening calibrated per SIGMA_BINS bins on the same calibration frames
+    (``eposenet-export --sigma-bins``): the 95%-ball coverage per axis, of all frames and of the most
+    confident third, and what robot_localization and AMCL meet (camera_worlds.ekf_figures); None without."""
+    database, shipped = model.retrieval, model.retrieval.widening
+    splits = load_splits(run_options(load_checkpoint(run)))
+    if shipped is None or splits.calibration is None:
+        return None
+    regression, keys, phases = describe_dataset(model, splits.calibration,
+                                                appearance_offsets=database.query_offsets_deg)
+    terms = refined_terms(database.first(len(splits.train)), regression, keys, phases,
+                          (splits.calibration.positions, splits.calibration.quaternions))
+    binned = calibrated_widening(shipped, regression.sigma, *terms, bins=SIGMA_BINS)
+    regression, keys, phases = describe_dataset(model, test, appearance_offsets=database.query_offsets_deg)
+    spread, errors, unlike, planar = refined_terms(database, regression, keys, phases,
+                                                   (test.positions, test.quaternions))
+    out = {}
+    for name, widening in (("one factor", shipped), (f"{SIGMA_BINS} bins", binned)):
+        sigma = widening.widened(regression.sigma, spread, unlike)
+        figures = ekf_figures(errors, planar, sigma, widening.covariance)
+        for axis, label in enumerate(("position", "orientation")):
+            confident = sigma[:, axis] <= np.quantile(sigma[:, axis], 1 / 3)
+            figures[f"{label} 95% ball"] = coverage(errors[:, axis], sigma[:, axis], chi3_radius(DEFAULT_LEVEL))
+            figures[f"{label} confident third"] = coverage(errors[confident, axis], sigma[confident, axis],
+                                                           chi3_radius(DEFAULT_LEVEL))
+        figures["position factors"] = list(widening.bins[0].factors) if widening.bins else [widening.position_factor]
+        out[name] = figures
+    return out
+
+
+def binned_table(binned: List[Dict[str, Dict]]) -> List[str]:
+    """:func:`binned_transfer`'s figures per seed and calibration."""
+    lines = ["", f"The refined sigma calibrated with one factor per axis (what the export ships) and per {SIGMA_BINS} "
+             f"bins of its uncalibrated value (`--sigma-bins {SIGMA_BINS}`, on the same calibration frames), per "
+             "seed, on the test route: 95%-ball coverage of all frames and of the most confident third (position / "
+             "orientation; target 0.95), the share robot_localization rejects at the threshold the model states "
+             "for 95% (6-D; x, y, yaw; target 0.05 +/- 0.03), squared Mahalanobis distance over d under the "
+             "variance-matched covariance (target 0.7-1.5), the AMCL seeds inside 3 sigma (target 0.99) and the "
+             "position factors, lowest bin first:", "",
+             "| seed | calibration | 95% ball | confident third | rejected 6-D / planar | squared / d, 6-D / planar "
+             "| seeds inside 3 sigma | position factors |", "|---|---|---|---|---|---|---|---|"]
+    for seed, figures in enumerate(binned):
+        for name, f in figures.items():
+            lines.append(f"| {seed} | {name} | {f['position 95% ball']:.2f} / {f['orientation 95% ball']:.2f} | "
+                         f"{f['position confident third']:.2f} / {f['orientation confident third']:.2f} | "
+                         f"{f['pose rejected']:.2f} / {f['planar rejected']:.2f} | {f['pose squared / d']:.2f} / "
+                         f"{f['planar squared / d']:.2f} | {f['seeds inside 3 sigma']:.2f} | "
+                         + "/".join(f"{v:.2f}" for v in f["position factors"]) + " |")
+    return lines
+
+
 def sigma_table(sigmas: List[Dict[str, List[float]]]) -> List[str]:
     """The refined sigma's choices per seed, as :func:`sigma_transfer` measured them."""
     lines = ["", "The refined pose's sigma, per seed: the test route's coverage of the 95% ball with the factors "
@@ -218,7 +272,9 @@ def main() -> int:
         findings.append(f"- the rolled rule: {sum(r is None for r in rolled)} of {len(runs)} seeds fitted none of "
                         f"their own or too few handheld frames take it, so there is no comparison")
     sigmas = [sigma_transfer(model, test) for model in models]
+    binned = [binned_transfer(model, run, test) for model, run in zip(models, runs)]
     sigma_lines = [] if any(s is None for s in sigmas) else sigma_table(sigmas)
+    sigma_lines += [] if any(b is None for b in binned) else binned_table(binned)
     splits = load_splits(run_options(load_checkpoint(runs[0])))
     body = "\n".join([
         f"## Do the export's choices transfer to a new route? World `{args.world}`, condition `{args.condition}`, "
@@ -240,7 +296,7 @@ def main() -> int:
         f"_e{args.epochs}" if args.epochs else "")
     write_section(name, body)
     save_json(name, {
-        "sigma": sigmas, "intervals": figures,
+        "sigma": sigmas, "binned": binned, "intervals": figures,
         "fusions": {key: [r[key]["fusion"] for r in per_run] for key, _ in CHOICES},
         "means": {key: [mean_std(v[0])[0], mean_std(v[1])[0]] for key, v in published.items()},
         # per seed (m, deg), so that later sections can pool paired differences over worlds

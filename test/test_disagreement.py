@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from eposenet_core.runtime.disagreement import SigmaWidening, disagreement, fit_widening
-from eposenet_core.runtime.retrieval import (COVARIANCE_FORMAT, DATABASE_FORMAT, FLOOR_FORMAT, SQUARE_FORMAT, Fusion,
-                                             RetrievalDatabase)
-from eposenet_core.runtime.uncertainty import CovarianceFit, chi3_radius, coverage, gaussian_nll
+from eposenet_core.runtime.retrieval import (COVARIANCE_FORMAT, DATABASE_FORMAT, FLOOR_FORMAT, PLANAR_FORMAT,
+                                             SQUARE_FORMAT, Fusion, RetrievalDatabase)
+from eposenet_core.runtime.uncertainty import CovarianceFit, SigmaBins, chi3_radius, coverage, gaussian_nll
 from eposenet_core.runtime.vocabulary import Prediction
 
 
@@ -92,6 +92,40 @@ def test_export_calibrates_the_widening_on_the_calibration_frames_and_keys_them_
                                                   (calibration.positions, calibration.quaternions)))
     assert database.widening.position_factor == pytest.approx(expected.position_factor, rel=1e-6)
     assert database.widening.position_factor != pytest.approx(plain.widening.position_factor, rel=1e-3)
+
+
+def test_export_calibrates_sigma_bins_on_the_calibration_frames_and_refuses_what_it_cannot_bin():
+    """build_database with sigma bins: the bins are those the calibration frames' own terms give; more bins
+    than the calibration frames fill, or a model without sigma, is a ValueError that says so."""
+    from conftest import tiny_payload
+
+    from eposenet_core.data.datasets.base import calibration_split, held_out_split
+    from eposenet_core.data.datasets.synthetic import SyntheticDataset
+    from eposenet_core.data.synthetic_scene import SyntheticSpec
+    from eposenet_core.evaluation.inference import describe_dataset
+    from eposenet_core.evaluation.training_descriptors import build_database, refined_terms
+    from eposenet_core.runtime.disagreement import calibrated_widening
+    from eposenet_core.runtime.model_files import TorchPoseModel, model_from_checkpoint
+
+    model, preprocessing = model_from_checkpoint(tiny_payload(uncertainty=True))
+    dense = TorchPoseModel(model.export(), preprocessing, {})
+    train, val = held_out_split(SyntheticDataset(SyntheticSpec(seed=4, width=48, height=36, train_frames=110),
+                                                 "train"), 0.2)
+    train, calibration = calibration_split(train, 40)
+    database, _ = build_database(dense, train, val, rolled_rule=False, calibration=calibration, sigma_bins=2)
+    regression, keys, phases = describe_dataset(dense, calibration, appearance_offsets=database.query_offsets_deg,
+                                                key_view=database.key_view)
+    expected = calibrated_widening(database.widening, regression.sigma,
+                                   *refined_terms(database.first(len(train)), regression, keys, phases,
+                                                  (calibration.positions, calibration.quaternions)), bins=2)
+    assert database.widening.bins is not None and database.widening.bins == expected.bins
+    frames, smallest = len(calibration), len(calibration) // 3
+    with pytest.raises(ValueError, match=f"{frames} calibration frames leave {smallest} in the smallest of 3"):
+        build_database(dense, train, val, rolled_rule=False, calibration=calibration, sigma_bins=3)
+    certain, _ = model_from_checkpoint(tiny_payload())
+    with pytest.raises(ValueError, match="this model predicts none"):
+        build_database(TorchPoseModel(certain.export(), preprocessing, {}), train, val, rolled_rule=False,
+                       calibration=calibration, sigma_bins=2)
 
 
 def test_weights_fitted_on_rolled_frames_too_cover_them_and_factors_from_the_plain_keep_their_level():
@@ -218,7 +252,17 @@ def test_the_widening_survives_the_file_and_a_broken_one_is_refused():
     database.widening = replace(database.widening, covariance=planar)
     assert RetrievalDatabase.from_text(database.to_text()).widening.covariance == planar
     with np.load(io.BytesIO(base64.b64decode(database.to_text()))) as stored:  # nodes before the planar fit
-        assert int(stored["format"]) == DATABASE_FORMAT > FLOOR_FORMAT
+        assert int(stored["format"]) == PLANAR_FORMAT > FLOOR_FORMAT
+    bins = (SigmaBins((0.1, 0.3), (1.4, 0.9, 0.6)), SigmaBins((0.02, 0.05), (0.3, 0.2, 0.25)))
+    database.widening = replace(database.widening, bins=bins)
+    read = RetrievalDatabase.from_text(database.to_text()).widening
+    assert read.bins == bins and read == database.widening
+    with np.load(io.BytesIO(base64.b64decode(database.to_text()))) as stored:  # nodes before the bins
+        assert int(stored["format"]) == DATABASE_FORMAT > PLANAR_FORMAT
+    assert database.widening.to_dict()["bins"][0] == {"edges": (0.1, 0.3), "factors": (1.4, 0.9, 0.6)}
+    for broken in ([0.3, 0.1, 1.0, 1.0, 1.0], [0.1, 1.0, 0.0], [0.1, 0.2, 1.0, 1.0]):
+        with pytest.raises(ValueError, match="ascending edges and finite positive factors"):
+            SigmaBins.from_array(broken)
     database.widening = replace(database.widening, covariance=fit)
     assert database.widening.to_dict()["covariance"]["variance_ratio"] == [1.5, 0.7]
     # eight numbers: written before the covariance fits, which it then lacks
@@ -229,3 +273,46 @@ def test_the_widening_survives_the_file_and_a_broken_one_is_refused():
     for broken in ([-1.0, 1.0, 1.0, 1.0, 37, 0.95], [1.0, 1.0, 0.0, 1.0, 37, 0.95], [np.nan, 1.0, 1.0, 1.0, 37, 0.95]):
         with pytest.raises(ValueError, match="not finite and positive"):
             SigmaWidening.from_array(np.array(broken))
+
+
+def test_a_factor_per_sigma_bin_covers_each_bin_where_one_factor_covers_only_the_whole():
+    """Errors that grow less than the scale does (twice the scale's unit in the lower half, half of it in the
+    upper): one factor puts 95% of all frames inside the 95% ball but under-covers the most confident half and
+    over-covers the rest; a factor per half covers each at 95%, and the widened sigma carries them."""
+    from eposenet_core.runtime.disagreement import calibrated_widening
+
+    rng = np.random.default_rng(5)
+    frames = 4000
+    sigma = np.stack([rng.uniform(0.1, 1.0, frames), rng.uniform(0.03, 0.08, frames)], axis=1)
+    spread = np.zeros((frames, 2))
+    scale = np.where(sigma[:, 0] < 0.55, 2.0, 0.5) * sigma[:, 0]
+    errors = np.stack([gaussian_errors(scale, rng), gaussian_errors(sigma[:, 1], rng)], axis=1)
+    fresh = np.stack([gaussian_errors(scale, rng), gaussian_errors(sigma[:, 1], rng)], axis=1)
+    radius = chi3_radius(0.95)
+    one = calibrated_widening(SigmaWidening(0.0, 0.0, 1.0, 1.0, 0), sigma, spread, errors)
+    binned = calibrated_widening(SigmaWidening(0.0, 0.0, 1.0, 1.0, 0), sigma, spread, errors, bins=2)
+    assert one.bins is None and binned.position_factor == pytest.approx(one.position_factor)
+    assert binned.bins[0].edges[0] == pytest.approx(0.55, abs=0.03)
+    confident = sigma[:, 0] < binned.bins[0].edges[0]
+    assert binned.bins[0].factors == pytest.approx((2.0, 0.5), rel=0.08)
+    assert binned.bins[1].factors == pytest.approx((1.0, 1.0), rel=0.1)  # orientation: no pattern to find
+    for widening, low, high in ((one, 0.90, 1.0), (binned, 0.95, 0.95)):
+        widened = widening.widened(sigma, spread)
+        covered = fresh[:, 0] <= radius * widened[:, 0]
+        assert np.mean(covered) == pytest.approx(0.95, abs=0.015)
+        assert np.mean(covered[confident]) == pytest.approx(low, abs=0.02)
+        assert np.mean(covered[~confident]) == pytest.approx(high, abs=0.02)
+    # the covariance fit is of the binned sigma: Gaussian errors in each bin, so variance-matched again
+    assert binned.covariance.variance_ratio[0] == pytest.approx(1.0, abs=0.06)
+    assert abs(one.covariance.variance_ratio[0] - 1.0) > 0.15
+
+
+def test_sigma_bins_need_enough_frames_in_each():
+    rng = np.random.default_rng(6)
+    scales = rng.uniform(0.1, 1.0, 60)
+    errors = gaussian_errors(scales, rng)
+    assert len(SigmaBins.fit(errors, scales, 3).factors) == 3  # 20 frames a bin: split conformal needs 19
+    with pytest.raises(ValueError, match="leave 15 in the smallest of 4 sigma bins.*needs 19 in each"):
+        SigmaBins.fit(errors, scales, 4)
+    with pytest.raises(ValueError, match="1 or more"):
+        SigmaBins.fit(errors, scales, 0)

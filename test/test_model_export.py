@@ -174,3 +174,22 @@ def test_model_info_prints_each_answers_covariance_fit_and_says_when_there_is_no
     assert "no per-frame uncertainty" in capsys.readouterr().out
     assert main(["--model", "/nonexistent/model.onnx"]) == 2
     assert capsys.readouterr().err.count("\n") == 1
+
+
+def test_model_info_prints_the_refined_sigmas_factors_per_bin(capsys, tmp_path):
+    from conftest import tiny_payload
+
+    from eposenet_core.commands.model_info import main
+    from eposenet_core.runtime.disagreement import SigmaWidening
+    from eposenet_core.runtime.model_files import save_onnx
+    from eposenet_core.runtime.retrieval import RetrievalDatabase
+    from eposenet_core.runtime.uncertainty import SigmaBins
+
+    database = RetrievalDatabase.build(np.eye(3), np.zeros(3), np.zeros((3, 3)), np.tile([1.0, 0, 0, 0], (3, 1)))
+    bins = (SigmaBins((0.1, 0.3), (1.4, 0.9, 0.6)), SigmaBins((0.02, 0.05), (0.3, 0.2, 0.25)))
+    database.widening = SigmaWidening(0.5, 1.0, 1.0, 1.0, 60, bins=bins)
+    save_onnx(tiny_payload(uncertainty=True), tmp_path / "binned.onnx", database)
+    assert main(["--model", str(tmp_path / "binned.onnx")]) == 0
+    assert capsys.readouterr().out.splitlines()[-1] == (
+        "the refined sigma is calibrated per 3 bins of its uncalibrated value (--sigma-bins), factors lowest bin "
+        "first: position 1.4, 0.9, 0.6; orientation 0.3, 0.2, 0.25")

@@ -130,6 +130,15 @@ def test_export_without_the_training_data_says_to_pass_no_retrieval(tmp_path, un
     result = run_command("export", [moved, "-o", tmp_path / "model.onnx", "--no-retrieval", "--fusion-weights",
                                     "correlated"])
     assert result.returncode == 2 and "--fusion-weights shapes the retrieval fusion" in result.stderr
+    result = run_command("export", [moved, "-o", tmp_path / "model.onnx", "--no-retrieval", "--sigma-bins", "3"])
+    assert result.returncode == 2 and "--sigma-bins calibrates the retrieval-refined sigma" in result.stderr
+
+
+def test_export_refuses_sigma_bins_for_a_model_without_sigma(tmp_path, uninterrupted):
+    result = run_command("export", [uninterrupted / "last.ckpt", "-o", tmp_path / "model.onnx", "--sigma-bins", "3"])
+    assert result.returncode == 2 and result.stderr.strip().count("\n") == 0
+    assert "this model predicts none (train it with --uncertainty)" in result.stderr
+    assert not (tmp_path / "model.onnx").exists()
 
 
 def test_eval_gives_the_same_errors_on_the_onnx_file_and_the_checkpoint(tmp_path, uninterrupted):

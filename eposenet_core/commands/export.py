@@ -48,10 +48,10 @@ WRITERS = {"onnx": save_onnx, "torchscript": save_torchscript}
 
 def run_database(payload: Dict[str, Any], model, preprocessing, keys: str = APPEARANCE,
                  rolled_rule: bool = True, key_view: str = SQUARE_VIEW,
-                 fusion_weights: str = DEFAULT_FUSION_WEIGHTS) -> Tuple[TorchPoseModel, Any]:
+                 fusion_weights: str = DEFAULT_FUSION_WEIGHTS, sigma_bins: int = 1) -> Tuple[TorchPoseModel, Any]:
     """The dense model of the run behind ``payload`` with its retrieval database (of ``keys``, with a rule for
-    rolled queries unless ``rolled_rule`` is false, weights by ``fusion_weights``), and the run's splits it was
-    built from."""
+    rolled queries unless ``rolled_rule`` is false, weights by ``fusion_weights``, the refined sigma calibrated
+    in ``sigma_bins`` bins), and the run's splits it was built from."""
     if "args" not in payload:
         raise ValueError("this checkpoint does not record its training data, which retrieval needs; export "
                          "with --no-retrieval")
@@ -64,7 +64,7 @@ def run_database(payload: Dict[str, Any], model, preprocessing, keys: str = APPE
     dense = TorchPoseModel(model.export(), preprocessing, export_metadata(payload))
     dense.retrieval, _ = build_database(dense, splits.train, splits.val, keys, rolled_rule=rolled_rule,
                                         key_view=key_view, calibration=splits.calibration,
-                                        fusion_weights=fusion_weights)
+                                        fusion_weights=fusion_weights, sigma_bins=sigma_bins)
     return dense, splits
 
 
@@ -151,6 +151,12 @@ def main(argv: Optional[List[str]] = None) -> int:
                         "lookup nothing where it errs the regression's way and no less; 'independent', the "
                         "inverse-variance weight of two independent estimates from their median errors, the "
                         "default until 2026-12-23 (default: correlated; docs/retrieval.md#the-fusion-rule)")
+    parser.add_argument("--sigma-bins", type=int, metavar="N",
+                        help="for a model with --uncertainty, calibrate the refined pose's sigma with a factor per "
+                        "N bins of equal frame counts of its uncalibrated value (Mondrian conformal), so that the "
+                        "most confident frames, those a gate or an AMCL seed keeps, are covered as stated and not "
+                        "only all frames on average; each bin needs 19 calibration frames (default: 1, one factor; "
+                        "docs/node.md#covariance)")
     parser.add_argument("--key-view", choices=KEY_VIEWS,
                         help="where appearance keys are taken from: 'square', the resized frame's largest centred "
                         "square; 'crop', the network's input crop, as files before format 5 (default: square; "
@@ -178,6 +184,9 @@ def main(argv: Optional[List[str]] = None) -> int:
         raise ValueError("--retrieval-keys chooses the retrieval keys; with --no-retrieval there are none")
     if args.fusion_weights is not None and not args.retrieval:
         raise ValueError("--fusion-weights shapes the retrieval fusion; with --no-retrieval there is none")
+    if args.sigma_bins is not None and (not args.retrieval or args.sigma_bins < 1):
+        raise ValueError(f"--sigma-bins must be 1 or more, not {args.sigma_bins}" if args.retrieval else
+                         "--sigma-bins calibrates the retrieval-refined sigma; with --no-retrieval there is none")
     if not args.rolled_rule and not args.retrieval:
         raise ValueError("--no-rolled-rule shapes the retrieval fusion; with --no-retrieval there is none")
     payload = load_checkpoint(args.checkpoint)
@@ -187,7 +196,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     if (args.intrinsics is not None or args.map_points != "auto" or args.depth_topic) and not args.map:
         raise ValueError("--intrinsics, --map-points and --depth-topic describe the localization map; they need --map")
     dense, splits = (run_database(payload, model, preprocessing, args.retrieval_keys or APPEARANCE, args.rolled_rule,
-                                  args.key_view or SQUARE_VIEW, args.fusion_weights or DEFAULT_FUSION_WEIGHTS)
+                                  args.key_view or SQUARE_VIEW, args.fusion_weights or DEFAULT_FUSION_WEIGHTS,
+                                  args.sigma_bins or 1)
                      if args.retrieval else (None, None))
     retrieval = None if dense is None else dense.retrieval
     if args.depth_topic:

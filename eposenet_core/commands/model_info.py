@@ -38,6 +38,11 @@ def covariance_lines(path: Path) -> List[str]:
         thresholds = ", ".join("/".join(f"{t:.2f}" for t in fit.thresholds[name]) if name in fit.thresholds
                                else "none (a fit from before the planar thresholds)" for name in REJECTION_DIMENSIONS)
         lines.append(f"{answer:<11} {ratio:>26}  {thresholds} ({fit.frames})")
+    widening = getattr(getattr(model, "retrieval", None), "widening", None)
+    if widening is not None and widening.bins is not None:
+        position, orientation = (", ".join(f"{factor:.3g}" for factor in b.factors) for b in widening.bins)
+        lines.append(f"the refined sigma is calibrated per {len(widening.bins[0].factors)} bins of its uncalibrated "
+                     f"value (--sigma-bins), factors lowest bin first: position {position}; orientation {orientation}")
     return lines
 
 

@@ -32,8 +32,8 @@ ROLLED_SIMILARITY_QUANTILE = 0.25
 def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset, keys: str = APPEARANCE,
                    batch_size: int = 32, rolled_rule: bool = True, key_view: str = SQUARE_VIEW,
                    floor_quantile: Optional[float] = ROLLED_SIMILARITY_QUANTILE,
-                   calibration: Optional[PoseDataset] = None,
-                   fusion_weights: str = DEFAULT_FUSION_WEIGHTS) -> Tuple[RetrievalDatabase, Dict[str, float]]:
+                   calibration: Optional[PoseDataset] = None, fusion_weights: str = DEFAULT_FUSION_WEIGHTS,
+                   sigma_bins: int = 1) -> Tuple[RetrievalDatabase, Dict[str, float]]:
     """(database of ``keys``, validation medians of the regression and of the fitted fusion, whose weights
     follow ``fusion_weights``, see runtime/retrieval.py's fit_fusion); with
     ``rolled_rule`` and a head with a roll phase, the rule of rolled queries too, with the similarity floor
@@ -45,7 +45,8 @@ def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset
     (appearance keys at their phase alone). The sigma widening's weights are fitted on the validation frames
     too (and, for a head with a roll phase, on them rolled), its factors and covariance fit on the
     ``calibration`` frames where given (which join the database last), so no frame that fitted a choice
-    calibrates it.
+    calibrates it; with ``sigma_bins`` above 1 a factor per bin of the uncalibrated sigma (runtime/uncertainty.py,
+    SigmaBins), a ValueError for a model without sigma or too few frames.
     """
     LOG.info("keying %d training and %d validation frames for retrieval (%s keys)", len(train), len(val), keys)
     appearance = keys == APPEARANCE
@@ -72,8 +73,12 @@ def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset
         database.rolled_fusion = fitted_rolled_fusion(database, rolled, val, fusion_weights)
         if database.rolled_fusion is None:  # no rule, so no floor to keep (older nodes read the file)
             database.rolled_min_similarity = -math.inf
+    if sigma_bins > 1 and val_regression.sigma is None:
+        raise ValueError("sigma bins calibrate the refined pose's sigma; this model predicts none (train it with "
+                         "--uncertainty)")
     if val_regression.sigma is not None:
-        database.widening = fitted_widening(database, val_regression, val_keys, val_phases, val, rolled)
+        database.widening = fitted_widening(database, val_regression, val_keys, val_phases, val, rolled,
+                                            1 if calibration is not None else sigma_bins)
     held_out = [(val, val_keys, val_phases)]
     if calibration is not None:
         regression, calibration_keys, calibration_phases = describe_dataset(
@@ -82,9 +87,10 @@ def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset
         if database.widening is not None:
             terms = refined_terms(database, regression, calibration_keys, calibration_phases,
                                   (calibration.positions, calibration.quaternions))
-            database.widening = calibrated_widening(database.widening, regression.sigma, *terms)
-            LOG.info("sigma of the refined pose calibrated on %d calibration frames: factors %.3g and %.3g",
-                     len(calibration), database.widening.position_factor, database.widening.orientation_factor)
+            database.widening = calibrated_widening(database.widening, regression.sigma, *terms, bins=sigma_bins)
+            LOG.info("sigma of the refined pose calibrated on %d calibration frames: factors %.3g and %.3g%s",
+                     len(calibration), database.widening.position_factor, database.widening.orientation_factor,
+                     describe_bins(database.widening))
         held_out.append((calibration, calibration_keys, calibration_phases))
     for frames, frame_keys, frame_phases in held_out:
         at_phase = frame_keys[:, database.query_offsets_deg.index(0.0)] if appearance else frame_keys
@@ -158,26 +164,36 @@ def fitted_rolled_fusion(database: RetrievalDatabase, rolled: RolledValidation,
 
 
 def fitted_widening(database: RetrievalDatabase, regression: Prediction, keys: np.ndarray, phases: np.ndarray,
-                    val: PoseDataset, rolled: Optional[RolledValidation] = None) -> SigmaWidening:
+                    val: PoseDataset, rolled: Optional[RolledValidation] = None, bins: int = 1) -> SigmaWidening:
     """The sigma widening of the refined pose, fitted on the validation frames (not yet in the database):
     its weights on them and, where given, on them ``rolled`` too, so that a rolled camera's larger
-    disagreement widens its sigma as much as it errs; its factors on the plain frames alone, the frames a
-    calibration promises coverage for (docs/node.md, "The pose it answers")."""
+    disagreement widens its sigma as much as it errs; its factors (per ``bins`` bins of the uncalibrated
+    sigma) on the plain frames alone, the frames a calibration promises coverage for (docs/node.md, "The pose
+    it answers")."""
     terms = refined_terms(database, regression, keys, phases, (val.positions, val.quaternions))
     if rolled is None:
-        widening = fit_widening(regression.sigma, *terms)
+        widening = fit_widening(regression.sigma, *terms, bins=bins)
     else:
         rolled_terms = refined_terms(database, rolled.regression, rolled.keys, rolled.phases,
                                      (val.positions, rolled.quaternions))
         both = [np.concatenate(pair) for pair in zip(terms, rolled_terms)]
         weights = fit_widening(np.concatenate([regression.sigma, rolled.regression.sigma]), *both)
-        widening = calibrated_widening(weights, regression.sigma, *terms)
+        widening = calibrated_widening(weights, regression.sigma, *terms, bins=bins)
     LOG.info("sigma of the refined pose fitted on %d validation frames%s: disagreement weights %.3g (position) and "
-             "%.3g (orientation), dissimilarity weights %.3g and %.3g, factors %.3g and %.3g", len(val),
+             "%.3g (orientation), dissimilarity weights %.3g and %.3g, factors %.3g and %.3g%s", len(val),
              "" if rolled is None else " and the same rolled", widening.position_weight,
              widening.orientation_weight, widening.position_dissimilarity_weight,
-             widening.orientation_dissimilarity_weight, widening.position_factor, widening.orientation_factor)
+             widening.orientation_dissimilarity_weight, widening.position_factor, widening.orientation_factor,
+             describe_bins(widening))
     return widening
+
+
+def describe_bins(widening: SigmaWidening) -> str:
+    """The factors per sigma bin, for a log line ('' for one factor per axis)."""
+    if widening.bins is None:
+        return ""
+    factors = ["/".join(f"{f:.3g}" for f in b.factors) for b in widening.bins]
+    return f"; per sigma bin, lowest first: {factors[0]} (position) and {factors[1]} (orientation)"
 
 
 def refined_terms(database: RetrievalDatabase, regression: Prediction, keys: np.ndarray, phases: np.ndarray,

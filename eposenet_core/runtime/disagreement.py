@@ -19,18 +19,20 @@ a deployment frame is, each axis's pair of weights is the one on a grid with
 the lowest Gaussian negative log-likelihood once its factor puts the level's
 share of the refined errors inside the level's ball (split conformal, as the
 checkpoint's own calibration: runtime/uncertainty.py). Weights 0 keep the
-network's sigma, rescaled for the refined pose. See docs/node.md,
-"Covariance".
+network's sigma, rescaled for the refined pose. With sigma bins
+(``eposenet-export --sigma-bins N``) the factor is one per bin of the
+uncalibrated sigma (Mondrian conformal, runtime/uncertainty.py's SigmaBins).
+See docs/node.md, "Covariance".
 """
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, replace
-from typing import Any, Dict, Optional
+from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
 
 from .. import geometry
-from .uncertainty import DEFAULT_LEVEL, CovarianceFit, conformal_factor, fit_covariance, gaussian_nll
+from .uncertainty import DEFAULT_LEVEL, CovarianceFit, SigmaBins, conformal_factor, fit_covariance, gaussian_nll
 from .vocabulary import Prediction
 
 WEIGHT_GRID = (0.0, 0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
@@ -40,7 +42,8 @@ WEIGHT_GRID = (0.0, 0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
 class SigmaWidening:
     """Per-axis disagreement and dissimilarity weights and calibration factors of the refined pose's sigma,
     and the covariance fit of that sigma (files from before the dissimilarity term have its weights 0, files
-    from before the covariance fits none)."""
+    from before the covariance fits none); with ``bins`` (position, orientation) the factors of the bins of the
+    uncalibrated sigma replace the two factors, which stay as the one-factor calibration's."""
 
     position_weight: float
     orientation_weight: float
@@ -51,10 +54,23 @@ class SigmaWidening:
     position_dissimilarity_weight: float = 0.0
     orientation_dissimilarity_weight: float = 0.0
     covariance: Optional[CovarianceFit] = None
+    bins: Optional[Tuple[SigmaBins, SigmaBins]] = None
 
     def to_dict(self) -> Dict[str, Any]:
-        return {**{k: v for k, v in asdict(self).items() if k != "covariance"},
-                **({} if self.covariance is None else {"covariance": self.covariance.to_dict()})}
+        return {**{k: v for k, v in asdict(self).items() if k not in ("covariance", "bins")},
+                **({} if self.covariance is None else {"covariance": self.covariance.to_dict()}),
+                **({} if self.bins is None else {"bins": [asdict(b) for b in self.bins]})}
+
+    def bins_array(self) -> np.ndarray:
+        """[2, 2 * bins - 1]: each axis's (edges, factors), how a database file carries the bins."""
+        return np.stack([b.to_array() for b in self.bins])
+
+    def with_bins_array(self, values: np.ndarray) -> "SigmaWidening":
+        """This widening with the bins of :meth:`bins_array`'s ``values`` (ValueError when malformed)."""
+        values = np.asarray(values, np.float64)
+        if values.ndim != 2 or len(values) != 2:
+            raise ValueError("the sigma bins are not one row per axis")
+        return replace(self, bins=(SigmaBins.from_array(values[0]), SigmaBins.from_array(values[1])))
 
     def to_array(self) -> np.ndarray:
         return np.array([self.position_weight, self.orientation_weight, self.position_factor,
@@ -80,10 +96,12 @@ class SigmaWidening:
         dissimilarity [B] (1 - the nearest training frame's similarity; None: 0)."""
         weights = np.array([self.position_weight, self.orientation_weight])
         unlike = np.array([self.position_dissimilarity_weight, self.orientation_dissimilarity_weight])
-        factors = np.array([self.position_factor, self.orientation_factor])
         dissimilarity = np.zeros(len(sigma)) if dissimilarity is None else np.asarray(dissimilarity, np.float64)
-        return factors * np.sqrt(np.asarray(sigma, np.float64) ** 2 + (weights * disagreement_) ** 2
-                                 + (unlike * dissimilarity[:, None]) ** 2)
+        raw = np.sqrt(np.asarray(sigma, np.float64) ** 2 + (weights * disagreement_) ** 2
+                      + (unlike * dissimilarity[:, None]) ** 2)
+        if self.bins is None:
+            return np.array([self.position_factor, self.orientation_factor]) * raw
+        return np.stack([b.factor(raw[:, axis]) for axis, b in enumerate(self.bins)], axis=1) * raw
 
 
 def disagreement(regression: Prediction, positions: np.ndarray, quaternions: np.ndarray) -> np.ndarray:
@@ -94,9 +112,10 @@ def disagreement(regression: Prediction, positions: np.ndarray, quaternions: np.
 
 def fit_widening(sigma: np.ndarray, disagreement_: np.ndarray, errors: np.ndarray,
                  dissimilarity: Optional[np.ndarray] = None, planar: Optional[np.ndarray] = None,
-                 level: float = DEFAULT_LEVEL) -> SigmaWidening:
+                 level: float = DEFAULT_LEVEL, bins: int = 1) -> SigmaWidening:
     """The widening that best fits the refined pose's validation ``errors`` [B, 2] (m, rad); without
-    ``dissimilarity`` [B] its weights stay 0; ``planar`` as :func:`calibrated_widening` takes it."""
+    ``dissimilarity`` [B] its weights stay 0; ``planar`` and ``bins`` as :func:`calibrated_widening` takes
+    them."""
     unlike = np.zeros(len(errors)) if dissimilarity is None else np.asarray(dissimilarity, np.float64)
     unlike_grid = (0.0,) if dissimilarity is None else WEIGHT_GRID
     fitted = []
@@ -111,17 +130,22 @@ def fit_widening(sigma: np.ndarray, disagreement_: np.ndarray, errors: np.ndarra
                     best = (nll, weight, unlike_weight)
         fitted.append(best)
     weights = SigmaWidening(fitted[0][1], fitted[1][1], 1.0, 1.0, 0, level, fitted[0][2], fitted[1][2])
-    return calibrated_widening(weights, sigma, disagreement_, errors, unlike, planar)
+    return calibrated_widening(weights, sigma, disagreement_, errors, unlike, planar, bins)
 
 
 def calibrated_widening(widening: SigmaWidening, sigma: np.ndarray, disagreement_: np.ndarray, errors: np.ndarray,
-                        dissimilarity: Optional[np.ndarray] = None,
-                        planar: Optional[np.ndarray] = None) -> SigmaWidening:
+                        dissimilarity: Optional[np.ndarray] = None, planar: Optional[np.ndarray] = None,
+                        bins: int = 1) -> SigmaWidening:
     """``widening``'s weights with factors and covariance fit calibrated on these frames' refined ``errors``
     [B, 2] (m, rad): the frames that fitted the weights, or a calibration split of their own; with their
-    ``planar`` errors [B, 2] (geometry.planar_error) the fit states (x, y, yaw) thresholds too."""
-    weights = replace(widening, position_factor=1.0, orientation_factor=1.0)
+    ``planar`` errors [B, 2] (geometry.planar_error) the fit states (x, y, yaw) thresholds too; with ``bins``
+    above 1 a factor per bin of the uncalibrated sigma on each axis (SigmaBins; ValueError for too few
+    frames)."""
+    weights = replace(widening, position_factor=1.0, orientation_factor=1.0, bins=None)
     raw = weights.widened(sigma, disagreement_, dissimilarity)
     factors = [conformal_factor(errors[:, axis], raw[:, axis], widening.level) for axis in (0, 1)]
     out = replace(weights, position_factor=factors[0], orientation_factor=factors[1], frames=int(len(errors)))
+    if bins > 1:
+        out = replace(out, bins=tuple(SigmaBins.fit(errors[:, axis], raw[:, axis], bins, widening.level)
+                                      for axis in (0, 1)))
     return replace(out, covariance=fit_covariance(errors, out.widened(sigma, disagreement_, dissimilarity), planar))

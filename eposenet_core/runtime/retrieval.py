@@ -56,8 +56,9 @@ _STORED_ARRAYS = ("mean", "projection", "descriptors", "positions", "quaternions
 # 3: the fusion's temperature, appearance keys of any thumbnail side; 4: a rule for rolled queries;
 # 5: appearance keys of the frame's centred square rather than of the network's crop; 6: the sigma widening
 # carries its covariance fit (runtime/uncertainty.py, CovarianceFit); 7: the rolled rule a similarity floor;
-# 8: the covariance fit states (x, y, yaw) thresholds
-DATABASE_FORMAT = 8
+# 8: the covariance fit states (x, y, yaw) thresholds; 9: the widening's factors per sigma bin
+DATABASE_FORMAT = 9
+PLANAR_FORMAT = 8  # one without sigma bins, for nodes before format 9
 FLOOR_FORMAT = 7  # one whose covariance fit states no planar thresholds, for nodes before format 8
 ONE_RULE_FORMAT = 3  # a database without a rule for rolled queries is written so, for nodes before format 4
 ROLLED_RULE_FORMAT = 4  # a crop-keyed database with one, for nodes before format 5
@@ -346,16 +347,18 @@ class RetrievalDatabase:
         floor = self.rolled_fusion is not None and math.isfinite(self.rolled_min_similarity)
         fitted = self.widening is not None and self.widening.covariance is not None
         planar = fitted and PLANAR in self.widening.covariance.thresholds
+        binned = self.widening is not None and self.widening.bins is not None
         extra = {} if legacy else {
-            "format": np.array(DATABASE_FORMAT if planar else FLOOR_FORMAT if floor else COVARIANCE_FORMAT if fitted
-                               else SQUARE_FORMAT if square else ONE_RULE_FORMAT if self.rolled_fusion is None
-                               else ROLLED_RULE_FORMAT),
+            "format": np.array(DATABASE_FORMAT if binned else PLANAR_FORMAT if planar else FLOOR_FORMAT if floor
+                               else COVARIANCE_FORMAT if fitted else SQUARE_FORMAT if square
+                               else ONE_RULE_FORMAT if self.rolled_fusion is None else ROLLED_RULE_FORMAT),
             "keys": np.array(self.keys),
             **({"key_view": np.array(SQUARE_VIEW)} if square else {}),
             **({} if self.rolled_fusion is None else
                {"rolled_fusion": np.array(list(asdict(self.rolled_fusion).values()), np.float64)}),
             "query_offsets_deg": np.asarray(self.query_offsets_deg, np.float64),
             **({} if self.widening is None else {"widening": self.widening.to_array()}),
+            **({"widening_bins": self.widening.bins_array()} if binned else {}),
             **({"rolled_min_similarity": np.array(self.rolled_min_similarity, np.float64)} if floor else {})}
         np.savez_compressed(buffer, mean=self.mean, projection=self.projection, descriptors=self.descriptors,
                             positions=self.positions, quaternions=self.quaternions, phases=self.phases, **extra,
@@ -379,6 +382,8 @@ class RetrievalDatabase:
             fusion = Fusion(*[float(v) for v in parts.pop("fusion").tolist()])  # formats 1-2: no temperature
             offsets = tuple(float(o) for o in parts.pop("query_offsets_deg", (0.0,)))
             widening = SigmaWidening.from_array(parts.pop("widening")) if "widening" in parts else None
+            if "widening_bins" in parts:  # formats 1-8: one factor per axis
+                widening = widening.with_bins_array(parts.pop("widening_bins"))
             key_view = str(parts.pop("key_view", CROP_VIEW))  # formats 2-4: keys of the network's crop
             rolled = (Fusion(*[float(v) for v in parts.pop("rolled_fusion").tolist()]) if "rolled_fusion" in parts
                       else None)  # formats 1-3: one rule for every query

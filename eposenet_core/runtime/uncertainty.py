@@ -143,6 +143,58 @@ def rank_quantile(scores: np.ndarray, level: float) -> float:
 
 
 @dataclass(frozen=True)
+class SigmaBins:
+    """Split-conformal factors per bin of the uncalibrated scale (Mondrian conformal): the frames whose scale
+    falls between two ``edges`` get their bin's factor, fitted on the calibration frames of that bin alone, so
+    each bin's ``level`` ball holds ``level`` of its new frames, the most confident bin's too. One factor for
+    every frame holds it only on average: where the scale spreads more than the errors, the least sure frames
+    are over-covered and the most confident, those a gate or a seed keeps, under-covered (docs/node.md,
+    "Covariance")."""
+
+    edges: Tuple[float, ...]  # ascending: bin b holds the scales in [edges[b - 1], edges[b])
+    factors: Tuple[float, ...]  # one more than the edges
+
+    def factor(self, scales: np.ndarray) -> np.ndarray:
+        """Each scale's bin factor."""
+        return np.asarray(self.factors)[np.searchsorted(np.asarray(self.edges), scales, side="right")]
+
+    def to_array(self) -> np.ndarray:
+        """(edges, factors): 2 * bins - 1 values."""
+        return np.array([*self.edges, *self.factors], np.float64)
+
+    @classmethod
+    def from_array(cls, values: Sequence[float]) -> "SigmaBins":
+        """Inverse of :meth:`to_array`; ValueError for values that bin nothing or not in order."""
+        values = [float(v) for v in np.asarray(values, np.float64).ravel()]
+        bins = (len(values) + 1) // 2
+        edges, factors = tuple(values[:bins - 1]), tuple(values[bins - 1:])
+        if len(values) % 2 == 0 or not all(math.isfinite(v) for v in values) or min(factors) <= 0 \
+                or list(edges) != sorted(edges):
+            raise ValueError("the sigma bins are not ascending edges and finite positive factors")
+        return cls(edges, factors)
+
+    @classmethod
+    def fit(cls, errors: np.ndarray, scales: np.ndarray, bins: int, level: float = DEFAULT_LEVEL) -> "SigmaBins":
+        """``bins`` bins of equal frame counts (edges at the quantiles of the frames' ``scales``), each with its
+        :func:`conformal_factor`; ValueError where a bin would hold fewer frames than split conformal needs at
+        ``level`` (:func:`frames_needed`)."""
+        if bins < 1:
+            raise ValueError(f"sigma bins must be 1 or more, not {bins}")
+        errors, scales = np.asarray(errors, np.float64), np.asarray(scales, np.float64)
+        keep = np.isfinite(errors) & np.isfinite(scales) & (scales > 0)
+        errors, scales = errors[keep], scales[keep]
+        edges = tuple(float(e) for e in np.quantile(scales, np.arange(1, bins) / bins)) if len(scales) else ()
+        counts = np.bincount(np.searchsorted(np.asarray(edges), scales, side="right"), minlength=bins)
+        needed = frames_needed(level)
+        if counts.min() < needed:
+            raise ValueError(f"{len(scales)} calibration frames leave {counts.min()} in the smallest of {bins} sigma "
+                             f"bins, and a conformal factor at {100 * level:g}% needs {needed} in each: give fewer "
+                             "bins or more calibration frames (--calibration-frames)")
+        which = np.searchsorted(np.asarray(edges), scales, side="right")
+        return cls(edges, tuple(conformal_factor(errors[which == b], scales[which == b], level) for b in range(bins)))
+
+
+@dataclass(frozen=True)
 class CovarianceFit:
     """How a calibrated (quantile) sigma becomes the covariance an EKF weighs, and the Mahalanobis gate that
     goes with it, fitted on validation errors.
