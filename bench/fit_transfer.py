@@ -11,8 +11,9 @@ last.ckpt, the fusion fitted on the test route itself (in-sample: the most the r
 fitted on validation, the rolled rule fitted on the ``handheld`` route's rolled frames, the widening weights
 and factors fitted on the test route; with the test errors (or, for sigma, the test coverage and likelihood)
 of each and the difference, 95% intervals paired by seed; and the refined sigma calibrated per sigma bin
-(``eposenet-export --sigma-bins``) beside the one factor per axis the export ships. Run ``bench/camera_worlds.py --world W`` (with the
-same ``--recipe``, ``--epochs`` and ``--mapping-frames``) first: it renders the data and trains the runs.
+(``eposenet-export --sigma-bins``) beside the one factor per axis the export ships. Run
+``bench/camera_worlds.py --world W`` (with the same ``--recipe``, ``--epochs`` and ``--mapping-frames``) first:
+it renders the data and trains the runs.
 """
 from __future__ import annotations
 
@@ -43,7 +44,8 @@ from eposenet_core.runtime.checkpoint import load_checkpoint  # noqa: E402
 from eposenet_core.runtime.model_files import load_torch_model  # noqa: E402
 from eposenet_core.runtime.named_outputs import LOOKUP, REFINED, REGRESSION, NamedOutputModel  # noqa: E402
 from eposenet_core.runtime.retrieval import APPEARANCE, DEFAULT_FUSION_WEIGHTS, INDEPENDENT, fit_fusion  # noqa: E402
-from eposenet_core.runtime.uncertainty import DEFAULT_LEVEL, chi3_radius, coverage, gaussian_nll  # noqa: E402
+from eposenet_core.runtime.uncertainty import (DEFAULT_LEVEL, chi3_radius, coverage, frames_needed,  # noqa: E402
+                                               gaussian_nll)
 from eposenet_core.runtime.vocabulary import Prediction  # noqa: E402
 
 # (row key, what the published pose is made of)
@@ -58,7 +60,7 @@ CHOICES = (("last_val", "last.ckpt, fusion fitted on validation (what the export
 BUILDS = (("last", "last", DEFAULT_FUSION_WEIGHTS), ("best", "best", DEFAULT_FUSION_WEIGHTS),
           ("independent", "last", INDEPENDENT))
 SHIPPED = "last"  # the build a run folder exports with the default options
-SIGMA_BINS = 3  # the bins set beside the shipped one-factor calibration: thirds, as the confident third is
+SIGMA_BINS = 3  # the bins set beside the shipped one-factor calibration: thirds, as the confident third is taken
 
 
 def answers(run: Path, test: SevenScenesDataset) -> Tuple[Dict[str, Dict], NamedOutputModel]:
@@ -145,17 +147,24 @@ def binned_transfer(model: NamedOutputModel, run: Path, test: SevenScenesDataset
     """For a run with uncertainty, the test route's figures with the refined sigma the export ships (one factor
     per axis) and with the same widening calibrated per SIGMA_BINS bins on the same calibration frames
     (``eposenet-export --sigma-bins``): the 95%-ball coverage per axis, of all frames and of the most
-    confident third, and what robot_localization and AMCL meet (camera_worlds.ekf_figures); None without."""
+    confident third, and what robot_localization and AMCL meet (camera_worlds.ekf_figures); None without, or
+    with fewer calibration frames than the bins need."""
     database, shipped = model.retrieval, model.retrieval.widening
     splits = load_splits(run_options(load_checkpoint(run)))
-    if shipped is None or splits.calibration is None:
+    if shipped is None or splits.calibration is None or len(splits.calibration) < SIGMA_BINS * frames_needed(
+            DEFAULT_LEVEL):
         return None
-    regression, keys, phases = describe_dataset(model, splits.calibration,
+    regression, keys, phases = describe_dataset(model, splits.calibration, key_view=database.key_view,
                                                 appearance_offsets=database.query_offsets_deg)
+    # the database as it was when the export calibrated: the training frames alone
     terms = refined_terms(database.first(len(splits.train)), regression, keys, phases,
                           (splits.calibration.positions, splits.calibration.quaternions))
     binned = calibrated_widening(shipped, regression.sigma, *terms, bins=SIGMA_BINS)
-    regression, keys, phases = describe_dataset(model, test, appearance_offsets=database.query_offsets_deg)
+    if not np.allclose([binned.position_factor, binned.orientation_factor],
+                       [shipped.position_factor, shipped.orientation_factor], rtol=1e-6):
+        raise RuntimeError(f"{run}: the calibration frames' terms do not give the factors the export fitted")
+    regression, keys, phases = describe_dataset(model, test, key_view=database.key_view,
+                                                appearance_offsets=database.query_offsets_deg)
     spread, errors, unlike, planar = refined_terms(database, regression, keys, phases,
                                                    (test.positions, test.quaternions))
     out = {}
@@ -176,11 +185,11 @@ def binned_table(binned: List[Dict[str, Dict]]) -> List[str]:
     """:func:`binned_transfer`'s figures per seed and calibration."""
     lines = ["", f"The refined sigma calibrated with one factor per axis (what the export ships) and per {SIGMA_BINS} "
              f"bins of its uncalibrated value (`--sigma-bins {SIGMA_BINS}`, on the same calibration frames), per "
-             "seed, on the test route: 95%-ball coverage of all frames and of the most confident third (position / "
-             "orientation; target 0.95), the share robot_localization rejects at the threshold the model states "
-             "for 95% (6-D; x, y, yaw; target 0.05 +/- 0.03), squared Mahalanobis distance over d under the "
-             "variance-matched covariance (target 0.7-1.5), the AMCL seeds inside 3 sigma (target 0.99) and the "
-             "position factors, lowest bin first:", "",
+             "seed, on the test route: 95%-ball coverage of all frames and of the most confident third by each row's "
+             "own sigma, what a gate keeps (position / orientation; target 0.95), the share robot_localization "
+             "rejects at the threshold the model states for 95% (6-D; x, y, yaw; target 0.05 +/- 0.03), squared "
+             "Mahalanobis distance over d under the variance-matched covariance (target 0.7-1.5), the AMCL seeds "
+             "inside 3 sigma (target 0.99) and the position factors, lowest bin first:", "",
              "| seed | calibration | 95% ball | confident third | rejected 6-D / planar | squared / d, 6-D / planar "
              "| seeds inside 3 sigma | position factors |", "|---|---|---|---|---|---|---|---|"]
     for seed, figures in enumerate(binned):
@@ -274,7 +283,9 @@ def main() -> int:
     sigmas = [sigma_transfer(model, test) for model in models]
     binned = [binned_transfer(model, run, test) for model, run in zip(models, runs)]
     sigma_lines = [] if any(s is None for s in sigmas) else sigma_table(sigmas)
-    sigma_lines += [] if any(b is None for b in binned) else binned_table(binned)
+    sigma_lines += ([] if any(s is None for s in sigmas) else [
+        "", f"(No sigma bins beside it: {SIGMA_BINS} bins need {SIGMA_BINS * frames_needed(DEFAULT_LEVEL)} "
+        "calibration frames.)"]) if any(b is None for b in binned) else binned_table(binned)
     splits = load_splits(run_options(load_checkpoint(runs[0])))
     body = "\n".join([
         f"## Do the export's choices transfer to a new route? World `{args.world}`, condition `{args.condition}`, "

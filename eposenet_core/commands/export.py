@@ -156,7 +156,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                         "N bins of equal frame counts of its uncalibrated value (Mondrian conformal), so that the "
                         "most confident frames, those a gate or an AMCL seed keeps, are covered as stated and not "
                         "only all frames on average; each bin needs 19 calibration frames (default: 1, one factor; "
-                        "docs/node.md#covariance)")
+                        "docs/node.md#sigma-bins)")
     parser.add_argument("--key-view", choices=KEY_VIEWS,
                         help="where appearance keys are taken from: 'square', the resized frame's largest centred "
                         "square; 'crop', the network's input crop, as files before format 5 (default: square; "

@@ -19,7 +19,8 @@ from .common import run_cli
 
 def covariance_lines(path: Path) -> List[str]:
     """What the model file at ``path`` answers, and per answer with a sigma its variance ratios and the
-    Mahalanobis distances that keep 90 / 95 / 99% of good fixes."""
+    Mahalanobis distances that keep 90 / 95 / 99% of good fixes; the refined sigma's factors per bin where it
+    is calibrated so (``eposenet-export --sigma-bins``)."""
     model = load_pose_model(path)
     fits = answer_fits(model, True, refiner_for(path, model))
     lines = [f"{path}: {describe_model(model.metadata)}"]

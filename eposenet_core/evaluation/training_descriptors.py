@@ -18,6 +18,7 @@ from ..runtime.named_outputs import NamedOutputModel
 from ..runtime.disagreement import SigmaWidening, calibrated_widening, disagreement, fit_widening
 from ..runtime.retrieval import (APPEARANCE, DEFAULT_FUSION_WEIGHTS, ROLLED_DEG, SQUARE_VIEW, Fusion, RetrievalDatabase,
                                  fit_fusion, fuse_each)
+from ..runtime.uncertainty import calibration_warning
 from ..runtime.vocabulary import Prediction
 
 LOG = logging.getLogger("eposenet.retrieval")
@@ -92,6 +93,10 @@ def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset
                      len(calibration), database.widening.position_factor, database.widening.orientation_factor,
                      describe_bins(database.widening))
         held_out.append((calibration, calibration_keys, calibration_phases))
+    if sigma_bins > 1:
+        loose = calibration_warning(database.widening.frames // sigma_bins)
+        if loose:
+            LOG.warning("each of the %d sigma bins: %s", sigma_bins, loose)
     for frames, frame_keys, frame_phases in held_out:
         at_phase = frame_keys[:, database.query_offsets_deg.index(0.0)] if appearance else frame_keys
         database.add(at_phase, frame_phases, frames.positions, frames.quaternions)

@@ -146,7 +146,8 @@ def rank_quantile(scores: np.ndarray, level: float) -> float:
 class SigmaBins:
     """Split-conformal factors per bin of the uncalibrated scale (Mondrian conformal): the frames whose scale
     falls between two ``edges`` get their bin's factor, fitted on the calibration frames of that bin alone, so
-    each bin's ``level`` ball holds ``level`` of its new frames, the most confident bin's too. One factor for
+    each bin's ``level`` ball holds about ``level`` of its new frames (about: the edges are the same frames'
+    quantiles), the most confident bin's too. One factor for
     every frame holds it only on average: where the scale spreads more than the errors, the least sure frames
     are over-covered and the most confident, those a gate or a seed keeps, under-covered (docs/node.md,
     "Covariance")."""
@@ -184,13 +185,13 @@ class SigmaBins:
         keep = np.isfinite(errors) & np.isfinite(scales) & (scales > 0)
         errors, scales = errors[keep], scales[keep]
         edges = tuple(float(e) for e in np.quantile(scales, np.arange(1, bins) / bins)) if len(scales) else ()
-        counts = np.bincount(np.searchsorted(np.asarray(edges), scales, side="right"), minlength=bins)
+        which = np.searchsorted(np.asarray(edges), scales, side="right")
+        counts = np.bincount(which, minlength=bins)
         needed = frames_needed(level)
         if counts.min() < needed:
             raise ValueError(f"{len(scales)} calibration frames leave {counts.min()} in the smallest of {bins} sigma "
                              f"bins, and a conformal factor at {100 * level:g}% needs {needed} in each: give fewer "
                              "bins or more calibration frames (--calibration-frames)")
-        which = np.searchsorted(np.asarray(edges), scales, side="right")
         return cls(edges, tuple(conformal_factor(errors[which == b], scales[which == b], level) for b in range(bins)))
 
 
