@@ -8,7 +8,7 @@ user on 2 CPU cores takes (``--image-size 128 --crop-size 97 --width 0.5``) for 
 trainer's default length). For each seed's run the export's answers are computed as ``eposenet-export``
 builds them (last.ckpt; fusion fitted on the validation frames held out of the mapping recording): the
 retrieval-refined pose the node publishes, its regression, its lookups by learned and by thumbnail keys;
-beside them the 16x12 zero-mean unit-norm grey thumbnail lookup and the mean training pose.
+beside them the 16x12 zero-mean unit-norm colour thumbnail lookup and the mean training pose.
 
 ``--recipe R`` trains each seed once more with one training option changed (colour jitter, a weight
 average, 3x3 kernels, validation runs spread over the recording, per-frame uncertainty) and sets its

@@ -261,7 +261,7 @@ def main() -> int:
             p, o = stacked([r[key]["errors"][answer] for r in per_run])
             cells.append(f"{mean_std(p)[0]:.3f} +/- {mean_std(p)[1]:.3f} m / {mean_std(o)[0]:.1f} deg")
         lines.append(f"| {label} | " + " | ".join(cells) + f" | {fusion_text([r[key]['fusion'] for r in per_run])} |")
-    lines.append(f"| 16x12 grey lookup | {np.median(lookup16.position_m):.3f} m / "
+    lines.append(f"| 16x12 colour lookup | {np.median(lookup16.position_m):.3f} m / "
                  f"{np.median(lookup16.orientation_deg):.1f} deg | | | |")
     findings, figures = [], {}
     for a, b, claim in (("last_val", "last_test", "fusion fitted on validation minus fitted on the test route"),
