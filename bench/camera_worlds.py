@@ -121,8 +121,8 @@ def add_baselines(errors: Dict[str, Dict[str, Errors]], train_set: SevenScenesDa
 
 
 def saved_default(world: str, seeds: int) -> Optional[Dict[str, Dict[str, Errors]]]:
-    """The per-frame errors of the refined pose and the regression that the default's section of ``world``
-    saved, or None where it saved none for ``seeds`` seeds."""
+    """The per-frame errors of the refined pose and the regression that the default's section ``world`` (with
+    ``_eE`` for a run of E epochs) saved, or None where it saved none for ``seeds`` seeds."""
     path = RESULTS_JSON / f"camera_world_{world}.json"
     saved = json.loads(path.read_text()).get("frames") if path.exists() else None
     if not saved or len(saved["same"][REFINED][0]) != seeds:
@@ -317,14 +317,16 @@ def main() -> int:
         add_baselines(per_condition, train_set, tests, args.seeds)
     shown, fusions = errors[args.recipe]
     default = None if args.recipe == "default" else (
-        saved_default(world, args.seeds) if args.without_default else errors["default"][0])
+        saved_default(world + (f"_e{args.epochs}" if args.epochs else ""), args.seeds) if args.without_default
+        else errors["default"][0])
     lines, figures = findings(shown, default, args.recipe)
     sigmas = sigma_figures([run_dir(out, args.recipe, args.epochs, s) for s in range(args.seeds)], tests) \
         if "--uncertainty" in RECIPES[args.recipe] else None
     recipe_timings = timings[args.recipe]
     cpu = cpu_seconds(recipe_timings)
     trainer = " ".join((*SETTINGS, *RECIPES[args.recipe]))
-    name = world if args.recipe == "default" else f"{world}_{args.recipe}"
+    # a run of another length is a section of its own, as fit_transfer names its sections
+    name = world + ("" if args.recipe == "default" else f"_{args.recipe}") + (f"_e{args.epochs}" if args.epochs else "")
     changed = " ".join(RECIPES[args.recipe])
     title = "the default model" if args.recipe == "default" else f"`{changed}` against the default"
     body = "\n".join([
