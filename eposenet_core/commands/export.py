@@ -191,6 +191,9 @@ def main(argv: Optional[List[str]] = None) -> int:
         raise ValueError("--no-rolled-rule shapes the retrieval fusion; with --no-retrieval there is none")
     payload = load_checkpoint(args.checkpoint)
     model, preprocessing = model_from_checkpoint(payload)
+    if (args.sigma_bins or 1) > 1 and not payload["model_config"]["uncertainty"]:  # said before the keying
+        raise ValueError("--sigma-bins calibrates the refined pose's sigma; this model predicts none (train it with "
+                         "--uncertainty)")
     if args.map and not args.retrieval:
         raise ValueError("--map finds its keyframes through the retrieval; it needs --retrieval")
     if (args.intrinsics is not None or args.map_points != "auto" or args.depth_topic) and not args.map:
