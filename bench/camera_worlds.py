@@ -316,17 +316,17 @@ def main() -> int:
     for per_condition, _ in errors.values():
         add_baselines(per_condition, train_set, tests, args.seeds)
     shown, fusions = errors[args.recipe]
+    # a run of another length is a section of its own, as fit_transfer names its sections
+    length_tag = f"_e{args.epochs}" if args.epochs else ""
     default = None if args.recipe == "default" else (
-        saved_default(world + (f"_e{args.epochs}" if args.epochs else ""), args.seeds) if args.without_default
-        else errors["default"][0])
+        saved_default(world + length_tag, args.seeds) if args.without_default else errors["default"][0])
     lines, figures = findings(shown, default, args.recipe)
     sigmas = sigma_figures([run_dir(out, args.recipe, args.epochs, s) for s in range(args.seeds)], tests) \
         if "--uncertainty" in RECIPES[args.recipe] else None
     recipe_timings = timings[args.recipe]
     cpu = cpu_seconds(recipe_timings)
     trainer = " ".join((*SETTINGS, *RECIPES[args.recipe]))
-    # a run of another length is a section of its own, as fit_transfer names its sections
-    name = world + ("" if args.recipe == "default" else f"_{args.recipe}") + (f"_e{args.epochs}" if args.epochs else "")
+    name = world + ("" if args.recipe == "default" else f"_{args.recipe}") + length_tag
     changed = " ".join(RECIPES[args.recipe])
     title = "the default model" if args.recipe == "default" else f"`{changed}` against the default"
     body = "\n".join([

@@ -34,6 +34,7 @@ from stats import mean_std, seed_medians  # noqa: E402
 
 from eposenet_core.commands.train import load_splits, run_options  # noqa: E402
 from eposenet_core.data.camera_world.worlds import CONDITIONS, WORLDS  # noqa: E402
+from eposenet_core.data.datasets.base import PoseDataset  # noqa: E402
 from eposenet_core.data.datasets.seven_scenes import SevenScenesDataset  # noqa: E402
 from eposenet_core.evaluation.baselines import nearest_neighbour_errors  # noqa: E402
 from eposenet_core.evaluation.inference import describe_dataset, predict_variants_dataset  # noqa: E402
@@ -43,7 +44,8 @@ from eposenet_core.runtime.disagreement import calibrated_widening, fit_widening
 from eposenet_core.runtime.checkpoint import load_checkpoint  # noqa: E402
 from eposenet_core.runtime.model_files import load_torch_model  # noqa: E402
 from eposenet_core.runtime.named_outputs import LOOKUP, REFINED, REGRESSION, NamedOutputModel  # noqa: E402
-from eposenet_core.runtime.retrieval import APPEARANCE, DEFAULT_FUSION_WEIGHTS, INDEPENDENT, fit_fusion  # noqa: E402
+from eposenet_core.runtime.retrieval import (APPEARANCE, DEFAULT_FUSION_WEIGHTS, INDEPENDENT,  # noqa: E402
+                                             RetrievalDatabase, fit_fusion)
 from eposenet_core.runtime.uncertainty import (DEFAULT_LEVEL, chi3_radius, coverage, frames_needed,  # noqa: E402
                                                gaussian_nll)
 from eposenet_core.runtime.vocabulary import Prediction  # noqa: E402
@@ -115,26 +117,31 @@ def rolled_transfer(model: NamedOutputModel, handheld: SevenScenesDataset) -> Op
     return out
 
 
-def sigma_transfer(model: NamedOutputModel, test: SevenScenesDataset) -> Optional[Dict[str, List[float]]]:
-    """For a run with uncertainty, the refined sigma's choices against the test route's own: the 95%-ball
-    coverage per axis with the shipped factors (calibration frames) and the factors' ratio to those that
-    would calibrate the test route; and the test route's Gaussian NLL per frame (both axes, nats) with the
-    shipped widening weights and with weights fitted on the test route, each with factors calibrated on the
-    test route, so that the weights alone differ."""
+def sigma_terms(model: NamedOutputModel, database: RetrievalDatabase, frames: PoseDataset) -> Tuple[np.ndarray, ...]:
+    """(the regression's sigma, then refined_terms: disagreement, refined errors, dissimilarity, planar errors)
+    of held-out ``frames`` answered with ``database``, what the refined sigma is widened and calibrated from."""
+    regression, keys, phases = describe_dataset(model, frames, key_view=database.key_view,
+                                                appearance_offsets=database.query_offsets_deg)
+    return (regression.sigma, *refined_terms(database, regression, keys, phases,
+                                             (frames.positions, frames.quaternions)))
+
+
+def sigma_transfer(model: NamedOutputModel, test_terms: Tuple[np.ndarray, ...]) -> Dict[str, List[float]]:
+    """For a run with uncertainty, given the test route's :func:`sigma_terms`, the refined sigma's choices
+    against the test route's own: the 95%-ball coverage per axis with the shipped factors (calibration frames)
+    and the factors' ratio to those that would calibrate the test route; and the test route's Gaussian NLL
+    per frame (both axes, nats) with the shipped widening weights and with weights fitted on the test route,
+    each with factors calibrated on the test route, so that the weights alone differ."""
     shipped = model.retrieval.widening
-    if shipped is None:
-        return None
-    regression, keys, phases = describe_dataset(model, test, appearance_offsets=model.retrieval.query_offsets_deg)
-    spread, errors, unlike, planar = refined_terms(model.retrieval, regression, keys, phases,
-                                                   (test.positions, test.quaternions))
-    on_test = calibrated_widening(shipped, regression.sigma, spread, errors, unlike, planar)
-    fitted_on_test = fit_widening(regression.sigma, spread, errors, unlike, planar)
+    network_sigma, spread, errors, unlike, planar = test_terms
+    on_test = calibrated_widening(shipped, network_sigma, spread, errors, unlike, planar)
+    fitted_on_test = fit_widening(network_sigma, spread, errors, unlike, planar)
 
     def nll(widening) -> float:
-        sigma = widening.widened(regression.sigma, spread, unlike)
+        sigma = widening.widened(network_sigma, spread, unlike)
         return sum(gaussian_nll(errors[:, axis], sigma[:, axis]) for axis in (0, 1))
 
-    sigma = shipped.widened(regression.sigma, spread, unlike)
+    sigma = shipped.widened(network_sigma, spread, unlike)
     return {"coverage": [coverage(errors[:, axis], sigma[:, axis], chi3_radius(DEFAULT_LEVEL)) for axis in (0, 1)],
             "factor_ratio": [shipped.position_factor / on_test.position_factor,
                              shipped.orientation_factor / on_test.orientation_factor],
@@ -143,33 +150,27 @@ def sigma_transfer(model: NamedOutputModel, test: SevenScenesDataset) -> Optiona
                         fitted_on_test.orientation_weight]}
 
 
-def binned_transfer(model: NamedOutputModel, run: Path, test: SevenScenesDataset) -> Optional[Dict[str, Dict]]:
-    """For a run with uncertainty, the test route's figures with the refined sigma the export ships (one factor
-    per axis) and with the same widening calibrated per SIGMA_BINS bins on the same calibration frames
-    (``eposenet-export --sigma-bins``): the 95%-ball coverage per axis, of all frames and of the most
-    confident third, and what robot_localization and AMCL meet (camera_worlds.ekf_figures); None without, or
-    with fewer calibration frames than the bins need."""
+def binned_transfer(model: NamedOutputModel, run: Path, test_terms: Tuple[np.ndarray, ...]
+                    ) -> Optional[Dict[str, Dict]]:
+    """For a run with uncertainty, given the test route's :func:`sigma_terms`, the test route's figures with
+    the refined sigma the export ships (one factor per axis) and with the same widening calibrated per
+    SIGMA_BINS bins on the same calibration frames (``eposenet-export --sigma-bins``): the 95%-ball coverage
+    per axis, of all frames and of the most confident third, and what robot_localization and AMCL meet
+    (camera_worlds.ekf_figures); None with fewer calibration frames than the bins need."""
     database, shipped = model.retrieval, model.retrieval.widening
     splits = load_splits(run_options(load_checkpoint(run)))
-    if shipped is None or splits.calibration is None or len(splits.calibration) < SIGMA_BINS * frames_needed(
-            DEFAULT_LEVEL):
+    if splits.calibration is None or len(splits.calibration) < SIGMA_BINS * frames_needed(DEFAULT_LEVEL):
         return None
-    regression, keys, phases = describe_dataset(model, splits.calibration, key_view=database.key_view,
-                                                appearance_offsets=database.query_offsets_deg)
     # the database as it was when the export calibrated: the training frames alone
-    terms = refined_terms(database.first(len(splits.train)), regression, keys, phases,
-                          (splits.calibration.positions, splits.calibration.quaternions))
-    binned = calibrated_widening(shipped, regression.sigma, *terms, bins=SIGMA_BINS)
+    binned = calibrated_widening(shipped, *sigma_terms(model, database.first(len(splits.train)), splits.calibration),
+                                 bins=SIGMA_BINS)
     if not np.allclose([binned.position_factor, binned.orientation_factor],
                        [shipped.position_factor, shipped.orientation_factor], rtol=1e-6):
         raise RuntimeError(f"{run}: the calibration frames' terms do not give the factors the export fitted")
-    regression, keys, phases = describe_dataset(model, test, key_view=database.key_view,
-                                                appearance_offsets=database.query_offsets_deg)
-    spread, errors, unlike, planar = refined_terms(database, regression, keys, phases,
-                                                   (test.positions, test.quaternions))
+    network_sigma, spread, errors, unlike, planar = test_terms
     out = {}
     for name, widening in (("one factor", shipped), (f"{SIGMA_BINS} bins", binned)):
-        sigma = widening.widened(regression.sigma, spread, unlike)
+        sigma = widening.widened(network_sigma, spread, unlike)
         figures = ekf_figures(errors, planar, sigma, widening.covariance)
         for axis, label in enumerate(("position", "orientation")):
             confident = sigma[:, axis] <= np.quantile(sigma[:, axis], 1 / 3)
@@ -280,12 +281,15 @@ def main() -> int:
     else:
         findings.append(f"- the rolled rule: {sum(r is None for r in rolled)} of {len(runs)} seeds fitted none of "
                         f"their own or too few handheld frames take it, so there is no comparison")
-    sigmas = [sigma_transfer(model, test) for model in models]
-    binned = [binned_transfer(model, run, test) for model, run in zip(models, runs)]
-    sigma_lines = [] if any(s is None for s in sigmas) else sigma_table(sigmas)
-    sigma_lines += ([] if any(s is None for s in sigmas) else [
-        "", f"(No sigma bins beside it: {SIGMA_BINS} bins need {SIGMA_BINS * frames_needed(DEFAULT_LEVEL)} "
-        "calibration frames.)"]) if any(b is None for b in binned) else binned_table(binned)
+    terms = [None if model.retrieval.widening is None else sigma_terms(model, model.retrieval, test)
+             for model in models]
+    sigmas = [None if t is None else sigma_transfer(model, t) for model, t in zip(models, terms)]
+    binned = [None if t is None else binned_transfer(model, run, t) for model, run, t in zip(models, runs, terms)]
+    sigma_lines = []
+    if all(s is not None for s in sigmas):
+        sigma_lines = sigma_table(sigmas) + (binned_table(binned) if all(b is not None for b in binned) else [
+            "", f"(No sigma bins beside it: {SIGMA_BINS} bins need {SIGMA_BINS * frames_needed(DEFAULT_LEVEL)} "
+            "calibration frames.)"])
     splits = load_splits(run_options(load_checkpoint(runs[0])))
     body = "\n".join([
         f"## Do the export's choices transfer to a new route? World `{args.world}`, condition `{args.condition}`, "
