@@ -10,7 +10,7 @@ builds them (last.ckpt; fusion fitted on the validation frames held out of the m
 retrieval-refined pose the node publishes, its regression, its lookups by learned and by thumbnail keys;
 beside them the 16x12 zero-mean unit-norm colour thumbnail lookup and the mean training pose.
 
-``--recipe R`` trains each seed once more with one training option changed (colour jitter, a weight
+``--recipe R`` trains each seed once more with one training option changed (colour jitter, relighting, a weight
 average, 3x3 kernels, validation runs spread over the recording, per-frame uncertainty) and sets its
 answers beside the default's, per condition, with the difference and its interval: the figures a default is
 decided on. A recipe with uncertainty adds its sigma's coverage and AUROC against ``same`` per condition.
@@ -54,7 +54,8 @@ from eposenet_ros.localizer_parameters import DEFAULTS as LOCALIZER_DEFAULTS  # 
 
 SETTINGS = ("--image-size", "128", "--crop-size", "97", "--width", "0.5", "--workers", "0", "--num-threads", "2")
 # one training option changed from the trainer's defaults, by name (docs/training.md)
-RECIPES = {"default": (), "colour-jitter": ("--colour-jitter", "0.3"), "ema": ("--ema", "0.99"),
+RECIPES = {"default": (), "colour-jitter": ("--colour-jitter", "0.3"),
+           "light-jitter": ("--light-jitter", "0.5"), "ema": ("--ema", "0.99"),
            "resnet-kernels": ("--kernels", "resnet"), "segments": ("--val-split", "segments"),
            "uncertainty": ("--uncertainty",), "calibration-off": ("--calibration-frames", "0")}
 MAPPING_FRAMES = 300

@@ -28,7 +28,7 @@ def version_1_payload():
 
 def test_a_version_1_payload_gets_what_its_run_did():
     payload = migrate(version_1_payload())
-    assert payload["version"] == CHECKPOINT_VERSION == 5
+    assert payload["version"] == CHECKPOINT_VERSION == 6
     assert {k: payload["model_config"][k] for k in ("head", "backbone", "kernels", "uncertainty")} == {
         "head": "mlp", "backbone": "escnn", "kernels": "resnet", "uncertainty": False}
     assert payload["args"]["head"] == "mlp" and payload["args"]["val_split"] == "tail"
@@ -96,14 +96,21 @@ def test_a_version_4_run_had_no_calibration_split_and_reopens_its_data_as_it_tra
     assert current["args"]["calibration_frames"] is None
 
 
+def test_a_version_5_run_had_no_light_jitter_and_resumes_without_it():
+    payload = migrate({"version": 5, "args": {"head": "equivariant"}, "uncertainty_calibration": None})
+    assert payload["args"]["light_jitter"] == 0.0
+    current = migrate({"version": 6, "args": {"light_jitter": 0.5}, "uncertainty_calibration": None})
+    assert current["args"]["light_jitter"] == 0.5
+
+
 def test_files_of_every_version_load_and_a_newer_one_is_refused(tmp_path):
     torch.save(version_1_payload(), tmp_path / "v1.ckpt")
     assert load_checkpoint(tmp_path / "v1.ckpt")["args"]["val_split"] == "tail"
-    save_checkpoint(tmp_path / "v5.ckpt", {"model_config": {}, "epoch": 1})
-    assert load_checkpoint(tmp_path / "v5.ckpt")["version"] == CHECKPOINT_VERSION
-    torch.save({**version_1_payload(), "version": 6}, tmp_path / "v6.ckpt")
-    with pytest.raises(CheckpointError, match=r"v6.ckpt: checkpoint version 6 is not supported"):
-        load_checkpoint(tmp_path / "v6.ckpt")
+    save_checkpoint(tmp_path / "v6.ckpt", {"model_config": {}, "epoch": 1})
+    assert load_checkpoint(tmp_path / "v6.ckpt")["version"] == CHECKPOINT_VERSION
+    torch.save({**version_1_payload(), "version": 7}, tmp_path / "v7.ckpt")
+    with pytest.raises(CheckpointError, match=r"v7.ckpt: checkpoint version 7 is not supported"):
+        load_checkpoint(tmp_path / "v7.ckpt")
     broken = version_1_payload()
     del broken["model_config"]
     torch.save(broken, tmp_path / "broken.ckpt")

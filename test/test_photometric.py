@@ -1,11 +1,12 @@
-"""--colour-jitter: each factor does what its name says, the label stays, a seeded sample repeats."""
+"""--colour-jitter and --light-jitter: each change does what its name says, the label stays, a seeded sample
+repeats."""
 import numpy as np
 import pytest
 import torch
 
 from eposenet_core.data import photometric
 from eposenet_core.data.datasets.synthetic import SyntheticDataset
-from eposenet_core.data.photometric import jitter_colours
+from eposenet_core.data.photometric import jitter_colours, jitter_light
 from eposenet_core.data.synthetic_scene import SyntheticSpec
 from eposenet_core.data.training_frames import TrainingFrames
 from eposenet_core.runtime.preprocessing import Preprocessing
@@ -58,24 +59,52 @@ def test_strength_outside_its_range_is_refused():
         jitter_colours(colourful(), 1.5, torch.Generator())
 
 
-def test_jittered_samples_repeat_per_seed_and_keep_their_labels():
+def linear_luma(image: np.ndarray) -> np.ndarray:
+    return (image.astype(np.float64) / 255.0) ** photometric.DISPLAY_GAMMA @ np.array([0.299, 0.587, 0.114])
+
+
+def test_light_jitter_shades_smoothly_tints_and_keeps_the_mean_level():
+    flat = np.full((33, 33, 3), 120, dtype=np.uint8)
+    lit = [jitter_light(flat, 0.5, torch.Generator().manual_seed(seed)).astype(float) for seed in range(6)]
+    for image in lit:
+        assert abs(linear_luma(image).mean() - linear_luma(flat).mean()) < 0.01  # auto-exposure's level
+        assert np.ptp(image[..., 1]) > 10  # a flat wall is shaded across the crop
+        assert np.abs(np.diff(image[..., 1], axis=1)).max() <= 3  # smoothly: no edge of its own
+    ratios = [image[..., 0].mean() / image[..., 2].mean() for image in lit]
+    assert max(ratios) > 1.05 and min(ratios) < 0.95  # warmer and cooler light
+    assert np.ptp(jitter_light(flat, 0.01, torch.Generator()).astype(float)) <= 2
+    with pytest.raises(ValueError, match="light jitter strength"):
+        jitter_light(flat, 0.0, torch.Generator())
+
+
+def test_light_jitter_keeps_texture_edges():
+    """A gain field multiplies the radiance: an edge stays where it was, its contrast scaled."""
+    image = np.full((33, 33, 3), 60, dtype=np.uint8)
+    image[:, 16:] = 180
+    out = jitter_light(image, 0.5, torch.Generator().manual_seed(1)).astype(float)[..., 1]
+    steps = np.abs(np.diff(out, axis=1))
+    assert (steps.argmax(axis=1) == 15).all()
+
+
+@pytest.mark.parametrize("option", ["colour_jitter", "light_jitter"])
+def test_jittered_samples_repeat_per_seed_and_keep_their_labels(option):
     dataset = SyntheticDataset(SPEC, "train")
     plain = TrainingFrames(dataset, Preprocessing(36, 33), random_crop=True)
-    jittered = TrainingFrames(dataset, Preprocessing(36, 33), random_crop=True, colour_jitter=0.4)
-    means = []
+    jittered = TrainingFrames(dataset, Preprocessing(36, 33), random_crop=True, **{option: 0.4})
+    spread = []
     for seed in range(8):
         plain.crop_seed = jittered.crop_seed = seed
         image, position, quaternion = jittered[2]
         reference = plain[2]
         assert torch.equal(position, reference[1]) and torch.equal(quaternion, reference[2])
         assert torch.equal(image, jittered[2][0])
-        means.append(float(image.mean() - reference[0].mean()))
-    assert np.std(means) > 0.02  # brightness moves from seed to seed; without jitter it could not
+        spread.append(float((image - reference[0]).abs().mean()))
+    assert np.mean(spread) > 0.02  # the pixels move from seed to seed; without jitter they could not
     with pytest.raises(ValueError, match="random training crops"):
-        TrainingFrames(dataset, Preprocessing(36, 33), random_crop=False, colour_jitter=0.4)
+        TrainingFrames(dataset, Preprocessing(36, 33), random_crop=False, **{option: 0.4})
 
 
-def test_colour_jitter_reaches_the_training_frames_from_the_command_line(tmp_path):
+def test_jitters_reach_the_training_frames_from_the_command_line(tmp_path):
     from eposenet_core.commands.train import load_splits, parse_run_args, validate_args
     from eposenet_core.training.distributed import DistContext
     from eposenet_core.training.run_state import checkpoint_payload
@@ -83,10 +112,12 @@ def test_colour_jitter_reaches_the_training_frames_from_the_command_line(tmp_pat
 
     args = parse_run_args(["--synthetic-size", "40", "24", "--train-frames", "24", "--image-size", "24",
                            "--crop-size", "17", "--width", "0.125", "--mlp-dims", "8", "8",
-                           "--colour-jitter", "0.3", "--out", str(tmp_path)])
+                           "--colour-jitter", "0.3", "--light-jitter", "0.5", "--out", str(tmp_path)])
     validate_args(args)
     trainer = Trainer(args, tmp_path, load_splits(args), DistContext.from_environment())
-    assert trainer.train_frames.colour_jitter == 0.3
+    assert (trainer.train_frames.colour_jitter, trainer.train_frames.light_jitter) == (0.3, 0.5)
     assert checkpoint_payload(trainer)["args"]["colour_jitter"] == 0.3
-    with pytest.raises(ValueError, match="--colour-jitter"):
-        validate_args(parse_run_args(["--colour-jitter", "2", "--out", str(tmp_path)]))
+    assert checkpoint_payload(trainer)["args"]["light_jitter"] == 0.5
+    for flag in ("--colour-jitter", "--light-jitter"):
+        with pytest.raises(ValueError, match=flag):
+            validate_args(parse_run_args([flag, "2", "--out", str(tmp_path)]))

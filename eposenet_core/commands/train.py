@@ -116,6 +116,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--colour-jitter", type=float, default=0.0, metavar="S",
                         help="jitter each training crop's brightness, contrast and saturation by a factor within "
                         "1 +/- S and its hue by up to S x 90 deg (0: off; docs/training.md)")
+    parser.add_argument("--light-jitter", type=float, default=0.0, metavar="S",
+                        help="relight each training crop: a smooth random gain field within exp(+/-S) across it "
+                        "and a warmer or cooler tint, at its mean level (0: off; docs/training.md#light-jitter)")
     parser.add_argument("--uncertainty", action="store_true",
                         help="predict per-frame (s_t, s_q) and train them with the per-frame learned-weights loss; "
                         "each checkpoint calibrates them on the validation split into per-frame standard "
@@ -220,6 +223,8 @@ def validate_args(args: TrainConfig) -> None:
         raise ValueError("--phase-jitter turns the equivariant head's roll phase: it needs --head equivariant")
     if not 0 <= args.colour_jitter <= 1:
         raise ValueError("--colour-jitter must be in [0, 1]")
+    if not 0 <= args.light_jitter <= 1:
+        raise ValueError("--light-jitter must be in [0, 1]")
     if args.plateau_patience < 0:
         raise ValueError("--plateau-patience must be >= 0")
     if args.backbone == "resnet18" and args.group_order != 1:

@@ -11,7 +11,7 @@ import torch
 from .datasets.base import PoseDataset
 from .frame_cache import FrameCache
 from ..runtime.preprocessing import Preprocessing, chw_float
-from .photometric import jitter_colours
+from .photometric import jitter_colours, jitter_light
 from .roll_augmentation import rolled_crop, rolled_quaternion
 
 
@@ -36,20 +36,22 @@ class TrainingFrames(torch.utils.data.Dataset):
     one given. A resumed epoch, any sharding over processes and any number of
     loader workers therefore crop every image alike. ``roll_deg`` > 0 (random
     crops only) also rolls each crop by an angle drawn from the same generator
-    within +/- ``roll_deg`` and rolls its label to match; ``colour_jitter`` > 0
-    (random crops only) then jitters its colours with that strength
-    (:mod:`~eposenet_core.data.photometric`).
+    within +/- ``roll_deg`` and rolls its label to match; ``light_jitter`` > 0
+    and ``colour_jitter`` > 0 (random crops only) then relight it and jitter its
+    colours with those strengths (:mod:`~eposenet_core.data.photometric`).
     """
 
     def __init__(self, base: PoseDataset, preprocessing: Preprocessing, random_crop: bool, roll_deg: float = 0.0,
-                 cache_dir: Optional[Path] = None, name: str = "frames", colour_jitter: float = 0.0):
-        if (roll_deg or colour_jitter) and not random_crop:
-            raise ValueError("roll and colour augmentation apply to random training crops only")
+                 cache_dir: Optional[Path] = None, name: str = "frames", colour_jitter: float = 0.0,
+                 light_jitter: float = 0.0):
+        if (roll_deg or colour_jitter or light_jitter) and not random_crop:
+            raise ValueError("roll, light and colour augmentation apply to random training crops only")
         self.base = base
         self.preprocessing = preprocessing
         self.random_crop = random_crop
         self.roll_deg = float(roll_deg)
         self.colour_jitter = float(colour_jitter)
+        self.light_jitter = float(light_jitter)
         self.crop_seed = 0
         self.frames = FrameCache(base, preprocessing.resize, cache_dir, name)
         self._positions = torch.as_tensor(base.positions, dtype=torch.float32)
@@ -74,6 +76,8 @@ class TrainingFrames(torch.utils.data.Dataset):
                 crop = rolled_crop(resized, top, left, self.preprocessing.crop_size, angle)
                 quaternion = torch.as_tensor(rolled_quaternion(self.base.quaternions[index], angle),
                                              dtype=torch.float32)
+            if self.light_jitter:
+                crop = jitter_light(crop, self.light_jitter, generator)
             if self.colour_jitter:
                 crop = jitter_colours(crop, self.colour_jitter, generator)
         return torch.from_numpy(chw_float(crop)), self._positions[index], quaternion

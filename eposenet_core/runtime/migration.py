@@ -27,6 +27,8 @@ run goes on without it and a benchmark does not take it for a run of today's def
 Version 4 had no calibration split: its ``args`` get ``calibration_frames: 0``, so reopening its data (export,
 benchmarks) keeps the training frames it trained on and calibrates on its validation frames, as it did.
 
+Version 5 had no light jitter: its ``args`` get ``light_jitter: 0`` (what it trained with).
+
 Each step that changes how a resumed run behaves leaves a sentence in
 ``payload["migrated"]``, which ``eposenet-train --resume`` logs.
 """
@@ -35,7 +37,7 @@ from __future__ import annotations
 import math
 from typing import Any, Dict, List
 
-CHECKPOINT_VERSION = 5
+CHECKPOINT_VERSION = 6
 SCORE_KEY = "val_score"  # the selection score of a log row (training/selection.py)
 _MODEL_DEFAULTS = {"head": "mlp", "backbone": "escnn", "kernels": "resnet", "uncertainty": False}
 
@@ -55,6 +57,8 @@ def migrate(payload: Dict[str, Any]) -> Dict[str, Any]:
         payload["args"].setdefault("phase_jitter", 0.0)
     if version <= 4 and payload.get("args") is not None:
         payload["args"].setdefault("calibration_frames", 0)
+    if version <= 5 and payload.get("args") is not None:
+        payload["args"].setdefault("light_jitter", 0.0)
     payload["migrated"] = notes
     payload["version"] = CHECKPOINT_VERSION
     return payload

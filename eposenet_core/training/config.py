@@ -64,6 +64,7 @@ class TrainConfig:
     roll_augment: float
     phase_jitter: float
     colour_jitter: float
+    light_jitter: float
     s_t: float
     s_q: float
     seed: int

@@ -164,7 +164,7 @@ class Trainer:
                  "the training resolution" if cache is None else cache)
         self.train_frames = TrainingFrames(splits.train, self.preprocessing, random_crop=True,
                                            roll_deg=config.roll_augment, cache_dir=cache, name=f"train-{dist_ctx.rank}",
-                                           colour_jitter=config.colour_jitter)
+                                           colour_jitter=config.colour_jitter, light_jitter=config.light_jitter)
         self.validator = Validator(splits.val, self.preprocessing, dist_ctx, max(self.local_batch, 32), cache,
                                    config.calibration, splits.calibration if config.uncertainty else None)
         self.reference = Reference.between(splits.train, splits.val)
