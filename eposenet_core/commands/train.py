@@ -117,8 +117,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="jitter each training crop's brightness, contrast and saturation by a factor within "
                         "1 +/- S and its hue by up to S x 90 deg (0: off; docs/training.md)")
     parser.add_argument("--light-jitter", type=float, default=0.0, metavar="S",
-                        help="relight each training crop: a smooth random gain field within exp(+/-S) across it "
-                        "and a warmer or cooler tint, at its mean level (0: off; docs/training.md#light-jitter)")
+                        help="relight each training crop: a gain field smooth across it (log-gains drawn within "
+                        "+/-S) and a warmer or cooler tint, at its mean level (0: off; docs/training.md#light-jitter)")
     parser.add_argument("--uncertainty", action="store_true",
                         help="predict per-frame (s_t, s_q) and train them with the per-frame learned-weights loss; "
                         "each checkpoint calibrates them on the validation split into per-frame standard "

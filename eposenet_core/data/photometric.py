@@ -28,6 +28,7 @@ _LUMA = _TO_YIQ[0]
 
 LIGHT_GRID = 3       # the gain field's control points per side, bilinearly interpolated across the crop
 DISPLAY_GAMMA = 2.2  # 8-bit frames to linear radiance and back
+EXPOSURE_ROUNDS = 4  # auto-exposure's passes: each rescales the clipped frame towards the old mean level
 
 
 def _uniform_draws(generator: torch.Generator) -> np.ndarray:
@@ -57,7 +58,8 @@ def jitter_colours(image: np.ndarray, strength: float, generator: torch.Generato
 def jitter_light(image: np.ndarray, strength: float, generator: torch.Generator) -> np.ndarray:
     """``image`` (H, W, 3 RGB uint8) as under another light: its linear radiance times a gain field smooth
     across the crop (log-gains drawn within +/- ``strength`` at LIGHT_GRID x LIGHT_GRID points) and a tint
-    (red times exp(t), blue times exp(-t), t within +/- ``strength``/2), rescaled to its mean linear luma."""
+    (red times exp(t), blue times exp(-t), t within +/- ``strength``/2), exposed back to its mean linear luma
+    (within what clipping at full scale leaves reachable)."""
     if not 0.0 < strength <= 1.0:
         raise ValueError(f"light jitter strength must be in (0, 1], got {strength}")
     draws = torch.rand(LIGHT_GRID * LIGHT_GRID + 1, generator=generator) * 2.0 - 1.0
@@ -66,6 +68,9 @@ def jitter_light(image: np.ndarray, strength: float, generator: torch.Generator)
     tint = float(draws[-1]) * strength / 2.0
     gains = np.exp(field[0, 0].numpy())[..., None] * np.exp([tint, 0.0, -tint]).astype(np.float32)
     linear = (image.astype(np.float32) / 255.0) ** DISPLAY_GAMMA
-    lit = linear * gains
-    lit *= (linear @ _LUMA).mean() / max(float((lit @ _LUMA).mean()), 1e-6)
-    return np.clip(np.rint(255.0 * np.clip(lit, 0.0, 1.0) ** (1.0 / DISPLAY_GAMMA)), 0, 255).astype(np.uint8)
+    level = float((linear @ _LUMA).mean())
+    for _ in range(EXPOSURE_ROUNDS):
+        lit = np.clip(linear * gains, 0.0, 1.0)
+        gains *= level / max(float((lit @ _LUMA).mean()), 1e-6)
+    lit = np.clip(linear * gains, 0.0, 1.0)
+    return np.clip(np.rint(255.0 * lit ** (1.0 / DISPLAY_GAMMA)), 0, 255).astype(np.uint8)
