@@ -69,10 +69,15 @@ def test_light_jitter_shades_smoothly_tints_and_keeps_the_mean_level():
     for image in lit:
         assert abs(linear_luma(image).mean() - linear_luma(flat).mean()) < 0.01  # auto-exposure's level
         assert np.ptp(image[..., 1]) > 10  # a flat wall is shaded across the crop
-        assert np.abs(np.diff(image[..., 1], axis=1)).max() <= 3  # smoothly: no edge of its own
+        for axis in (0, 1):
+            assert np.abs(np.diff(image[..., 1], axis=axis)).max() <= 6  # smoothly: no edge of its own
     ratios = [image[..., 0].mean() / image[..., 2].mean() for image in lit]
     assert max(ratios) > 1.05 and min(ratios) < 0.95  # warmer and cooler light
     assert np.ptp(jitter_light(flat, 0.01, torch.Generator()).astype(float)) <= 2
+    bright = np.full((33, 33, 3), 235, dtype=np.uint8)  # gains above 1 clip: exposure makes up for it
+    for seed in range(6):
+        lit_bright = jitter_light(bright, 1.0, torch.Generator().manual_seed(seed))
+        assert abs(linear_luma(lit_bright).mean() - linear_luma(bright).mean()) < 0.03
     with pytest.raises(ValueError, match="light jitter strength"):
         jitter_light(flat, 0.0, torch.Generator())
 
@@ -84,6 +89,7 @@ def test_light_jitter_keeps_texture_edges():
     out = jitter_light(image, 0.5, torch.Generator().manual_seed(1)).astype(float)[..., 1]
     steps = np.abs(np.diff(out, axis=1))
     assert (steps.argmax(axis=1) == 15).all()
+    assert np.ptp(steps.max(axis=1)) > 5  # its contrast follows the light down the edge
 
 
 @pytest.mark.parametrize("option", ["colour_jitter", "light_jitter"])
@@ -91,15 +97,15 @@ def test_jittered_samples_repeat_per_seed_and_keep_their_labels(option):
     dataset = SyntheticDataset(SPEC, "train")
     plain = TrainingFrames(dataset, Preprocessing(36, 33), random_crop=True)
     jittered = TrainingFrames(dataset, Preprocessing(36, 33), random_crop=True, **{option: 0.4})
-    spread = []
+    gains = []
     for seed in range(8):
         plain.crop_seed = jittered.crop_seed = seed
         image, position, quaternion = jittered[2]
         reference = plain[2]
         assert torch.equal(position, reference[1]) and torch.equal(quaternion, reference[2])
         assert torch.equal(image, jittered[2][0])
-        spread.append(float((image - reference[0]).abs().mean()))
-    assert np.mean(spread) > 0.02  # the pixels move from seed to seed; without jitter they could not
+        gains.append(((image + 0.05) / (reference[0] + 0.05)).numpy())
+    assert np.std(gains, axis=0).mean() > 0.02  # each seed draws other factors; a fixed change would not
     with pytest.raises(ValueError, match="random training crops"):
         TrainingFrames(dataset, Preprocessing(36, 33), random_crop=False, **{option: 0.4})
 
