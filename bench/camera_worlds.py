@@ -35,7 +35,7 @@ import numpy as np
 from scipy.stats import chi2
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import RESULTS_JSON, cpu_seconds, save_json, train  # noqa: E402
+from common import RESULTS_JSON, cpu_seconds, learning_options, save_json, train  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
 from retrieval import LEARNED_LOOKUP, published_predictions, run_answers, stacked  # noqa: E402
 from seed_tables import Errors, compare  # noqa: E402
@@ -55,7 +55,7 @@ from eposenet_ros.localizer_parameters import DEFAULTS as LOCALIZER_DEFAULTS  # 
 SETTINGS = ("--image-size", "128", "--crop-size", "97", "--width", "0.5", "--workers", "0", "--num-threads", "2")
 # one training option changed from the trainer's defaults, by name (docs/training.md)
 RECIPES = {"default": (), "colour-jitter": ("--colour-jitter", "0.3"),
-           "light-jitter": ("--light-jitter", "0.5"), "ema": ("--ema", "0.99"),
+           "light-jitter": ("--light-jitter", "0.5"), "light-jitter-off": ("--light-jitter", "0"), "ema": ("--ema", "0.99"),
            "resnet-kernels": ("--kernels", "resnet"), "segments": ("--val-split", "segments"),
            "uncertainty": ("--uncertainty",), "calibration-off": ("--calibration-frames", "0")}
 MAPPING_FRAMES = 300
@@ -121,12 +121,18 @@ def add_baselines(errors: Dict[str, Dict[str, Errors]], train_set: SevenScenesDa
                                        np.tile(baseline.orientation_deg, (seeds, 1)))
 
 
-def saved_default(world: str, seeds: int) -> Optional[Dict[str, Dict[str, Errors]]]:
+def saved_default(world: str, seeds: int, trainer: Dict) -> Optional[Dict[str, Dict[str, Errors]]]:
     """The per-frame errors of the refined pose and the regression that the default's section ``world`` (with
-    ``_eE`` for a run of E epochs) saved, or None where it saved none for ``seeds`` seeds."""
+    ``_eE`` for a run of E epochs) saved, or None where it saved none for ``seeds`` seeds or its runs were
+    trained otherwise than ``trainer`` (:func:`common.learning_options`) says today's default trains."""
     path = RESULTS_JSON / f"camera_world_{world}.json"
-    saved = json.loads(path.read_text()).get("frames") if path.exists() else None
+    section = json.loads(path.read_text()) if path.exists() else {}
+    saved = section.get("frames")
     if not saved or len(saved["same"][REFINED][0]) != seeds:
+        return None
+    if section.get("trainer") != trainer:
+        print(f"{path} was trained with other trainer defaults than today's: no comparison with the default "
+              "(train it again with --recipe default)", flush=True)
         return None
     return {c: {k: (np.array(p), np.array(o)) for k, (p, o) in answers.items()} for c, answers in saved.items()}
 
@@ -320,7 +326,8 @@ def main() -> int:
     # a run of another length is a section of its own, as fit_transfer names its sections
     length_tag = f"_e{args.epochs}" if args.epochs else ""
     default = None if args.recipe == "default" else (
-        saved_default(world + length_tag, args.seeds) if args.without_default else errors["default"][0])
+        saved_default(world + length_tag, args.seeds, learning_options((*SETTINGS, *length)))
+        if args.without_default else errors["default"][0])
     lines, figures = findings(shown, default, args.recipe)
     sigmas = sigma_figures([run_dir(out, args.recipe, args.epochs, s) for s in range(args.seeds)], tests) \
         if "--uncertainty" in RECIPES[args.recipe] else None
@@ -360,6 +367,7 @@ def main() -> int:
     write_section(f"camera_world_{name}", body)
     save_json(f"camera_world_{name}", {
         "epochs": args.epochs, "seeds": args.seeds, "recipe": list(RECIPES[args.recipe]), "cpu_s": cpu,
+        "trainer": learning_options((*SETTINGS, *length, *RECIPES[args.recipe])),
         "intervals": figures, "fusions": fusions, "sigma": sigmas,
         "frames": {c: {k: [np.round(e[k][axis], 4).tolist() for axis in (0, 1)] for k in (REFINED, REGRESSION)}
                    for c, e in shown.items()},

@@ -89,6 +89,17 @@ def same_config(run: Path, options: Sequence[str]) -> bool:
                if not (value is None and key in _RESOLVED_OPTIONS) and key not in _PLACE_OPTIONS)
 
 
+def learning_options(options: Sequence[str]) -> Dict:
+    """What ``options`` mean to today's trainer (its defaults included) as JSON values, without where and how
+    fast it runs, the data path and the seed: a saved result keeps it, so a later comparison can tell whether
+    it was made with today's defaults."""
+    from eposenet_core.commands.train import parse_run_args
+
+    parsed = dataclasses.asdict(parse_run_args([*options, "--out", "unused"]))
+    kept = {key: value for key, value in parsed.items() if key not in (*_PLACE_OPTIONS, "data", "seed", "resume")}
+    return json.loads(json.dumps(kept, default=str))
+
+
 def _progress(run: Path) -> Dict[str, float]:
     """Epochs trained and training seconds of a finished run, from its last checkpoint: with
     --validate-every the log has a row only every few epochs, so counting rows undercounts both."""

@@ -25,6 +25,7 @@ from ..models.backbone import KERNELS
 from ..runtime.checkpoint import LAST_NAME, load_checkpoint
 from .common import add_dataset_arguments, dataset_options, run_cli
 from ..data.datasets import open_dataset
+from ..data.photometric import DEFAULT_LIGHT_JITTER
 from ..data.datasets.base import (CALIBRATION_FRAMES, CALIBRATION_SHARE, MIN_CALIBRATION_FRAMES, VALIDATION_SPLITS,
                                   SubsetDataset, calibration_split, default_calibration_frames, held_out_split)
 from ..runtime.devices import DEVICE_HELP
@@ -116,9 +117,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--colour-jitter", type=float, default=0.0, metavar="S",
                         help="jitter each training crop's brightness, contrast and saturation by a factor within "
                         "1 +/- S and its hue by up to S x 90 deg (0: off; docs/training.md)")
-    parser.add_argument("--light-jitter", type=float, default=0.0, metavar="S",
+    parser.add_argument("--light-jitter", type=float, default=DEFAULT_LIGHT_JITTER, metavar="S",
                         help="relight each training crop: a gain field smooth across it (log-gains drawn within "
-                        "+/-S) and a warmer or cooler tint, at its mean level (0: off; docs/training.md#light-jitter)")
+                        "+/-S) and a warmer or cooler tint, at its mean level (default %(default)s, 0: off; "
+                        "docs/training.md#light-jitter)")
     parser.add_argument("--uncertainty", action="store_true",
                         help="predict per-frame (s_t, s_q) and train them with the per-frame learned-weights loss; "
                         "each checkpoint calibrates them on the validation split into per-frame standard "

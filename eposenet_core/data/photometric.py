@@ -28,6 +28,9 @@ _LUMA = _TO_YIQ[0]
 
 LIGHT_GRID = 3       # the gain field's control points per side, bilinearly interpolated across the crop
 DISPLAY_GAMMA = 2.2  # 8-bit frames to linear radiance and back
+# the trainer's --light-jitter: on the camera-like room it held the regression's orientation under other
+# light (bench/RESULTS.md, "`--light-jitter 0.5` against the default"; docs/training.md#light-jitter)
+DEFAULT_LIGHT_JITTER = 0.5
 EXPOSURE_ROUNDS = 4  # auto-exposure's passes: each rescales the clipped frame towards the old mean level
 
 
