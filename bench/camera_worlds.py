@@ -53,9 +53,10 @@ from eposenet_core.runtime.uncertainty import (CHI3_COVERAGE, DEFAULT_LEVEL, PLA
 from eposenet_ros.localizer_parameters import DEFAULTS as LOCALIZER_DEFAULTS  # noqa: E402
 
 SETTINGS = ("--image-size", "128", "--crop-size", "97", "--width", "0.5", "--workers", "0", "--num-threads", "2")
-# one training option changed from the trainer's defaults, by name (docs/training.md)
-RECIPES = {"default": (), "colour-jitter": ("--colour-jitter", "0.3"),
-           "light-jitter": ("--light-jitter", "0.5"), "light-jitter-off": ("--light-jitter", "0"), "ema": ("--ema", "0.99"),
+# one training option changed from the trainer's defaults, by name (docs/training.md); light-jitter is the
+# default since 2026-12-23, kept so that its section's command trains what it trained
+RECIPES = {"default": (), "colour-jitter": ("--colour-jitter", "0.3"), "light-jitter": ("--light-jitter", "0.5"),
+           "light-jitter-off": ("--light-jitter", "0"), "ema": ("--ema", "0.99"),
            "resnet-kernels": ("--kernels", "resnet"), "segments": ("--val-split", "segments"),
            "uncertainty": ("--uncertainty",), "calibration-off": ("--calibration-frames", "0")}
 MAPPING_FRAMES = 300
