@@ -344,7 +344,9 @@ def main() -> int:
         f"{len(train_set)} mapping frames (the trainer holds out its validation frames), {len(tests['same'])} test "
         f"frames of a route the mapping never took, per condition; rendered at {args.width} px wide; trainer "
         f"`{trainer}` with {'--epochs ' + str(args.epochs) if args.epochs else 'its default length'} "
-        f"(mean {np.mean([t['epochs'] for t in recipe_timings]):.0f} epochs); seeds {list(range(args.seeds))}. "
+        f"(mean {np.mean([t['epochs'] for t in recipe_timings]):.0f} epochs; light jitter "
+        f"{learning_options((*SETTINGS, *RECIPES[args.recipe]))['light_jitter']:g}, the default since 2026-12-23); "
+        f"seeds {list(range(args.seeds))}. "
         f"Training CPU time {cpu:.0f} s, wall time of this run of the script {time.perf_counter() - start:.0f} s.",
         "", "Cells: median position / orientation error, mean over seeds (+/- the seed-to-seed std); the 16x12 "
         "lookup and the mean pose do not depend on the seed.", "", *table(shown), "",
