@@ -335,6 +335,7 @@ def main() -> int:
     recipe_timings = timings[args.recipe]
     cpu = cpu_seconds(recipe_timings)
     trainer = " ".join((*SETTINGS, *RECIPES[args.recipe]))
+    learned = learning_options((*SETTINGS, *length, *RECIPES[args.recipe]))
     name = world + ("" if args.recipe == "default" else f"_{args.recipe}") + length_tag
     changed = " ".join(RECIPES[args.recipe])
     title = "the default model" if args.recipe == "default" else f"`{changed}` against the default"
@@ -345,7 +346,7 @@ def main() -> int:
         f"frames of a route the mapping never took, per condition; rendered at {args.width} px wide; trainer "
         f"`{trainer}` with {'--epochs ' + str(args.epochs) if args.epochs else 'its default length'} "
         f"(mean {np.mean([t['epochs'] for t in recipe_timings]):.0f} epochs; light jitter "
-        f"{learning_options((*SETTINGS, *RECIPES[args.recipe]))['light_jitter']:g}, the default since 2026-12-23); "
+        f"{learned['light_jitter']:g}, the default since 2026-12-23); "
         f"seeds {list(range(args.seeds))}. "
         f"Training CPU time {cpu:.0f} s, wall time of this run of the script {time.perf_counter() - start:.0f} s.",
         "", "Cells: median position / orientation error, mean over seeds (+/- the seed-to-seed std); the 16x12 "
@@ -370,7 +371,7 @@ def main() -> int:
     write_section(f"camera_world_{name}", body)
     save_json(f"camera_world_{name}", {
         "epochs": args.epochs, "seeds": args.seeds, "recipe": list(RECIPES[args.recipe]), "cpu_s": cpu,
-        "trainer": learning_options((*SETTINGS, *length, *RECIPES[args.recipe])),
+        "trainer": learned,
         "intervals": figures, "fusions": fusions, "sigma": sigmas,
         "frames": {c: {k: [np.round(e[k][axis], 4).tolist() for axis in (0, 1)] for k in (REFINED, REGRESSION)}
                    for c, e in shown.items()},
