@@ -125,17 +125,18 @@ def covariance_lines() -> list:
 
 
 def fusion_lines() -> list:
-    """Per camera-like world section: the published position over the better of the model's own lookup and its
-    regression per condition (issue 35: at most 1.05)."""
+    """Per camera-like world section: the published position and orientation, each over the better of the model's
+    own lookup and its regression per condition (issue 35: at most 1.05)."""
     lines = []
     for path in sorted(RESULTS_JSON.glob("camera_world_*.json")):
         c = load(path.stem)
         length = f"{c['epochs']} epochs" if c.get("epochs") else "default length"
-        ratios = ", ".join(f"{condition} {m['refined'][0] / min(m['lookup'][0], m['regression'][0]):.2f}"
+        ratios = ", ".join(f"{condition} " + " / ".join(f"{m['refined'][a] / min(m['lookup'][a], m['regression'][a]):.2f}"
+                                                         for a in (0, 1))
                            for condition, m in c["means"].items())
         lines.append(f"  - `{path.stem.removeprefix('camera_world_')}` ({length}): {ratios}")
-    return ["- **The published position over the better of the model's own lookup and its regression** "
-            "(bench/camera_worlds.py, mean of seeds' medians; target at most 1.05):", *lines] if lines else []
+    return ["- **The published pose over the better of the model's own lookup and its regression**, position / "
+            "orientation (bench/camera_worlds.py, mean of seeds' medians; target at most 1.05):", *lines] if lines else []
 
 
 def main() -> int:
