@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from eposenet_core.runtime.disagreement import SigmaWidening, disagreement, fit_widening
-from eposenet_core.runtime.retrieval import (COVARIANCE_FORMAT, DATABASE_FORMAT, FLOOR_FORMAT, PLANAR_FORMAT,
+from eposenet_core.runtime.retrieval import (BINNED_FORMAT, COVARIANCE_FORMAT, FLOOR_FORMAT, PLANAR_FORMAT,
                                              SQUARE_FORMAT, Fusion, RetrievalDatabase)
 from eposenet_core.runtime.uncertainty import CovarianceFit, SigmaBins, chi3_radius, coverage, gaussian_nll
 from eposenet_core.runtime.vocabulary import Prediction
@@ -258,7 +258,7 @@ def test_the_widening_survives_the_file_and_a_broken_one_is_refused():
     read = RetrievalDatabase.from_text(database.to_text()).widening
     assert read.bins == bins and read == database.widening
     with np.load(io.BytesIO(base64.b64decode(database.to_text()))) as stored:  # nodes before the bins
-        assert int(stored["format"]) == DATABASE_FORMAT > PLANAR_FORMAT
+        assert int(stored["format"]) == BINNED_FORMAT > PLANAR_FORMAT
     assert database.widening.to_dict()["bins"][0] == {"edges": (0.1, 0.3), "factors": (1.4, 0.9, 0.6)}
     for broken in ([0.3, 0.1, 1.0, 1.0, 1.0], [0.1, 1.0, 0.0], [0.1, 0.2, 1.0, 1.0]):
         with pytest.raises(ValueError, match="ascending edges and finite positive factors"):

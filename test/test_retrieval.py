@@ -26,6 +26,8 @@ from eposenet_core.runtime.retrieval import (
     CORRELATED,
     INDEPENDENT,
     KEY_VIEWS,
+    LOOKUP_GATE_DEG,
+    NO_GATE_DEG,
     RETRIEVAL_KEY,
     Fusion,
     RetrievalDatabase,
@@ -300,6 +302,34 @@ def test_a_query_rolled_past_the_limit_takes_the_rolled_rule():
     assert np.allclose(database.refine(regression, queries, phases).position[:, 0], 1.6)
 
 
+def test_a_lookup_past_the_gate_leaves_the_query_to_its_regression():
+    """Three queries that look most like frame 0 (at the origin, upright): the first regressed upright 2 m
+    away, fused halfway by the plain rule; the second rolled 1 rad from it, so the rolled rule's lookup (rolled
+    by -1 rad, 57 deg from the upright regression) answers its orientation whatever the gate; the third
+    regressed 60 deg off about x, past the 45 deg gate, answered by its regression alone. Without the gate the
+    third is fused too."""
+    angles = np.radians([0.0, 10.0, 90.0])
+    database = RetrievalDatabase.build(np.stack([np.cos(angles), np.sin(angles)], axis=1), np.zeros(3),
+                                       np.array([[0.0, 0, 0], [1.0, 0, 0], [5.0, 5, 5]]),
+                                       np.tile([1.0, 0.0, 0.0, 0.0], (3, 1)))
+    database.fusion, database.rolled_fusion = Fusion(1, 0.5, 0.5), Fusion(2, 0.8, 1.0)
+    database.lookup_gate_deg = LOOKUP_GATE_DEG
+    queries = np.tile([np.cos(np.radians(2.0)), np.sin(np.radians(2.0))], (3, 1))
+    phases = np.array([0.0, 1.0, 0.0])
+    tilted = geometry.quaternion_from_axis_angle(np.array([1.0, 0.0, 0.0]), np.radians(60.0))
+    regression = Prediction(np.tile([2.0, 0.0, 0.0], (3, 1)),
+                            np.stack([[1.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], tilted]))
+    refined = database.refine(regression, queries, phases)
+    assert np.allclose(refined.position[:, 0], [1.0, 2.0 + 0.8 * (0.5 - 2.0), 2.0])
+    assert geometry.orientation_error_deg(refined.quaternion[1:2],
+                                          roll_quaternions(np.array([1.0, 0, 0, 0]), -1.0)[None]).max() < 1e-6
+    assert geometry.orientation_error_deg(refined.quaternion[2:], tilted[None]).max() < 1e-6
+    assert "the regression alone past 45 deg of disagreement" in database.describe()
+    database.lookup_gate_deg = NO_GATE_DEG
+    assert np.allclose(database.refine(regression, queries, phases).position[:, 0], [1.0, 0.8, 1.0])
+    assert "disagreement" not in database.describe()
+
+
 def test_the_rolled_rule_is_stored_and_a_file_without_one_stays_format_3():
     """A database with a rule for rolled queries is format 4 and reads back with it; without one it is written
     as format 3, which nodes from before the rolled rule read."""
@@ -329,6 +359,15 @@ def test_the_rolled_rule_is_stored_and_a_file_without_one_stays_format_3():
     database.rolled_fusion, database.rolled_min_similarity = Fusion(4, 0.6, 0.8, 0.01), 1.5
     with pytest.raises(ValueError, match="rolled similarity floor"):
         RetrievalDatabase.from_text(database.to_text())
+    database.rolled_fusion, database.rolled_min_similarity = None, -np.inf
+    database.lookup_gate_deg = 40.0  # a gate: format 10, which nodes before it refuse by number
+    assert stored_format(database) == 10 and RetrievalDatabase.from_text(database.to_text()).lookup_gate_deg == 40.0
+    database.lookup_gate_deg = NO_GATE_DEG
+    assert stored_format(database) == 3 and RetrievalDatabase.from_text(database.to_text()).lookup_gate_deg == 180.0
+    for broken in (0.0, -5.0):
+        database.lookup_gate_deg = broken
+        with pytest.raises(ValueError, match="lookup gate"):
+            RetrievalDatabase.from_text(database.to_text())
 
 
 def test_mean_quaternion_ignores_the_sign():
@@ -490,10 +529,15 @@ def test_export_fits_a_rule_for_rolled_queries_only_for_a_head_with_a_phase():
     nearest = training_only.neighbours(keys, 1)[1][:, 0].astype(np.float64)
     assert database.rolled_min_similarity == pytest.approx(np.quantile(nearest, 0.25))
     assert np.mean(nearest >= database.rolled_min_similarity) >= 0.75
-    # --fusion-weights reaches the fit of the training roll's rule (independent: the default is correlated)
+    # --fusion-weights reaches the fit of the training roll's rule (independent: the default is correlated), and
+    # --lookup-gate the database
     independent = fit_fusion(training_only, regression, keys, phases, val.positions, val.quaternions,
                              weights=INDEPENDENT)[0]
     assert build_database(dense, train, val, fusion_weights=INDEPENDENT)[0].fusion == independent
+    assert database.lookup_gate_deg == LOOKUP_GATE_DEG
+    assert build_database(dense, train, val, lookup_gate_deg=NO_GATE_DEG)[0].lookup_gate_deg == NO_GATE_DEG
+    with pytest.raises(ValueError, match="the lookup gate must lie in"):
+        build_database(dense, train, val, lookup_gate_deg=0.0)
     assert build_database(dense, train, val, rolled_rule=False)[0].rolled_fusion is None  # --no-rolled-rule
     payload["model_config"] = {**payload["model_config"], "head": "mlp"}
     torch.manual_seed(0)

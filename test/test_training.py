@@ -132,6 +132,10 @@ def test_export_without_the_training_data_says_to_pass_no_retrieval(tmp_path, un
     assert result.returncode == 2 and "--fusion-weights shapes the retrieval fusion" in result.stderr
     result = run_command("export", [moved, "-o", tmp_path / "model.onnx", "--no-retrieval", "--sigma-bins", "3"])
     assert result.returncode == 2 and "--sigma-bins calibrates the retrieval-refined sigma" in result.stderr
+    result = run_command("export", [moved, "-o", tmp_path / "model.onnx", "--no-retrieval", "--lookup-gate", "30"])
+    assert result.returncode == 2 and "--lookup-gate shapes the retrieval fusion" in result.stderr
+    result = run_command("export", [moved, "-o", tmp_path / "model.onnx", "--lookup-gate", "200"])
+    assert result.returncode == 2 and "--lookup-gate must lie in (0, 180] deg, not 200" in result.stderr
 
 
 def test_export_refuses_sigma_bins_for_a_model_without_sigma(tmp_path, uninterrupted):

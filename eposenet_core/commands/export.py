@@ -28,7 +28,7 @@ from ..runtime.model_files import TorchPoseModel, export_metadata, model_from_ch
 from ..runtime.loader import describe_model, load_pose_model
 from ..runtime.vocabulary import DESCRIPTOR_OUTPUT, PHASE_OUTPUT, names_of_outputs
 from ..runtime.retrieval import (APPEARANCE, DEFAULT_FUSION_WEIGHTS, FUSION_WEIGHTS, KEY_KINDS, KEY_VIEWS,
-                                 LEARNED, SQUARE_VIEW)
+                                 LEARNED, LOOKUP_GATE_DEG, NO_GATE_DEG, SQUARE_VIEW)
 from ..evaluation.training_descriptors import build_database
 from ..evaluation.geometric_inference import calibrate_map
 from ..evaluation.map_building import PLACEMENTS, build_map
@@ -48,10 +48,11 @@ WRITERS = {"onnx": save_onnx, "torchscript": save_torchscript}
 
 def run_database(payload: Dict[str, Any], model, preprocessing, keys: str = APPEARANCE,
                  rolled_rule: bool = True, key_view: str = SQUARE_VIEW,
-                 fusion_weights: str = DEFAULT_FUSION_WEIGHTS, sigma_bins: int = 1) -> Tuple[TorchPoseModel, Any]:
+                 fusion_weights: str = DEFAULT_FUSION_WEIGHTS, sigma_bins: int = 1,
+                 lookup_gate_deg: float = LOOKUP_GATE_DEG) -> Tuple[TorchPoseModel, Any]:
     """The dense model of the run behind ``payload`` with its retrieval database (of ``keys``, with a rule for
     rolled queries unless ``rolled_rule`` is false, weights by ``fusion_weights``, the refined sigma calibrated
-    in ``sigma_bins`` bins), and the run's splits it was built from."""
+    in ``sigma_bins`` bins, the lookup gated at ``lookup_gate_deg``), and the run's splits it was built from."""
     if "args" not in payload:
         raise ValueError("this checkpoint does not record its training data, which retrieval needs; export "
                          "with --no-retrieval")
@@ -64,7 +65,8 @@ def run_database(payload: Dict[str, Any], model, preprocessing, keys: str = APPE
     dense = TorchPoseModel(model.export(), preprocessing, export_metadata(payload))
     dense.retrieval, _ = build_database(dense, splits.train, splits.val, keys, rolled_rule=rolled_rule,
                                         key_view=key_view, calibration=splits.calibration,
-                                        fusion_weights=fusion_weights, sigma_bins=sigma_bins)
+                                        fusion_weights=fusion_weights, sigma_bins=sigma_bins,
+                                        lookup_gate_deg=lookup_gate_deg)
     return dense, splits
 
 
@@ -151,6 +153,11 @@ def main(argv: Optional[List[str]] = None) -> int:
                         "lookup nothing where it errs the regression's way and no less; 'independent', the "
                         "inverse-variance weight of two independent estimates from their median errors, the "
                         "default until 2026-12-23 (default: correlated; docs/retrieval.md#the-fusion-rule)")
+    parser.add_argument("--lookup-gate", type=float, metavar="DEG",
+                        help="a frame whose looked-up orientation lies more than DEG from its regressed one is "
+                        "answered by the regression alone, as one of the two is then a gross error, under other "
+                        "light mostly the lookup's; 180 keeps every lookup, as files before 2026-12-24 (default: "
+                        f"{LOOKUP_GATE_DEG:g}; docs/retrieval.md#the-lookup-gate)")
     parser.add_argument("--sigma-bins", type=int, metavar="N",
                         help="for a model with --uncertainty, calibrate the refined pose's sigma with a factor per "
                         "N bins of equal frame counts of its uncalibrated value (Mondrian conformal), so that the "
@@ -187,6 +194,10 @@ def main(argv: Optional[List[str]] = None) -> int:
     if args.sigma_bins is not None and (not args.retrieval or args.sigma_bins < 1):
         raise ValueError(f"--sigma-bins must be 1 or more, not {args.sigma_bins}" if args.retrieval else
                          "--sigma-bins calibrates the retrieval-refined sigma; with --no-retrieval there is none")
+    if args.lookup_gate is not None and (not args.retrieval or not 0.0 < args.lookup_gate <= NO_GATE_DEG):
+        raise ValueError(f"--lookup-gate must lie in (0, {NO_GATE_DEG:g}] deg, not {args.lookup_gate:g}"
+                         if args.retrieval else
+                         "--lookup-gate shapes the retrieval fusion; with --no-retrieval there is none")
     if not args.rolled_rule and not args.retrieval:
         raise ValueError("--no-rolled-rule shapes the retrieval fusion; with --no-retrieval there is none")
     payload = load_checkpoint(args.checkpoint)
@@ -200,7 +211,8 @@ def main(argv: Optional[List[str]] = None) -> int:
         raise ValueError("--intrinsics, --map-points and --depth-topic describe the localization map; they need --map")
     dense, splits = (run_database(payload, model, preprocessing, args.retrieval_keys or APPEARANCE, args.rolled_rule,
                                   args.key_view or SQUARE_VIEW, args.fusion_weights or DEFAULT_FUSION_WEIGHTS,
-                                  args.sigma_bins or 1)
+                                  args.sigma_bins or 1,
+                                  LOOKUP_GATE_DEG if args.lookup_gate is None else args.lookup_gate)
                      if args.retrieval else (None, None))
     retrieval = None if dense is None else dense.retrieval
     if args.depth_topic:

@@ -16,8 +16,8 @@ from ..geometry import planar_error
 from .inference import describe_dataset
 from ..runtime.named_outputs import NamedOutputModel
 from ..runtime.disagreement import SigmaWidening, calibrated_widening, disagreement, fit_widening
-from ..runtime.retrieval import (APPEARANCE, DEFAULT_FUSION_WEIGHTS, ROLLED_DEG, SQUARE_VIEW, Fusion, RetrievalDatabase,
-                                 fit_fusion, fuse_each)
+from ..runtime.retrieval import (APPEARANCE, DEFAULT_FUSION_WEIGHTS, LOOKUP_GATE_DEG, NO_GATE_DEG, ROLLED_DEG,
+                                 SQUARE_VIEW, Fusion, RetrievalDatabase, fit_fusion, fuse_each)
 from ..runtime.uncertainty import calibration_warning
 from ..runtime.vocabulary import Prediction
 
@@ -34,7 +34,8 @@ def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset
                    batch_size: int = 32, rolled_rule: bool = True, key_view: str = SQUARE_VIEW,
                    floor_quantile: Optional[float] = ROLLED_SIMILARITY_QUANTILE,
                    calibration: Optional[PoseDataset] = None, fusion_weights: str = DEFAULT_FUSION_WEIGHTS,
-                   sigma_bins: int = 1) -> Tuple[RetrievalDatabase, Dict[str, float]]:
+                   sigma_bins: int = 1, lookup_gate_deg: float = LOOKUP_GATE_DEG
+                   ) -> Tuple[RetrievalDatabase, Dict[str, float]]:
     """(database of ``keys``, validation medians of the regression and of the fitted fusion, whose weights
     follow ``fusion_weights``, see runtime/retrieval.py's fit_fusion); with
     ``rolled_rule`` and a head with a roll phase, the rule of rolled queries too, with the similarity floor
@@ -47,14 +48,19 @@ def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset
     too (and, for a head with a roll phase, on them rolled), its factors and covariance fit on the
     ``calibration`` frames where given (which join the database last), so no frame that fitted a choice
     calibrates it; with ``sigma_bins`` above 1 a factor per bin of the uncalibrated sigma (runtime/uncertainty.py,
-    SigmaBins), a ValueError for a model without sigma or too few frames.
+    SigmaBins), a ValueError for a model without sigma or too few frames. The plain rule's queries whose lookup
+    lies past ``lookup_gate_deg`` from their regression take the regression alone, in the answers the sigma's
+    widening is fitted and calibrated on as in the node's (NO_GATE_DEG: none).
     """
+    if not 0.0 < lookup_gate_deg <= NO_GATE_DEG:
+        raise ValueError(f"the lookup gate must lie in (0, {NO_GATE_DEG:g}] deg, got {lookup_gate_deg:g}")
     LOG.info("keying %d training and %d validation frames for retrieval (%s keys)", len(train), len(val), keys)
     appearance = keys == APPEARANCE
     _, descriptors, phases = describe_dataset(model, train, batch_size,
                                               appearance_offsets=(0.0,) if appearance else None, key_view=key_view)
     database = RetrievalDatabase.build(descriptors[:, 0] if appearance else descriptors, phases, train.positions,
                                        train.quaternions, keys=keys, key_view=key_view)
+    database.lookup_gate_deg = lookup_gate_deg
     val_regression, val_keys, val_phases = describe_dataset(
         model, val, batch_size, appearance_offsets=database.query_offsets_deg if appearance else None,
         key_view=database.key_view)
@@ -207,7 +213,7 @@ def refined_terms(database: RetrievalDatabase, regression: Prediction, keys: np.
     (positions, quaternions) ``truth``: the regression's disagreement with the neighbours [B, 2], the refined
     pose's errors [B, 2] (m, rad), the dissimilarity to the nearest frame [B] and the refined pose's planar
     errors [B, 2] (x-y m, yaw rad)."""
-    positions, quaternions, similarity, rules, which = database.looked_up(keys, phases)
+    positions, quaternions, similarity, rules, which = database.looked_up(keys, phases, regression=regression)
     refined = fuse_each(regression, positions, quaternions, rules, which)
     errors = disagreement(refined, *truth)  # the refined pose's distance to the truth
     planar = planar_error(refined.position, refined.quaternion, *truth)

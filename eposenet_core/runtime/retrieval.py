@@ -56,8 +56,10 @@ _STORED_ARRAYS = ("mean", "projection", "descriptors", "positions", "quaternions
 # 3: the fusion's temperature, appearance keys of any thumbnail side; 4: a rule for rolled queries;
 # 5: appearance keys of the frame's centred square rather than of the network's crop; 6: the sigma widening
 # carries its covariance fit (runtime/uncertainty.py, CovarianceFit); 7: the rolled rule a similarity floor;
-# 8: the covariance fit states (x, y, yaw) thresholds; 9: the widening's factors per sigma bin
-DATABASE_FORMAT = 9
+# 8: the covariance fit states (x, y, yaw) thresholds; 9: the widening's factors per sigma bin; 10: the plain
+# rule's lookup gate
+DATABASE_FORMAT = 10
+BINNED_FORMAT = 9  # one without a lookup gate, for nodes before format 10
 PLANAR_FORMAT = 8  # one without sigma bins, for nodes before format 9
 FLOOR_FORMAT = 7  # one whose covariance fit states no planar thresholds, for nodes before format 8
 ONE_RULE_FORMAT = 3  # a database without a rule for rolled queries is written so, for nodes before format 4
@@ -71,6 +73,11 @@ KEY_VIEWS = (SQUARE_VIEW, CROP_VIEW)
 # a query whose roll phase (with its winning offset) differs from its nearest frame's by more than this takes
 # the rolled rule: past the +/-30 deg offsets it is keyed at, it is rolled away from the training frames
 ROLLED_DEG = 30.0
+# a query on the plain rule whose retrieved orientation differs from its regressed one by more than this [deg]
+# takes the regression alone: one of the two is then a gross error, under other light or people in view mostly
+# the lookup's (docs/retrieval.md, "The lookup gate"); 180: no gate, as files before format 10
+LOOKUP_GATE_DEG = 45.0
+NO_GATE_DEG = 180.0
 
 
 @dataclass(frozen=True)
@@ -91,6 +98,9 @@ class Fusion:
 
     def to_dict(self) -> Dict[str, float]:
         return asdict(self)
+
+
+REGRESSION_ALONE = Fusion(1, 0.0, 0.0)  # what a query past the lookup gate takes
 
 
 def roll_quaternions(q: np.ndarray, angle: np.ndarray) -> np.ndarray:
@@ -128,6 +138,9 @@ class RetrievalDatabase:
     # a query takes the rolled rule only if its nearest frame is at least this similar (-inf: any); below it a
     # phase difference is more often another place than a rolled camera (docs/retrieval.md, "The fusion rule")
     rolled_min_similarity: float = -math.inf
+    # a plain-rule query whose lookup's orientation is further than this from its regression's [deg] takes the
+    # regression alone (NO_GATE_DEG: none, as in files before format 10)
+    lookup_gate_deg: float = NO_GATE_DEG
 
     def __post_init__(self) -> None:
         # the exact similarity runs on a float32 copy: converting the float16 store on every frame would
@@ -157,7 +170,9 @@ class RetrievalDatabase:
         search = (f"HNSW search, graph built in {self.search.build_seconds:.1f} s" if self.approximate
                   else "exact search")
         rolled = "" if self.rolled_fusion is None else f", a rule of its own past {ROLLED_DEG:g} deg of roll"
-        return f"retrieval over {len(self):,} training frames ({self.keys} keys, {search}{rolled})"
+        gate = ("" if self.lookup_gate_deg >= NO_GATE_DEG else
+                f", the regression alone past {self.lookup_gate_deg:g} deg of disagreement")
+        return f"retrieval over {len(self):,} training frames ({self.keys} keys, {search}{rolled}{gate})"
 
     @classmethod
     def build(cls, descriptors: np.ndarray, phases: np.ndarray, positions: np.ndarray, quaternions: np.ndarray,
@@ -308,18 +323,23 @@ class RetrievalDatabase:
         return (_relative_roll_deg(self.phases, found, phases) > ROLLED_DEG) & (
             found[1][:, 0] >= self.rolled_min_similarity)
 
-    def looked_up(self, queries: np.ndarray, phases: np.ndarray, fusion: Optional[Fusion] = None
+    def looked_up(self, queries: np.ndarray, phases: np.ndarray, fusion: Optional[Fusion] = None,
+                  regression: Optional[Prediction] = None
                   ) -> Tuple[np.ndarray, np.ndarray, np.ndarray, Tuple[Fusion, ...], np.ndarray]:
         """Each query's retrieved pose and nearest similarity, as :meth:`lookup_with_similarity`, by the
         neighbours and temperature of its rule; with the rules and each query's index into them. Given
         ``fusion``, every query takes it; else a query :meth:`rolled_queries` names takes ``rolled_fusion``
-        where there is one, the others ``fusion``. One search serves both rules."""
+        where there is one, the others ``fusion``, and, given its ``regression``, one of those whose lookup
+        lies past :attr:`lookup_gate_deg` from it takes REGRESSION_ALONE. One search serves both rules."""
         rules = (fusion,) if fusion is not None else (
             (self.fusion,) if self.rolled_fusion is None else (self.fusion, self.rolled_fusion))
         found = self.neighbours(queries, max(rule.neighbours for rule in rules))
         which = np.zeros(len(found[0]), np.int64) if len(rules) == 1 else self._rolled(found, phases).astype(np.int64)
         answers = [self._pose_of(found, phases, rule.neighbours, rule.temperature) for rule in rules]
         positions, quaternions, similarity = (_per_query(which, parts) for parts in zip(*answers))
+        if fusion is None and regression is not None and self.lookup_gate_deg < NO_GATE_DEG:
+            gated = (which == 0) & past_gate(regression, quaternions, self.lookup_gate_deg)
+            rules, which = (*rules, REGRESSION_ALONE), np.where(gated, len(rules), which)
         return positions, quaternions, similarity, rules, which
 
     def refine(self, regression: Prediction, queries: np.ndarray, phases: np.ndarray,
@@ -327,7 +347,7 @@ class RetrievalDatabase:
         """The regressed poses fused with the retrieved ones by ``fusion`` (default: each query's fitted rule,
         :meth:`looked_up`); with a widening and a regression with sigma, the sigma widened by their
         disagreement and by the frame's dissimilarity to its nearest training frame (runtime/disagreement.py)."""
-        positions, quaternions, similarity, rules, which = self.looked_up(queries, phases, fusion)
+        positions, quaternions, similarity, rules, which = self.looked_up(queries, phases, fusion, regression)
         refined = fuse_each(regression, positions, quaternions, rules, which)
         if self.widening is None or regression.sigma is None:
             return refined
@@ -340,8 +360,9 @@ class RetrievalDatabase:
         buffer = io.BytesIO()
         # a learned-key database without a widening or temperature is written as before appearance keys
         # existed, so a node of that version still reads it; the new entries come with a format number
+        gated = self.lookup_gate_deg < NO_GATE_DEG
         legacy = (self.keys == LEARNED and self.widening is None and self.fusion.temperature == 0
-                  and self.rolled_fusion is None)
+                  and self.rolled_fusion is None and not gated)
         fusion = [self.fusion.neighbours, self.fusion.position_weight, self.fusion.orientation_weight]
         square = self.keys == APPEARANCE and self.key_view == SQUARE_VIEW
         floor = self.rolled_fusion is not None and math.isfinite(self.rolled_min_similarity)
@@ -349,7 +370,8 @@ class RetrievalDatabase:
         planar = fitted and PLANAR in self.widening.covariance.thresholds
         binned = self.widening is not None and self.widening.bins is not None
         extra = {} if legacy else {
-            "format": np.array(DATABASE_FORMAT if binned else PLANAR_FORMAT if planar else FLOOR_FORMAT if floor
+            "format": np.array(DATABASE_FORMAT if gated else BINNED_FORMAT if binned else PLANAR_FORMAT if planar
+                               else FLOOR_FORMAT if floor
                                else COVARIANCE_FORMAT if fitted else SQUARE_FORMAT if square
                                else ONE_RULE_FORMAT if self.rolled_fusion is None else ROLLED_RULE_FORMAT),
             "keys": np.array(self.keys),
@@ -359,7 +381,8 @@ class RetrievalDatabase:
             "query_offsets_deg": np.asarray(self.query_offsets_deg, np.float64),
             **({} if self.widening is None else {"widening": self.widening.to_array()}),
             **({"widening_bins": self.widening.bins_array()} if binned else {}),
-            **({"rolled_min_similarity": np.array(self.rolled_min_similarity, np.float64)} if floor else {})}
+            **({"rolled_min_similarity": np.array(self.rolled_min_similarity, np.float64)} if floor else {}),
+            **({"lookup_gate_deg": np.array(self.lookup_gate_deg, np.float64)} if gated else {})}
         np.savez_compressed(buffer, mean=self.mean, projection=self.projection, descriptors=self.descriptors,
                             positions=self.positions, quaternions=self.quaternions, phases=self.phases, **extra,
                             fusion=np.array(fusion if legacy else [*fusion, self.fusion.temperature], np.float64))
@@ -388,6 +411,7 @@ class RetrievalDatabase:
             rolled = (Fusion(*[float(v) for v in parts.pop("rolled_fusion").tolist()]) if "rolled_fusion" in parts
                       else None)  # formats 1-3: one rule for every query
             floor = float(parts.pop("rolled_min_similarity", -math.inf))  # formats 1-6: any similarity
+            gate = float(parts.pop("lookup_gate_deg", NO_GATE_DEG))  # formats 1-9: no gate
             arrays = {name: parts.pop(name) for name in _STORED_ARRAYS}
             if parts:
                 raise KeyError(", ".join(sorted(parts)))
@@ -405,13 +429,15 @@ class RetrievalDatabase:
                 raise ValueError(f"the retrieval data in the model file is inconsistent ({exc})") from None
         if not (floor == -math.inf or -1.0 <= floor <= 1.0):
             raise ValueError(f"the retrieval data in the model file is inconsistent (rolled similarity floor {floor})")
+        if not 0.0 < gate <= NO_GATE_DEG:
+            raise ValueError(f"the retrieval data in the model file is inconsistent (lookup gate {gate} deg)")
         if not all(rule.temperature >= 0 and rule.neighbours >= 1 for rule in (fusion, rolled) if rule is not None):
             raise ValueError("the retrieval data in the model file is inconsistent (a fusion rule with a negative "
                              "temperature or no neighbours)")
         # checked first: building the search (a graph past nearest.EXACT_LIMIT frames) is the costly part
         return cls(**arrays, fusion=_whole(fusion), keys=keys, query_offsets_deg=offsets, widening=widening,
                    rolled_fusion=None if rolled is None else _whole(rolled), key_view=key_view,
-                   rolled_min_similarity=floor)
+                   rolled_min_similarity=floor, lookup_gate_deg=gate)
 
 
 def _whole(fusion: Fusion) -> Fusion:
@@ -433,6 +459,11 @@ def fuse_each(regression: Prediction, positions: np.ndarray, quaternions: np.nda
     fused = [fuse(regression, positions, quaternions, rule) for rule in rules]
     return Prediction(_per_query(which, [f.position for f in fused]),
                       _per_query(which, [f.quaternion for f in fused]), regression.sigma)
+
+
+def past_gate(regression: Prediction, quaternions: np.ndarray, gate_deg: float) -> np.ndarray:
+    """Which queries [B] have a retrieved orientation further than ``gate_deg`` from the regressed one."""
+    return geometry.orientation_error_deg(regression.quaternion, quaternions) > gate_deg
 
 
 def _per_query(which: np.ndarray, options: Sequence[np.ndarray]) -> np.ndarray:
@@ -469,6 +500,9 @@ def fit_fusion(database: RetrievalDatabase, regression: Prediction, queries: np.
     weights stand even where no pair beats the regression on these frames: falling back to the regression
     alone there was a switch on a few dozen frames' noise, and cost test accuracy and seed spread
     (docs/retrieval.md, "The fusion rule").
+    The lookup gate (RetrievalDatabase.lookup_gate_deg) acts on the answer alone: the fit sees every frame's
+    fused pose, its gross errors trimmed as above (fitting on the frames inside the gate alone gave the lookup
+    more weight than a new route wanted, docs/retrieval.md, "The lookup gate").
     """
     if weights not in FUSION_WEIGHTS:
         raise ValueError(f"fusion weights must be one of {', '.join(FUSION_WEIGHTS)}, got '{weights}'")
