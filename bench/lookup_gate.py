@@ -2,9 +2,10 @@
 camera-like world and condition, on the runs of ``bench/camera_worlds.py``.
 
 A query on the plain rule whose looked-up orientation lies more than LOOKUP_GATE_DEG from its regressed one
-takes the regression alone. For each run the export's database is built twice, with the gate and without it
-(fit and answer alike), and every test frame of each condition is answered by both: the published pose's
-median errors, the share of frames the gate left to the regression, and beside them the run's regression and
+takes the answer its rule trusts more alone (the regression where the rule weighs the lookup's orientation at
+most 0.5). For each run the export's database is built twice, with the gate and without it, and every test
+frame of each condition is answered by both: the published pose's median errors, the share of frames past the
+gate, and beside them the run's regression and
 the 16x12 zero-mean unit-norm lookup; differences with 95% intervals paired by seed. The gate was chosen on
 the room world's default-length runs; worlds trained after it (``--worlds``) are the check on data it was not
 chosen on. Nothing is trained here: run bench/camera_worlds.py for each world first (a world whose runs are
@@ -33,7 +34,7 @@ from eposenet_core.evaluation.baselines import nearest_neighbour_errors  # noqa:
 from eposenet_core.evaluation.inference import describe_dataset  # noqa: E402
 from eposenet_core.evaluation.metrics import PoseErrors  # noqa: E402
 from eposenet_core.evaluation.training_descriptors import build_database  # noqa: E402
-from eposenet_core.runtime.retrieval import APPEARANCE, LOOKUP_GATE_DEG, NO_GATE_DEG, REGRESSION_ALONE  # noqa: E402
+from eposenet_core.runtime.retrieval import APPEARANCE, LOOKUP_GATE_DEG, NO_GATE_DEG  # noqa: E402
 
 WORLDS_DIR = Path("bench/runs/worlds")
 GATES = {"without the gate": NO_GATE_DEG, "with the gate": LOOKUP_GATE_DEG}
@@ -41,8 +42,7 @@ ANSWERS = (*GATES, "regression")
 
 
 def gate_answers(run: Path, tests: Dict[str, SevenScenesDataset]) -> Dict[str, Dict[str, Tuple[PoseErrors, float]]]:
-    """Per condition and answer, the errors and (for the gated pose) the share of frames left to the
-    regression."""
+    """Per condition and answer, the errors and (for the gated pose) the share of frames past the gate."""
     model, splits = exported_model(run)
     databases = {name: build_database(model, splits.train, splits.val, APPEARANCE, calibration=splits.calibration,
                                       lookup_gate_deg=gate)[0] for name, gate in GATES.items()}
@@ -56,7 +56,8 @@ def gate_answers(run: Path, tests: Dict[str, SevenScenesDataset]) -> Dict[str, D
         for name, database in databases.items():
             refined = database.refine(regression, keys, phases)
             rules, which = database.looked_up(keys, phases, regression=regression)[3:]
-            gated = float(np.mean([rules[w] is REGRESSION_ALONE for w in which]))
+            plain_rules = 1 if database.rolled_fusion is None else 2  # the gate's rule follows them
+            gated = float(np.mean(which == plain_rules)) if len(rules) > plain_rules else 0.0
             answers[condition][name] = (PoseErrors.between(refined.position, refined.quaternion, test.positions,
                                                            test.quaternions), gated)
     return answers
@@ -116,8 +117,8 @@ def main() -> int:
         f"The default runs of `bench/camera_worlds.py` trained for {length}, seeds {seeds}; each run's export "
         f"database built without the gate and with it ({LOOKUP_GATE_DEG:g} deg); "
         f"wall time {time.perf_counter() - start:.0f} s." + (" " + "; ".join(notes) + "." if notes else ""), "",
-        "Cells: median position / orientation error, mean over seeds; the share of test frames the gate left to "
-        "the regression; the 16x12 lookup does not depend on the seed.", "", *table, "",
+        "Cells: median position / orientation error, mean over seeds; the share of test frames past the gate; "
+        "the 16x12 lookup does not depend on the seed.", "", *table, "",
         "Differences of the median (negative: the gate errs less), 95% intervals paired by seed:", "", *findings])
     print(body)
     write_section(name, body)

@@ -131,12 +131,15 @@ def fusion_lines() -> list:
     for path in sorted(RESULTS_JSON.glob("camera_world_*.json")):
         c = load(path.stem)
         length = f"{c['epochs']} epochs" if c.get("epochs") else "default length"
-        ratios = ", ".join(f"{condition} " + " / ".join(f"{m['refined'][a] / min(m['lookup'][a], m['regression'][a]):.2f}"
-                                                         for a in (0, 1))
-                           for condition, m in c["means"].items())
+
+        def ratio(m: dict, axis: int) -> str:
+            return f"{m['refined'][axis] / min(m['lookup'][axis], m['regression'][axis]):.2f}"
+
+        ratios = ", ".join(f"{condition} {ratio(m, 0)} / {ratio(m, 1)}" for condition, m in c["means"].items())
         lines.append(f"  - `{path.stem.removeprefix('camera_world_')}` ({length}): {ratios}")
     return ["- **The published pose over the better of the model's own lookup and its regression**, position / "
-            "orientation (bench/camera_worlds.py, mean of seeds' medians; target at most 1.05):", *lines] if lines else []
+            "orientation (bench/camera_worlds.py, mean of seeds' medians; target at most 1.05):",
+            *lines] if lines else []
 
 
 def gate_lines() -> list:

@@ -306,8 +306,9 @@ def test_a_lookup_past_the_gate_leaves_the_query_to_its_regression():
     """Three queries that look most like frame 0 (at the origin, upright): the first regressed upright 2 m
     away, fused halfway by the plain rule; the second rolled 1 rad from it, so the rolled rule's lookup (rolled
     by -1 rad, 57 deg from the upright regression) answers its orientation whatever the gate; the third
-    regressed 60 deg off about x, past the 45 deg gate, answered by its regression alone. Without the gate the
-    third is fused too."""
+    regressed 60 deg off about x, past the 45 deg gate, answered by its regression alone, as the rule weighs the
+    lookup's orientation at 0.5; a rule weighing it at 0.6 answers it by the neighbour alone instead. Without the
+    gate the third is fused too."""
     angles = np.radians([0.0, 10.0, 90.0])
     database = RetrievalDatabase.build(np.stack([np.cos(angles), np.sin(angles)], axis=1), np.zeros(3),
                                        np.array([[0.0, 0, 0], [1.0, 0, 0], [5.0, 5, 5]]),
@@ -324,7 +325,12 @@ def test_a_lookup_past_the_gate_leaves_the_query_to_its_regression():
     assert geometry.orientation_error_deg(refined.quaternion[1:2],
                                           roll_quaternions(np.array([1.0, 0, 0, 0]), -1.0)[None]).max() < 1e-6
     assert geometry.orientation_error_deg(refined.quaternion[2:], tilted[None]).max() < 1e-6
-    assert "the regression alone past 45 deg of disagreement" in database.describe()
+    assert "one answer alone past 45 deg of disagreement" in database.describe()
+    database.fusion = Fusion(1, 0.5, 0.6)
+    trusted = database.refine(regression, queries, phases)
+    assert np.allclose(trusted.position[2], [0.0, 0.0, 0.0]) and np.allclose(trusted.position[0], [1.0, 0.0, 0.0])
+    assert geometry.orientation_error_deg(trusted.quaternion[2:], np.array([[1.0, 0, 0, 0]])).max() < 1e-6
+    database.fusion = Fusion(1, 0.5, 0.5)
     database.lookup_gate_deg = NO_GATE_DEG
     assert np.allclose(database.refine(regression, queries, phases).position[:, 0], [1.0, 0.8, 1.0])
     assert "disagreement" not in database.describe()

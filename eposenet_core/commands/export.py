@@ -155,8 +155,9 @@ def main(argv: Optional[List[str]] = None) -> int:
                         "default until 2026-12-23 (default: correlated; docs/retrieval.md#the-fusion-rule)")
     parser.add_argument("--lookup-gate", type=float, metavar="DEG",
                         help="a frame whose looked-up orientation lies more than DEG from its regressed one is "
-                        "answered by the regression alone, as one of the two is then a gross error, under other "
-                        "light mostly the lookup's; 180 keeps every lookup, as files before 2026-12-24 (default: "
+                        "answered by the one of the two the fusion trusts more, alone (the regression where the "
+                        "fitted rule weighs the lookup's orientation at most 0.5), as one of them is then a gross "
+                        "error; 180 fuses every frame, as files before 2026-12-24 (default: "
                         f"{LOOKUP_GATE_DEG:g}; docs/retrieval.md#the-lookup-gate)")
     parser.add_argument("--sigma-bins", type=int, metavar="N",
                         help="for a model with --uncertainty, calibrate the refined pose's sigma with a factor per "

@@ -49,8 +49,8 @@ def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset
     ``calibration`` frames where given (which join the database last), so no frame that fitted a choice
     calibrates it; with ``sigma_bins`` above 1 a factor per bin of the uncalibrated sigma (runtime/uncertainty.py,
     SigmaBins), a ValueError for a model without sigma or too few frames. The plain rule's queries whose lookup
-    lies past ``lookup_gate_deg`` from their regression take the regression alone, in the answers the sigma's
-    widening is fitted and calibrated on as in the node's (NO_GATE_DEG: none).
+    lies past ``lookup_gate_deg`` from their regression take the answer the rule trusts more alone, in the
+    answers the sigma's widening is fitted and calibrated on as in the node's (NO_GATE_DEG: none).
     """
     if not 0.0 < lookup_gate_deg <= NO_GATE_DEG:
         raise ValueError(f"the lookup gate must lie in (0, {NO_GATE_DEG:g}] deg, got {lookup_gate_deg:g}")

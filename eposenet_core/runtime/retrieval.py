@@ -74,8 +74,8 @@ KEY_VIEWS = (SQUARE_VIEW, CROP_VIEW)
 # the rolled rule: past the +/-30 deg offsets it is keyed at, it is rolled away from the training frames
 ROLLED_DEG = 30.0
 # a query on the plain rule whose retrieved orientation differs from its regressed one by more than this [deg]
-# takes the regression alone: one of the two is then a gross error, under other light or people in view mostly
-# the lookup's (docs/retrieval.md, "The lookup gate"); 180: no gate, as files before format 10
+# takes the answer its rule trusts more alone: one of the two is then a gross error, under other light or people
+# in view mostly the lookup's (docs/retrieval.md, "The lookup gate"); 180: no gate, as files before format 10
 LOOKUP_GATE_DEG = 45.0
 NO_GATE_DEG = 180.0
 
@@ -100,7 +100,11 @@ class Fusion:
         return asdict(self)
 
 
-REGRESSION_ALONE = Fusion(1, 0.0, 0.0)  # what a query past the lookup gate takes
+def trusted_alone(fusion: Fusion) -> Fusion:
+    """The rule of a query past the lookup gate: the neighbours of ``fusion`` alone where it weighs their
+    orientation above one half, else the regression alone."""
+    weight = 1.0 if fusion.orientation_weight > 0.5 else 0.0
+    return replace(fusion, position_weight=weight, orientation_weight=weight)
 
 
 def roll_quaternions(q: np.ndarray, angle: np.ndarray) -> np.ndarray:
@@ -139,7 +143,7 @@ class RetrievalDatabase:
     # phase difference is more often another place than a rolled camera (docs/retrieval.md, "The fusion rule")
     rolled_min_similarity: float = -math.inf
     # a plain-rule query whose lookup's orientation is further than this from its regression's [deg] takes the
-    # regression alone (NO_GATE_DEG: none, as in files before format 10)
+    # answer its rule trusts more alone, trusted_alone (NO_GATE_DEG: none, as in files before format 10)
     lookup_gate_deg: float = NO_GATE_DEG
 
     def __post_init__(self) -> None:
@@ -171,7 +175,7 @@ class RetrievalDatabase:
                   else "exact search")
         rolled = "" if self.rolled_fusion is None else f", a rule of its own past {ROLLED_DEG:g} deg of roll"
         gate = ("" if self.lookup_gate_deg >= NO_GATE_DEG else
-                f", the regression alone past {self.lookup_gate_deg:g} deg of disagreement")
+                f", one answer alone past {self.lookup_gate_deg:g} deg of disagreement")
         return f"retrieval over {len(self):,} training frames ({self.keys} keys, {search}{rolled}{gate})"
 
     @classmethod
@@ -330,7 +334,8 @@ class RetrievalDatabase:
         neighbours and temperature of its rule; with the rules and each query's index into them. Given
         ``fusion``, every query takes it; else a query :meth:`rolled_queries` names takes ``rolled_fusion``
         where there is one, the others ``fusion``, and, given its ``regression``, one of those whose lookup
-        lies past :attr:`lookup_gate_deg` from it takes REGRESSION_ALONE. One search serves both rules."""
+        lies past :attr:`lookup_gate_deg` from it takes :func:`trusted_alone` of ``fusion``, the last rule. One
+        search serves every rule."""
         rules = (fusion,) if fusion is not None else (
             (self.fusion,) if self.rolled_fusion is None else (self.fusion, self.rolled_fusion))
         found = self.neighbours(queries, max(rule.neighbours for rule in rules))
@@ -339,7 +344,7 @@ class RetrievalDatabase:
         positions, quaternions, similarity = (_per_query(which, parts) for parts in zip(*answers))
         if fusion is None and regression is not None and self.lookup_gate_deg < NO_GATE_DEG:
             gated = (which == 0) & past_gate(regression, quaternions, self.lookup_gate_deg)
-            rules, which = (*rules, REGRESSION_ALONE), np.where(gated, len(rules), which)
+            rules, which = (*rules, trusted_alone(self.fusion)), np.where(gated, len(rules), which)
         return positions, quaternions, similarity, rules, which
 
     def refine(self, regression: Prediction, queries: np.ndarray, phases: np.ndarray,
