@@ -63,7 +63,7 @@ MAPPING_FRAMES = 300
 # a Gaussian's share inside the 3-sigma circle in x, y and within 3 sigma in yaw
 AMCL_GAUSSIAN = (1.0 - math.exp(-4.5)) * math.erf(3.0 / math.sqrt(2.0))
 UNSEEN = "unseen scene"  # another world's frames, for the AUROC of sigma against a scene never trained on
-COLUMNS = ((REFINED, "refined (published)"), (REGRESSION, "regression"), (LEARNED_LOOKUP, "learned-key lookup"),
+COLUMNS = ((REFINED, "refined (no map)"), (REGRESSION, "regression"), (LEARNED_LOOKUP, "learned-key lookup"),
            (LOOKUP, "thumbnail-key lookup"), ("lookup16x12", "16x12 lookup"), ("mean", "mean pose"))
 
 

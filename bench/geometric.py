@@ -1,10 +1,11 @@
-"""Benchmark: the geometric pose (SIFT matched against the keyframes the retrieval proposes, PnP in RANSAC)
-on a camera-like world, per condition, beside today's refined pose, the regression, the 16x12 lookup and an
-hloc-like baseline without the network (the same map, features and PnP; candidates from the 16x12 lookup,
-its pose the fallback).
+"""Benchmark: the geometric pose (SIFT matched against the keyframes the retrieval proposes and those whose
+plain thumbnails look most like the frame, PnP in RANSAC) on a camera-like world, per condition, beside the
+same from the retrieval's candidates alone (what maps of format 1 did), the refined pose, the regression, the
+16x12 lookup and an hloc-like baseline without the network (the same map, features and PnP; candidates from
+the 16x12 lookup, its pose the fallback).
 
 For each seed's default run of ``bench/camera_worlds.py`` the map is built and calibrated as
-``eposenet-export --map`` does (keyframes of the training frames, depth from the renders, calibration and
+``eposenet-export`` does by default (keyframes of the training frames, depth from the renders, calibration and
 prior limits fitted on the validation frames), then every test frame of every condition is localized as the
 node localizes it. Cells: median m / deg (mean over seeds), the fractions within (5 cm, 5 deg) and
 (0.25 m, 2 deg), the share of frames that fell back; differences with 95% intervals paired by seed. The
@@ -18,6 +19,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from dataclasses import replace
 from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
@@ -39,7 +41,7 @@ from eposenet_core.evaluation.geometric_inference import calibrate_map, geometri
 from eposenet_core.evaluation.map_building import build_map  # noqa: E402
 from eposenet_core.evaluation.metrics import PoseErrors  # noqa: E402
 from eposenet_core.evaluation.training_descriptors import build_database  # noqa: E402
-from eposenet_core.runtime.geometric_pose import GEOMETRIC, GeometricRefiner  # noqa: E402
+from eposenet_core.runtime.geometric_pose import GEOMETRIC, GeometricRefiner, GeometricSettings  # noqa: E402
 from eposenet_core.runtime.intrinsics import CameraIntrinsics  # noqa: E402
 from eposenet_core.runtime.local_features import detect  # noqa: E402
 from eposenet_core.runtime.named_outputs import REFINED, REGRESSION  # noqa: E402
@@ -47,8 +49,10 @@ from eposenet_core.runtime.retrieval import APPEARANCE  # noqa: E402
 
 HLOC = "hloc_like"
 LOOKUP16 = "lookup16x12"
-COLUMNS = ((GEOMETRIC, "geometric (published)"), (REFINED, "refined (today)"), (REGRESSION, "regression"),
+RETRIEVED = "retrieved_candidates"  # the geometric pose from the retrieval's candidates alone (a format-1 map)
+COLUMNS = ((GEOMETRIC, "geometric (published)"), (REFINED, "refined (no map)"), (REGRESSION, "regression"),
            (HLOC, "hloc-like, no network"), (LOOKUP16, "16x12 lookup"))
+SEEDED = (GEOMETRIC, REFINED, REGRESSION)  # the answers that depend on the seed's run
 FINE, COARSE = (0.05, 5.0), (0.25, 2.0)
 
 
@@ -73,14 +77,23 @@ def seed_answers(run: Path, tests: Dict[str, PoseDataset], intrinsics: Optional[
     refiner = GeometricRefiner(lmap)
     report = calibrate_map(model, refiner, splits.calibrating, len(splits.train))
     print(f"{run.name}: map of {len(lmap)} keyframes, {len(lmap.points)} points; held-out frames {report}", flush=True)
-    errors, fallbacks = {}, {}
+    retrieved = GeometricRefiner(lmap, replace(refiner.settings, lookup_candidates=0))  # as maps of format 1
+    errors, fallbacks = {}, {RETRIEVED: {}}
     for condition, test in tests.items():
         variants, outcomes = geometric_dataset(model, refiner, test)
+        variants[RETRIEVED], alone = geometric_dataset(model, retrieved, test)
+        variants[RETRIEVED] = variants[RETRIEVED][GEOMETRIC]
         errors[condition] = {k: PoseErrors.between(variants[k].position, variants[k].quaternion, test.positions,
-                                                   test.quaternions) for k in (GEOMETRIC, REFINED, REGRESSION)}
-        reasons = [o.source for o in outcomes if not o.accepted]
-        fallbacks[condition] = {reason: reasons.count(reason) / len(outcomes) for reason in sorted(set(reasons))}
-    return errors, fallbacks, refiner, splits, stats
+                                                   test.quaternions) for k in (GEOMETRIC, RETRIEVED, *SEEDED[1:])}
+        fallbacks[condition] = {reason: count / len(outcomes) for reason, count in reasons(outcomes).items()}
+        fallbacks[RETRIEVED][condition] = sum(reasons(alone).values()) / len(alone)
+    return errors, fallbacks, retrieved, splits, stats
+
+
+def reasons(outcomes) -> Dict[str, int]:
+    """How many frames fell back for each reason."""
+    fell = [o.source for o in outcomes if not o.accepted]
+    return {reason: fell.count(reason) for reason in sorted(set(fell))}
 
 
 def baseline_answers(refiner: GeometricRefiner, splits, test: PoseDataset) -> Tuple[Dict, float]:
@@ -109,7 +122,8 @@ def baseline_answers(refiner: GeometricRefiner, splits, test: PoseDataset) -> Tu
 def latency(run: Path, test: SevenScenesDataset, folder: Path, frames: int = 30) -> Dict[str, float]:
     """Median ms per frame of the node's inference path (decode excepted: ``PoseEstimator.estimate_rgb``) on
     the run exported with ``--map`` as ONNX: the network alone, with the refined pose, with the geometric pose
-    (its features detected while the network runs); and of the SIFT detection alone. Interleaved frame by
+    (its features detected while the network runs) and with it from the retrieval's candidates alone; and of the
+    SIFT detection alone. Interleaved frame by
     frame, so all share the machine's noise."""
     from eposenet_core.commands.export import cli as export
     from eposenet_ros.pose_estimator import PoseEstimator
@@ -118,7 +132,9 @@ def latency(run: Path, test: SevenScenesDataset, folder: Path, frames: int = 30)
     assert export([str(run), "-o", str(model), "--map"]) == 0
     estimators = {"network alone": PoseEstimator(model, refine=False, num_threads=2),
                   "refined": PoseEstimator(model, geometric=None, num_threads=2),
-                  "geometric": PoseEstimator(model, num_threads=2)}
+                  "geometric": PoseEstimator(model, num_threads=2),
+                  "geometric, retrieval's candidates alone": PoseEstimator(
+                      model, geometric=GeometricSettings(lookup_candidates=0), num_threads=2)}
     times: Dict[str, List[float]] = {name: [] for name in (*estimators, "SIFT features")}
     max_features = estimators["geometric"].refiner.settings.max_features
     for i in range(min(frames, len(test))):
@@ -134,25 +150,27 @@ def latency(run: Path, test: SevenScenesDataset, folder: Path, frames: int = 30)
 def answer_table(per_seed: List[Dict], baselines: Dict, fallbacks: List[Dict], label: str
                  ) -> Tuple[Dict[str, Dict[str, Errors]], List[str], List[str], Dict]:
     """(each answer's errors stacked over seeds, the table with a row per test set, the differences of the
-    geometric pose from the refined pose and the hloc-like baseline, their figures) of :func:`seed_answers`'
-    results per seed and :func:`baseline_answers`' per test set."""
+    geometric pose (what the export's default map publishes) from the 16x12 lookup, the refined pose and the
+    hloc-like baseline, their figures) of :func:`seed_answers`' results per seed and :func:`baseline_answers`'
+    per test set."""
     seeds, stacked = len(per_seed), {}
     for c in per_seed[0]:
         stacked[c] = {k: (np.stack([s[c][k].position_m for s in per_seed]),
                           np.stack([s[c][k].orientation_deg for s in per_seed]))
-                      for k in (GEOMETRIC, REFINED, REGRESSION)}
+                      for k in (GEOMETRIC, RETRIEVED, REFINED, REGRESSION)}
         for k in (HLOC, LOOKUP16):
             stacked[c][k] = (np.tile(baselines[c][0][k].position_m, (seeds, 1)),
                              np.tile(baselines[c][0][k].orientation_deg, (seeds, 1)))
-    lines = [f"| {label} | " + " | ".join(name for _, name in COLUMNS) + " | fallback: geometric / hloc-like |",
-             "|---" * (len(COLUMNS) + 2) + "|"]
+    lines = [f"| {label} | " + " | ".join(name for _, name in COLUMNS)
+             + " | fallback: geometric / retrieval's candidates alone / hloc-like |", "|---" * (len(COLUMNS) + 2) + "|"]
     findings, figures = [], {}
+    names = {**dict(COLUMNS), RETRIEVED: "the geometric pose from the retrieval's candidates alone"}
     for c in stacked:
-        fell = np.mean([fallen(f[c]) for f in fallbacks])
+        fell, alone = np.mean([fallen(f[c]) for f in fallbacks]), np.mean([f[RETRIEVED][c] for f in fallbacks])
         lines.append(f"| {c} | " + " | ".join(cell(stacked[c][k]) for k, _ in COLUMNS)
-                     + f" | {fell:.2f} / {baselines[c][1]:.2f} |")
-        for other in (REFINED, HLOC):
-            line, figures[f"{c}_minus_{other}"] = compare(f"{c}: geometric minus {dict(COLUMNS)[other]}",
+                     + f" | {fell:.2f} / {alone:.2f} / {baselines[c][1]:.2f} |")
+        for other in (LOOKUP16, REFINED, HLOC, RETRIEVED):
+            line, figures[f"{c}_minus_{other}"] = compare(f"{c}: geometric minus {names[other]}",
                                                           stacked[c][GEOMETRIC], stacked[c][other],
                                                           paired_seeds=True)
             findings.append(line)
@@ -197,7 +215,7 @@ def main() -> int:
         f"Machine: {machine()}  ", f"Command: `{command_line()}`  ",
         f"The default runs of `bench/camera_worlds.py` (seeds {list(range(args.seeds))}), {len(tests['same'])} test "
         f"frames per condition at {tests['same'].load_image(0).shape[1]} px wide; each map built and calibrated as "
-        f"`eposenet-export --map` builds it. Wall time {time.perf_counter() - start:.0f} s.", "",
+        f"`eposenet-export` builds it by default. Wall time {time.perf_counter() - start:.0f} s.", "",
         "Cells: median position / orientation error, mean over seeds (fraction within 5 cm and 5 deg, fraction "
         "within 0.25 m and 2 deg); the hloc-like baseline and the 16x12 lookup do not depend on the seed.", "",
         *lines, "", "Refined over geometric median position error (mean over seeds): "

@@ -69,22 +69,26 @@ def fraction_rows(intervals: dict) -> list:
 
 
 def world_lines() -> list:
-    """Per camera-like world: the published pose against the 16x12 lookup, and the geometric pose against the
-    refined pose and the hloc-like baseline, per condition (bench/camera_worlds.py, bench/geometric.py)."""
+    """Per camera-like world: the refined pose (published without a map) against the 16x12 lookup, and the
+    geometric pose (published with the export's default map) against the 16x12 lookup where its run measured
+    it, the refined pose and the hloc-like baseline, per condition (bench/camera_worlds.py, bench/geometric.py)."""
     lines = []
     for world in WORLDS:
         c, g = load(f"camera_world_{world}"), load(f"geometric_{world}")
         if c:
             lines.append(f"- **Camera-like world `{world}`** ({c['seeds']} seeds, {c['cpu_s']:.0f} CPU s), the "
-                         "published (refined) pose minus the 16x12 lookup:")
+                         "refined pose (what a file without a map publishes) minus the 16x12 lookup:")
             lines += [f"  - {condition}: {claim('', c['intervals'][condition])}" for condition in CONDITIONS
                       if condition in c["intervals"]]
         if g:
-            lines.append(f"- **Geometric pose on `{world}`** ({g['seeds']} seeds), minus the refined pose | minus "
-                         "the hloc-like baseline (same features and PnP, candidates from the 16x12 lookup):")
-            lines += [f"  - {condition}: {claim('', g['intervals'][f'{condition}_minus_refined'])} | "
-                      f"{claim('', g['intervals'][f'{condition}_minus_hloc_like'])}" for condition in CONDITIONS
-                      if f"{condition}_minus_refined" in g["intervals"]]
+            versus = [o for o in ("lookup16x12", "refined", "hloc_like") if f"same_minus_{o}" in g["intervals"]]
+            names = {"lookup16x12": "the 16x12 lookup", "refined": "the refined pose",
+                     "hloc_like": "the hloc-like baseline (same features and PnP, candidates from the 16x12 lookup)"}
+            lines.append(f"- **Geometric pose on `{world}`** (what the export's default map publishes; {g['seeds']} "
+                         "seeds), minus " + " | minus ".join(names[o] for o in versus) + ":")
+            lines += [f"  - {condition}: " + " | ".join(claim('', g['intervals'][f'{condition}_minus_{o}'])
+                                                        for o in versus)
+                      for condition in CONDITIONS if f"{condition}_minus_refined" in g["intervals"]]
     f = load("geometric_fallback")
     if f:
         lines.append(f"- **Geometric pose where features are scarce** (built-in room, {len(f['seeds'])} seeds), "

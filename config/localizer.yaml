@@ -12,6 +12,7 @@
     refine_pose: true              # the retrieval-refined pose when the model file carries retrieval data
     geometric_refinement: true     # with model.map.npz beside the model (eposenet-export --map): the PnP pose
     geometric_candidates: 5        # map keyframes a frame is matched against
+    geometric_lookup_candidates: 5 # and those its plain 16x12 thumbnail finds (0: none)
     geometric_min_inliers: 30      # fewest PnP inliers a geometric pose is published with
     geometric_reprojection_px: 8.0 # RANSAC threshold at 640 px wide, scaled with the width
     position_variance: 0.25        # m^2, diagonal of pose_with_covariance (x, y, z), for models without --uncertainty

@@ -32,6 +32,7 @@ DEFAULTS: Dict[str, Any] = {
     "refine_pose": True,
     "geometric_refinement": True,
     "geometric_candidates": 5,
+    "geometric_lookup_candidates": 5,
     "geometric_min_inliers": 30,
     "geometric_reprojection_px": 8.0,
     "position_variance": 0.25,
@@ -93,11 +94,15 @@ DESCRIPTIONS = {
                                "frames) (0: each library's default, every core)", integer=(0, 256)),
     "refine_pose": _descriptor("answer the retrieval-refined pose when the model file carries retrieval data "
                                "(eposenet-export's default); false: the regressed pose"),
-    "geometric_refinement": _descriptor("with a localization map beside the model file (eposenet-export --map), "
+    "geometric_refinement": _descriptor("with a localization map beside the model file (eposenet-export's default), "
                                         "answer the geometric pose (local features and PnP) where it is found, "
                                         "else the refined pose (docs/geometric.md); false: ignore the map"),
     "geometric_candidates": _descriptor("keyframes of the map a frame is matched against, the retrieval's "
                                         "nearest first", integer=(1, 100)),
+    "geometric_lookup_candidates": _descriptor("keyframes matched besides, taken in turn with those: the ones "
+                                               "whose plain 16x12 thumbnails look most like the frame, blind to "
+                                               "exposure (maps of format 2, docs/geometric.md); 0: none",
+                                               integer=(0, 100)),
     "geometric_min_inliers": _descriptor("fewest PnP inliers a geometric pose is published with",
                                          integer=(4, 100000)),
     "geometric_reprojection_px": _descriptor("RANSAC inlier threshold [px] for 640-px-wide frames, scaled with "
@@ -220,6 +225,8 @@ def read_settings(node: Node) -> LocalizerSettings:
     uses_base = mounting is not None or p["mounting_from_tf"]
     base_frame = p["base_frame"] or ("base_link" if uses_base else "")
     covariance = np.diag([p["position_variance"]] * 3 + [p["orientation_variance"]] * 3)
-    geometric = GeometricSettings(candidates=p["geometric_candidates"], min_inliers=p["geometric_min_inliers"],
+    geometric = GeometricSettings(candidates=p["geometric_candidates"],
+                                  lookup_candidates=p["geometric_lookup_candidates"],
+                                  min_inliers=p["geometric_min_inliers"],
                                   reprojection_px=p["geometric_reprojection_px"]) if p["geometric_refinement"] else None
     return LocalizerSettings(p, mounting, base_frame, covariance, geometric)

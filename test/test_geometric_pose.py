@@ -17,7 +17,8 @@ from eposenet_core.data.datasets.seven_scenes import SevenScenesDataset
 from eposenet_core.data.synthetic_scene import camera_rotation
 from eposenet_core.evaluation.geometric_inference import PRIOR_LIMIT_FLOOR
 from eposenet_core.evaluation.map_building import build_map, pose_distances
-from eposenet_core.runtime.geometric_pose import GEOMETRIC, GeometricRefiner, solve_pnp
+from eposenet_core.runtime.geometric_pose import (GEOMETRIC, GeometricRefiner, GeometricSettings,
+                                                  candidate_keyframes, solve_pnp)
 from eposenet_core.runtime.intrinsics import CameraIntrinsics
 from eposenet_core.runtime.localization_map import LocalizationMap, MapError, map_path_for
 
@@ -185,18 +186,56 @@ def test_features_detected_elsewhere_are_the_ones_solved_and_their_errors_fall_b
     assert failed.source == "geometric_error" and "detector failed" in failed.detail
 
 
+def test_candidates_take_the_retrievals_and_the_thumbnails_keyframes_in_turn(world_map):
+    frames = np.flatnonzero(np.isin(world_map.frame_keyframes, [3, 1]))  # database frames of keyframes 3 and 1
+    frames = np.concatenate([frames[world_map.frame_keyframes[frames] == 3], frames[world_map.frame_keyframes[frames]
+                                                                                    == 1]])
+    assert list(candidate_keyframes(world_map, frames, 5, [1, 7, 2])) == [3, 1, 7, 2]
+    assert list(candidate_keyframes(world_map, frames, 1, [1, 7, 2])) == [3, 1, 7, 2]  # 3 alone retrieved
+    assert list(candidate_keyframes(world_map, frames, 1)) == [3]
+
+
+def test_the_thumbnail_lookup_finds_a_keyframe_whatever_the_exposure(world, world_map):
+    train, _ = world
+    import cv2
+
+    refiner = GeometricRefiner(world_map)
+    images = [train.load_image(int(f)) for f in world_map.keyframe_frames]
+    plain = np.stack([cv2.resize(i, (16, 12), interpolation=cv2.INTER_AREA).astype(np.float32).ravel() for i in images])
+    missed = 0
+    for k, rgb in enumerate(images):
+        darker = np.rint(0.5 * rgb.astype(np.float32) + 10).astype(np.uint8)  # gain and offset changed
+        assert refiner.looked_up(rgb)[0] == k and refiner.looked_up(darker)[0] == k
+        assert len(refiner.looked_up(rgb)) == refiner.settings.lookup_candidates
+        small = cv2.resize(darker, (16, 12), interpolation=cv2.INTER_AREA).astype(np.float32).ravel()
+        missed += int(np.argmin(((plain - small) ** 2).sum(1)) != k)
+    assert missed > len(images) // 2  # the same pixels without the mean and the norm: mostly another keyframe
+    assert len(GeometricRefiner(world_map, GeometricSettings(lookup_candidates=0)).looked_up(rgb)) == 0
+    old = replace(world_map, keyframe_thumbnails=None, metadata={**world_map.metadata, "format": 1})
+    assert len(GeometricRefiner(old).looked_up(rgb)) == 0  # a map of format 1 has none to look up
+    with pytest.raises(ValueError, match="lookup candidates"):
+        GeometricSettings(lookup_candidates=-1)
+
+
 def test_the_map_file_round_trips_and_refuses_malformed_files(tmp_path, world_map):
     path = map_path_for(tmp_path / "model.onnx")
     assert path.name == "model.map.npz"
     world_map.save(path)
     loaded = LocalizationMap.load(path)
     assert np.array_equal(loaded.descriptors, world_map.descriptors) and loaded.metadata == world_map.metadata
+    assert np.array_equal(loaded.keyframe_thumbnails, world_map.keyframe_thumbnails)
+    replace(world_map, keyframe_thumbnails=None, metadata={**world_map.metadata, "format": 1}).save(path)
+    assert LocalizationMap.load(path).keyframe_thumbnails is None  # format 1, before thumbnails: still read
+    for broken, expected in (({"keyframe_thumbnails": None}, "holds its keyframes' thumbnails"),
+                             ({"keyframe_thumbnails": world_map.keyframe_thumbnails[:-1]}, "keyframe_thumbnails")):
+        with pytest.raises(MapError, match=expected):
+            replace(world_map, **broken)
     assert loaded.intrinsics == world_map.intrinsics
     (tmp_path / "junk.map.npz").write_bytes(b"not a zip")
     arrays = {name: getattr(world_map, name) for name in ("keyframe_frames", "keyframe_positions",
                                                           "keyframe_quaternions", "frame_keyframes", "frame_positions",
-                                                          "keypoints",
-                                                          "points", "descriptors")}
+                                                          "keypoints", "points", "descriptors",
+                                                          "keyframe_thumbnails")}
     cases = {"junk.map.npz": "not a localization map", "missing.map.npz": "no such map file"}
     np.savez(tmp_path / "offsets.map.npz", metadata=json.dumps(world_map.metadata), **arrays,
              feature_offsets=world_map.feature_offsets[:-1])
@@ -219,17 +258,43 @@ def test_the_map_file_round_trips_and_refuses_malformed_files(tmp_path, world_ma
 
 @pytest.fixture(scope="module")
 def exported(world, tmp_path_factory):
-    """A one-epoch run on the world's mapping frames, exported with its map."""
+    """A one-epoch run on the world's mapping frames, exported as by default: with its map (the data records its
+    camera)."""
     train, _ = world
     root = tmp_path_factory.mktemp("geometric")
     result = run_command("train", [str(train.scene), "--out", str(root / "run"), "--epochs", "1", "--image-size",
                                    "36", "--crop-size", "33", "--width", "0.125", "--mlp-dims", "16", "16",
                                    "--batch-size", "4", "--quiet", "--num-threads", "1", "--workers", "0"])
     assert result.returncode == 0, result.stderr
-    result = run_command("export", [str(root / "run"), "-o", str(root / "model.onnx"), "--map"])
+    result = run_command("export", [str(root / "run"), "-o", str(root / "model.onnx")])
     assert result.returncode == 0, result.stderr
     assert "model.map.npz" in result.stdout and "keyframes" in result.stdout
     return root / "model.onnx"
+
+
+def test_no_map_leaves_the_map_out_and_removes_an_older_one(exported, tmp_path):
+    import shutil
+
+    shutil.copy(map_path_for(exported), tmp_path / "model.map.npz")  # an older export's map
+    result = run_command("export", [str(exported.parent / "run"), "-o", str(tmp_path / "model.onnx"), "--no-map"])
+    assert result.returncode == 0, result.stderr
+    assert (tmp_path / "model.onnx").is_file() and not (tmp_path / "model.map.npz").exists()
+    assert "keyframes" not in result.stdout and "no localization map" not in result.stdout
+
+
+def test_only_depth_beside_a_calibration_file_counts_as_registered(world, tmp_path):
+    import shutil
+
+    train, _ = world
+    assert train.has_depth() and train.depth_registered()  # eposenet-synth writes camera_info.yaml beside
+    bare = tmp_path / "room"
+    shutil.copytree(train.scene, bare, ignore=shutil.ignore_patterns("camera_info.yaml"))
+    microsoft = SevenScenesDataset(bare, "train")  # laid out as Microsoft's 7-Scenes: depth, no calibration file
+    assert microsoft.has_depth() and not microsoft.depth_registered()
+    assert not WithoutDepth(train, np.arange(3)).depth_registered()
+    lmap = build_map(SubsetDataset(microsoft, np.arange(12)), microsoft.positions[:12], microsoft.quaternions[:12],
+                     dataset_intrinsics(microsoft), spacing_m=0.3, spacing_deg=30.0)
+    assert lmap.metadata["placement"] == "triangulation"
 
 
 def test_the_estimator_publishes_the_geometric_pose_with_the_map_beside_the_model(world, exported):
@@ -250,8 +315,8 @@ def test_the_estimator_publishes_the_geometric_pose_with_the_map_beside_the_mode
 
 def test_a_depth_topic_is_refused_without_a_map_or_a_bag(exported, tmp_path):
     run = exported.parent / "run"
-    for extra, expected in (([], "they need --map"),
-                            (["--map"], "reads depth images from a bag; this run's data is 7scenes")):
+    for extra, expected in ((["--no-map"], "they need a map"),
+                            ([], "reads depth images from a bag; this run's data is 7scenes")):
         result = run_command("export", [str(run), "-o", str(tmp_path / "m.onnx"), "--depth-topic", "/d", *extra])
         assert result.returncode == 2 and expected in result.stderr, result.stderr
     assert not (tmp_path / "m.onnx").exists()
@@ -312,16 +377,17 @@ def test_the_node_publishes_the_geometric_pose_counts_it_and_takes_camera_info(w
             values = {v.key: int(v.value) for a in diagnostics[-1:] for v in a.status[0].values
                       if v.key.startswith(("published_geometric", "fallback_"))}
             return values.pop("published_geometric", 0), sum(values.values())
-        assert wait_until(lambda: counts()[0] >= 1)
+        assert wait_until(lambda: sum(counts()) >= len(test))  # every frame of the first pass counted
         geometric, fallbacks = counts()
+        assert geometric >= 1
         info = CameraInfo(width=320, height=240, distortion_model="plumb_bob", d=[0.0] * 5,
                           k=[3 * 292.5, 0.0, 159.5, 0.0, 3 * 292.5, 119.5, 0.0, 0.0, 1.0])
         publisher = graph.node.create_publisher(CameraInfo, "/camera_info", 10)
         assert wait_until(lambda: publisher.publish(info) or node.logic.estimator.intrinsics is not None)
-        for i in range(len(test)):  # the wrong focal length: no frame is localized geometrically
-            graph.send_and_wait(image_message(test.load_image(i), 31_000_000_000 + i))
+        for i in range(len(test)):  # the wrong focal length: fewer frames localized geometrically (a wall seen
+            graph.send_and_wait(image_message(test.load_image(i), 31_000_000_000 + i))  # 3x further may still fit)
         assert wait_until(lambda: sum(counts()) >= geometric + fallbacks + len(test))
-        assert counts()[0] == geometric
+        assert counts()[0] - geometric < geometric
     finally:
         graph.close()
 

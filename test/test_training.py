@@ -101,6 +101,9 @@ def test_export_cli_writes_an_onnx_model_that_runs_without_torch_and_matches(tmp
     result = run_command("export", [uninterrupted, "-o", model_file])  # with retrieval data, the default
     assert result.returncode == 0, result.stderr
     assert "max abs difference to the checkpoint" in result.stdout
+    # the built-in scene records no intrinsics: the default map is left out, and the export says why
+    assert "no localization map: this data records no camera intrinsics" in result.stdout
+    assert not (tmp_path / "model.map.npz").exists()
     x = np.random.default_rng(1).random((3, 3, 17, 17), dtype=np.float32)
     np.save(tmp_path / "x.npy", x)
     code = ("import sys, json; sys.modules['torch'] = None; sys.modules['escnn'] = None\n"

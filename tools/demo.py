@@ -50,8 +50,9 @@ def main() -> int:
           "--epochs", str(args.epochs), "--time-budget", str(args.time_budget), "--seed", str(args.seed),
           *TRAIN_SETTINGS], start)
     # the run folder means last.ckpt, the end of the cosine schedule (docs/training.md, "The run folder")
-    step("3/6 exporting the escnn model to ONNX with its retrieval data and a localization map (the node runs it "
-         "with onnxruntime, without torch)", [BIN / "eposenet-export", run, "-o", model, "--map"], start,
+    step("3/6 exporting the escnn model to ONNX with its retrieval data and, as the bag records camera_info, a "
+         "localization map (the node runs it with onnxruntime, without torch)",
+         [BIN / "eposenet-export", run, "-o", model], start,
          stdout=subprocess.DEVNULL)
     env = dict(os.environ, ROS_DOMAIN_ID=os.environ.get("ROS_DOMAIN_ID", "42"),
                ROS_AUTOMATIC_DISCOVERY_RANGE=os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"))

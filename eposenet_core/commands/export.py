@@ -6,8 +6,9 @@ TorchScript file instead, which is code and loads only where allowed. Either
 carries its preprocessing and metadata (group order, head, input size,
 normalisation, training data) and, unless ``--no-retrieval``, the training
 frames' retrieval keys with the fusion rule fitted on the validation frames,
-so the file answers the retrieval-refined pose (docs/retrieval.md); ``--map``
-writes a localization map beside it for the geometric pose (docs/geometric.md).
+so the file answers the retrieval-refined pose (docs/retrieval.md), and, wherever the
+camera's intrinsics are known, a localization map beside it for the geometric pose
+(docs/geometric.md; ``--no-map`` leaves it out).
 The file is checked against the checkpoint's own predictions before it is kept: the
 largest difference is printed.
 """
@@ -105,6 +106,22 @@ def localization_map(dense: TorchPoseModel, splits, intrinsics: Optional[List[fl
             f"{measured})")
 
 
+def map_wanted(asked: Optional[bool], train: Optional[PoseDataset], intrinsics: Optional[List[float]]
+               ) -> Tuple[bool, str]:
+    """Whether to write a map (``asked``: --map, --no-map or None for the default; ``train``: the run's training
+    frames, None without retrieval) and, where the default writes none, why: the map needs the camera's
+    intrinsics, and an explicit --map that lacks them fails in :func:`localization_map`."""
+    if asked is not None or train is None:
+        return bool(asked) and train is not None, ""
+    if intrinsics is not None:
+        return True, ""
+    try:
+        recorded = dataset_intrinsics(train)
+    except ValueError as exc:  # a camera model the map cannot use: said, and the export goes on without one
+        return False, str(exc)
+    return recorded is not None, "" if recorded is not None else "this data records no camera intrinsics"
+
+
 def descriptor_difference(expected: np.ndarray, got: np.ndarray) -> float:
     """Largest difference of two descriptors relative to their largest magnitude (at least 1): a trained
     model's entries grow to tens, and float32's rounding grows with them."""
@@ -169,19 +186,21 @@ def main(argv: Optional[List[str]] = None) -> int:
                         help="where appearance keys are taken from: 'square', the resized frame's largest centred "
                         "square; 'crop', the network's input crop, as files before format 5 (default: square; "
                         "docs/retrieval.md#keys)")
-    parser.add_argument("--map", action="store_true",
-                        help="also write a localization map beside the file (model.onnx -> model.map.npz): SIFT "
+    parser.add_argument("--map", action=argparse.BooleanOptionalAction,
+                        help="write a localization map beside the file (model.onnx -> model.map.npz): SIFT "
                         "features of keyframes of the training data with their 3-D points, from depth where the "
-                        "data has it; the node, eval and replay then answer the geometric pose "
-                        "(docs/geometric.md)")
+                        "data has it registered; the node, eval and replay then answer the geometric pose "
+                        "(default: a map wherever the camera's intrinsics are known: a bag's camera_info, a "
+                        "7-Scenes folder, --intrinsics; --no-map writes none; docs/geometric.md#the-default)")
     parser.add_argument("--intrinsics", type=float, nargs=4, metavar=("FX", "FY", "CX", "CY"),
                         help="the mapping camera's intrinsics [px, OpenCV's convention], for data that records "
                         "none (default: camera_info.yaml beside a 7-Scenes folder, or 7-Scenes' published values)")
     parser.add_argument("--map-points", choices=PLACEMENTS, default="auto",
                         help="how the map's features are placed in 3-D: through the data's depth images, or "
-                        "triangulated between neighbouring training frames (auto: depth where the data has it; "
-                        "7-Scenes' own Kinect depth is not registered to its colour images, so triangulate "
-                        "there; docs/geometric.md)")
+                        "triangulated between neighbouring training frames (auto: depth where the data has it "
+                        "registered to its colour images: a bag's --depth-topic, eposenet-synth's 7-Scenes folders "
+                        "with camera_info.yaml; Microsoft's 7-Scenes, whose Kinect depth is not registered, is "
+                        "triangulated; docs/geometric.md)")
     parser.add_argument("--depth-topic", help="for a run trained on a bag: its depth image topic, registered to the "
                         "colour image (16UC1 mm or 32FC1 m, e.g. a RealSense's /camera/aligned_depth_to_color/"
                         "image_raw); the map's points are then placed by depth")
@@ -208,8 +227,10 @@ def main(argv: Optional[List[str]] = None) -> int:
                          "--uncertainty)")
     if args.map and not args.retrieval:
         raise ValueError("--map finds its keyframes through the retrieval; it needs --retrieval")
-    if (args.intrinsics is not None or args.map_points != "auto" or args.depth_topic) and not args.map:
-        raise ValueError("--intrinsics, --map-points and --depth-topic describe the localization map; they need --map")
+    if (args.intrinsics is not None or args.map_points != "auto" or args.depth_topic) and (
+            args.map is False or not args.retrieval):
+        raise ValueError("--intrinsics, --map-points and --depth-topic describe the localization map; they need "
+                         "a map (not --no-map, not --no-retrieval)")
     dense, splits = (run_database(payload, model, preprocessing, args.retrieval_keys or APPEARANCE, args.rolled_rule,
                                   args.key_view or SQUARE_VIEW, args.fusion_weights or DEFAULT_FUSION_WEIGHTS,
                                   args.sigma_bins or 1,
@@ -219,7 +240,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     if args.depth_topic:
         depth_from_topic(splits.train, args.depth_topic)
     map_path = map_path_for(args.output)
-    if not args.map:
+    mapped, why_not = map_wanted(args.map, splits.train if args.retrieval else None, args.intrinsics)
+    if not mapped:
         map_path.unlink(missing_ok=True)  # an older export's map would not fit this file's retrieval
     WRITERS[args.format](payload, args.output, retrieval)
     exported = load_pose_model(args.output, allow_torchscript=args.format == "torchscript")
@@ -233,8 +255,11 @@ def main(argv: Optional[List[str]] = None) -> int:
     refined = "" if retrieval is None else f", retrieval over {len(retrieval)} frames"
     print(f"wrote {args.output} ({args.format}, {describe_model(meta)}, input "
           f"{preprocessing.crop_size} px{refined}, max abs difference to the checkpoint {diff:.1e})")
-    if args.map:
+    if mapped:
         print(localization_map(dense, splits, args.intrinsics, map_path, args.map_points))
+    elif why_not:
+        print(f"no localization map: {why_not}, so the file answers the refined pose (give --intrinsics FX FY CX CY "
+              "for a map; docs/geometric.md#the-default)")
     print(json.dumps(meta, indent=1))
     return 0
 

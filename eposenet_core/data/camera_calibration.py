@@ -13,9 +13,8 @@ from ..runtime.intrinsics import CameraIntrinsics
 from .bags import read_messages, topic_types
 from .datasets.bag import BagDataset
 from .datasets.base import PoseDataset, SubsetDataset
-from .datasets.seven_scenes import SevenScenesDataset
+from .datasets.seven_scenes import CALIBRATION_FILE, SevenScenesDataset
 
-CALIBRATION_FILE = "camera_info.yaml"
 SEVEN_SCENES = CameraIntrinsics(640, 480, 585.0, 585.0, 320.0, 240.0)
 
 

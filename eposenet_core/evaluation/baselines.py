@@ -9,23 +9,16 @@ from __future__ import annotations
 
 from typing import Tuple
 
-import cv2
 import numpy as np
 
 from ..data.datasets.base import PoseDataset
+from ..runtime.frame_thumbnails import THUMBNAIL, thumbnail
 from .metrics import PoseErrors, mean_pose_errors
-
-THUMBNAIL = (16, 12)
 
 
 def thumbnails(dataset: PoseDataset, size: Tuple[int, int] = THUMBNAIL) -> np.ndarray:
     """[N, w*h*3] zero-mean, unit-norm vectors of each image shrunk to ``size`` (area filter)."""
-    rows = []
-    for image in dataset.iter_images():
-        small = cv2.resize(image, size, interpolation=cv2.INTER_AREA).astype(np.float32).ravel()
-        small -= small.mean()
-        rows.append(small / max(float(np.linalg.norm(small)), 1e-6))
-    return np.stack(rows)
+    return np.stack([thumbnail(image, size) for image in dataset.iter_images()])
 
 
 def nearest_neighbour_errors(train: PoseDataset, test: PoseDataset, size: Tuple[int, int] = THUMBNAIL) -> PoseErrors:

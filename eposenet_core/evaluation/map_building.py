@@ -11,6 +11,7 @@ import numpy as np
 
 from .. import geometry
 from ..data.datasets.base import PoseDataset
+from ..runtime.frame_thumbnails import thumbnail
 from ..runtime.intrinsics import CameraIntrinsics
 from ..runtime.local_features import DETECTOR, detect, match
 from ..runtime.localization_map import MAP_FORMAT, LocalizationMap
@@ -117,18 +118,19 @@ def build_map(train: PoseDataset, database_positions: np.ndarray, database_quate
     (the training frames, then whatever else the database holds, by pose) its nearest keyframe. The
     calibration and prior limits are left for :func:`geometric_inference.calibrate_map` to fit. ``placement``
     (PLACEMENTS) puts the features in 3-D through the depth images or by triangulation; 'auto': depth where
-    the data has it."""
+    the data has it registered to its colour images."""
     if placement not in PLACEMENTS:
         raise ValueError(f"map points are placed by one of {', '.join(PLACEMENTS)}, not '{placement}'")
     if placement == "depth" and not train.has_depth():
         raise ValueError("--map-points depth: this data has no depth images")
     keyframes = select_keyframes(train.positions, train.quaternions, spacing_m, spacing_deg)
-    use_depth = placement == "depth" or (placement == "auto" and train.has_depth())
+    use_depth = placement == "depth" or (placement == "auto" and train.depth_registered())
     LOG.info("mapping %d keyframes of %d training frames (%s)", len(keyframes), len(train),
              "features placed by depth" if use_depth else "features triangulated with a neighbouring frame")
-    offsets, keypoints, points, descriptors = [0], [], [], []
+    offsets, keypoints, points, descriptors, thumbs = [0], [], [], [], []
     for key in keyframes:
         rgb = train.load_image(int(key))
+        thumbs.append(thumbnail(rgb))
         camera = intrinsics.for_size(rgb.shape[1], rgb.shape[0])
         found, described = detect(rgb, max_features)
         if use_depth:
@@ -158,4 +160,4 @@ def build_map(train: PoseDataset, database_positions: np.ndarray, database_quate
                            train.quaternions[keyframes].astype(np.float64), nearest,
                            np.asarray(database_positions, np.float32), np.asarray(offsets, np.int64),
                            np.concatenate(keypoints).astype(np.float32), np.concatenate(points).astype(np.float32),
-                           np.concatenate(descriptors).astype(np.uint8), metadata)
+                           np.concatenate(descriptors).astype(np.uint8), metadata, np.stack(thumbs))

@@ -1,7 +1,8 @@
-"""The geometric pose: a frame's SIFT features matched against the keyframes the retrieval proposes, the
-2-D to 3-D matches solved by PnP inside RANSAC then refined by Levenberg-Marquardt on the inliers, with a
-covariance from the fit; accepted only with enough inliers and within reach of the network's prior, else
-the caller keeps the refined pose (docs/geometric.md). numpy and OpenCV.
+"""The geometric pose: a frame's SIFT features matched against the keyframes the retrieval proposes and those
+whose plain thumbnails look most like it, the 2-D to 3-D matches solved by PnP inside RANSAC then refined by
+Levenberg-Marquardt on the inliers, with a covariance from the fit; accepted only with enough inliers and
+within reach of the network's prior, else the caller keeps the refined pose (docs/geometric.md). numpy and
+OpenCV.
 """
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ import cv2
 import numpy as np
 
 from .. import geometry
+from .frame_thumbnails import most_similar, thumbnail
 from .intrinsics import CameraIntrinsics
 from .local_features import detect, match
 from .localization_map import LocalizationMap, MapError, map_path_for
@@ -31,10 +33,12 @@ Features = Tuple[np.ndarray, np.ndarray]  # a frame's keypoints [N, 2] and descr
 
 @dataclass(frozen=True)
 class GeometricSettings:
-    """How a frame is matched and solved: keyframes matched, features detected, the RANSAC threshold at
-    :data:`REFERENCE_WIDTH` px and its iterations, and the fewest inliers a pose is accepted with."""
+    """How a frame is matched and solved: keyframes matched (from the retrieval, and from the keyframes' plain
+    thumbnails where the map holds them), features detected, the RANSAC threshold at :data:`REFERENCE_WIDTH` px
+    and its iterations, and the fewest inliers a pose is accepted with."""
 
     candidates: int = 5
+    lookup_candidates: int = 5
     max_features: int = 2000
     reprojection_px: float = 8.0
     iterations: int = 1000
@@ -44,6 +48,8 @@ class GeometricSettings:
         if self.candidates < 1 or self.max_features < 4 or self.iterations < 1 or self.min_inliers < 4:
             raise ValueError("geometric refinement needs at least 1 candidate, 4 features, 1 iteration and "
                              f"4 inliers: {self}")
+        if self.lookup_candidates < 0:
+            raise ValueError(f"lookup candidates must be 0 or more, not {self.lookup_candidates}")
         if not self.reprojection_px > 0:
             raise ValueError(f"the reprojection threshold must be positive, not {self.reprojection_px}")
 
@@ -130,11 +136,22 @@ def solve_pnp(points: np.ndarray, pixels: np.ndarray, intrinsics: CameraIntrinsi
     return -rotation.T @ tvec.ravel(), rotation.T, mask, sigma
 
 
-def candidate_keyframes(lmap: LocalizationMap, frames: Sequence[int], count: int) -> np.ndarray:
-    """The keyframes nearest to the retrieved database ``frames``, in the retrieval's order, at most ``count``."""
-    keyframes = lmap.frame_keyframes[np.asarray(frames, np.int64)]
+def first_unique(keyframes: np.ndarray) -> np.ndarray:
+    """``keyframes`` in their order, each once."""
     _, first = np.unique(keyframes, return_index=True)
-    return keyframes[np.sort(first)][:count]
+    return keyframes[np.sort(first)]
+
+
+def candidate_keyframes(lmap: LocalizationMap, frames: Sequence[int], count: int,
+                        looked_up: Sequence[int] = ()) -> np.ndarray:
+    """The keyframes to match: at most ``count`` nearest to the retrieved database ``frames``, in the retrieval's
+    order, taken in turn with the keyframes ``looked_up`` by their thumbnails (most similar first), each once."""
+    retrieved = first_unique(lmap.frame_keyframes[np.asarray(frames, np.int64)])[:count]
+    looked_up = np.asarray(looked_up, np.int64)
+    turns = np.full((max(len(retrieved), len(looked_up)), 2), -1, np.int64)
+    turns[:len(retrieved), 0], turns[:len(looked_up), 1] = retrieved, looked_up
+    order = turns.ravel()
+    return first_unique(order[order >= 0])
 
 
 def prior_limits(lmap: LocalizationMap, prior_sigma: Optional[np.ndarray]) -> Tuple[float, float]:
@@ -169,6 +186,14 @@ class GeometricRefiner:
         retrieval, so a caller may compute it while the network runs (``pending`` below)."""
         return detect(rgb, self.settings.max_features)
 
+    def looked_up(self, rgb: np.ndarray) -> np.ndarray:
+        """The :attr:`GeometricSettings.lookup_candidates` keyframes whose plain thumbnails are most like the
+        frame's; none for a map without thumbnails (format 1)."""
+        thumbs, count = self.map.keyframe_thumbnails, self.settings.lookup_candidates
+        if thumbs is None or count == 0:
+            return np.zeros(0, np.int64)
+        return most_similar(thumbs, thumbnail(rgb), count)
+
     def solve(self, rgb: np.ndarray, frames: Sequence[int], intrinsics: Optional[CameraIntrinsics] = None,
               pending: Optional["Future[Features]"] = None) -> GeometricAnswer:
         """The geometric pose of an RGB frame from the keyframes nearest the retrieved database ``frames``
@@ -178,7 +203,7 @@ class GeometricRefiner:
         intrinsics = (intrinsics or self.map.intrinsics).for_size(width, height)
         keypoints, descriptors = self.features(rgb) if pending is None else pending.result()
         points, pixels, used = [], [], np.zeros(len(keypoints), bool)
-        for keyframe in candidate_keyframes(self.map, frames, self.settings.candidates):
+        for keyframe in candidate_keyframes(self.map, frames, self.settings.candidates, self.looked_up(rgb)):
             map_points, map_descriptors = self.map.features(int(keyframe))
             query, reference = match(descriptors, map_descriptors)
             fresh = ~used[query]  # a query feature counts once, for the best-ranked keyframe it matches

@@ -11,7 +11,7 @@ import json
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, Tuple
+from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
 
@@ -19,7 +19,8 @@ from .intrinsics import CameraIntrinsics
 from .local_features import DESCRIPTOR_BYTES, DETECTOR
 from .uncertainty import CovarianceFit
 
-MAP_FORMAT = 1
+MAP_FORMAT = 2          # 2 adds the keyframes' thumbnails (candidates beside the retrieval's); 1 is still read
+READABLE_FORMATS = (1, MAP_FORMAT)
 MAP_SUFFIX = ".map.npz"
 _ARRAYS = {  # name: (dtype kind, trailing shape)
     "keyframe_frames": ("i", ()), "keyframe_positions": ("f", (3,)), "keyframe_quaternions": ("f", (4,)),
@@ -62,6 +63,7 @@ class LocalizationMap:
     points: np.ndarray
     descriptors: np.ndarray
     metadata: Dict[str, Any] = field(default_factory=dict)
+    keyframe_thumbnails: Optional[np.ndarray] = None  # [K, D] float32, frame_thumbnails'; None in format 1
 
     def __post_init__(self) -> None:
         self.validate()
@@ -101,8 +103,17 @@ class LocalizationMap:
             raise MapError("the map's frame-to-keyframe table points past its keyframes")
         if not np.all(np.isfinite(self.points)) or not np.all(np.isfinite(self.keyframe_positions)):
             raise MapError("the map holds non-finite points or poses")
-        if self.metadata.get("format") != MAP_FORMAT:
-            raise MapError(f"map format {self.metadata.get('format')}; this version reads format {MAP_FORMAT}")
+        if self.metadata.get("format") not in READABLE_FORMATS:
+            raise MapError(f"map format {self.metadata.get('format')}; this version reads formats "
+                           f"{', '.join(map(str, READABLE_FORMATS))}")
+        thumbs = self.keyframe_thumbnails
+        if (self.metadata["format"] >= 2) != (thumbs is not None):
+            raise MapError(f"a map of format {self.metadata['format']} "
+                           + ("holds its keyframes' thumbnails" if thumbs is None else "holds no thumbnails"))
+        if thumbs is not None and (not isinstance(thumbs, np.ndarray) or thumbs.dtype.kind != "f" or thumbs.ndim != 2
+                                   or len(thumbs) != keyframes or not np.all(np.isfinite(thumbs))):
+            raise MapError(f"map array 'keyframe_thumbnails' should be finite floats [{keyframes}, D], not "
+                           f"{getattr(thumbs, 'dtype', type(thumbs))} {getattr(thumbs, 'shape', '')}")
         if self.metadata.get("detector") != DETECTOR:
             raise MapError(f"map features from '{self.metadata.get('detector')}'; this version matches {DETECTOR}")
         try:
@@ -124,8 +135,9 @@ class LocalizationMap:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         with open(path, "wb") as stream:
+            thumbs = {} if self.keyframe_thumbnails is None else {"keyframe_thumbnails": self.keyframe_thumbnails}
             np.savez_compressed(stream, metadata=np.array(json.dumps(self.metadata)),
-                                **{name: getattr(self, name) for name in _ARRAYS})
+                                **{name: getattr(self, name) for name in _ARRAYS}, **thumbs)
 
     @classmethod
     def load(cls, path: Path) -> "LocalizationMap":
@@ -133,6 +145,8 @@ class LocalizationMap:
         try:
             with np.load(Path(path), allow_pickle=False) as archive:
                 arrays = {name: archive[name] for name in _ARRAYS}
+                if "keyframe_thumbnails" in archive.files:
+                    arrays["keyframe_thumbnails"] = archive["keyframe_thumbnails"]
                 metadata = json.loads(str(archive["metadata"]))
         except FileNotFoundError:
             raise MapError(f"{path}: no such map file") from None

@@ -47,9 +47,13 @@ class PoseDataset:
         return (self.load_image(i) for i in range(len(self)))
 
     def has_depth(self) -> bool:
-        """Whether :meth:`load_depth` gives each frame's depth registered to its image (a localization map
-        back-projects its features through it; without, it triangulates them)."""
+        """Whether :meth:`load_depth` gives each frame's depth."""
         return False
+
+    def depth_registered(self) -> bool:
+        """Whether that depth is registered to the colour image, so that a localization map may back-project
+        its features through it by default (else it triangulates them; docs/geometric.md)."""
+        return self.has_depth()
 
     def load_depth(self, index: int) -> np.ndarray:
         """Depth [m] along the optical axis, float32 [H, W], NaN where there is none."""
@@ -81,6 +85,9 @@ class SubsetDataset(PoseDataset):
 
     def has_depth(self) -> bool:
         return self.base.has_depth()
+
+    def depth_registered(self) -> bool:
+        return self.has_depth() and self.base.depth_registered()
 
     def load_depth(self, index: int) -> np.ndarray:
         return self.base.load_depth(int(self.indices[index]))

@@ -11,6 +11,7 @@ import numpy as np
 from ... import geometry
 from .base import PoseDataset, read_rgb
 
+CALIBRATION_FILE = "camera_info.yaml"  # the camera's calibration beside a scene folder (camera_calibration's YAML)
 INVALID_DEPTH_MM = 65535  # 7-Scenes' (and the worlds') value where the depth camera saw nothing
 SPLIT_FILES = {"train": "TrainSplit.txt", "test": "TestSplit.txt"}
 
@@ -59,6 +60,11 @@ class SevenScenesDataset(PoseDataset):
     def has_depth(self) -> bool:
         """Whether the first frame has a ``.depth.png`` beside it (7-Scenes and the camera-like worlds do)."""
         return bool(self.images) and self.depth_path(0).is_file()
+
+    def depth_registered(self) -> bool:
+        """Depth beside a camera_calibration file (``eposenet-synth``'s renders, registered to their colour
+        images); Microsoft's own 7-Scenes ships no such file, and its Kinect depth is not registered."""
+        return self.has_depth() and (self.scene / CALIBRATION_FILE).is_file()
 
     def depth_path(self, index: int) -> Path:
         return self.images[index].with_name(self.images[index].name.replace(".color.png", ".depth.png"))
