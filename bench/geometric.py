@@ -54,6 +54,8 @@ COLUMNS = ((GEOMETRIC, "geometric (published)"), (REFINED, "refined (no map)"), 
            (HLOC, "hloc-like, no network"), (LOOKUP16, "16x12 lookup"))
 SEEDED = (GEOMETRIC, REFINED, REGRESSION)  # the answers that depend on the seed's run
 FINE, COARSE = (0.05, 5.0), (0.25, 2.0)
+COARSE_WRONG = (0.25, 5.0)  # a published geometric pose off by more than this is a wrong one
+WRONG = "wrong_geometric"   # the share of frames published geometrically and wrong
 
 
 def seed_answers(run: Path, tests: Dict[str, PoseDataset], intrinsics: Optional[CameraIntrinsics] = None
@@ -78,7 +80,7 @@ def seed_answers(run: Path, tests: Dict[str, PoseDataset], intrinsics: Optional[
     report = calibrate_map(model, refiner, splits.calibrating, len(splits.train))
     print(f"{run.name}: map of {len(lmap)} keyframes, {len(lmap.points)} points; held-out frames {report}", flush=True)
     retrieved = GeometricRefiner(lmap, replace(refiner.settings, lookup_candidates=0))  # as maps of format 1
-    errors, fallbacks = {}, {RETRIEVED: {}}
+    errors, fallbacks = {}, {RETRIEVED: {}, WRONG: {}}
     for condition, test in tests.items():
         variants, outcomes = geometric_dataset(model, refiner, test)
         variants[RETRIEVED], alone = geometric_dataset(model, retrieved, test)
@@ -86,8 +88,16 @@ def seed_answers(run: Path, tests: Dict[str, PoseDataset], intrinsics: Optional[
         errors[condition] = {k: PoseErrors.between(variants[k].position, variants[k].quaternion, test.positions,
                                                    test.quaternions) for k in (GEOMETRIC, RETRIEVED, *SEEDED[1:])}
         fallbacks[condition] = {reason: count / len(outcomes) for reason, count in reasons(outcomes).items()}
+        published = np.array([o.accepted for o in outcomes])
+        wrong = ~within_pose(errors[condition][GEOMETRIC], *COARSE_WRONG)
+        fallbacks[WRONG][condition] = float(np.mean(published & wrong))
         fallbacks[RETRIEVED][condition] = sum(reasons(alone).values()) / len(alone)
     return errors, fallbacks, retrieved, splits, stats
+
+
+def within_pose(errors: PoseErrors, metres: float, degrees: float) -> np.ndarray:
+    """Per frame, whether its error lies within ``metres`` and ``degrees``."""
+    return (errors.position_m <= metres) & (errors.orientation_deg <= degrees)
 
 
 def reasons(outcomes) -> Dict[str, int]:
@@ -220,6 +230,8 @@ def main() -> int:
         "within 0.25 m and 2 deg); the hloc-like baseline and the 16x12 lookup do not depend on the seed.", "",
         *lines, "", "Refined over geometric median position error (mean over seeds): "
         + ", ".join(f"{c} {r:.1f}x" for c, r in ratio.items()), "",
+        "Wrong geometric poses, the share of frames that published one off by more than 0.25 m or 5 deg (mean over "
+        "seeds): " + ", ".join(f"{c} {np.mean([f[WRONG][c] for f in fallbacks]):.3f}" for c in CONDITIONS), "",
         "Differences (first minus second; negative: the geometric pose errs less), 95% intervals paired by seed:",
         "", *findings, "",
         f"Latency of the node's inference path (`PoseEstimator.estimate_rgb`, decoding excepted; seed 0 exported "

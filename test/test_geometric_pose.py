@@ -20,6 +20,7 @@ from eposenet_core.evaluation.map_building import build_map, pose_distances
 from eposenet_core.runtime.geometric_pose import (GEOMETRIC, GeometricRefiner, GeometricSettings,
                                                   candidate_keyframes, solve_pnp)
 from eposenet_core.runtime.intrinsics import CameraIntrinsics
+from eposenet_core.runtime.local_features import CONTRAST, OPENCV_CONTRAST, detect
 from eposenet_core.runtime.localization_map import LocalizationMap, MapError, map_path_for
 
 CAMERA = CameraIntrinsics(640, 480, 585.0, 585.0, 319.5, 239.5, (-0.10, 0.03, 0.0, 0.0, 0.0))
@@ -155,10 +156,10 @@ def test_a_map_far_from_the_prior_falls_back(world, world_map):
     train, test = world
     refiner = GeometricRefiner(world_map)
     world_map.metadata["prior_limits"] = [0.5, 10.0]
-    try:
-        frames = oracle_frames(train, test, 0)
-        near = refiner.refine(test.load_image(0), test.positions[0], test.quaternions[0], None, frames)
-        far = refiner.refine(test.load_image(0), test.positions[0] + 2.0, test.quaternions[0], None, frames)
+    try:  # frame 1: frame 0's features since the contrast threshold of 2026-12-24 give a wrong pose (0.6 m off)
+        frames = oracle_frames(train, test, 1)
+        near = refiner.refine(test.load_image(1), test.positions[1], test.quaternions[1], None, frames)
+        far = refiner.refine(test.load_image(1), test.positions[1] + 2.0, test.quaternions[1], None, frames)
     finally:
         world_map.metadata["prior_limits"] = None
     assert near.source == GEOMETRIC and far.source == "disagrees_with_prior"
@@ -184,6 +185,20 @@ def test_features_detected_elsewhere_are_the_ones_solved_and_their_errors_fall_b
     assert here.accepted and np.allclose(elsewhere.position, here.position) and elsewhere.matches == here.matches
     assert other_frame.source == "few_matches" and other_frame.matches == 0  # a blank frame's features, not rgb's
     assert failed.source == "geometric_error" and "detector failed" in failed.detail
+
+
+def test_frames_are_detected_with_the_contrast_threshold_their_map_records(world, world_map):
+    train, _ = world
+    assert world_map.contrast == CONTRAST
+    low = np.rint(0.25 * train.load_image(0).astype(np.float32) + 96).astype(np.uint8)  # a low-contrast frame
+    found, found_before = len(detect(low, 2000)[0]), len(detect(low, 2000, OPENCV_CONTRAST)[0])
+    assert found > 1.5 * found_before  # the lower threshold finds what OpenCV's default misses
+    older = replace(world_map, metadata={k: v for k, v in world_map.metadata.items() if k != "contrast"})
+    assert older.contrast == OPENCV_CONTRAST  # a map that records none was detected with OpenCV's default
+    assert len(GeometricRefiner(older).features(low)[0]) == found_before
+    assert len(GeometricRefiner(world_map).features(low)[0]) == found
+    with pytest.raises(MapError, match="contrast threshold"):
+        replace(world_map, metadata={**world_map.metadata, "contrast": -1.0})
 
 
 def test_candidates_take_the_retrievals_and_the_thumbnails_keyframes_in_turn(world_map):

@@ -13,7 +13,7 @@ from .. import geometry
 from ..data.datasets.base import PoseDataset
 from ..runtime.frame_thumbnails import thumbnail
 from ..runtime.intrinsics import CameraIntrinsics
-from ..runtime.local_features import DETECTOR, detect, match
+from ..runtime.local_features import CONTRAST, DETECTOR, detect, match
 from ..runtime.localization_map import MAP_FORMAT, LocalizationMap
 
 LOG = logging.getLogger("eposenet.map")
@@ -113,7 +113,8 @@ def partner_frame(frames: PoseDataset, index: int, spacing_m: float) -> Optional
 
 def build_map(train: PoseDataset, database_positions: np.ndarray, database_quaternions: np.ndarray,
               intrinsics: CameraIntrinsics, spacing_m: float = SPACING_M, spacing_deg: float = SPACING_DEG,
-              max_features: int = MAP_FEATURES, placement: str = "auto") -> LocalizationMap:
+              max_features: int = MAP_FEATURES, placement: str = "auto", contrast: float = CONTRAST
+              ) -> LocalizationMap:
     """The map of the training frames ``train``: keyframes among them, and for every retrieval database frame
     (the training frames, then whatever else the database holds, by pose) its nearest keyframe. The
     calibration and prior limits are left for :func:`geometric_inference.calibrate_map` to fit. ``placement``
@@ -132,7 +133,7 @@ def build_map(train: PoseDataset, database_positions: np.ndarray, database_quate
         rgb = train.load_image(int(key))
         thumbs.append(thumbnail(rgb))
         camera = intrinsics.for_size(rgb.shape[1], rgb.shape[0])
-        found, described = detect(rgb, max_features)
+        found, described = detect(rgb, max_features, contrast)
         if use_depth:
             keep, placed = back_projected(found, train.load_depth(int(key)), camera, train.positions[key],
                                           train.quaternions[key])
@@ -141,7 +142,7 @@ def build_map(train: PoseDataset, database_positions: np.ndarray, database_quate
             partner = partner_frame(train, int(key), spacing_m)
             kept, placed = np.zeros(0, np.int64), np.zeros((0, 3))
             if partner is not None:
-                other = detect(train.load_image(partner), max_features)
+                other = detect(train.load_image(partner), max_features, contrast)
                 kept, placed = triangulated((found, described, train.positions[key], train.quaternions[key]),
                                             (*other, train.positions[partner], train.quaternions[partner]), camera)
         keypoints.append(found[kept])
@@ -152,7 +153,7 @@ def build_map(train: PoseDataset, database_positions: np.ndarray, database_quate
                                                  spacing_m, spacing_deg))
                         for p, q in zip(database_positions, database_quaternions)], np.int64)
     size = train.load_image(0).shape
-    metadata = {"format": MAP_FORMAT, "detector": DETECTOR, "max_features": max_features,
+    metadata = {"format": MAP_FORMAT, "detector": DETECTOR, "max_features": max_features, "contrast": contrast,
                 "intrinsics": intrinsics.for_size(size[1], size[0]).to_list(), "spacing_m": spacing_m,
                 "spacing_deg": spacing_deg, "placement": "depth" if use_depth else "triangulation",
                 "calibration": None, "prior_limits": None}

@@ -184,7 +184,7 @@ class GeometricRefiner:
     def features(self, rgb: np.ndarray) -> Features:
         """The frame's local features as the map's were detected: what :meth:`solve` matches. It needs no
         retrieval, so a caller may compute it while the network runs (``pending`` below)."""
-        return detect(rgb, self.settings.max_features)
+        return detect(rgb, self.settings.max_features, self.map.contrast)
 
     def looked_up(self, rgb: np.ndarray) -> np.ndarray:
         """The :attr:`GeometricSettings.lookup_candidates` keyframes whose plain thumbnails are most like the

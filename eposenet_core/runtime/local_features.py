@@ -11,13 +11,19 @@ import numpy as np
 DETECTOR = "sift"  # what a map's descriptors are: 128 bytes each, compared by L2
 DESCRIPTOR_BYTES = 128
 RATIO = 0.8        # Lowe's ratio test (Lowe, IJCV 2004)
+# SIFT's contrast threshold for new maps and their queries. OpenCV's default, 0.04, found about 100 features
+# in a 640x480 frame of the apartment world's plain walls; COLMAP's default peak threshold is about 0.02 in
+# OpenCV's units (docs/geometric.md#building-the-map)
+CONTRAST = 0.02
+OPENCV_CONTRAST = 0.04  # what maps written before the threshold was recorded were detected with
 
 
-def detect(rgb: np.ndarray, max_features: int) -> Tuple[np.ndarray, np.ndarray]:
+def detect(rgb: np.ndarray, max_features: int, contrast: float = CONTRAST) -> Tuple[np.ndarray, np.ndarray]:
     """(keypoints [N, 2] float32, OpenCV pixel convention; descriptors [N, 128] uint8) of an RGB uint8 image:
-    at most ``max_features``, the strongest first."""
+    at most ``max_features``, the strongest first, of those above the ``contrast`` threshold."""
     grey = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY) if rgb.ndim == 3 else rgb
-    found, descriptors = cv2.SIFT_create(nfeatures=int(max_features)).detectAndCompute(grey, None)
+    found, descriptors = cv2.SIFT_create(nfeatures=int(max_features),
+                                         contrastThreshold=float(contrast)).detectAndCompute(grey, None)
     if descriptors is None or not found:
         return np.zeros((0, 2), np.float32), np.zeros((0, DESCRIPTOR_BYTES), np.uint8)
     points = np.array([k.pt for k in found], np.float32)

@@ -16,7 +16,7 @@ from typing import Any, Dict, Optional, Tuple
 import numpy as np
 
 from .intrinsics import CameraIntrinsics
-from .local_features import DESCRIPTOR_BYTES, DETECTOR
+from .local_features import DESCRIPTOR_BYTES, DETECTOR, OPENCV_CONTRAST
 from .uncertainty import CovarianceFit
 
 MAP_FORMAT = 2          # 2 adds the keyframes' thumbnails (candidates beside the retrieval's); 1 is still read
@@ -72,6 +72,11 @@ class LocalizationMap:
     def intrinsics(self) -> CameraIntrinsics:
         return CameraIntrinsics.from_list(self.metadata["intrinsics"])
 
+    @property
+    def contrast(self) -> float:
+        """The SIFT contrast threshold the map's features were detected with, and a frame's are."""
+        return float(self.metadata.get("contrast", OPENCV_CONTRAST))
+
     def __len__(self) -> int:
         return len(self.keyframe_frames)
 
@@ -114,6 +119,8 @@ class LocalizationMap:
                                    or len(thumbs) != keyframes or not np.all(np.isfinite(thumbs))):
             raise MapError(f"map array 'keyframe_thumbnails' should be finite floats [{keyframes}, D], not "
                            f"{getattr(thumbs, 'dtype', type(thumbs))} {getattr(thumbs, 'shape', '')}")
+        if not _positive(self.metadata, ("contrast",)) and "contrast" in self.metadata:
+            raise MapError(f"the map's SIFT contrast threshold {self.metadata['contrast']} is not a positive number")
         if self.metadata.get("detector") != DETECTOR:
             raise MapError(f"map features from '{self.metadata.get('detector')}'; this version matches {DETECTOR}")
         try:
