@@ -20,7 +20,7 @@ from eposenet_core.evaluation.map_building import build_map, pose_distances
 from eposenet_core.runtime.geometric_pose import (GEOMETRIC, GeometricRefiner, GeometricSettings,
                                                   candidate_keyframes, solve_pnp)
 from eposenet_core.runtime.intrinsics import CameraIntrinsics
-from eposenet_core.runtime.local_features import CONTRAST, OPENCV_CONTRAST, detect
+from eposenet_core.runtime.local_features import CONTRAST, OPENCV_CONTRAST, detect, match
 from eposenet_core.runtime.localization_map import LocalizationMap, MapError, map_path_for
 
 CAMERA = CameraIntrinsics(640, 480, 585.0, 585.0, 319.5, 239.5, (-0.10, 0.03, 0.0, 0.0, 0.0))
@@ -185,6 +185,27 @@ def test_features_detected_elsewhere_are_the_ones_solved_and_their_errors_fall_b
     assert here.accepted and np.allclose(elsewhere.position, here.position) and elsewhere.matches == here.matches
     assert other_frame.source == "few_matches" and other_frame.matches == 0  # a blank frame's features, not rgb's
     assert failed.source == "geometric_error" and "detector failed" in failed.detail
+
+
+def opencv_matches(query, reference, ratio=0.8):
+    """Mutual ratio-test matches by OpenCV's brute-force matcher run both ways (what match() replaced)."""
+    import cv2
+
+    matcher = cv2.BFMatcher(cv2.NORM_L2)
+    q, r = query.astype(np.float32), reference.astype(np.float32)
+    back = {m.queryIdx: m.trainIdx for m in matcher.match(r, q)}
+    return {(m[0].queryIdx, m[0].trainIdx) for m in matcher.knnMatch(q, r, k=2)
+            if m[0].distance < ratio * m[1].distance and back[m[0].trainIdx] == m[0].queryIdx}
+
+
+def test_matches_are_the_mutual_ratio_test_pairs(world, world_map):
+    train, test = world
+    keyframe = candidate_keyframes(world_map, oracle_frames(train, test, 1), 1)[0]  # where test frame 1 was taken
+    query, reference = detect(test.load_image(1), 2000)[1], world_map.features(int(keyframe))[1]
+    pairs = set(zip(*(index.tolist() for index in match(query, reference))))
+    assert len(pairs) > 20 and pairs == opencv_matches(query, reference)
+    assert pairs != opencv_matches(query, reference, ratio=0.9)  # the check sees the ratio
+    assert all(len(m) == 0 for m in (*match(query[:0], reference), *match(query, reference[:1])))
 
 
 def test_frames_are_detected_with_the_contrast_threshold_their_map_records(world, world_map):

@@ -33,19 +33,19 @@ def detect(rgb: np.ndarray, max_features: int, contrast: float = CONTRAST) -> Tu
 
 def match(query: np.ndarray, reference: np.ndarray, ratio: float = RATIO) -> Tuple[np.ndarray, np.ndarray]:
     """Indices (into ``query``, into ``reference``) of the pairs that are each other's nearest neighbour and
-    whose nearest is closer than ``ratio`` times the query's second nearest."""
+    whose nearest is closer than ``ratio`` times the query's second nearest.
+
+    One matrix of squared L2 distances serves both directions (a BLAS product: half the work of OpenCV's
+    brute-force matcher run both ways, which it replaced: test_geometric_pose checks the pairs agree)."""
     if len(query) == 0 or len(reference) < 2:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     q, r = query.astype(np.float32), reference.astype(np.float32)
-    matcher = cv2.BFMatcher(cv2.NORM_L2)
-    forward = matcher.knnMatch(q, r, k=2)
-    backward = matcher.match(r, q)
-    back = np.full(len(r), -1, np.int64)
-    for m in backward:
-        back[m.queryIdx] = m.trainIdx
-    pairs = [(m[0].queryIdx, m[0].trainIdx) for m in forward
-             if len(m) == 2 and m[0].distance < ratio * m[1].distance and back[m[0].trainIdx] == m[0].queryIdx]
-    if not pairs:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    found = np.asarray(pairs, np.int64)
-    return found[:, 0], found[:, 1]
+    distances = (q * q).sum(1)[:, None] - 2.0 * (q @ r.T) + (r * r).sum(1)[None, :]
+    rows = np.arange(len(q))
+    two = np.argpartition(distances, 1, axis=1)[:, :2]
+    pair = distances[rows[:, None], two]
+    nearer = np.argmin(pair, axis=1)
+    best, first, second = two[rows, nearer], pair[rows, nearer], pair[rows, 1 - nearer]
+    mutual = np.argmin(distances, axis=0)[best] == rows
+    keep = mutual & (np.maximum(first, 0.0) < ratio * ratio * np.maximum(second, 0.0))
+    return rows[keep].astype(np.int64), best[keep].astype(np.int64)
