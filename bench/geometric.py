@@ -83,8 +83,8 @@ def seed_answers(run: Path, tests: Dict[str, PoseDataset], intrinsics: Optional[
     errors, fallbacks = {}, {RETRIEVED: {}, WRONG: {}}
     for condition, test in tests.items():
         variants, outcomes = geometric_dataset(model, refiner, test)
-        variants[RETRIEVED], alone = geometric_dataset(model, retrieved, test)
-        variants[RETRIEVED] = variants[RETRIEVED][GEOMETRIC]
+        without, alone = geometric_dataset(model, retrieved, test)
+        variants[RETRIEVED] = without[GEOMETRIC]
         errors[condition] = {k: PoseErrors.between(variants[k].position, variants[k].quaternion, test.positions,
                                                    test.quaternions) for k in (GEOMETRIC, RETRIEVED, *SEEDED[1:])}
         fallbacks[condition] = {reason: count / len(outcomes) for reason, count in reasons(outcomes).items()}

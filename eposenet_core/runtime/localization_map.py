@@ -119,7 +119,7 @@ class LocalizationMap:
                                    or len(thumbs) != keyframes or not np.all(np.isfinite(thumbs))):
             raise MapError(f"map array 'keyframe_thumbnails' should be finite floats [{keyframes}, D], not "
                            f"{getattr(thumbs, 'dtype', type(thumbs))} {getattr(thumbs, 'shape', '')}")
-        if not _positive(self.metadata, ("contrast",)) and "contrast" in self.metadata:
+        if "contrast" in self.metadata and not _positive(self.metadata, ("contrast",)):
             raise MapError(f"the map's SIFT contrast threshold {self.metadata['contrast']} is not a positive number")
         if self.metadata.get("detector") != DETECTOR:
             raise MapError(f"map features from '{self.metadata.get('detector')}'; this version matches {DETECTOR}")
