@@ -138,22 +138,23 @@ def saved_default(world: str, seeds: int, trainer: Dict) -> Optional[Dict[str, D
     return {c: {k: (np.array(p), np.array(o)) for k, (p, o) in answers.items()} for c, answers in saved.items()}
 
 
-def ekf_figures(errors: np.ndarray, planar: np.ndarray, sigma: np.ndarray, fit: CovarianceFit) -> Dict[str, float]:
+def ekf_figures(errors: np.ndarray, planar: np.ndarray, sigma: np.ndarray, variance: np.ndarray,
+                stated: Dict[str, Optional[float]]) -> Dict[str, float]:
     """What robot_localization and AMCL meet in the published (variance-matched) covariance of frames with
-    these error norms [N, 2] (m, rad), planar errors [N, 2] (x-y m, yaw rad) and quantile ``sigma`` [N, 2]: per
-    fused set (the 6-D pose, and x, y, yaw as ``two_d_mode`` fuses them) the squared Mahalanobis distance over
-    d (1 when variance-matched) and the share of fixes robot_localization's gate rejects at the threshold
-    the model states for 95% and at sqrt(chi2_d(0.95)); and the seeds the node's default seed limits let
+    these error norms [N, 2] (m, rad), planar errors [N, 2] (x-y m, yaw rad), quantile ``sigma`` [N, 2] and
+    variance-matched sigma ``variance`` [N, 2]: per fused set (the 6-D pose, and x, y, yaw as ``two_d_mode``
+    fuses them) the squared Mahalanobis distance over d (1 when variance-matched) and the share of fixes
+    robot_localization's gate rejects at the threshold the model states for 95% (``stated``, per set; None
+    where a fit states none) and at sqrt(chi2_d(0.95)); and the seeds the node's default seed limits let
     through (their share of frames) with the share whose x, y lie inside the seed's 3-sigma circle and
     whose yaw lies within 3 sigma."""
-    variance = fit.variance_sigma(sigma)
     out: Dict[str, float] = {}
     for name, norms, d in (("pose", errors, 6), (PLANAR, planar, 3)):
         squared = np.sum((norms / variance) ** 2, axis=1)
         out[f"{name} squared / d"] = float(np.mean(squared) / d)
-        stated = fit.threshold(name, DEFAULT_LEVEL)  # None: a fit from before the planar thresholds
-        out[f"{name} threshold"] = float("nan") if stated is None else stated  # what docs/node.md tells users to set
-        out[f"{name} rejected"] = float("nan") if stated is None else float(np.mean(np.sqrt(squared) > stated))
+        threshold = stated.get(name)  # None: a fit from before the planar thresholds
+        out[f"{name} threshold"] = float("nan") if threshold is None else threshold  # what docs/node.md says to set
+        out[f"{name} rejected"] = float("nan") if threshold is None else float(np.mean(np.sqrt(squared) > threshold))
         out[f"{name} rejected at chi"] = float(np.mean(squared > chi2.ppf(DEFAULT_LEVEL, d)))
     sent = (sigma[:, 0] <= LOCALIZER_DEFAULTS["initialpose_max_position_sigma"]) & (
         sigma[:, 1] <= LOCALIZER_DEFAULTS["initialpose_max_orientation_sigma"])
@@ -163,15 +164,40 @@ def ekf_figures(errors: np.ndarray, planar: np.ndarray, sigma: np.ndarray, fit: 
     return out
 
 
+def fit_terms(fit: CovarianceFit, sigma: np.ndarray) -> Tuple[np.ndarray, Dict[str, Optional[float]]]:
+    """The variance-matched sigma of quantile ``sigma`` under one answer's covariance ``fit``, and the 95%
+    thresholds it states per fused set: :func:`ekf_figures`' last two arguments."""
+    return fit.variance_sigma(sigma), {name: fit.threshold(name, DEFAULT_LEVEL) for name in ("pose", PLANAR)}
+
+
+def add_sigma_figures(figures: Dict[str, list], errors: np.ndarray, planar: np.ndarray, sigma: np.ndarray,
+                      terms: Tuple[np.ndarray, Dict[str, Optional[float]]], same_sigma: np.ndarray,
+                      unseen_sigma: Optional[np.ndarray]) -> None:
+    """Append one run's figures for one condition to ``figures``: per axis the share of the errors [N, 2]
+    (m, rad) inside the quantile ``sigma``'s 1, 2, 3-sigma and 95% balls (and inside the 95% ball among the
+    third of frames with the lowest sigma, those a seed or a gate keeps), the AUROC with which sigma tells
+    these frames from ``same``'s (``same_sigma``) and from an unseen scene's, and :func:`ekf_figures` of the
+    variance-matched sigma and stated thresholds ``terms``."""
+    radii = {**{f"{k} sigma": float(k) for k in CHI3_COVERAGE}, "95% ball": chi3_radius(DEFAULT_LEVEL)}
+    for name, value in ekf_figures(errors, planar, sigma, *terms).items():
+        figures.setdefault(name, []).append(value)
+    for axis, name in enumerate(("position", "orientation")):
+        for ball, radius in radii.items():
+            figures.setdefault(f"{name} {ball}", []).append(coverage(errors[:, axis], sigma[:, axis], radius))
+        figures.setdefault(f"{name} AUROC", []).append(auroc(same_sigma[:, axis], sigma[:, axis]))
+        confident = sigma[:, axis] <= np.quantile(sigma[:, axis], 1 / 3)  # what a seed or gate keeps
+        figures.setdefault(f"{name} confident third", []).append(
+            coverage(errors[confident, axis], sigma[confident, axis], radii["95% ball"]))
+        if unseen_sigma is not None:
+            figures.setdefault(f"{name} AUROC unseen", []).append(auroc(sigma[:, axis], unseen_sigma[:, axis]))
+
+
 def sigma_figures(runs: List[Path], tests: Dict[str, SevenScenesDataset]) -> Optional[Dict[str, Dict[str, list]]]:
-    """Per condition and seed, for runs that predict sigma: the share of the published pose's errors inside its
-    1, 2, 3-sigma and 95% balls per axis (and inside the 95% ball among the third of frames with the lowest
-    sigma, those a seed or a gate keeps), the AUROC with which its sigma tells the condition's frames from
-    those of ``same`` (0.5 for ``same`` itself) and, in ``unseen``, from another world's (a scene the
-    training never saw), and :func:`ekf_figures`; None for runs without sigma."""
+    """Per condition and seed, for runs that predict sigma, :func:`add_sigma_figures` of the refined pose (what
+    a file without a map publishes), the unseen scene being another world's frames (a scene the training
+    never saw); None for runs without sigma."""
     unseen = unseen_scene(tests)
     figures: Dict[str, Dict[str, list]] = {c: {} for c in tests}
-    radii = {**{f"{k} sigma": float(k) for k in CHI3_COVERAGE}, "95% ball": chi3_radius(DEFAULT_LEVEL)}
     for run in runs:
         predicted, fit = published_predictions(run, {**tests, **({} if unseen is None else {UNSEEN: unseen})})
         if predicted["same"].sigma is None:
@@ -180,20 +206,8 @@ def sigma_figures(runs: List[Path], tests: Dict[str, SevenScenesDataset]) -> Opt
             p = predicted[condition]
             e = PoseErrors.between(p.position, p.quaternion, test.positions, test.quaternions)
             errors = np.stack([e.position_m, np.radians(e.orientation_deg)], axis=1)
-            for name, value in ekf_figures(errors, e.planar, p.sigma, fit).items():
-                figures[condition].setdefault(name, []).append(value)
-            for axis, name in enumerate(("position", "orientation")):
-                for ball, radius in radii.items():
-                    figures[condition].setdefault(f"{name} {ball}", []).append(
-                        coverage(errors[:, axis], p.sigma[:, axis], radius))
-                figures[condition].setdefault(f"{name} AUROC", []).append(
-                    auroc(predicted["same"].sigma[:, axis], p.sigma[:, axis]))
-                confident = p.sigma[:, axis] <= np.quantile(p.sigma[:, axis], 1 / 3)  # what a seed or gate keeps
-                figures[condition].setdefault(f"{name} confident third", []).append(
-                    coverage(errors[confident, axis], p.sigma[confident, axis], radii["95% ball"]))
-                if unseen is not None:
-                    figures[condition].setdefault(f"{name} AUROC unseen", []).append(
-                        auroc(p.sigma[:, axis], predicted[UNSEEN].sigma[:, axis]))
+            add_sigma_figures(figures[condition], errors, e.planar, p.sigma, fit_terms(fit, p.sigma),
+                              predicted["same"].sigma, None if unseen is None else predicted[UNSEEN].sigma)
     return figures
 
 

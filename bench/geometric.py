@@ -4,13 +4,16 @@ same from the retrieval's candidates alone (what maps of format 1 did), the refi
 16x12 lookup and an hloc-like baseline without the network (the same map, features and PnP; candidates from
 the 16x12 lookup, its pose the fallback).
 
-For each seed's default run of ``bench/camera_worlds.py`` the map is built and calibrated as
-``eposenet-export`` does by default (keyframes of the training frames, depth from the renders, calibration and
-prior limits fitted on the validation frames), then every test frame of every condition is localized as the
-node localizes it. Cells: median m / deg (mean over seeds), the fractions within (5 cm, 5 deg) and
+For each seed's run of ``bench/camera_worlds.py`` (the default recipe's, or ``--recipe``'s) the map is built and
+calibrated as ``eposenet-export`` does by default (keyframes of the training frames, depth from the renders,
+calibration and prior limits fitted on the calibration frames), then every test frame of every condition is
+localized as the node localizes it. Cells: median m / deg (mean over seeds), the fractions within (5 cm, 5 deg) and
 (0.25 m, 2 deg), the share of frames that fell back; differences with 95% intervals paired by seed. The
-latency of the node's inference path with and without the map, on seed 0 exported to ONNX, closes it.
-Run ``bench/camera_worlds.py --world W --width 640`` first: it renders the data and trains the runs.
+latency of the node's inference path with and without the map, on seed 0 exported to ONNX, follows. For runs
+with ``--uncertainty`` the published covariance closes it: coverage of the published sigma and what
+robot_localization's gate and AMCL's seed meet in it (issue 35's targets), each frame's covariance the fit of
+the answer that went out, as the node publishes it. Run ``bench/camera_worlds.py --world W --width 640`` (with
+the same ``--recipe`` and ``--mapping-frames``) first: it renders the data and trains the runs.
 """
 from __future__ import annotations
 
@@ -25,7 +28,8 @@ from typing import Any, Dict, List, Optional, Tuple
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from camera_worlds import run_dir  # noqa: E402
+from camera_worlds import (MAPPING_FRAMES, RECIPES, add_sigma_figures, ekf_table, run_dir, sigma_table,  # noqa: E402
+                           unseen_name, unseen_scene, world_name)
 from common import save_json  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
 from retrieval import exported_model  # noqa: E402
@@ -46,6 +50,9 @@ from eposenet_core.runtime.intrinsics import CameraIntrinsics  # noqa: E402
 from eposenet_core.runtime.local_features import detect  # noqa: E402
 from eposenet_core.runtime.named_outputs import REFINED, REGRESSION  # noqa: E402
 from eposenet_core.runtime.retrieval import APPEARANCE  # noqa: E402
+from eposenet_core.runtime.answer_covariance import answer_fits  # noqa: E402
+from eposenet_core.runtime.uncertainty import PLANAR  # noqa: E402
+from eposenet_ros.published_covariance import PublishedCovariance  # noqa: E402
 
 HLOC = "hloc_like"
 LOOKUP16 = "lookup16x12"
@@ -58,12 +65,14 @@ COARSE_WRONG = (0.25, 5.0)  # a published geometric pose off by more than this i
 WRONG = "wrong_geometric"   # the share of frames published geometrically and wrong
 
 
-def seed_answers(run: Path, tests: Dict[str, PoseDataset], intrinsics: Optional[CameraIntrinsics] = None
+def seed_answers(run: Path, tests: Dict[str, PoseDataset], intrinsics: Optional[CameraIntrinsics] = None,
+                 sigmas: Optional[Dict[str, Dict[str, list]]] = None, unseen: Optional[PoseDataset] = None
                  ) -> Tuple[Dict, Dict, GeometricRefiner, Any, Dict]:
     """Per condition the errors of the published geometric pose, the refined pose and the regression of one
     run, and each condition's fallback reasons (shares of its frames); with the run's refiner and splits (for
     the baseline) and what its map holds and cost (build time, file size). ``intrinsics``: the camera's, by
-    default what the training data records."""
+    default what the training data records. For a run with uncertainty, the published pose's sigma figures
+    (camera_worlds' ``add_sigma_figures``, against the ``unseen`` scene's) are appended to ``sigmas``."""
     model, splits = exported_model(run)
     model.retrieval, _ = build_database(model, splits.train, splits.val, APPEARANCE,
                                         calibration=splits.calibration)
@@ -81,8 +90,20 @@ def seed_answers(run: Path, tests: Dict[str, PoseDataset], intrinsics: Optional[
     print(f"{run.name}: map of {len(lmap)} keyframes, {len(lmap.points)} points; held-out frames {report}", flush=True)
     retrieved = GeometricRefiner(lmap, replace(refiner.settings, lookup_candidates=0))  # as maps of format 1
     errors, fallbacks = {}, {RETRIEVED: {}, WRONG: {}}
+    uncertain = sigmas is not None and model.metadata.get("uncertainty")
+    same_sigma: Optional[np.ndarray] = None  # the first condition's, "same"
+    unseen_sigma = published_sigma(model, refiner, *geometric_dataset(model, refiner, unseen))[0] \
+        if uncertain and unseen is not None else None
     for condition, test in tests.items():
         variants, outcomes = geometric_dataset(model, refiner, test)
+        if uncertain:
+            sigma, terms = published_sigma(model, refiner, variants, outcomes)
+            same_sigma = sigma if condition == "same" else same_sigma
+            e = PoseErrors.between(variants[GEOMETRIC].position, variants[GEOMETRIC].quaternion, test.positions,
+                                   test.quaternions)
+            add_sigma_figures(sigmas.setdefault(condition, {}),
+                              np.stack([e.position_m, np.radians(e.orientation_deg)], axis=1), e.planar, sigma,
+                              terms, same_sigma, unseen_sigma)
         without, alone = geometric_dataset(model, retrieved, test)
         variants[RETRIEVED] = without[GEOMETRIC]
         errors[condition] = {k: PoseErrors.between(variants[k].position, variants[k].quaternion, test.positions,
@@ -93,6 +114,20 @@ def seed_answers(run: Path, tests: Dict[str, PoseDataset], intrinsics: Optional[
         fallbacks[WRONG][condition] = float(np.mean(published & wrong))
         fallbacks[RETRIEVED][condition] = sum(reasons(alone).values()) / len(alone)
     return errors, fallbacks, retrieved, splits, stats
+
+
+def published_sigma(model: Any, refiner: GeometricRefiner, variants: Dict, outcomes: List
+                    ) -> Tuple[np.ndarray, Tuple[np.ndarray, Dict[str, Optional[float]]]]:
+    """The quantile sigma [N, 2] of the pose published with the map (the geometric pose's where it was accepted,
+    else the refined pose's), each frame's variance-matched sigma under the fit of the answer that went out, and
+    the 95% thresholds the node states for them (the larger over the answers, as the node logs them)."""
+    published = PublishedCovariance("variance", answer_fits(model, True, refiner))
+    sigma = np.asarray(variants[GEOMETRIC].sigma, np.float64)
+    variance = np.stack([published.sigma(s, GEOMETRIC if o.accepted else REFINED) for s, o in zip(sigma, outcomes)])
+    stated = published.thresholds()
+    level = f"{100 * published.level:g}"
+    return sigma, (variance, {"pose": stated.get(f"pose0_rejection_threshold_{level}"),
+                              PLANAR: stated.get(f"planar_rejection_threshold_{level}")})
 
 
 def within_pose(errors: PoseErrors, metres: float, degrees: float) -> np.ndarray:
@@ -202,30 +237,38 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--world", choices=WORLDS, default="room")
     parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--recipe", choices=RECIPES, default="default",
+                        help="whose runs of bench/camera_worlds.py (default: the default's); for a recipe with "
+                             "--uncertainty the published covariance's figures follow")
+    parser.add_argument("--mapping-frames", type=int, default=MAPPING_FRAMES, help="the runs' mapping recording")
     args = parser.parse_args()
     start = time.perf_counter()
-    out = Path("bench/runs/worlds") / args.world
+    world = world_name(args.world, args.mapping_frames)
+    out = Path("bench/runs/worlds") / world
     tests = {c: SevenScenesDataset(out / "data" / c, "test") for c in CONDITIONS}
-    per_seed, fallbacks, maps = [], [], []
+    per_seed, fallbacks, maps, sigmas = [], [], [], {}
     for seed in range(args.seeds):
-        errors, fell, refiner, splits, built = seed_answers(run_dir(out, "default", None, seed), tests)
+        run = run_dir(out, args.recipe, None, seed)
+        errors, fell, refiner, splits, built = seed_answers(run, tests, sigmas=sigmas, unseen=unseen_scene(tests))
         per_seed.append(errors)
         fallbacks.append(fell)
         maps.append(built)
         if seed == 0:
             baselines = {c: baseline_answers(refiner, splits, test) for c, test in tests.items()}
-            timings = latency(run_dir(out, "default", None, seed), tests["same"], out / "geometric_export")
+            timings = latency(run, tests["same"], out / "geometric_export")
     stacked, lines, findings, figures = answer_table(per_seed, baselines, fallbacks, "condition")
     ratio = {c: float(np.mean(np.median(stacked[c][REFINED][0], 1)
                               / np.maximum(np.median(stacked[c][GEOMETRIC][0], 1), 1e-9))) for c in CONDITIONS}
     forward = timings["network alone"]
+    recipe = "" if args.recipe == "default" else f", recipe `{args.recipe}`"
     per_thousand = {k: float(np.mean([m[k] / m["frames"] * 1000 for m in maps])) for k in ("build_s", "bytes")}
     body = "\n".join([
-        f"## Geometric pose on the camera-like world `{args.world}` (`bench/geometric.py`)", "",
+        f"## Geometric pose on the camera-like world `{world}`{recipe} (`bench/geometric.py`)", "",
         f"Machine: {machine()}  ", f"Command: `{command_line()}`  ",
-        f"The default runs of `bench/camera_worlds.py` (seeds {list(range(args.seeds))}), {len(tests['same'])} test "
-        f"frames per condition at {tests['same'].load_image(0).shape[1]} px wide; each map built and calibrated as "
-        f"`eposenet-export` builds it by default. Wall time {time.perf_counter() - start:.0f} s.", "",
+        f"The {args.recipe} runs of `bench/camera_worlds.py` (seeds {list(range(args.seeds))}), "
+        f"{len(tests['same'])} test frames per condition at {tests['same'].load_image(0).shape[1]} px wide; each "
+        f"map built and calibrated as `eposenet-export` builds it by default. Wall time "
+        f"{time.perf_counter() - start:.0f} s.", "",
         "Cells: median position / orientation error, mean over seeds (fraction within 5 cm and 5 deg, fraction "
         "within 0.25 m and 2 deg); the hloc-like baseline and the 16x12 lookup do not depend on the seed.", "",
         *lines, "", "Refined over geometric median position error (mean over seeds): "
@@ -243,13 +286,24 @@ def main() -> int:
         f"Map (mean over seeds): {np.mean([m['keyframes'] for m in maps]):.0f} keyframes of "
         f"{np.mean([m['frames'] for m in maps]):.0f} training frames, {np.mean([m['points'] for m in maps]):.0f} "
         f"points; per 1000 mapping frames {per_thousand['build_s']:.0f} s to build (SIFT and depth, one process) "
-        f"and {per_thousand['bytes'] / 1e6:.1f} MB on disk."])
+        f"and {per_thousand['bytes'] / 1e6:.1f} MB on disk.",
+        *([] if not sigmas else [
+            "", "The published pose's sigma (the geometric pose's, calibrated on the calibration frames it "
+            "localized, where it was accepted; else the refined pose's): the share of test frames inside its balls, "
+            f"and how well it tells each condition's frames from those of `same` and of an unseen scene "
+            f"({unseen_name(tests)}); means over seeds:", "", *sigma_table(sigmas), "",
+            "What robot_localization and AMCL meet in the published (variance-matched) covariance, each frame "
+            "scaled by the fit of the answer that went out, at the thresholds the node states (the larger over its "
+            "answers): per fused set the squared Mahalanobis distance over d and the share of fixes the gate "
+            "rejects at the stated 95% threshold, and at sqrt(chi2_d(0.95)), every seed (0/1/2); the seeds the "
+            "node's default limits let through and the share of them inside 3 sigma:", "", *ekf_table(sigmas)])])
     print(body)
-    write_section(f"geometric_{args.world}", body)
-    save_json(f"geometric_{args.world}", {"seeds": args.seeds, "intervals": figures, "timings_ms": timings,
-                                          "fallbacks": fallbacks, "maps": maps, "refined_over_geometric": ratio,
-                                          "medians": {c: {k: [mean_std(e[0])[0], mean_std(e[1])[0]]
-                                                          for k, e in stacked[c].items()} for c in CONDITIONS}})
+    name = f"geometric_{world}" + ("" if args.recipe == "default" else f"_{args.recipe}")
+    write_section(name, body)
+    save_json(name, {"seeds": args.seeds, "recipe": args.recipe, "sigma": sigmas or None, "intervals": figures,
+                     "timings_ms": timings, "fallbacks": fallbacks, "maps": maps, "refined_over_geometric": ratio,
+                     "medians": {c: {k: [mean_std(e[0])[0], mean_std(e[1])[0]] for k, e in stacked[c].items()}
+                                 for c in CONDITIONS}})
     return 0
 
 

@@ -107,17 +107,21 @@ def within(values: list, low: float, high: float) -> str:
 
 
 def covariance_lines() -> list:
-    """Per camera-like world trained with --uncertainty (bench/camera_worlds.py): what robot_localization and
-    AMCL meet in the published covariance on the test route (`same`), issue 35's targets."""
+    """Per camera-like world trained with --uncertainty: what robot_localization and AMCL meet in the published
+    covariance on the test route (`same`), issue 35's targets; without a map (the refined pose,
+    bench/camera_worlds.py) and with the export's default map (bench/geometric.py)."""
     lines = []
-    for path in sorted(RESULTS_JSON.glob("camera_world_*uncertainty*.json")):
+    paths = [(path, prefix, label) for prefix, label in (("camera_world_", "without a map"),
+                                                         ("geometric_", "with the default map"))
+             for path in sorted(RESULTS_JSON.glob(f"{prefix}*uncertainty*.json"))]
+    for path, prefix, label in paths:
         c = load(path.stem)
         same = (c.get("sigma") or {}).get("same", {})
         if "pose squared / d" not in same:
             continue  # a section from before the EKF figures
         lines.append(
-            f"- **The published covariance on `{path.stem.removeprefix('camera_world_')}`** ({c['seeds']} seeds, test "
-            f"route `same`, every seed): 6-D squared distance / 6 {within(same['pose squared / d'], 0.7, 1.5)}, "
+            f"- **The published covariance on `{path.stem.removeprefix(prefix)}`, {label}** ({c['seeds']} seeds, "
+            f"test route `same`, every seed): 6-D squared distance / 6 {within(same['pose squared / d'], 0.7, 1.5)}, "
             f"rejected at the stated 95% threshold {within(same['pose rejected'], 0.02, 0.08)}; x, y, yaw: "
             f"{within(same['planar squared / d'], 0.7, 1.5)}, {within(same['planar rejected'], 0.02, 0.08)}; "
             f"AMCL seeds inside 3 sigma {within(same['seeds inside 3 sigma'], 0.99, 1.0)}; the most confident "

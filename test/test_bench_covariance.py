@@ -1,0 +1,41 @@
+"""The benchmarks score the published covariance frame by frame: with a map the node publishes the geometric
+pose's covariance on some frames and the refined pose's on others, each scaled by its own answer's fit, so
+the EKF figures take each frame's variance-matched sigma rather than one fit for all."""
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
+
+from camera_worlds import ekf_figures  # noqa: E402
+from eposenet_core.runtime.uncertainty import PLANAR  # noqa: E402
+
+
+def gaussian_frames(rng: np.random.Generator, scales: np.ndarray):
+    """Error norms [N, 2] (position, orientation) and planar errors [N, 2] (x-y, yaw) of isotropic 3-D
+    Gaussian errors with per-frame scales [N, 2]."""
+    position = rng.normal(size=(len(scales), 3)) * scales[:, :1]
+    turn = rng.normal(size=(len(scales), 3)) * scales[:, 1:]
+    norms = np.stack([np.linalg.norm(position, axis=1), np.linalg.norm(turn, axis=1)], axis=1)
+    planar = np.stack([np.linalg.norm(position[:, :2], axis=1), np.abs(turn[:, 2])], axis=1)
+    return norms, planar
+
+
+def test_each_frame_weighed_by_its_own_answers_variance_gives_the_gaussian_figures():
+    rng = np.random.default_rng(0)
+    frames = 20000
+    geometric = rng.random(frames) < 0.6  # millimetres where the geometry held, decimetres elsewhere
+    scales = np.where(geometric[:, None], [[0.003, 0.002]], [[0.4, 0.2]])
+    norms, planar = gaussian_frames(rng, scales)
+    stated = {"pose": float(np.sqrt(12.592)), PLANAR: float(np.sqrt(7.815))}  # chi2(0.95) for d = 6 and 3
+    quantile = 2.0 * scales  # what a node would gate on; not what the EKF weighs
+    figures = ekf_figures(norms, planar, quantile, scales, stated)
+    assert figures["pose squared / d"] == pytest.approx(1.0, abs=0.05)
+    assert figures[f"{PLANAR} squared / d"] == pytest.approx(1.0, abs=0.05)
+    assert figures["pose rejected"] == pytest.approx(0.05, abs=0.01)
+    assert figures[f"{PLANAR} rejected at chi"] == pytest.approx(0.05, abs=0.01)
+    # one answer's scale for every frame: the refined frames then lie hundreds of sigma out
+    one = ekf_figures(norms, planar, quantile, np.broadcast_to([[0.003, 0.002]], scales.shape), stated)
+    assert one["pose squared / d"] > 100 and one["pose rejected"] > 0.3
