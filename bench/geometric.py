@@ -2,18 +2,20 @@
 plain thumbnails look most like the frame, PnP in RANSAC) on a camera-like world, per condition, beside the
 same from the retrieval's candidates alone (what maps of format 1 did), the refined pose, the regression, the
 16x12 lookup and an hloc-like baseline without the network (the same map, features and PnP; candidates from
-the 16x12 lookup, its pose the fallback).
+the 16x12 lookup, its pose the fallback); and the published pose over the better of the model's own lookup
+and its regression (issue 35's ratio, which it sets the refined pose).
 
-For each seed's run of ``bench/camera_worlds.py`` (the default recipe's, or ``--recipe``'s) the map is built and
-calibrated as ``eposenet-export`` does by default (keyframes of the training frames, depth from the renders,
-calibration and prior limits fitted on the calibration frames), then every test frame of every condition is
-localized as the node localizes it. Cells: median m / deg (mean over seeds), the fractions within (5 cm, 5 deg) and
-(0.25 m, 2 deg), the share of frames that fell back; differences with 95% intervals paired by seed. The
-latency of the node's inference path with and without the map, on seed 0 exported to ONNX, follows. For runs
-with ``--uncertainty`` the published covariance closes it: coverage of the published sigma and what
-robot_localization's gate and AMCL's seed meet in it (issue 35's targets), each frame's covariance the fit of
-the answer that went out, as the node publishes it. Run ``bench/camera_worlds.py --world W --width 640`` (with
-the same ``--recipe`` and ``--mapping-frames``) first: it renders the data and trains the runs.
+For each seed's run of ``bench/camera_worlds.py`` (the default recipe's, or ``--recipe``'s and ``--epochs``')
+the map is built and calibrated as ``eposenet-export`` does by default (keyframes of the training frames, depth
+from the renders, calibration and prior limits fitted on the calibration frames), then every test frame of
+every condition is localized as the node localizes it. Cells: median m / deg (mean over seeds), the fractions
+within (5 cm, 5 deg) and (0.25 m, 2 deg), the share of frames that fell back; differences with 95% intervals
+paired by seed. The latency of the node's inference path with and without the map, on seed 0 exported to
+ONNX, follows. For runs with ``--uncertainty`` the published covariance closes it: coverage of the published
+sigma and what robot_localization's gate and AMCL's seed meet in it (issue 35's targets), each frame's
+covariance the fit of the answer that went out, as the node publishes it. Run ``bench/camera_worlds.py --world
+W --width 640`` (with the same ``--recipe``, ``--epochs`` and ``--mapping-frames``) first: it renders the data
+and trains the runs.
 """
 from __future__ import annotations
 
@@ -48,7 +50,7 @@ from eposenet_core.evaluation.training_descriptors import build_database  # noqa
 from eposenet_core.runtime.geometric_pose import GEOMETRIC, GeometricRefiner, GeometricSettings  # noqa: E402
 from eposenet_core.runtime.intrinsics import CameraIntrinsics  # noqa: E402
 from eposenet_core.runtime.local_features import detect  # noqa: E402
-from eposenet_core.runtime.named_outputs import REFINED, REGRESSION  # noqa: E402
+from eposenet_core.runtime.named_outputs import LOOKUP, REFINED, REGRESSION  # noqa: E402
 from eposenet_core.runtime.retrieval import APPEARANCE  # noqa: E402
 from eposenet_core.runtime.answer_covariance import answer_fits  # noqa: E402
 from eposenet_core.runtime.uncertainty import PLANAR  # noqa: E402
@@ -107,7 +109,8 @@ def seed_answers(run: Path, tests: Dict[str, PoseDataset], intrinsics: Optional[
         without, alone = geometric_dataset(model, retrieved, test)
         variants[RETRIEVED] = without[GEOMETRIC]
         errors[condition] = {k: PoseErrors.between(variants[k].position, variants[k].quaternion, test.positions,
-                                                   test.quaternions) for k in (GEOMETRIC, RETRIEVED, *SEEDED[1:])}
+                                                   test.quaternions)
+                             for k in (GEOMETRIC, RETRIEVED, *SEEDED[1:], LOOKUP)}
         fallbacks[condition] = {reason: count / len(outcomes) for reason, count in reasons(outcomes).items()}
         published = np.array([o.accepted for o in outcomes])
         wrong = ~within_pose(errors[condition][GEOMETRIC], *COARSE_WRONG)
@@ -128,6 +131,17 @@ def published_sigma(model: Any, refiner: GeometricRefiner, variants: Dict, outco
     level = f"{100 * published.level:g}"
     return sigma, (variance, {"pose": stated.get(f"pose0_rejection_threshold_{level}"),
                               PLANAR: stated.get(f"planar_rejection_threshold_{level}")})
+
+
+def over_own_answers(stacked: Dict[str, Errors]) -> Tuple[float, float]:
+    """The published pose's median error over the better of the model's own lookup's and its regression's, per
+    seed, then the mean over seeds: (position, orientation)."""
+    def medians(key: str, axis: int) -> np.ndarray:
+        return np.median(stacked[key][axis], axis=1)
+
+    return tuple(float(np.mean(medians(GEOMETRIC, a) / np.maximum(np.minimum(medians(LOOKUP, a),
+                                                                             medians(REGRESSION, a)), 1e-9)))
+                 for a in (0, 1))
 
 
 def within_pose(errors: PoseErrors, metres: float, degrees: float) -> np.ndarray:
@@ -202,7 +216,7 @@ def answer_table(per_seed: List[Dict], baselines: Dict, fallbacks: List[Dict], l
     for c in per_seed[0]:
         stacked[c] = {k: (np.stack([s[c][k].position_m for s in per_seed]),
                           np.stack([s[c][k].orientation_deg for s in per_seed]))
-                      for k in (GEOMETRIC, RETRIEVED, REFINED, REGRESSION)}
+                      for k in (GEOMETRIC, RETRIEVED, REFINED, REGRESSION, LOOKUP)}
         for k in (HLOC, LOOKUP16):
             stacked[c][k] = (np.tile(baselines[c][0][k].position_m, (seeds, 1)),
                              np.tile(baselines[c][0][k].orientation_deg, (seeds, 1)))
@@ -240,6 +254,7 @@ def main() -> int:
     parser.add_argument("--recipe", choices=RECIPES, default="default",
                         help="whose runs of bench/camera_worlds.py (default: the default's); for a recipe with "
                              "--uncertainty the published covariance's figures follow")
+    parser.add_argument("--epochs", type=int, help="the runs' training length (default: the trainer's default)")
     parser.add_argument("--mapping-frames", type=int, default=MAPPING_FRAMES, help="the runs' mapping recording")
     args = parser.parse_args()
     start = time.perf_counter()
@@ -248,7 +263,7 @@ def main() -> int:
     tests = {c: SevenScenesDataset(out / "data" / c, "test") for c in CONDITIONS}
     per_seed, fallbacks, maps, sigmas = [], [], [], {}
     for seed in range(args.seeds):
-        run = run_dir(out, args.recipe, None, seed)
+        run = run_dir(out, args.recipe, args.epochs, seed)
         errors, fell, refiner, splits, built = seed_answers(run, tests, sigmas=sigmas, unseen=unseen_scene(tests))
         per_seed.append(errors)
         fallbacks.append(fell)
@@ -259,8 +274,10 @@ def main() -> int:
     stacked, lines, findings, figures = answer_table(per_seed, baselines, fallbacks, "condition")
     ratio = {c: float(np.mean(np.median(stacked[c][REFINED][0], 1)
                               / np.maximum(np.median(stacked[c][GEOMETRIC][0], 1), 1e-9))) for c in CONDITIONS}
+    over_better = {c: over_own_answers(stacked[c]) for c in CONDITIONS}
     forward = timings["network alone"]
-    recipe = "" if args.recipe == "default" else f", recipe `{args.recipe}`"
+    recipe = ("" if args.recipe == "default" else f", recipe `{args.recipe}`") + (
+        f", {args.epochs} epochs" if args.epochs else "")
     per_thousand = {k: float(np.mean([m[k] / m["frames"] * 1000 for m in maps])) for k in ("build_s", "bytes")}
     body = "\n".join([
         f"## Geometric pose on the camera-like world `{world}`{recipe} (`bench/geometric.py`)", "",
@@ -273,6 +290,9 @@ def main() -> int:
         "within 0.25 m and 2 deg); the hloc-like baseline and the 16x12 lookup do not depend on the seed.", "",
         *lines, "", "Refined over geometric median position error (mean over seeds): "
         + ", ".join(f"{c} {r:.1f}x" for c, r in ratio.items()), "",
+        "Published over the better of the model's own lookup (thumbnail keys) and its regression, median position / "
+        "orientation (mean over seeds; issue 35 asks at most 1.05 of the refined pose): "
+        + ", ".join(f"{c} {p:.2f} / {o:.2f}" for c, (p, o) in over_better.items()), "",
         "Wrong geometric poses, the share of frames that published one off by more than 0.25 m or 5 deg (mean over "
         "seeds): " + ", ".join(f"{c} {np.mean([f[WRONG][c] for f in fallbacks]):.3f}" for c in CONDITIONS), "",
         "Differences (first minus second; negative: the geometric pose errs less), 95% intervals paired by seed:",
@@ -298,10 +318,12 @@ def main() -> int:
             "rejects at the stated 95% threshold, and at sqrt(chi2_d(0.95)), every seed (0/1/2); the seeds the "
             "node's default limits let through and the share of them inside 3 sigma:", "", *ekf_table(sigmas)])])
     print(body)
-    name = f"geometric_{world}" + ("" if args.recipe == "default" else f"_{args.recipe}")
+    name = f"geometric_{world}" + ("" if args.recipe == "default" else f"_{args.recipe}") + (
+        f"_e{args.epochs}" if args.epochs else "")
     write_section(name, body)
     save_json(name, {"seeds": args.seeds, "recipe": args.recipe, "sigma": sigmas or None, "intervals": figures,
                      "timings_ms": timings, "fallbacks": fallbacks, "maps": maps, "refined_over_geometric": ratio,
+                     "published_over_better_own": over_better,
                      "medians": {c: {k: [mean_std(e[0])[0], mean_std(e[1])[0]] for k, e in stacked[c].items()}
                                  for c in CONDITIONS}})
     return 0
