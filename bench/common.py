@@ -39,15 +39,23 @@ def train(run: Path, settings: Sequence[str], *extra: str, reuse: bool = True) -
     With ``reuse``, a run that finished before (its ``timing.json`` says so) with the configuration these
     options give today is not trained again: its statistics are read back. Benchmarks share runs this way,
     a sweep killed half-way resumes from the runs it finished, and a run made before a trainer default
-    changed is trained anew.
+    changed is trained anew. A finished run that is not reused is kept beside as ``RUN.replaced`` (one
+    generation), so a rerun never deletes hours of training another section was measured on; an unfinished
+    one is removed.
     """
     options = ["--quiet", *settings, *extra]
     timing_file = run / "timing.json"
     if reuse and timing_file.exists() and same_config(run, options):
         print(f"reusing the finished run {run}", flush=True)
         return {**json.loads(timing_file.read_text()), **_progress(run)}
-    if run.exists():
-        shutil.rmtree(run)  # unfinished, made otherwise, or not to be reused: start it over
+    if timing_file.exists():
+        kept = run.with_name(run.name + ".replaced")
+        if kept.exists():
+            shutil.rmtree(kept)
+        run.rename(kept)
+        print(f"{run} was trained otherwise (or is not to be reused): kept as {kept}, training it anew", flush=True)
+    elif run.exists():
+        shutil.rmtree(run)  # unfinished: start it over
     cmd = [sys.executable, "-m", "eposenet_core.commands.train", "--out", str(run), *options]
     print("$", " ".join(["eposenet-train", *cmd[3:]]), flush=True)
     start, cpu_start = time.perf_counter(), _children_cpu_seconds()

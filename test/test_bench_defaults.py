@@ -31,3 +31,28 @@ def test_saved_default_errors_are_refused_when_trained_with_other_defaults(tmp_p
     assert camera_worlds.saved_default("w", 1, learning_options((*SETTINGS, "--light-jitter", "0"))) is None
     (tmp_path / "camera_world_w.json").write_text(json.dumps({"frames": frames}))  # saved before it said
     assert camera_worlds.saved_default("w", 1, today) is None
+
+
+def test_a_finished_run_trained_otherwise_is_kept_aside_not_deleted(tmp_path, monkeypatch):
+    import common
+
+    run = tmp_path / "n8_eq_default_s0"
+    run.mkdir()
+    (run / "timing.json").write_text("{}")
+    (run / "last.ckpt").write_text("the old run")
+    trained = []
+
+    def fake_trainer(cmd, check):  # stands in for eposenet-train: writes what train() reads back
+        out = Path(cmd[cmd.index("--out") + 1])
+        out.mkdir()
+        (out / "log.json").write_text(json.dumps([{"images_per_s": 5.0}]))
+        trained.append(out)
+
+    monkeypatch.setattr(common, "same_config", lambda run, options: False)
+    monkeypatch.setattr(common.subprocess, "run", fake_trainer)
+    monkeypatch.setattr(common, "_progress", lambda run: {"epochs": 1, "train_s": 1.0})
+    common.train(run, SETTINGS)
+    assert trained == [run] and (tmp_path / "n8_eq_default_s0.replaced" / "last.ckpt").read_text() == "the old run"
+    (run / "timing.json").unlink()  # an unfinished run is removed, and the kept one stays
+    common.train(run, SETTINGS)
+    assert (tmp_path / "n8_eq_default_s0.replaced" / "last.ckpt").exists() and len(trained) == 2
