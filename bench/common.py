@@ -40,8 +40,8 @@ def train(run: Path, settings: Sequence[str], *extra: str, reuse: bool = True) -
     options give today is not trained again: its statistics are read back. Benchmarks share runs this way,
     a sweep killed half-way resumes from the runs it finished, and a run made before a trainer default
     changed is trained anew. A finished run that is not reused is kept beside as ``RUN.replaced`` (one
-    generation), so a rerun never deletes hours of training another section was measured on; an unfinished
-    one is removed.
+    generation: a second replacement drops the first), so a rerun does not delete the training another section
+    was measured on; an unfinished one is removed.
     """
     options = ["--quiet", *settings, *extra]
     timing_file = run / "timing.json"

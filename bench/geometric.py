@@ -93,10 +93,11 @@ def seed_answers(run: Path, tests: Dict[str, PoseDataset], intrinsics: Optional[
     retrieved = GeometricRefiner(lmap, replace(refiner.settings, lookup_candidates=0))  # as maps of format 1
     errors, fallbacks = {}, {RETRIEVED: {}, WRONG: {}}
     uncertain = sigmas is not None and model.metadata.get("uncertainty")
-    same_sigma: Optional[np.ndarray] = None  # the first condition's, "same"
+    same_sigma: Optional[np.ndarray] = None
     unseen_sigma = published_sigma(model, refiner, *geometric_dataset(model, refiner, unseen))[0] \
         if uncertain and unseen is not None else None
-    for condition, test in tests.items():
+    for condition in sorted(tests, key=lambda c: c != "same"):  # same first: the others' sigma is told from it
+        test = tests[condition]
         variants, outcomes = geometric_dataset(model, refiner, test)
         if uncertain:
             sigma, terms = published_sigma(model, refiner, variants, outcomes)
@@ -291,7 +292,7 @@ def main() -> int:
         *lines, "", "Refined over geometric median position error (mean over seeds): "
         + ", ".join(f"{c} {r:.1f}x" for c, r in ratio.items()), "",
         "Published over the better of the model's own lookup (thumbnail keys) and its regression, median position / "
-        "orientation (mean over seeds; issue 35 asks at most 1.05 of the refined pose): "
+        "orientation (mean over seeds; issue 35 asks the refined pose's at most 1.05): "
         + ", ".join(f"{c} {p:.2f} / {o:.2f}" for c, (p, o) in over_better.items()), "",
         "Wrong geometric poses, the share of frames that published one off by more than 0.25 m or 5 deg (mean over "
         "seeds): " + ", ".join(f"{c} {np.mean([f[WRONG][c] for f in fallbacks]):.3f}" for c in CONDITIONS), "",
