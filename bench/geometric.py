@@ -53,7 +53,7 @@ from eposenet_core.runtime.local_features import detect  # noqa: E402
 from eposenet_core.runtime.named_outputs import LOOKUP, REFINED, REGRESSION  # noqa: E402
 from eposenet_core.runtime.retrieval import APPEARANCE  # noqa: E402
 from eposenet_core.runtime.answer_covariance import answer_fits  # noqa: E402
-from eposenet_core.runtime.uncertainty import PLANAR  # noqa: E402
+from eposenet_core.runtime.uncertainty import PLANAR, CovarianceFit  # noqa: E402
 from eposenet_ros.published_covariance import PublishedCovariance  # noqa: E402
 
 HLOC = "hloc_like"
@@ -94,13 +94,14 @@ def seed_answers(run: Path, tests: Dict[str, PoseDataset], intrinsics: Optional[
     errors, fallbacks = {}, {RETRIEVED: {}, WRONG: {}}
     uncertain = sigmas is not None and model.metadata.get("uncertainty")
     same_sigma: Optional[np.ndarray] = None
-    unseen_sigma = published_sigma(model, refiner, *geometric_dataset(model, refiner, unseen))[0] \
+    fits = answer_fits(model, True, refiner) if uncertain else {}
+    unseen_sigma = published_sigma(fits, *geometric_dataset(model, refiner, unseen))[0] \
         if uncertain and unseen is not None else None
     for condition in sorted(tests, key=lambda c: c != "same"):  # same first: the others' sigma is told from it
         test = tests[condition]
         variants, outcomes = geometric_dataset(model, refiner, test)
         if uncertain:
-            sigma, terms = published_sigma(model, refiner, variants, outcomes)
+            sigma, terms = published_sigma(fits, variants, outcomes)
             same_sigma = sigma if condition == "same" else same_sigma
             e = PoseErrors.between(variants[GEOMETRIC].position, variants[GEOMETRIC].quaternion, test.positions,
                                    test.quaternions)
@@ -120,12 +121,13 @@ def seed_answers(run: Path, tests: Dict[str, PoseDataset], intrinsics: Optional[
     return errors, fallbacks, retrieved, splits, stats
 
 
-def published_sigma(model: Any, refiner: GeometricRefiner, variants: Dict, outcomes: List
+def published_sigma(fits: Dict[str, Optional[CovarianceFit]], variants: Dict, outcomes: List
                     ) -> Tuple[np.ndarray, Tuple[np.ndarray, Dict[str, Optional[float]]]]:
     """The quantile sigma [N, 2] of the pose published with the map (the geometric pose's where it was accepted,
-    else the refined pose's), each frame's variance-matched sigma under the fit of the answer that went out, and
-    the 95% thresholds the node states for them (the larger over the answers, as the node logs them)."""
-    published = PublishedCovariance("variance", answer_fits(model, True, refiner))
+    else the refined pose's), each frame's variance-matched sigma under the fit of the answer that went out
+    (``fits``, runtime/answer_covariance's), and the 95% thresholds the node states for them (the larger over
+    the answers, as the node logs them)."""
+    published = PublishedCovariance("variance", fits)
     sigma = np.asarray(variants[GEOMETRIC].sigma, np.float64)
     variance = np.stack([published.sigma(s, GEOMETRIC if o.accepted else REFINED) for s, o in zip(sigma, outcomes)])
     stated = published.thresholds()

@@ -3,6 +3,7 @@ pose's covariance on some frames and the refined pose's on others, each scaled b
 the EKF figures take each frame's variance-matched sigma rather than one fit for all."""
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -10,7 +11,11 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
 
 from camera_worlds import ekf_figures  # noqa: E402
-from eposenet_core.runtime.uncertainty import PLANAR  # noqa: E402
+from geometric import published_sigma  # noqa: E402
+from eposenet_core.runtime.geometric_pose import GEOMETRIC  # noqa: E402
+from eposenet_core.runtime.named_outputs import REFINED  # noqa: E402
+from eposenet_core.runtime.uncertainty import PLANAR, REJECTION_DIMENSIONS, REJECTION_LEVELS, CovarianceFit  # noqa: E402
+from eposenet_core.runtime.vocabulary import Prediction  # noqa: E402
 
 
 def gaussian_frames(rng: np.random.Generator, scales: np.ndarray):
@@ -39,3 +44,18 @@ def test_each_frame_weighed_by_its_own_answers_variance_gives_the_gaussian_figur
     # one answer's scale for every frame: the refined frames then lie hundreds of sigma out
     one = ekf_figures(norms, planar, quantile, np.broadcast_to([[0.003, 0.002]], scales.shape), stated)
     assert one["pose squared / d"] > 100 and one["pose rejected"] > 0.3
+
+
+def test_the_published_sigma_takes_each_frames_answer_fit_and_the_larger_threshold():
+    def fit(ratio: float, threshold: float) -> CovarianceFit:
+        return CovarianceFit((ratio, ratio), {name: (threshold,) * len(REJECTION_LEVELS)
+                                              for name in REJECTION_DIMENSIONS}, 100)
+
+    fits = {REFINED: fit(0.5, 3.0), GEOMETRIC: fit(2.0, 4.0)}
+    sigma = np.array([[0.1, 0.01], [0.2, 0.02], [0.3, 0.03]])
+    variants = {GEOMETRIC: Prediction(np.zeros((3, 3)), np.tile([1.0, 0, 0, 0], (3, 1)), sigma)}
+    outcomes = [SimpleNamespace(accepted=a) for a in (True, False, True)]
+    quantile, (variance, stated) = published_sigma(fits, variants, outcomes)
+    assert np.allclose(quantile, sigma)
+    assert np.allclose(variance, sigma * np.array([[2.0], [0.5], [2.0]]))  # the geometric fit where it went out
+    assert stated == {"pose": 4.0, PLANAR: 4.0}
