@@ -170,24 +170,30 @@ def fit_terms(fit: CovarianceFit, sigma: np.ndarray) -> Tuple[np.ndarray, Dict[s
     return fit.variance_sigma(sigma), {name: fit.threshold(name, DEFAULT_LEVEL) for name in ("pose", PLANAR)}
 
 
+def ball_figures(errors: np.ndarray, sigma: np.ndarray) -> Dict[str, float]:
+    """Per axis the share of the errors [N, 2] (m, rad) inside the quantile ``sigma``'s 95% ball, of all frames
+    and of the third with the lowest sigma (those a seed or a gate keeps)."""
+    radius, out = chi3_radius(DEFAULT_LEVEL), {}
+    for axis, name in enumerate(("position", "orientation")):
+        confident = sigma[:, axis] <= np.quantile(sigma[:, axis], 1 / 3)
+        out[f"{name} 95% ball"] = coverage(errors[:, axis], sigma[:, axis], radius)
+        out[f"{name} confident third"] = coverage(errors[confident, axis], sigma[confident, axis], radius)
+    return out
+
+
 def add_sigma_figures(figures: Dict[str, list], errors: np.ndarray, planar: np.ndarray, sigma: np.ndarray,
                       terms: Tuple[np.ndarray, Dict[str, Optional[float]]], same_sigma: np.ndarray,
                       unseen_sigma: Optional[np.ndarray]) -> None:
     """Append one run's figures for one condition to ``figures``: per axis the share of the errors [N, 2]
-    (m, rad) inside the quantile ``sigma``'s 1, 2, 3-sigma and 95% balls (and inside the 95% ball among the
-    third of frames with the lowest sigma, those a seed or a gate keeps), the AUROC with which sigma tells
-    these frames from ``same``'s (``same_sigma``) and from an unseen scene's, and :func:`ekf_figures` of the
-    variance-matched sigma and stated thresholds ``terms``."""
-    radii = {**{f"{k} sigma": float(k) for k in CHI3_COVERAGE}, "95% ball": chi3_radius(DEFAULT_LEVEL)}
-    for name, value in ekf_figures(errors, planar, sigma, *terms).items():
+    (m, rad) inside the quantile ``sigma``'s 1, 2 and 3-sigma balls, :func:`ball_figures`, the AUROC with which
+    sigma tells these frames from ``same``'s (``same_sigma``) and from an unseen scene's, and
+    :func:`ekf_figures` of the variance-matched sigma and stated thresholds ``terms``."""
+    for name, value in {**ekf_figures(errors, planar, sigma, *terms), **ball_figures(errors, sigma)}.items():
         figures.setdefault(name, []).append(value)
     for axis, name in enumerate(("position", "orientation")):
-        for ball, radius in radii.items():
-            figures.setdefault(f"{name} {ball}", []).append(coverage(errors[:, axis], sigma[:, axis], radius))
+        for k in CHI3_COVERAGE:
+            figures.setdefault(f"{name} {k} sigma", []).append(coverage(errors[:, axis], sigma[:, axis], float(k)))
         figures.setdefault(f"{name} AUROC", []).append(auroc(same_sigma[:, axis], sigma[:, axis]))
-        confident = sigma[:, axis] <= np.quantile(sigma[:, axis], 1 / 3)  # what a seed or gate keeps
-        figures.setdefault(f"{name} confident third", []).append(
-            coverage(errors[confident, axis], sigma[confident, axis], radii["95% ball"]))
         if unseen_sigma is not None:
             figures.setdefault(f"{name} AUROC unseen", []).append(auroc(sigma[:, axis], unseen_sigma[:, axis]))
 

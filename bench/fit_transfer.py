@@ -25,7 +25,7 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from camera_worlds import MAPPING_FRAMES, RECIPES, ekf_figures, fit_terms, run_dir, world_name  # noqa: E402
+from camera_worlds import MAPPING_FRAMES, RECIPES, ball_figures, ekf_figures, fit_terms, run_dir, world_name  # noqa: E402
 from common import save_json  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
 from retrieval import stacked  # noqa: E402
@@ -171,12 +171,8 @@ def binned_transfer(model: NamedOutputModel, run: Path, test_terms: Tuple[np.nda
     out = {}
     for name, widening in (("one factor", shipped), (f"{SIGMA_BINS} bins", binned)):
         sigma = widening.widened(network_sigma, spread, unlike)
-        figures = ekf_figures(errors, planar, sigma, *fit_terms(widening.covariance, sigma))
-        for axis, label in enumerate(("position", "orientation")):
-            confident = sigma[:, axis] <= np.quantile(sigma[:, axis], 1 / 3)
-            figures[f"{label} 95% ball"] = coverage(errors[:, axis], sigma[:, axis], chi3_radius(DEFAULT_LEVEL))
-            figures[f"{label} confident third"] = coverage(errors[confident, axis], sigma[confident, axis],
-                                                           chi3_radius(DEFAULT_LEVEL))
+        figures = {**ekf_figures(errors, planar, sigma, *fit_terms(widening.covariance, sigma)),
+                   **ball_figures(errors, sigma)}
         figures["position factors"] = list(widening.bins[0].factors) if widening.bins else [widening.position_factor]
         out[name] = figures
     return out

@@ -100,19 +100,18 @@ def seed_answers(run: Path, tests: Dict[str, PoseDataset], intrinsics: Optional[
     for condition in sorted(tests, key=lambda c: c != "same"):  # same first: the others' sigma is told from it
         test = tests[condition]
         variants, outcomes = geometric_dataset(model, refiner, test)
-        if uncertain:
-            sigma, terms = published_sigma(fits, variants, outcomes)
-            same_sigma = sigma if condition == "same" else same_sigma
-            e = PoseErrors.between(variants[GEOMETRIC].position, variants[GEOMETRIC].quaternion, test.positions,
-                                   test.quaternions)
-            add_sigma_figures(sigmas.setdefault(condition, {}),
-                              np.stack([e.position_m, np.radians(e.orientation_deg)], axis=1), e.planar, sigma,
-                              terms, same_sigma, unseen_sigma)
         without, alone = geometric_dataset(model, retrieved, test)
         variants[RETRIEVED] = without[GEOMETRIC]
         errors[condition] = {k: PoseErrors.between(variants[k].position, variants[k].quaternion, test.positions,
                                                    test.quaternions)
                              for k in (GEOMETRIC, RETRIEVED, *SEEDED[1:], LOOKUP)}
+        if uncertain:
+            sigma, terms = published_sigma(fits, variants, outcomes)
+            same_sigma = sigma if condition == "same" else same_sigma
+            e = errors[condition][GEOMETRIC]
+            add_sigma_figures(sigmas.setdefault(condition, {}),
+                              np.stack([e.position_m, np.radians(e.orientation_deg)], axis=1), e.planar, sigma,
+                              terms, same_sigma, unseen_sigma)
         fallbacks[condition] = {reason: count / len(outcomes) for reason, count in reasons(outcomes).items()}
         published = np.array([o.accepted for o in outcomes])
         wrong = ~within_pose(errors[condition][GEOMETRIC], *COARSE_WRONG)

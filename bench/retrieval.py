@@ -40,6 +40,7 @@ from eposenet_core.commands.train import load_splits, run_options  # noqa: E402
 from eposenet_core.data.datasets.synthetic import SyntheticDataset  # noqa: E402
 from eposenet_core.evaluation.inference import predict_variants_dataset  # noqa: E402
 from eposenet_core.evaluation.metrics import PoseErrors  # noqa: E402
+from eposenet_core.runtime.answer_covariance import answer_fits  # noqa: E402
 from eposenet_core.runtime.model_files import load_torch_model  # noqa: E402
 from eposenet_core.runtime.named_outputs import LOOKUP, REFINED, REGRESSION  # noqa: E402
 from eposenet_core.runtime.retrieval import APPEARANCE, LEARNED  # noqa: E402
@@ -88,9 +89,8 @@ def published_predictions(run: Path, tests: Dict[str, SyntheticDataset]
     model, splits = exported_model(run)
     model.retrieval, _ = build_database(model, splits.train, splits.val, APPEARANCE,
                                         calibration=splits.calibration)
-    widening = model.retrieval.widening
     return ({name: predict_variants_dataset(model, test)[REFINED] for name, test in tests.items()},
-            None if widening is None else widening.covariance)
+            answer_fits(model).get(REFINED))  # the fit the node scales the refined sigma by
 
 
 def run_answers(run: Path, tests: Dict[str, SyntheticDataset], checkpoint_name: Optional[str] = None
