@@ -29,7 +29,7 @@ import re
 import sys
 import time
 from pathlib import Path
-from typing import Dict, List, Optional, Tuple
+from typing import Dict, List, NamedTuple, Optional, Tuple
 
 import numpy as np
 from scipy.stats import chi2
@@ -51,6 +51,7 @@ from eposenet_core.runtime.named_outputs import LOOKUP, REFINED, REGRESSION  # n
 from eposenet_core.runtime.uncertainty import (CHI3_COVERAGE, DEFAULT_LEVEL, PLANAR, CovarianceFit, auroc,  # noqa: E402
                                                chi3_radius, coverage)
 from eposenet_ros.localizer_parameters import DEFAULTS as LOCALIZER_DEFAULTS  # noqa: E402
+from eposenet_ros.published_covariance import PublishedCovariance  # noqa: E402
 
 SETTINGS = ("--image-size", "128", "--crop-size", "97", "--width", "0.5", "--workers", "0", "--num-threads", "2")
 # one training option changed from the trainer's defaults, by name (docs/training.md); light-jitter is the
@@ -138,36 +139,48 @@ def saved_default(world: str, seeds: int, trainer: Dict) -> Optional[Dict[str, D
     return {c: {k: (np.array(p), np.array(o)) for k, (p, o) in answers.items()} for c, answers in saved.items()}
 
 
-def ekf_figures(errors: np.ndarray, planar: np.ndarray, sigma: np.ndarray, variance: np.ndarray,
-                stated: Dict[str, Optional[float]]) -> Dict[str, float]:
-    """What robot_localization and AMCL meet in the published (variance-matched) covariance of frames with
-    these error norms [N, 2] (m, rad), planar errors [N, 2] (x-y m, yaw rad), quantile ``sigma`` [N, 2] and
-    variance-matched sigma ``variance`` [N, 2]: per fused set (the 6-D pose, and x, y, yaw as ``two_d_mode``
-    fuses them) the squared Mahalanobis distance over d (1 when variance-matched) and the share of fixes
-    robot_localization's gate rejects at the threshold the model states for 95% (``stated``, per set; None
-    where a fit states none) and at sqrt(chi2_d(0.95)); and the seeds the node's default seed limits let
-    through (their share of frames) with the share whose x, y lie inside the seed's 3-sigma circle and
-    whose yaw lies within 3 sigma."""
+class Published(NamedTuple):
+    """What the node sends for frames of quantile sigma [N, 2] (m, rad): the variance-matched sigma
+    ``pose_with_covariance`` carries, the 95% thresholds it states per fused set (None where a fit states
+    none) and the wider sigma of the seed (eposenet_ros/published_covariance.py)."""
+
+    variance: np.ndarray
+    stated: Dict[str, Optional[float]]
+    seed: np.ndarray
+
+
+def ekf_figures(errors: np.ndarray, planar: np.ndarray, sigma: np.ndarray, published: Published) -> Dict[str, float]:
+    """What robot_localization and AMCL meet in the covariance the node sends for frames with these error norms
+    [N, 2] (m, rad), planar errors [N, 2] (x-y m, yaw rad) and quantile ``sigma`` [N, 2]: per fused set (the 6-D
+    pose, and x, y, yaw as ``two_d_mode`` fuses them) the squared Mahalanobis distance over d under the
+    variance-matched covariance (1 when variance-matched) and the share of fixes robot_localization's gate
+    rejects at the threshold the model states for 95% and at sqrt(chi2_d(0.95)); and the seeds the node's
+    default seed limits let through (their share of frames) with the share whose x, y lie inside the seed's
+    3-sigma circle and whose yaw lies within 3 sigma (and the same under ``pose_with_covariance``'s sigma)."""
     out: Dict[str, float] = {}
     for name, norms, d in (("pose", errors, 6), (PLANAR, planar, 3)):
-        squared = np.sum((norms / variance) ** 2, axis=1)
+        squared = np.sum((norms / published.variance) ** 2, axis=1)
         out[f"{name} squared / d"] = float(np.mean(squared) / d)
-        threshold = stated.get(name)  # None: a fit from before the planar thresholds
+        threshold = published.stated.get(name)  # None: a fit from before the planar thresholds
         out[f"{name} threshold"] = float("nan") if threshold is None else threshold  # what docs/node.md says to set
         out[f"{name} rejected"] = float("nan") if threshold is None else float(np.mean(np.sqrt(squared) > threshold))
         out[f"{name} rejected at chi"] = float(np.mean(squared > chi2.ppf(DEFAULT_LEVEL, d)))
     sent = (sigma[:, 0] <= LOCALIZER_DEFAULTS["initialpose_max_position_sigma"]) & (
         sigma[:, 1] <= LOCALIZER_DEFAULTS["initialpose_max_orientation_sigma"])
     out["seeds"] = float(np.mean(sent))
-    inside = np.all(planar[sent] <= 3.0 * variance[sent], axis=1)
-    out["seeds inside 3 sigma"] = float(np.mean(inside)) if np.any(sent) else float("nan")
+    for key, seed_sigma in (("seeds inside 3 sigma", published.seed),
+                            ("seeds inside 3 published sigma", published.variance)):
+        inside = np.all(planar[sent] <= 3.0 * seed_sigma[sent], axis=1)
+        out[key] = float(np.mean(inside)) if np.any(sent) else float("nan")
     return out
 
 
-def fit_terms(fit: CovarianceFit, sigma: np.ndarray) -> Tuple[np.ndarray, Dict[str, Optional[float]]]:
-    """The variance-matched sigma of quantile ``sigma`` under one answer's covariance ``fit``, and the 95%
-    thresholds it states per fused set: :func:`ekf_figures`' last two arguments."""
-    return fit.variance_sigma(sigma), {name: fit.threshold(name, DEFAULT_LEVEL) for name in ("pose", PLANAR)}
+def fit_terms(fit: CovarianceFit, sigma: np.ndarray) -> Published:
+    """What the node sends for a refined pose of quantile ``sigma`` under its covariance ``fit``:
+    :func:`ekf_figures`' last argument."""
+    covariance = PublishedCovariance("variance", {REFINED: fit})
+    return Published(fit.variance_sigma(sigma), {name: fit.threshold(name, DEFAULT_LEVEL) for name in ("pose", PLANAR)},
+                     np.stack([covariance.seed_sigma(s, REFINED) for s in sigma]))
 
 
 def ball_figures(errors: np.ndarray, sigma: np.ndarray) -> Dict[str, float]:
@@ -182,13 +195,13 @@ def ball_figures(errors: np.ndarray, sigma: np.ndarray) -> Dict[str, float]:
 
 
 def add_sigma_figures(figures: Dict[str, list], errors: np.ndarray, planar: np.ndarray, sigma: np.ndarray,
-                      terms: Tuple[np.ndarray, Dict[str, Optional[float]]], same_sigma: np.ndarray,
+                      published: Published, same_sigma: np.ndarray,
                       unseen_sigma: Optional[np.ndarray]) -> None:
     """Append one run's figures for one condition to ``figures``: per axis the share of the errors [N, 2]
     (m, rad) inside the quantile ``sigma``'s 1, 2 and 3-sigma balls, :func:`ball_figures`, the AUROC with which
     sigma tells these frames from ``same``'s (``same_sigma``) and from an unseen scene's, and
-    :func:`ekf_figures` of the variance-matched sigma and stated thresholds ``terms``."""
-    for name, value in {**ekf_figures(errors, planar, sigma, *terms), **ball_figures(errors, sigma)}.items():
+    :func:`ekf_figures` of what the node sends for them, ``published``."""
+    for name, value in {**ekf_figures(errors, planar, sigma, published), **ball_figures(errors, sigma)}.items():
         figures.setdefault(name, []).append(value)
     for axis, name in enumerate(("position", "orientation")):
         for k in CHI3_COVERAGE:
@@ -245,14 +258,17 @@ def ekf_table(figures: Dict[str, Dict[str, list]]) -> List[str]:
     chi = {d: float(np.sqrt(chi2.ppf(DEFAULT_LEVEL, d))) for d in (6, 3)}
     lines = ["| condition | 6-D: squared distance / 6 | rejected at the stated 95% threshold (at "
              f"{chi[6]:.2f}) | x, y, yaw: squared distance / 3 | rejected at the stated 95% (at {chi[3]:.2f}) | "
-             "AMCL seeds: share of frames, inside 3 sigma |", "|---|---|---|---|---|---|"]
+             "AMCL seeds: share of frames, inside the seed's 3 sigma (pose_with_covariance's) |",
+             "|---|---|---|---|---|---|"]
     lines.append("| target | 0.7-1.5 every seed | 0.05 +/- 0.03 every seed | 0.7-1.5 | 0.05 +/- 0.03 | "
                  f"-, at least 0.99 (Gaussian errors: {AMCL_GAUSSIAN:.3f}) |")
     for condition, f in figures.items():
         cells = [f"{per_seed(f[f'{name} squared / d'])} | {per_seed(f[f'{name} rejected'])} "
                  f"({per_seed(f[f'{name} rejected at chi'])})" for name in ("pose", PLANAR)]
         lines.append(f"| {condition} | {cells[0]} | {cells[1]} | {per_seed(f['seeds'])}, "
-                     f"{per_seed(f['seeds inside 3 sigma'])} |")
+                     f"{per_seed(f['seeds inside 3 sigma'])}"
+                     + (f" ({per_seed(f['seeds inside 3 published sigma'])})" if "seeds inside 3 published sigma" in f
+                        else "") + " |")
     return lines
 
 

@@ -171,7 +171,7 @@ def binned_transfer(model: NamedOutputModel, run: Path, test_terms: Tuple[np.nda
     out = {}
     for name, widening in (("one factor", shipped), (f"{SIGMA_BINS} bins", binned)):
         sigma = widening.widened(network_sigma, spread, unlike)
-        figures = {**ekf_figures(errors, planar, sigma, *fit_terms(widening.covariance, sigma)),
+        figures = {**ekf_figures(errors, planar, sigma, fit_terms(widening.covariance, sigma)),
                    **ball_figures(errors, sigma)}
         figures["position factors"] = list(widening.bins[0].factors) if widening.bins else [widening.position_factor]
         out[name] = figures

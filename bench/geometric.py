@@ -30,8 +30,8 @@ from typing import Any, Dict, List, Optional, Tuple
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from camera_worlds import (MAPPING_FRAMES, RECIPES, add_sigma_figures, ekf_table, run_dir, sigma_table,  # noqa: E402
-                           unseen_name, unseen_scene, world_name)
+from camera_worlds import (MAPPING_FRAMES, RECIPES, Published, add_sigma_figures, ekf_table, run_dir,  # noqa: E402
+                           sigma_table, unseen_name, unseen_scene, world_name)
 from common import save_json  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
 from retrieval import exported_model  # noqa: E402
@@ -121,18 +121,20 @@ def seed_answers(run: Path, tests: Dict[str, PoseDataset], intrinsics: Optional[
 
 
 def published_sigma(fits: Dict[str, Optional[CovarianceFit]], variants: Dict, outcomes: List
-                    ) -> Tuple[np.ndarray, Tuple[np.ndarray, Dict[str, Optional[float]]]]:
+                    ) -> Tuple[np.ndarray, Published]:
     """The quantile sigma [N, 2] of the pose published with the map (the geometric pose's where it was accepted,
-    else the refined pose's), each frame's variance-matched sigma under the fit of the answer that went out
-    (``fits``, runtime/answer_covariance's), and the 95% thresholds the node states for them (the larger over
-    the answers, as the node logs them)."""
+    else the refined pose's) and what the node sends for it: each frame's variance-matched and seed sigma under
+    the fit of the answer that went out (``fits``, runtime/answer_covariance's), and the 95% thresholds the node
+    states for them (the larger over the answers, as the node logs them)."""
     published = PublishedCovariance("variance", fits)
     sigma = np.asarray(variants[GEOMETRIC].sigma, np.float64)
-    variance = np.stack([published.sigma(s, GEOMETRIC if o.accepted else REFINED) for s, o in zip(sigma, outcomes)])
+    sources = [GEOMETRIC if o.accepted else REFINED for o in outcomes]
+    variance = np.stack([published.sigma(s, source) for s, source in zip(sigma, sources)])
+    seed = np.stack([published.seed_sigma(s, source) for s, source in zip(sigma, sources)])
     stated = published.thresholds()
     level = f"{100 * published.level:g}"
-    return sigma, (variance, {"pose": stated.get(f"pose0_rejection_threshold_{level}"),
-                              PLANAR: stated.get(f"planar_rejection_threshold_{level}")})
+    return sigma, Published(variance, {"pose": stated.get(f"pose0_rejection_threshold_{level}"),
+                                       PLANAR: stated.get(f"planar_rejection_threshold_{level}")}, seed)
 
 
 def over_own_answers(stacked: Dict[str, Errors]) -> Tuple[float, float]:

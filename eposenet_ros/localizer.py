@@ -32,6 +32,7 @@ from eposenet_core.data.tf_tree import TfError
 from eposenet_core.runtime.intrinsics import CameraIntrinsics
 from eposenet_core.runtime.vocabulary import CheckpointError
 from eposenet_core.runtime.loader import describe_model
+from eposenet_core.runtime.mounting import Mounting
 from eposenet_core.runtime.uncertainty import covariance_6x6
 
 from .confidence_gate import ConfidenceGate, fused_sigma
@@ -348,7 +349,7 @@ class LocalizerLogic:
             self.pose_cov_pub.publish(with_cov)
             planar = None if self.seed is None or stated is None else fused_sigma(stated, "planar")  # AMCL's x, y, yaw
             if self.seed is not None and self.seed.take(planar, gated=not confident):
-                self.seed_pub.publish(with_cov)
+                self.seed_pub.publish(self._seed_message(header.stamp, estimate, mounting))
                 self.node.get_logger().info(f"seeded {self.seed_pub.topic_name}: x-y sigma {planar[0]:.3f} m, "
                                             f"yaw sigma {np.degrees(planar[1]):.2f} deg")
             latency = (self.node.get_clock().now().nanoseconds - stamp_ns) / 1e9
@@ -356,6 +357,15 @@ class LocalizerLogic:
                 self._warn(estimate.fallback, "the geometric pose failed, the refined pose was published: "
                            f"{estimate.fallback_detail}")
             self.stats.frame_processed(estimate.inference_s, latency, estimate.source, estimate.fallback or "")
+
+    def _seed_message(self, stamp: Any, estimate: PoseEstimate, mounting: Optional[Mounting]) -> Any:
+        """The seed of a frame with a sigma: its published pose with the seed's wider covariance."""
+        covariance = covariance_6x6(self.published.seed_sigma(estimate.sigma, estimate.source))
+        position, quaternion = estimate.position, estimate.quaternion
+        if mounting is not None:
+            covariance = mounting.base_covariance(covariance, quaternion)
+            position, quaternion = mounting.base_pose(position, quaternion)
+        return pose_messages(stamp, self.frame_id, position, quaternion, covariance)[1]
 
     def _publish_state(self) -> None:
         self.localized_pub.publish(Bool(data=self.state.localized))

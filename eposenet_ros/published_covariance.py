@@ -1,6 +1,7 @@
 """What ``pose_with_covariance`` carries for a model with per-frame uncertainty: the variance-matched
 covariance an EKF weighs a fix by (the default), or the 95%-quantile one that a 95% ellipse draws; and the
-Mahalanobis thresholds that reject a chosen share of good fixes under the first (docs/node.md, "Covariance").
+Mahalanobis thresholds that reject a chosen share of good fixes under the first (docs/node.md, "Covariance");
+and the wider covariance the AMCL seed carries (docs/node.md, "Relocalization seed").
 
 The calibrated sigma of every answer is a 95% quantile (runtime/uncertainty.py); the file's covariance fit of
 the answer that was published turns it into the variance-matched one. No ROS imports: the node and tests
@@ -13,6 +14,10 @@ from typing import Dict, List, Optional
 import numpy as np
 
 from eposenet_core.runtime.uncertainty import PLANAR, CovarianceFit
+
+# AMCL spreads a seed's particles over about 3 sigma, and a filter whose particles miss the true pose cannot
+# recover it: the seed's covariance is widened until 3 sigma holds this share of the calibration frames
+SEED_LEVEL, SEED_SIGMAS = 0.99, 3.0
 
 
 class PublishedCovariance:
@@ -34,6 +39,18 @@ class PublishedCovariance:
         ``source`` with calibrated ``sigma``."""
         fit = self.fits.get(source)
         return fit.variance_sigma(sigma) if self.kind == "variance" and fit is not None else sigma
+
+    def seed_sigma(self, sigma: np.ndarray, source: str) -> np.ndarray:
+        """The sigma whose covariance the seed carries: :meth:`sigma`'s, widened where the answer's fit states
+        an (x, y, yaw) distance above :data:`SEED_SIGMAS` at :data:`SEED_LEVEL` to that distance over
+        SEED_SIGMAS (so a frame inside that distance has x, y inside the seed's 3-sigma circle and yaw within
+        3 sigma); never narrower than what ``pose_with_covariance`` carries."""
+        published = self.sigma(sigma, source)
+        fit = self.fits.get(source)
+        distance = None if fit is None else fit.threshold(PLANAR, SEED_LEVEL)
+        if distance is None:  # no fit, or one from before the planar thresholds
+            return published
+        return np.maximum(published, fit.variance_sigma(sigma) * (distance / SEED_SIGMAS))
 
     def thresholds(self) -> Dict[str, float]:
         """The Mahalanobis distances (robot_localization's ``pose0_rejection_threshold``) that keep

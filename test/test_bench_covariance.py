@@ -10,7 +10,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
 
-from camera_worlds import ekf_figures  # noqa: E402
+from camera_worlds import AMCL_GAUSSIAN, Published, ekf_figures  # noqa: E402
 from geometric import published_sigma  # noqa: E402
 from eposenet_core.runtime.geometric_pose import GEOMETRIC  # noqa: E402
 from eposenet_core.runtime.named_outputs import REFINED  # noqa: E402
@@ -36,13 +36,19 @@ def test_each_frame_weighed_by_its_own_answers_variance_gives_the_gaussian_figur
     norms, planar = gaussian_frames(rng, scales)
     stated = {"pose": float(np.sqrt(12.592)), PLANAR: float(np.sqrt(7.815))}  # chi2(0.95) for d = 6 and 3
     quantile = 2.0 * scales  # what a node would gate on; not what the EKF weighs
-    figures = ekf_figures(norms, planar, quantile, scales, stated)
+    figures = ekf_figures(norms, planar, quantile, Published(scales, stated, 1.2 * scales))
     assert figures["pose squared / d"] == pytest.approx(1.0, abs=0.05)
     assert figures[f"{PLANAR} squared / d"] == pytest.approx(1.0, abs=0.05)
     assert figures["pose rejected"] == pytest.approx(0.05, abs=0.01)
     assert figures[f"{PLANAR} rejected at chi"] == pytest.approx(0.05, abs=0.01)
     # one answer's scale for every frame: the refined frames then lie hundreds of sigma out
-    one = ekf_figures(norms, planar, quantile, np.broadcast_to([[0.003, 0.002]], scales.shape), stated)
+    # AMCL's test of a seed: Gaussian errors' share inside 3 sigma, and more for the seed's wider sigma (the default
+    # seed limits let the geometric frames through)
+    assert figures["seeds"] == pytest.approx(0.6, abs=0.02)
+    assert figures["seeds inside 3 published sigma"] == pytest.approx(AMCL_GAUSSIAN, abs=0.005)
+    assert figures["seeds inside 3 sigma"] > AMCL_GAUSSIAN + 0.008
+    fixed = np.broadcast_to([[0.003, 0.002]], scales.shape)
+    one = ekf_figures(norms, planar, quantile, Published(fixed, stated, fixed))
     assert one["pose squared / d"] > 100 and one["pose rejected"] > 0.3
 
 
@@ -55,7 +61,9 @@ def test_the_published_sigma_takes_each_frames_answer_fit_and_the_larger_thresho
     sigma = np.array([[0.1, 0.01], [0.2, 0.02], [0.3, 0.03]])
     variants = {GEOMETRIC: Prediction(np.zeros((3, 3)), np.tile([1.0, 0, 0, 0], (3, 1)), sigma)}
     outcomes = [SimpleNamespace(accepted=a) for a in (True, False, True)]
-    quantile, (variance, stated) = published_sigma(fits, variants, outcomes)
+    quantile, (variance, stated, seed) = published_sigma(fits, variants, outcomes)
     assert np.allclose(quantile, sigma)
     assert np.allclose(variance, sigma * np.array([[2.0], [0.5], [2.0]]))  # the geometric fit where it went out
     assert stated == {"pose": 4.0, PLANAR: 4.0}
+    # the seed's widening by each answer's own planar 99% distance over 3 (4.0 geometric; 3.0 refined: none)
+    assert np.allclose(seed, variance * np.array([[4.0 / 3.0], [1.0], [4.0 / 3.0]]))

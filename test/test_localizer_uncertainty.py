@@ -81,13 +81,16 @@ def test_a_model_without_uncertainty_keeps_the_fixed_covariance(tiny_model):
         graph.close()
 
 
-def test_the_seed_is_published_once_and_only_when_confident(uncertain_model):
-    model = load_pose_model(uncertain_model)
+def test_the_seed_is_published_once_and_only_when_confident(fitted_model):
+    """One seed, from the first frame below the limits, with pose_with_covariance's covariance widened by the
+    fit's (x, y, yaw) 99% distance over 3 (3.5 in fitted_model): AMCL's 3 sigma holds 99% of the calibration
+    frames."""
+    model = load_pose_model(fitted_model)
     sigmas = [model.predict(model.preprocessing.for_inference(f)).sigma[0] for f in FRAMES]
     # a threshold between the frames: the first frame is too uncertain, the later ones qualify
     position_limit = float(np.sort([s[0] for s in sigmas])[1]) * 1.0001
     order = sorted(range(3), key=lambda k: -sigmas[k][0])  # the least confident frame goes first
-    graph, node = start(uncertain_model, initialpose_topic="/initialpose",
+    graph, node = start(fitted_model, initialpose_topic="/initialpose",
                         initialpose_max_position_sigma=position_limit, initialpose_max_orientation_sigma=10.0)
     try:
         seeds = record(graph, "/initialpose", durable=True)
@@ -100,7 +103,9 @@ def test_the_seed_is_published_once_and_only_when_confident(uncertain_model):
         seeded = seeds[0]
         assert seeded.header.stamp.nanosec % 10 == order[1]  # the first frame below the threshold
         match = [p for p in poses if p.header.stamp == seeded.header.stamp]
-        assert match and match[0].pose.covariance.tolist() == seeded.pose.covariance.tolist()
+        assert match
+        published = np.array(match[0].pose.covariance).reshape(6, 6)
+        assert np.allclose(np.array(seeded.pose.covariance).reshape(6, 6), published * (3.5 / 3.0) ** 2, rtol=1e-6)
     finally:
         node.close()
         graph.close()
