@@ -101,7 +101,7 @@ DESCRIPTIONS = {
                                         "nearest first", integer=(1, 100)),
     "geometric_lookup_candidates": _descriptor("keyframes matched besides, taken in turn with those: the ones "
                                                "whose plain 16x12 thumbnails look most like the frame, blind to "
-                                               "exposure (maps of format 2, docs/geometric.md); 0: none",
+                                               "exposure (maps of format 2 and later, docs/geometric.md); 0: none",
                                                integer=(0, 100)),
     "geometric_min_inliers": _descriptor("fewest PnP inliers a geometric pose is published with",
                                          integer=(4, 100000)),

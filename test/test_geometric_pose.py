@@ -18,7 +18,7 @@ from eposenet_core.data.synthetic_scene import camera_rotation
 from eposenet_core.evaluation.geometric_inference import PRIOR_LIMIT_FLOOR
 from eposenet_core.evaluation.map_building import build_map, pose_distances
 from eposenet_core.runtime.geometric_pose import (GEOMETRIC, GeometricRefiner, GeometricSettings,
-                                                  candidate_keyframes, solve_pnp)
+                                                  candidate_keyframes, capped_sigma, solve_pnp)
 from eposenet_core.runtime.intrinsics import CameraIntrinsics
 from eposenet_core.runtime.local_features import CONTRAST, OPENCV_CONTRAST, detect, match
 from eposenet_core.runtime.localization_map import LocalizationMap, MapError, map_path_for
@@ -506,3 +506,42 @@ def test_each_answer_gets_its_own_files_covariance_fit(world_map):
     assert answer_fits(uncertain, True, calibrated) == {"refined": fit(2.0), GEOMETRIC: fit(0.5)}
     assert answer_fits(uncertain, True, uncalibrated) == {"refined": fit(2.0), GEOMETRIC: fit(2.0)}
     assert answer_fits(uncertain, False, None) == {"regression": fit(1.5)}
+
+
+def test_the_pnp_sigma_stops_shrinking_past_the_inlier_cap():
+    raw = np.array([0.002, 0.001])
+    assert capped_sigma(raw, 100, 400.0) == pytest.approx(raw)  # below the cap: the fit's own
+    assert capped_sigma(raw, 1600, 400.0) == pytest.approx(2.0 * raw)  # 4x the cap: as if on the cap's inliers
+    assert capped_sigma(raw, 1600, None) == pytest.approx(raw)  # a map calibrated before the cap
+
+
+def correlated_frames(rng, inliers: np.ndarray):
+    """Error norms [N, 2], PnP sigma [N, 2] and planar errors [N, 2] of frames whose matches share part of their
+    error: per axis a 1/sqrt(inliers) part, which the fit's own sigma describes, and a floor that more inliers
+    do not average away (3-D isotropic Gaussian errors)."""
+    raw = np.stack([0.02 / np.sqrt(inliers), 0.01 / np.sqrt(inliers)], 1)
+    scale = np.sqrt(raw ** 2 + np.array([0.0012, 0.0006]) ** 2)
+    position, turn = (rng.normal(size=(len(inliers), 3)) * scale[:, k:k + 1] for k in (0, 1))
+    norms = np.stack([np.linalg.norm(position, axis=1), np.linalg.norm(turn, axis=1)], 1)
+    return norms, raw, np.stack([np.linalg.norm(position[:, :2], axis=1), np.abs(turn[:, 2])], 1)
+
+
+def test_the_calibration_caps_inliers_so_frames_with_more_than_it_saw_stay_covered():
+    """Calibrated on frames of 100-300 inliers, a new route's frames of 400-800 inliers (the most confident)
+    fall outside the 95% ball far more often than stated under the fit's own sigma times one factor; with
+    sigma capped at the calibration frames' median count they stay inside as stated."""
+    from eposenet_core.evaluation.geometric_inference import geometric_calibration
+    from eposenet_core.runtime.uncertainty import chi3_radius, conformal_factor
+
+    rng = np.random.default_rng(5)
+    calibration_inliers, new_inliers = rng.integers(100, 300, 4000), rng.integers(400, 800, 4000)
+    norms, raw, planar = correlated_frames(rng, calibration_inliers)
+    fitted = geometric_calibration(norms, raw, calibration_inliers, planar)
+    assert fitted["inlier_cap"] == pytest.approx(np.median(calibration_inliers))
+    new_norms, new_raw, _ = correlated_frames(rng, new_inliers)
+    radius = chi3_radius(0.95)
+    for axis, name in enumerate(("position", "orientation")):
+        sigma = np.stack([capped_sigma(r, n, fitted["inlier_cap"]) for r, n in zip(new_raw, new_inliers)])
+        assert np.mean(new_norms[:, axis] <= radius * fitted[name] * sigma[:, axis]) >= 0.93
+        uncapped = conformal_factor(norms[:, axis], raw[:, axis]) * new_raw[:, axis]
+        assert np.mean(new_norms[:, axis] <= radius * uncapped) < 0.85

@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import copy
 import logging
-from typing import Dict, List, Optional, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 
 from ..data.datasets.base import PoseDataset
-from ..runtime.geometric_pose import GEOMETRIC, GeometricAnswer, GeometricRefiner
+from ..runtime.geometric_pose import GEOMETRIC, GeometricAnswer, GeometricRefiner, capped_sigma
 from ..runtime.intrinsics import CameraIntrinsics
 from ..runtime.named_outputs import REFINED, REGRESSION, NamedOutputModel
 from ..runtime.uncertainty import DEFAULT_LEVEL, calibration_warning, conformal_factor, fit_covariance
@@ -64,6 +64,21 @@ def _stacked(parts: List[Prediction]) -> Prediction:
                       sigma)
 
 
+def geometric_calibration(errors: np.ndarray, raw: np.ndarray, inliers: np.ndarray, planar: np.ndarray
+                          ) -> Dict[str, Any]:
+    """The map's calibration from the held-out frames localized geometrically: their error norms [N, 2] (m, rad),
+    their PnP fits' own sigma [N, 2], inlier counts [N] and planar errors [N, 2] (x-y m, yaw rad). The inlier cap
+    is their median count, so no frame is promised more from its inliers than these frames showed
+    (runtime/geometric_pose.capped_sigma); the sigma factors are split conformal at 95% on the capped sigma,
+    with the covariance fit of the sigma they give."""
+    cap = float(np.median(inliers))
+    capped = np.stack([capped_sigma(r, int(n), cap) for r, n in zip(raw, inliers)])
+    factors = np.array([conformal_factor(errors[:, axis], capped[:, axis]) for axis in (0, 1)])
+    covariance = fit_covariance(errors, capped * factors, planar)
+    return {"position": float(factors[0]), "orientation": float(factors[1]), "method": "conformal",
+            "level": DEFAULT_LEVEL, "frames": int(len(errors)), "inlier_cap": cap, "covariance": covariance.to_dict()}
+
+
 def calibrate_map(model: NamedOutputModel, refiner: GeometricRefiner, val: PoseDataset, training_frames: int,
                   intrinsics: Optional[CameraIntrinsics] = None) -> Dict[str, float]:
     """Fit the map's calibration and prior limits on the held-out frames ``val`` (the run's calibration frames,
@@ -86,17 +101,15 @@ def calibrate_map(model: NamedOutputModel, refiner: GeometricRefiner, val: PoseD
     calibration = None
     if accepted.sum() >= 2:
         geometric = variants[GEOMETRIC]
-        errors = (np.linalg.norm(geometric.position[accepted] - truth[0][accepted], axis=1),
-                  np.radians(orientation_error_deg(geometric.quaternion[accepted], truth[1][accepted])))
-        raw = np.array([a.raw_sigma for a in answers if a.accepted])
-        factors = np.array([conformal_factor(errors[0], raw[:, 0]), conformal_factor(errors[1], raw[:, 1])])
+        errors = np.stack([np.linalg.norm(geometric.position[accepted] - truth[0][accepted], axis=1),
+                           np.radians(orientation_error_deg(geometric.quaternion[accepted], truth[1][accepted]))], 1)
         planar = planar_error(geometric.position[accepted], geometric.quaternion[accepted], truth[0][accepted],
                               truth[1][accepted])
-        covariance = fit_covariance(np.stack(errors, axis=1), raw * factors, planar)
-        calibration = {"position": float(factors[0]), "orientation": float(factors[1]), "method": "conformal",
-                       "level": DEFAULT_LEVEL, "frames": int(accepted.sum()), "covariance": covariance.to_dict()}
-        report.update(geometric_position_m=float(np.median(errors[0])),
-                      geometric_orientation_deg=float(np.degrees(np.median(errors[1]))))
+        kept = [a for a in answers if a.accepted]
+        calibration = geometric_calibration(errors, np.array([a.raw_sigma for a in kept]),
+                                            np.array([a.inliers for a in kept]), planar)
+        report.update(geometric_position_m=float(np.median(errors[:, 0])),
+                      geometric_orientation_deg=float(np.degrees(np.median(errors[:, 1]))))
         warning = calibration_warning(int(accepted.sum()))
         if warning:
             LOG.warning("geometric sigma: %s", warning)
@@ -105,4 +118,5 @@ def calibrate_map(model: NamedOutputModel, refiner: GeometricRefiner, val: PoseD
                     accepted.sum(), len(val))
     refiner.map.metadata.update(calibration=calibration, prior_limits=limits)
     refiner.factors = None if calibration is None else np.array([calibration["position"], calibration["orientation"]])
+    refiner.inlier_cap = None if calibration is None else calibration["inlier_cap"]
     return report

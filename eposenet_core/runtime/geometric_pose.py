@@ -106,6 +106,16 @@ def pose_covariance(points: np.ndarray, pixels: np.ndarray, rvec: np.ndarray, tv
     return (float(np.sqrt(np.trace(carried[:3, :3]) / 3.0)), float(np.sqrt(np.trace(carried[3:, 3:]) / 3.0)))
 
 
+def capped_sigma(raw: np.ndarray, inliers: int, cap: Optional[float]) -> np.ndarray:
+    """The PnP fit's ``raw`` sigma as if it rested on at most ``cap`` inliers (docs/geometric.md,
+    "Calibration"): the Gauss-Newton covariance shrinks as 1/sqrt(inliers) as though every match erred on its
+    own, but matches of one surface in one keyframe share their errors, so a frame is promised no more from
+    inliers beyond the count its calibration frames typically had. ``cap`` None (a map calibrated before it):
+    ``raw`` as it is."""
+    raw = np.asarray(raw, np.float64)
+    return raw if cap is None or inliers <= cap else raw * float(np.sqrt(inliers / cap))
+
+
 def solve_pnp(points: np.ndarray, pixels: np.ndarray, intrinsics: CameraIntrinsics, threshold_px: float,
               iterations: int) -> Optional[Tuple[np.ndarray, np.ndarray, np.ndarray, Tuple[float, float]]]:
     """(camera position [3], camera-to-world rotation [3, 3], inlier mask, raw sigma) of 3-D points seen at
@@ -173,6 +183,7 @@ class GeometricRefiner:
         self.settings = settings
         calibration: Optional[Dict[str, Any]] = lmap.metadata.get("calibration")
         self.factors = None if not calibration else np.array([calibration["position"], calibration["orientation"]])
+        self.inlier_cap: Optional[float] = None if not calibration else calibration.get("inlier_cap")
 
     @property
     def covariance(self) -> Optional[CovarianceFit]:
@@ -225,7 +236,8 @@ class GeometricRefiner:
             return GeometricAnswer(DEGENERATE, count, inliers)
         return GeometricAnswer(GEOMETRIC if inliers >= self.settings.min_inliers else FEW_INLIERS, count, inliers,
                                position, geometry.matrix_to_quaternion(rotation),
-                               None if self.factors is None else raw * self.factors, raw)
+                               None if self.factors is None else capped_sigma(raw, inliers, self.inlier_cap)
+                               * self.factors, raw)
 
     def refine(self, rgb: np.ndarray, prior_position: np.ndarray, prior_quaternion: np.ndarray,
                prior_sigma: Optional[np.ndarray], frames: Sequence[int],

@@ -19,8 +19,10 @@ from .intrinsics import CameraIntrinsics
 from .local_features import DESCRIPTOR_BYTES, DETECTOR, OPENCV_CONTRAST
 from .uncertainty import CovarianceFit
 
-MAP_FORMAT = 2          # 2 adds the keyframes' thumbnails (candidates beside the retrieval's); 1 is still read
-READABLE_FORMATS = (1, MAP_FORMAT)
+# 2 adds the keyframes' thumbnails (candidates beside the retrieval's); 3 the calibration's inlier cap, whose
+# factors a reader without the cap would apply to uncapped sigma (too small); 1 and 2 are still read
+MAP_FORMAT = 3
+READABLE_FORMATS = (1, 2, MAP_FORMAT)
 MAP_SUFFIX = ".map.npz"
 _ARRAYS = {  # name: (dtype kind, trailing shape)
     "keyframe_frames": ("i", ()), "keyframe_positions": ("f", (3,)), "keyframe_quaternions": ("f", (4,)),
@@ -130,6 +132,8 @@ class LocalizationMap:
         calibration, limits = self.metadata.get("calibration"), self.metadata.get("prior_limits")
         if calibration is not None and not _positive(calibration, ("position", "orientation")):
             raise MapError(f"the map's calibration {calibration} lacks finite positive factors")
+        if calibration is not None and "inlier_cap" in calibration and not _positive(calibration, ("inlier_cap",)):
+            raise MapError(f"the map's calibration inlier cap {calibration['inlier_cap']} is not a positive number")
         if calibration is not None and "covariance" in calibration:
             try:
                 CovarianceFit.from_dict(calibration["covariance"])
