@@ -51,7 +51,7 @@ from eposenet_core.runtime.named_outputs import LOOKUP, REFINED, REGRESSION  # n
 from eposenet_core.runtime.uncertainty import (CHI3_COVERAGE, DEFAULT_LEVEL, PLANAR, CovarianceFit, auroc,  # noqa: E402
                                                chi3_radius, coverage)
 from eposenet_ros.localizer_parameters import DEFAULTS as LOCALIZER_DEFAULTS  # noqa: E402
-from eposenet_ros.published_covariance import PublishedCovariance  # noqa: E402
+from eposenet_ros.published_covariance import SEED_LEVEL, PublishedCovariance  # noqa: E402
 
 SETTINGS = ("--image-size", "128", "--crop-size", "97", "--width", "0.5", "--workers", "0", "--num-threads", "2")
 # one training option changed from the trainer's defaults, by name (docs/training.md); light-jitter is the
@@ -61,8 +61,16 @@ RECIPES = {"default": (), "colour-jitter": ("--colour-jitter", "0.3"), "light-ji
            "resnet-kernels": ("--kernels", "resnet"), "segments": ("--val-split", "segments"),
            "uncertainty": ("--uncertainty",), "calibration-off": ("--calibration-frames", "0")}
 MAPPING_FRAMES = 300
-# a Gaussian's share inside the 3-sigma circle in x, y and within 3 sigma in yaw
-AMCL_GAUSSIAN = (1.0 - math.exp(-4.5)) * math.erf(3.0 / math.sqrt(2.0))
+
+
+def amcl_gaussian(radius: float) -> float:
+    """A Gaussian's share with x, y inside the ``radius``-sigma circle and yaw within ``radius`` sigma."""
+    return (1.0 - math.exp(-radius ** 2 / 2.0)) * math.erf(radius / math.sqrt(2.0))
+
+
+# AMCL's test of a seed for Gaussian errors, under the published covariance and under the seed's, widened to
+# chi_3's 99% quantile over 3 (published_covariance.seed_sigma)
+AMCL_GAUSSIAN, AMCL_SEED_GAUSSIAN = amcl_gaussian(3.0), amcl_gaussian(math.sqrt(chi2.ppf(SEED_LEVEL, 3)))
 UNSEEN = "unseen scene"  # another world's frames, for the AUROC of sigma against a scene never trained on
 COLUMNS = ((REFINED, "refined (no map)"), (REGRESSION, "regression"), (LEARNED_LOOKUP, "learned-key lookup"),
            (LOOKUP, "thumbnail-key lookup"), ("lookup16x12", "16x12 lookup"), ("mean", "mean pose"))
@@ -261,7 +269,7 @@ def ekf_table(figures: Dict[str, Dict[str, list]]) -> List[str]:
              "AMCL seeds: share of frames, inside the seed's 3 sigma (pose_with_covariance's) |",
              "|---|---|---|---|---|---|"]
     lines.append("| target | 0.7-1.5 every seed | 0.05 +/- 0.03 every seed | 0.7-1.5 | 0.05 +/- 0.03 | "
-                 f"-, at least 0.99 (Gaussian errors: {AMCL_GAUSSIAN:.3f}) |")
+                 f"-, at least 0.99 (Gaussian errors: {AMCL_SEED_GAUSSIAN:.3f} ({AMCL_GAUSSIAN:.3f})) |")
     for condition, f in figures.items():
         cells = [f"{per_seed(f[f'{name} squared / d'])} | {per_seed(f[f'{name} rejected'])} "
                  f"({per_seed(f[f'{name} rejected at chi'])})" for name in ("pose", PLANAR)]
@@ -401,7 +409,9 @@ def main() -> int:
             "covariance: per fused set the squared Mahalanobis distance over d and the share of fixes its gate "
             "rejects at the threshold the model states for 95%, and at sqrt(chi2_d(0.95)), every seed (0/1/2); "
             "the seeds the node's default limits (`initialpose_max_*_sigma`) let through, as a share of frames, "
-            "and the share of them whose x, y lie inside the seed's 3-sigma circle and yaw within 3 sigma:", "",
+            "and the share of them whose x, y lie inside the seed's 3-sigma circle and yaw within 3 sigma (the seed's "
+            "covariance is wider than the published one: eposenet_ros/published_covariance.py; under the published "
+            "one in parentheses):", "",
             *ekf_table(sigmas)])])
     print(body)
     write_section(f"camera_world_{name}", body)

@@ -320,7 +320,8 @@ def main() -> int:
             "scaled by the fit of the answer that went out, at the thresholds the node states (the larger over its "
             "answers): per fused set the squared Mahalanobis distance over d and the share of fixes the gate "
             "rejects at the stated 95% threshold, and at sqrt(chi2_d(0.95)), every seed (0/1/2); the seeds the "
-            "node's default limits let through and the share of them inside 3 sigma:", "", *ekf_table(sigmas)])])
+            "node's default limits let through and the share of them inside the seed's 3 sigma (its covariance "
+            "wider than the published one; under the published one in parentheses):", "", *ekf_table(sigmas)])])
     print(body)
     name = f"geometric_{world}" + ("" if args.recipe == "default" else f"_{args.recipe}") + (
         f"_e{args.epochs}" if args.epochs else "")

@@ -41,10 +41,10 @@ class PublishedCovariance:
         return fit.variance_sigma(sigma) if self.kind == "variance" and fit is not None else sigma
 
     def seed_sigma(self, sigma: np.ndarray, source: str) -> np.ndarray:
-        """The sigma whose covariance the seed carries: :meth:`sigma`'s, widened where the answer's fit states
-        an (x, y, yaw) distance above :data:`SEED_SIGMAS` at :data:`SEED_LEVEL` to that distance over
-        SEED_SIGMAS (so a frame inside that distance has x, y inside the seed's 3-sigma circle and yaw within
-        3 sigma); never narrower than what ``pose_with_covariance`` carries."""
+        """The sigma whose covariance the seed carries: the variance-matched sigma times the answer's (x, y, yaw)
+        distance at :data:`SEED_LEVEL` over :data:`SEED_SIGMAS` (a frame inside that distance has x, y inside
+        the seed's 3-sigma circle and yaw within 3 sigma), never below :meth:`sigma`'s (what
+        ``pose_with_covariance`` carries), which it is where the fit states no planar distance."""
         published = self.sigma(sigma, source)
         fit = self.fits.get(source)
         distance = None if fit is None else fit.threshold(PLANAR, SEED_LEVEL)

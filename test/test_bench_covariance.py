@@ -41,12 +41,12 @@ def test_each_frame_weighed_by_its_own_answers_variance_gives_the_gaussian_figur
     assert figures[f"{PLANAR} squared / d"] == pytest.approx(1.0, abs=0.05)
     assert figures["pose rejected"] == pytest.approx(0.05, abs=0.01)
     assert figures[f"{PLANAR} rejected at chi"] == pytest.approx(0.05, abs=0.01)
-    # one answer's scale for every frame: the refined frames then lie hundreds of sigma out
     # AMCL's test of a seed: Gaussian errors' share inside 3 sigma, and more for the seed's wider sigma (the default
     # seed limits let the geometric frames through)
     assert figures["seeds"] == pytest.approx(0.6, abs=0.02)
     assert figures["seeds inside 3 published sigma"] == pytest.approx(AMCL_GAUSSIAN, abs=0.005)
     assert figures["seeds inside 3 sigma"] > AMCL_GAUSSIAN + 0.008
+    # one answer's scale for every frame: the refined frames then lie hundreds of sigma out
     fixed = np.broadcast_to([[0.003, 0.002]], scales.shape)
     one = ekf_figures(norms, planar, quantile, Published(fixed, stated, fixed))
     assert one["pose squared / d"] > 100 and one["pose rejected"] > 0.3

@@ -21,7 +21,7 @@ from eposenet_core.runtime.geometric_pose import (GEOMETRIC, GeometricRefiner, G
                                                   candidate_keyframes, capped_sigma, solve_pnp)
 from eposenet_core.runtime.intrinsics import CameraIntrinsics
 from eposenet_core.runtime.local_features import CONTRAST, OPENCV_CONTRAST, detect, match
-from eposenet_core.runtime.localization_map import LocalizationMap, MapError, map_path_for
+from eposenet_core.runtime.localization_map import MAP_FORMAT, LocalizationMap, MapError, map_path_for
 
 CAMERA = CameraIntrinsics(640, 480, 585.0, 585.0, 319.5, 239.5, (-0.10, 0.03, 0.0, 0.0, 0.0))
 MAPPING_FRAMES, TEST_FRAMES = 24, 4
@@ -260,6 +260,10 @@ def test_the_map_file_round_trips_and_refuses_malformed_files(tmp_path, world_ma
     loaded = LocalizationMap.load(path)
     assert np.array_equal(loaded.descriptors, world_map.descriptors) and loaded.metadata == world_map.metadata
     assert np.array_equal(loaded.keyframe_thumbnails, world_map.keyframe_thumbnails)
+    assert world_map.metadata["format"] == MAP_FORMAT == 3
+    uncapped = {"position": 2.0, "orientation": 3.0}  # format 2, before the cap: still read, without one
+    replace(world_map, metadata={**world_map.metadata, "format": 2, "calibration": uncapped}).save(path)
+    assert GeometricRefiner(LocalizationMap.load(path)).inlier_cap is None
     replace(world_map, keyframe_thumbnails=None, metadata={**world_map.metadata, "format": 1}).save(path)
     assert LocalizationMap.load(path).keyframe_thumbnails is None  # format 1, before thumbnails: still read
     for broken, expected in (({"keyframe_thumbnails": None}, "holds its keyframes' thumbnails"),
@@ -282,10 +286,18 @@ def test_the_map_file_round_trips_and_refuses_malformed_files(tmp_path, world_ma
     np.savez(tmp_path / "pickle.map.npz", metadata=np.array([{"code": 1}], dtype=object), **arrays,
              feature_offsets=world_map.feature_offsets)
     cases["pickle.map.npz"] = "not a localization map"
-    calibration = {"position": 1.0, "orientation": 1.0, "covariance": {"variance_ratio": [1.0, -1.0]}}
+    calibration = {"position": 1.0, "orientation": 1.0, "inlier_cap": 100.0,
+                   "covariance": {"variance_ratio": [1.0, -1.0]}}
     np.savez(tmp_path / "covariance.map.npz", metadata=json.dumps({**world_map.metadata, "calibration": calibration}),
              **arrays, feature_offsets=world_map.feature_offsets)
     cases["covariance.map.npz"] = "malformed covariance fit"
+    # format 3's factors were fitted on capped sigma: a calibration without its cap (or a bad one) is refused
+    for name, cap in (("uncapped.map.npz", None), ("cap.map.npz", -1.0)):
+        broken = {key: value for key, value in {**calibration, "inlier_cap": cap}.items()
+                  if key != "covariance" and value is not None}
+        np.savez(tmp_path / name, metadata=json.dumps({**world_map.metadata, "calibration": broken}), **arrays,
+                 feature_offsets=world_map.feature_offsets)
+        cases[name] = "inlier cap"
     for name, expected in cases.items():
         with pytest.raises(MapError, match=expected) as caught:
             LocalizationMap.load(tmp_path / name)
@@ -340,6 +352,9 @@ def test_the_estimator_publishes_the_geometric_pose_with_the_map_beside_the_mode
     estimator = PoseEstimator(exported)
     limits = estimator.refiner.map.metadata["prior_limits"]  # fitted on validation frames that miss themselves
     assert limits[0] > PRIOR_LIMIT_FLOOR[0] and limits[1] > PRIOR_LIMIT_FLOOR[1]
+    calibration = estimator.refiner.map.metadata["calibration"]  # the export's: the median inliers of its frames
+    assert calibration["inlier_cap"] >= estimator.refiner.settings.min_inliers
+    assert estimator.refiner.inlier_cap == calibration["inlier_cap"]
     estimates = [estimator.estimate_rgb(test.load_image(i)) for i in range(len(test))]
     geometric = [i for i, e in enumerate(estimates) if e.source == GEOMETRIC]
     assert geometric, [e.fallback for e in estimates]
@@ -495,7 +510,7 @@ def test_each_answer_gets_its_own_files_covariance_fit(world_map):
                                               "pose": (3.3, 3.6, 4.2)}, 40)
 
     calibrated = GeometricRefiner(replace(world_map, metadata={**world_map.metadata, "calibration": {
-        "position": 1.0, "orientation": 1.0, "covariance": fit(0.5).to_dict()}}))
+        "position": 1.0, "orientation": 1.0, "inlier_cap": 100.0, "covariance": fit(0.5).to_dict()}}))
     uncalibrated = GeometricRefiner(replace(world_map, metadata={**world_map.metadata, "calibration": None}))
     plain = SimpleNamespace(metadata={}, retrieval=None)
     assert answer_fits(plain, True, calibrated) == {GEOMETRIC: fit(0.5)}
@@ -513,6 +528,17 @@ def test_the_pnp_sigma_stops_shrinking_past_the_inlier_cap():
     assert capped_sigma(raw, 100, 400.0) == pytest.approx(raw)  # below the cap: the fit's own
     assert capped_sigma(raw, 1600, 400.0) == pytest.approx(2.0 * raw)  # 4x the cap: as if on the cap's inliers
     assert capped_sigma(raw, 1600, None) == pytest.approx(raw)  # a map calibrated before the cap
+
+
+def test_a_frame_with_more_inliers_than_the_cap_gets_the_capped_sigma(world, world_map):
+    train, test = world
+    cap = 10.0  # below any accepted frame's inliers
+    refiner = GeometricRefiner(replace(world_map, metadata={**world_map.metadata, "calibration": {
+        "position": 2.0, "orientation": 3.0, "inlier_cap": cap}}))
+    answer = next(a for a in (refiner.solve(test.load_image(i), oracle_frames(train, test, i))
+                              for i in range(len(test))) if a.accepted)
+    assert answer.inliers > cap and refiner.inlier_cap == cap
+    assert answer.sigma == pytest.approx(answer.raw_sigma * np.sqrt(answer.inliers / cap) * [2.0, 3.0])
 
 
 def correlated_frames(rng, inliers: np.ndarray):

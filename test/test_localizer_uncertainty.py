@@ -111,6 +111,30 @@ def test_the_seed_is_published_once_and_only_when_confident(fitted_model):
         graph.close()
 
 
+def test_the_seed_is_the_base_pose_with_its_wider_covariance_through_the_lever_arm(fitted_model):
+    """With a mounting whose lever arm is long, the seed is pose_with_covariance's base pose, and its covariance
+    the camera's widened one carried through the same arm: pose_with_covariance's times (3.5/3)^2 (both linear
+    in the camera's covariance), not the camera's own."""
+    mounting = [0.4, -0.2, 1.1, *ASYMMETRIC_XYZW]
+    graph, node = start(fitted_model, initialpose_topic="/initialpose", initialpose_max_position_sigma=1e6,
+                        initialpose_max_orientation_sigma=10.0, camera_mounting=mounting)
+    try:
+        seeds = record(graph, "/initialpose", durable=True)
+        poses = record(graph, "/pose_with_covariance")
+        graph.send_and_wait(image_message(FRAMES[0], 25_000_000_000))
+        assert wait_until(lambda: bool(seeds) and bool(poses))
+        seed, published = seeds[0].pose, poses[0].pose
+        for field in ("x", "y", "z"):
+            assert getattr(seed.pose.position, field) == pytest.approx(getattr(published.pose.position, field))
+        covariance = np.array(published.covariance).reshape(6, 6)
+        assert np.allclose(np.array(seed.covariance).reshape(6, 6), covariance * (3.5 / 3.0) ** 2, rtol=1e-6)
+        camera = expected_covariance(fitted_model, FRAMES[0]) @ np.diag([4.0] * 3 + [0.25] * 3)
+        assert not np.allclose(covariance, camera, rtol=1e-3)  # the lever arm moved it off the camera's
+    finally:
+        node.close()
+        graph.close()
+
+
 @pytest.mark.parametrize("name,value,match", [("initialpose_topic", "/initialpose", "--uncertainty"),
                                               ("gate_max_position_sigma", 0.5, "gate_max_position_sigma")])
 def test_a_seed_or_a_gate_needs_a_model_with_uncertainty(tiny_model, name, value, match):

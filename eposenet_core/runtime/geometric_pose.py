@@ -182,8 +182,10 @@ class GeometricRefiner:
         self.map = lmap
         self.settings = settings
         calibration: Optional[Dict[str, Any]] = lmap.metadata.get("calibration")
-        self.factors = None if not calibration else np.array([calibration["position"], calibration["orientation"]])
-        self.inlier_cap: Optional[float] = None if not calibration else calibration.get("inlier_cap")
+        self.factors = None if not calibration else np.array(
+            [float(calibration["position"]), float(calibration["orientation"])])
+        cap = None if not calibration else calibration.get("inlier_cap")
+        self.inlier_cap: Optional[float] = None if cap is None else float(cap)
 
     @property
     def covariance(self) -> Optional[CovarianceFit]:

@@ -132,8 +132,10 @@ class LocalizationMap:
         calibration, limits = self.metadata.get("calibration"), self.metadata.get("prior_limits")
         if calibration is not None and not _positive(calibration, ("position", "orientation")):
             raise MapError(f"the map's calibration {calibration} lacks finite positive factors")
-        if calibration is not None and "inlier_cap" in calibration and not _positive(calibration, ("inlier_cap",)):
-            raise MapError(f"the map's calibration inlier cap {calibration['inlier_cap']} is not a positive number")
+        # format 3's factors are fitted on capped sigma: without its cap they would be applied to smaller sigma
+        if calibration is not None and self.metadata["format"] >= 3 and not _positive(calibration, ("inlier_cap",)):
+            raise MapError(f"the map's calibration inlier cap {calibration.get('inlier_cap')} is not a positive "
+                           "number (a map of format 3 states one)")
         if calibration is not None and "covariance" in calibration:
             try:
                 CovarianceFit.from_dict(calibration["covariance"])
