@@ -364,6 +364,14 @@ def test_the_estimator_publishes_the_geometric_pose_with_the_map_beside_the_mode
     assert without.refiner is None and without.estimate_rgb(test.load_image(0)).source == "refined"
 
 
+def test_model_info_states_the_maps_inlier_cap(exported, capsys):
+    from eposenet_core.commands.model_info import main
+
+    cap = LocalizationMap.load(map_path_for(exported)).metadata["calibration"]["inlier_cap"]
+    assert main(["--model", str(exported)]) == 0
+    assert f"stops shrinking past {cap:g} PnP inliers" in capsys.readouterr().out
+
+
 def test_a_depth_topic_is_refused_without_a_map_or_a_bag(exported, tmp_path):
     run = exported.parent / "run"
     for extra, expected in ((["--no-map"], "they need a map"),

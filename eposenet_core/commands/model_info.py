@@ -20,9 +20,10 @@ from .common import run_cli
 def covariance_lines(path: Path) -> List[str]:
     """What the model file at ``path`` answers, and per answer with a sigma its variance ratios and the
     Mahalanobis distances that keep 90 / 95 / 99% of good fixes; the refined sigma's factors per bin where it
-    is calibrated so (``eposenet-export --sigma-bins``)."""
+    is calibrated so (``eposenet-export --sigma-bins``) and the map's inlier cap where it states one."""
     model = load_pose_model(path)
-    fits = answer_fits(model, True, refiner_for(path, model))
+    refiner = refiner_for(path, model)
+    fits = answer_fits(model, True, refiner)
     lines = [f"{path}: {describe_model(model.metadata)}"]
     if not fits:
         return lines + ["no per-frame uncertainty: pose_with_covariance carries the node's fixed diagonal "
@@ -44,6 +45,9 @@ def covariance_lines(path: Path) -> List[str]:
         position, orientation = (", ".join(f"{factor:.3g}" for factor in b.factors) for b in widening.bins)
         lines.append(f"the refined sigma is calibrated per {len(widening.bins[0].factors)} bins of its uncalibrated "
                      f"value (--sigma-bins), factors lowest bin first: position {position}; orientation {orientation}")
+    if refiner is not None and refiner.inlier_cap is not None:
+        lines.append(f"the geometric sigma stops shrinking past {refiner.inlier_cap:g} PnP inliers (its calibration "
+                     "frames' median count, docs/geometric.md)")
     return lines
 
 
