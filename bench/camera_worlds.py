@@ -187,8 +187,8 @@ def fit_terms(fit: CovarianceFit, sigma: np.ndarray) -> Published:
     """What the node sends for a refined pose of quantile ``sigma`` under its covariance ``fit``:
     :func:`ekf_figures`' last argument."""
     covariance = PublishedCovariance("variance", {REFINED: fit})
-    return Published(fit.variance_sigma(sigma), {name: fit.threshold(name, DEFAULT_LEVEL) for name in ("pose", PLANAR)},
-                     np.stack([covariance.seed_sigma(s, REFINED) for s in sigma]))
+    return Published(covariance.sigma(sigma, REFINED), {name: fit.threshold(name, DEFAULT_LEVEL) for name in
+                                                        ("pose", PLANAR)}, covariance.seed_sigma(sigma, REFINED))
 
 
 def ball_figures(errors: np.ndarray, sigma: np.ndarray) -> Dict[str, float]:
