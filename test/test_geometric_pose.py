@@ -258,9 +258,14 @@ def test_the_map_file_round_trips_and_refuses_malformed_files(tmp_path, world_ma
     assert path.name == "model.map.npz"
     world_map.save(path)
     loaded = LocalizationMap.load(path)
-    assert np.array_equal(loaded.descriptors, world_map.descriptors) and loaded.metadata == world_map.metadata
+    # uncalibrated, the map needs nothing of format 3: the file says 2, so a node from before the cap reads it
+    assert world_map.metadata["format"] == MAP_FORMAT == 3 and world_map.metadata["calibration"] is None
+    assert np.array_equal(loaded.descriptors, world_map.descriptors)
+    assert loaded.metadata == {**world_map.metadata, "format": 2}
     assert np.array_equal(loaded.keyframe_thumbnails, world_map.keyframe_thumbnails)
-    assert world_map.metadata["format"] == MAP_FORMAT == 3
+    capped = {"position": 2.0, "orientation": 3.0, "inlier_cap": 300.0}
+    replace(world_map, metadata={**world_map.metadata, "calibration": capped}).save(path)
+    assert LocalizationMap.load(path).metadata["format"] == 3
     uncapped = {"position": 2.0, "orientation": 3.0}  # format 2, before the cap: still read, without one
     replace(world_map, metadata={**world_map.metadata, "format": 2, "calibration": uncapped}).save(path)
     assert GeometricRefiner(LocalizationMap.load(path)).inlier_cap is None

@@ -144,12 +144,23 @@ class LocalizationMap:
         if limits is not None and not _positive(dict(enumerate(limits)) if isinstance(limits, list) else None, (0, 1)):
             raise MapError(f"the map's prior limits {limits} are not two positive numbers [m, deg]")
 
+    def written_format(self) -> int:
+        """The oldest format that holds what this map does (3 with a calibration's inlier cap, 2 with thumbnails,
+        else 1), so that a node of an older version reads a map that needs nothing newer, as the retrieval
+        data's format is chosen."""
+        calibration = self.metadata.get("calibration")
+        if calibration is not None and "inlier_cap" in calibration:
+            return MAP_FORMAT
+        return 1 if self.keyframe_thumbnails is None else 2
+
     def save(self, path: Path) -> None:
+        """Write the map to ``path`` (:meth:`load` reads it), in :meth:`written_format`."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
+        metadata = {**self.metadata, "format": self.written_format()}
         with open(path, "wb") as stream:
             thumbs = {} if self.keyframe_thumbnails is None else {"keyframe_thumbnails": self.keyframe_thumbnails}
-            np.savez_compressed(stream, metadata=np.array(json.dumps(self.metadata)),
+            np.savez_compressed(stream, metadata=np.array(json.dumps(metadata)),
                                 **{name: getattr(self, name) for name in _ARRAYS}, **thumbs)
 
     @classmethod
