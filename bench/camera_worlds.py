@@ -29,7 +29,7 @@ import re
 import sys
 import time
 from pathlib import Path
-from typing import Dict, List, NamedTuple, Optional, Tuple
+from typing import Dict, List, NamedTuple, Optional, Sequence, Tuple
 
 import numpy as np
 from scipy.stats import chi2
@@ -61,6 +61,7 @@ RECIPES = {"default": (), "colour-jitter": ("--colour-jitter", "0.3"), "light-ji
            "resnet-kernels": ("--kernels", "resnet"), "segments": ("--val-split", "segments"),
            "uncertainty": ("--uncertainty",), "calibration-off": ("--calibration-frames", "0")}
 MAPPING_FRAMES = 300
+TEST_FRAMES = 120  # about this many frames per test recording; another count renders folders of its own
 
 
 def amcl_gaussian(radius: float) -> float:
@@ -82,9 +83,10 @@ def rate_for(world: str, split: str, frames: int) -> float:
     return round(frames / duration, 3)
 
 
-def render(world: str, out: Path, width: int, mapping_frames: int, test_frames: int) -> Dict[str, Path]:
-    """7-Scenes folders: ``mapping`` (the training recording) and one test folder per condition, every test
-    folder at one frame rate so that the conditions share their poses."""
+def render(world: str, out: Path, width: int, mapping_frames: int, test_frames: int,
+           conditions: Sequence[str] = CONDITIONS) -> Dict[str, Path]:
+    """7-Scenes folders: ``mapping`` (the training recording) and one test folder per condition of
+    ``conditions``, every test folder at one frame rate so that the conditions share their poses."""
     folders = {"mapping": out / "mapping"}
     common = ["--world", world, "--format", "7scenes", "--width", str(width), "--quiet"]
     if not (folders["mapping"] / "TrainSplit.txt").exists():
@@ -92,13 +94,24 @@ def render(world: str, out: Path, width: int, mapping_frames: int, test_frames: 
         assert synth([str(folders["mapping"]), *common, "--rate", str(rate_for(world, "mapping", mapping_frames)),
                       "--splits", "mapping"]) == 0
     test_rate = str(rate_for(world, "test", test_frames))
-    for condition in CONDITIONS:
-        folders[condition] = out / condition
+    for condition in conditions:
+        folders[condition] = test_folder(out, condition, test_frames)
         if not (folders[condition] / "TestSplit.txt").exists():
             print(f"rendering {world}: {condition}", flush=True)
             assert synth([str(folders[condition]), *common, "--rate", test_rate, "--condition", condition,
                           "--splits", "test"]) == 0
     return folders
+
+
+def test_folder(data: Path, condition: str, test_frames: int) -> Path:
+    """Where a condition's test recording of about ``test_frames`` frames lives: the same route sampled more
+    densely is another recording, kept beside the default's (``CONDITION_tN``)."""
+    return data / (condition if test_frames == TEST_FRAMES else f"{condition}_t{test_frames}")
+
+
+def test_tag(test_frames: int) -> str:
+    """What a section's name gains for test recordings of another length than the default."""
+    return "" if test_frames == TEST_FRAMES else f"_t{test_frames}"
 
 
 def world_name(world: str, mapping_frames: int) -> str:
@@ -344,7 +357,9 @@ def main() -> int:
     parser.add_argument("--mapping-frames", type=int, default=MAPPING_FRAMES,
                         help="frames of the mapping recording (a length other than the default keeps its own "
                              "runs and section: WORLD_mN)")
-    parser.add_argument("--test-frames", type=int, default=120)
+    parser.add_argument("--test-frames", type=int, default=TEST_FRAMES,
+                        help="frames of each test recording, the same route sampled at another rate (a count other "
+                             "than the default renders its own folders, CONDITION_tN, and names its section)")
     parser.add_argument("--resume", action="store_true", help="reuse finished renders and runs")
     parser.add_argument("--without-default", action="store_true",
                         help="with --recipe: train the recipe alone and compare it with the default's saved errors")
@@ -371,7 +386,8 @@ def main() -> int:
     # a run of another length is a section of its own, as fit_transfer names its sections
     length_tag = f"_e{args.epochs}" if args.epochs else ""
     default = None if args.recipe == "default" else (
-        saved_default(world + length_tag, args.seeds, learning_options((*SETTINGS, *length)))
+        saved_default(world + length_tag + test_tag(args.test_frames), args.seeds,
+                      learning_options((*SETTINGS, *length)))
         if args.without_default else errors["default"][0])
     lines, figures = findings(shown, default, args.recipe)
     sigmas = sigma_figures([run_dir(out, args.recipe, args.epochs, s) for s in range(args.seeds)], tests) \
@@ -380,7 +396,7 @@ def main() -> int:
     cpu = cpu_seconds(recipe_timings)
     trainer = " ".join((*SETTINGS, *RECIPES[args.recipe]))
     learned = learning_options((*SETTINGS, *length, *RECIPES[args.recipe]))
-    name = world + ("" if args.recipe == "default" else f"_{args.recipe}") + length_tag
+    name = world + ("" if args.recipe == "default" else f"_{args.recipe}") + length_tag + test_tag(args.test_frames)
     changed = " ".join(RECIPES[args.recipe])
     title = "the default model" if args.recipe == "default" else f"`{changed}` against the default"
     body = "\n".join([

@@ -30,8 +30,8 @@ from typing import Any, Dict, List, Optional, Tuple
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from camera_worlds import (MAPPING_FRAMES, RECIPES, Published, add_sigma_figures, ekf_table, run_dir,  # noqa: E402
-                           sigma_table, unseen_name, unseen_scene, world_name)
+from camera_worlds import (MAPPING_FRAMES, RECIPES, TEST_FRAMES, Published, add_sigma_figures,  # noqa: E402
+                           ekf_table, render, run_dir, sigma_table, test_tag, unseen_name, unseen_scene, world_name)
 from common import save_json  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
 from retrieval import exported_model  # noqa: E402
@@ -260,11 +260,21 @@ def main() -> int:
                              "--uncertainty the published covariance's figures follow")
     parser.add_argument("--epochs", type=int, help="the runs' training length (default: the trainer's default)")
     parser.add_argument("--mapping-frames", type=int, default=MAPPING_FRAMES, help="the runs' mapping recording")
+    parser.add_argument("--test-frames", type=int, default=TEST_FRAMES,
+                        help="frames of each test recording: the same route sampled at another rate, rendered "
+                             "where missing at the mapping's width (a count other than the default names its "
+                             "section)")
+    parser.add_argument("--conditions", nargs="+", choices=CONDITIONS, default=list(CONDITIONS),
+                        help="the test days to localize (default: all; same always)")
     args = parser.parse_args()
+    conditions = ["same", *(c for c in args.conditions if c != "same")]
     start = time.perf_counter()
     world = world_name(args.world, args.mapping_frames)
     out = Path("bench/runs/worlds") / world
-    tests = {c: SevenScenesDataset(out / "data" / c, "test") for c in CONDITIONS}
+    mapping = SevenScenesDataset(out / "data" / "mapping", "train")
+    folders = render(args.world, out / "data", mapping.load_image(0).shape[1], args.mapping_frames, args.test_frames,
+                     conditions)
+    tests = {c: SevenScenesDataset(folders[c], "test") for c in conditions}
     per_seed, fallbacks, maps, sigmas = [], [], [], {}
     for seed in range(args.seeds):
         run = run_dir(out, args.recipe, args.epochs, seed)
@@ -277,17 +287,19 @@ def main() -> int:
             timings = latency(run, tests["same"], out / "geometric_export")
     stacked, lines, findings, figures = answer_table(per_seed, baselines, fallbacks, "condition")
     ratio = {c: float(np.mean(np.median(stacked[c][REFINED][0], 1)
-                              / np.maximum(np.median(stacked[c][GEOMETRIC][0], 1), 1e-9))) for c in CONDITIONS}
-    over_better = {c: over_own_answers(stacked[c]) for c in CONDITIONS}
+                              / np.maximum(np.median(stacked[c][GEOMETRIC][0], 1), 1e-9))) for c in conditions}
+    over_better = {c: over_own_answers(stacked[c]) for c in conditions}
     forward = timings["network alone"]
     recipe = ("" if args.recipe == "default" else f", recipe `{args.recipe}`") + (
         f", {args.epochs} epochs" if args.epochs else "")
     per_thousand = {k: float(np.mean([m[k] / m["frames"] * 1000 for m in maps])) for k in ("build_s", "bytes")}
+    denser = f" (the route of the default {TEST_FRAMES}-frame recordings at another frame rate)"
     body = "\n".join([
         f"## Geometric pose on the camera-like world `{world}`{recipe} (`bench/geometric.py`)", "",
         f"Machine: {machine()}  ", f"Command: `{command_line()}`  ",
         f"The {args.recipe} runs of `bench/camera_worlds.py` (seeds {list(range(args.seeds))}), "
-        f"{len(tests['same'])} test frames per condition at {tests['same'].load_image(0).shape[1]} px wide; each "
+        f"{len(tests['same'])} test frames per condition at {tests['same'].load_image(0).shape[1]} px wide"
+        f"{'' if args.test_frames == TEST_FRAMES else denser}; each "
         f"map built and calibrated as `eposenet-export` builds it by default. Wall time "
         f"{time.perf_counter() - start:.0f} s.", "",
         "Cells: median position / orientation error, mean over seeds (fraction within 5 cm and 5 deg, fraction "
@@ -298,7 +310,7 @@ def main() -> int:
         "orientation (mean over seeds; issue 35 asks the refined pose's at most 1.05): "
         + ", ".join(f"{c} {p:.2f} / {o:.2f}" for c, (p, o) in over_better.items()), "",
         "Wrong geometric poses, the share of frames that published one off by more than 0.25 m or 5 deg (mean over "
-        "seeds): " + ", ".join(f"{c} {np.mean([f[WRONG][c] for f in fallbacks]):.3f}" for c in CONDITIONS), "",
+        "seeds): " + ", ".join(f"{c} {np.mean([f[WRONG][c] for f in fallbacks]):.3f}" for c in conditions), "",
         "Differences (first minus second; negative: the geometric pose errs less), 95% intervals paired by seed:",
         "", *findings, "",
         f"Latency of the node's inference path (`PoseEstimator.estimate_rgb`, decoding excepted; seed 0 exported "
@@ -324,13 +336,14 @@ def main() -> int:
             "wider than the published one; under the published one in parentheses):", "", *ekf_table(sigmas)])])
     print(body)
     name = f"geometric_{world}" + ("" if args.recipe == "default" else f"_{args.recipe}") + (
-        f"_e{args.epochs}" if args.epochs else "")
+        f"_e{args.epochs}" if args.epochs else "") + test_tag(args.test_frames) + (
+        "" if len(conditions) == len(CONDITIONS) else "_" + "-".join(conditions))
     write_section(name, body)
     save_json(name, {"seeds": args.seeds, "recipe": args.recipe, "sigma": sigmas or None, "intervals": figures,
                      "timings_ms": timings, "fallbacks": fallbacks, "maps": maps, "refined_over_geometric": ratio,
                      "published_over_better_own": over_better,
                      "medians": {c: {k: [mean_std(e[0])[0], mean_std(e[1])[0]] for k, e in stacked[c].items()}
-                                 for c in CONDITIONS}})
+                                 for c in conditions}})
     return 0
 
 

@@ -56,3 +56,18 @@ def test_a_finished_run_trained_otherwise_is_kept_aside_not_deleted(tmp_path, mo
     (run / "timing.json").unlink()  # an unfinished run is removed, and the kept one stays
     common.train(run, SETTINGS)
     assert (tmp_path / "n8_eq_default_s0.replaced" / "last.ckpt").exists() and len(trained) == 2
+
+
+def test_test_recordings_of_another_length_are_rendered_apart_not_reused(tmp_path, monkeypatch):
+    rendered = []
+    monkeypatch.setattr(camera_worlds, "synth", lambda argv: rendered.append(argv[0]) or 0)
+    (tmp_path / "mapping").mkdir()
+    (tmp_path / "mapping" / "TrainSplit.txt").write_text("")
+    (tmp_path / "same").mkdir()
+    (tmp_path / "same" / "TestSplit.txt").write_text("")  # the default's 120-frame recording, already there
+    folders = camera_worlds.render("room", tmp_path, 320, 300, camera_worlds.TEST_FRAMES, ("same",))
+    assert folders["same"] == tmp_path / "same" and rendered == []
+    folders = camera_worlds.render("room", tmp_path, 320, 300, 360, ("same", "evening"))
+    assert rendered == [str(tmp_path / "same_t360"), str(tmp_path / "evening_t360")]
+    assert set(folders) == {"mapping", "same", "evening"} and folders["evening"] == tmp_path / "evening_t360"
+    assert camera_worlds.test_tag(360) == "_t360" and camera_worlds.test_tag(camera_worlds.TEST_FRAMES) == ""
