@@ -6,6 +6,7 @@ gets one line saying whether it held on our data and by how much.
 from __future__ import annotations
 
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -101,9 +102,10 @@ def world_lines() -> list:
 
 
 def within(values: list, low: float, high: float) -> str:
-    """'a/b/c (met)' or '(missed)': every seed's value against the target band [low, high]."""
+    """'a/b/c (met)' or '(missed)': every seed's value against the target band [low, high]; a seed with no value
+    (nan: no frame to measure, such as no AMCL seed sent) reads 'none' and misses."""
     met = all(low <= v <= high for v in values)
-    return "/".join(f"{v:.2f}" for v in values) + (" (met)" if met else " (missed)")
+    return "/".join("none" if math.isnan(v) else f"{v:.2f}" for v in values) + (" (met)" if met else " (missed)")
 
 
 def covariance_lines() -> list:
