@@ -266,6 +266,12 @@ def test_the_map_file_round_trips_and_refuses_malformed_files(tmp_path, world_ma
     capped = {"position": 2.0, "orientation": 3.0, "inlier_cap": 300.0}
     replace(world_map, metadata={**world_map.metadata, "calibration": capped}).save(path)
     assert LocalizationMap.load(path).metadata["format"] == 3
+    # a cap without thumbnails fits no format: refused before the file is touched, not written to be refused
+    old = replace(world_map, keyframe_thumbnails=None, metadata={**world_map.metadata, "format": 1})
+    old.metadata["calibration"] = capped  # as calibrate_map sets it, in place
+    with pytest.raises(MapError, match="thumbnails"):
+        old.save(path)
+    assert LocalizationMap.load(path).metadata["format"] == 3
     uncapped = {"position": 2.0, "orientation": 3.0}  # format 2, before the cap: still read, without one
     replace(world_map, metadata={**world_map.metadata, "format": 2, "calibration": uncapped}).save(path)
     assert GeometricRefiner(LocalizationMap.load(path)).inlier_cap is None

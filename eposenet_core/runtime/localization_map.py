@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 import zipfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Dict, Optional, Tuple
 
@@ -149,15 +149,17 @@ class LocalizationMap:
         else 1), so that a node of an older version reads a map that needs nothing newer, as the retrieval
         data's format is chosen."""
         calibration = self.metadata.get("calibration")
-        if calibration is not None and "inlier_cap" in calibration:
+        if calibration is not None and _positive(calibration, ("inlier_cap",)):
             return MAP_FORMAT
         return 1 if self.keyframe_thumbnails is None else 2
 
     def save(self, path: Path) -> None:
-        """Write the map to ``path`` (:meth:`load` reads it), in :meth:`written_format`."""
+        """Write the map to ``path`` (:meth:`load` reads it), in :meth:`written_format`; MapError, before anything
+        is written, for a map that format cannot hold (a calibration's inlier cap without thumbnails)."""
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
         metadata = {**self.metadata, "format": self.written_format()}
+        replace(self, metadata=metadata)  # checked as load() will check it
+        path.parent.mkdir(parents=True, exist_ok=True)
         with open(path, "wb") as stream:
             thumbs = {} if self.keyframe_thumbnails is None else {"keyframe_thumbnails": self.keyframe_thumbnails}
             np.savez_compressed(stream, metadata=np.array(json.dumps(metadata)),
