@@ -146,8 +146,9 @@ def add_baselines(errors: Dict[str, Dict[str, Errors]], train_set: SevenScenesDa
 
 def saved_default(world: str, seeds: int, trainer: Dict) -> Optional[Dict[str, Dict[str, Errors]]]:
     """The per-frame errors of the refined pose and the regression that the default's section ``world`` (with
-    ``_eE`` for a run of E epochs) saved, or None where it saved none for ``seeds`` seeds or its runs were
-    trained otherwise than ``trainer`` (:func:`common.learning_options`) says today's default trains."""
+    ``_eE`` for a run of E epochs, ``_tN`` for test recordings of about N frames) saved, or None where it saved
+    none for ``seeds`` seeds or its runs were trained otherwise than ``trainer`` (:func:`common.learning_options`)
+    says today's default trains."""
     path = RESULTS_JSON / f"camera_world_{world}.json"
     section = json.loads(path.read_text()) if path.exists() else {}
     saved = section.get("frames")

@@ -267,7 +267,7 @@ def main() -> int:
     parser.add_argument("--conditions", nargs="+", choices=CONDITIONS, default=list(CONDITIONS),
                         help="the test days to localize (default: all; same always)")
     args = parser.parse_args()
-    conditions = ["same", *(c for c in args.conditions if c != "same")]
+    conditions = [c for c in CONDITIONS if c == "same" or c in args.conditions]  # in order, once each
     start = time.perf_counter()
     world = world_name(args.world, args.mapping_frames)
     out = Path("bench/runs/worlds") / world
