@@ -103,15 +103,15 @@ def render(world: str, out: Path, width: int, mapping_frames: int, test_frames: 
     return folders
 
 
+def test_tag(test_frames: int) -> str:
+    """What a test folder's and a section's name gain for test recordings of another length than the default."""
+    return "" if test_frames == TEST_FRAMES else f"_t{test_frames}"
+
+
 def test_folder(data: Path, condition: str, test_frames: int) -> Path:
     """Where a condition's test recording of about ``test_frames`` frames lives: the same route sampled more
     densely is another recording, kept beside the default's (``CONDITION_tN``)."""
-    return data / (condition if test_frames == TEST_FRAMES else f"{condition}_t{test_frames}")
-
-
-def test_tag(test_frames: int) -> str:
-    """What a section's name gains for test recordings of another length than the default."""
-    return "" if test_frames == TEST_FRAMES else f"_t{test_frames}"
+    return data / f"{condition}{test_tag(test_frames)}"
 
 
 def world_name(world: str, mapping_frames: int) -> str:
@@ -384,11 +384,11 @@ def main() -> int:
     for per_condition, _ in errors.values():
         add_baselines(per_condition, train_set, tests, args.seeds)
     shown, fusions = errors[args.recipe]
-    # a run of another length is a section of its own, as fit_transfer names its sections
-    length_tag = f"_e{args.epochs}" if args.epochs else ""
+    # a run of another length, or test recordings of another length, is a section of its own, as fit_transfer
+    # names its sections
+    length_tag = (f"_e{args.epochs}" if args.epochs else "") + test_tag(args.test_frames)
     default = None if args.recipe == "default" else (
-        saved_default(world + length_tag + test_tag(args.test_frames), args.seeds,
-                      learning_options((*SETTINGS, *length)))
+        saved_default(world + length_tag, args.seeds, learning_options((*SETTINGS, *length)))
         if args.without_default else errors["default"][0])
     lines, figures = findings(shown, default, args.recipe)
     sigmas = sigma_figures([run_dir(out, args.recipe, args.epochs, s) for s in range(args.seeds)], tests) \
@@ -397,7 +397,7 @@ def main() -> int:
     cpu = cpu_seconds(recipe_timings)
     trainer = " ".join((*SETTINGS, *RECIPES[args.recipe]))
     learned = learning_options((*SETTINGS, *length, *RECIPES[args.recipe]))
-    name = world + ("" if args.recipe == "default" else f"_{args.recipe}") + length_tag + test_tag(args.test_frames)
+    name = world + ("" if args.recipe == "default" else f"_{args.recipe}") + length_tag
     changed = " ".join(RECIPES[args.recipe])
     title = "the default model" if args.recipe == "default" else f"`{changed}` against the default"
     body = "\n".join([
