@@ -11,7 +11,8 @@ retrieval-refined pose the node publishes, its regression, its lookups by learne
 beside them the 16x12 zero-mean unit-norm colour thumbnail lookup and the mean training pose.
 
 ``--recipe R`` trains each seed once more with one training option changed (colour jitter, relighting, a weight
-average, 3x3 kernels, validation runs spread over the recording, per-frame uncertainty) and sets its
+average, 3x3 kernels, validation runs spread over the recording, per-frame uncertainty, validation and
+calibration on a second walk through the mapped places, ``--val-data``) and sets its
 answers beside the default's, per condition, with the difference and its interval: the figures a default is
 decided on. A recipe with uncertainty adds its sigma's coverage and AUROC against ``same`` per condition.
 ``--without-default`` trains the recipe alone and compares it with the per-frame errors the default's
@@ -56,12 +57,16 @@ from eposenet_ros.published_covariance import SEED_LEVEL, PublishedCovariance  #
 SETTINGS = ("--image-size", "128", "--crop-size", "97", "--width", "0.5", "--workers", "0", "--num-threads", "2")
 # one training option changed from the trainer's defaults, by name (docs/training.md); light-jitter is the
 # default since 2026-12-23, kept so that its section's command trains what it trained
+VALIDATION = "{validation}"  # a recipe's stand-in for the world's validation recording (recipe_options)
 RECIPES = {"default": (), "colour-jitter": ("--colour-jitter", "0.3"), "light-jitter": ("--light-jitter", "0.5"),
            "light-jitter-off": ("--light-jitter", "0"), "ema": ("--ema", "0.99"),
            "resnet-kernels": ("--kernels", "resnet"), "segments": ("--val-split", "segments"),
-           "uncertainty": ("--uncertainty",), "calibration-off": ("--calibration-frames", "0")}
+           "uncertainty": ("--uncertainty",), "calibration-off": ("--calibration-frames", "0"),
+           "val-route": ("--val-data", VALIDATION),
+           "uncertainty-val-route": ("--uncertainty", "--val-data", VALIDATION)}
 MAPPING_FRAMES = 300
 TEST_FRAMES = 120  # about this many frames per test recording; another count renders folders of its own
+VALIDATION_FRAMES = 2 * TEST_FRAMES  # the trainer calibrates on half of a --val-data recording, validates on the rest
 
 
 def amcl_gaussian(radius: float) -> float:
@@ -84,15 +89,19 @@ def rate_for(world: str, split: str, frames: int) -> float:
 
 
 def render(world: str, out: Path, width: int, mapping_frames: int, test_frames: int,
-           conditions: Sequence[str] = CONDITIONS) -> Dict[str, Path]:
-    """7-Scenes folders: ``mapping`` (the training recording) and one test folder per condition of
-    ``conditions``, every test folder at one frame rate so that the conditions share their poses."""
+           conditions: Sequence[str] = CONDITIONS, validation: bool = False) -> Dict[str, Path]:
+    """7-Scenes folders: ``mapping`` (the training recording), with ``validation`` the world's validation route
+    (a training split of its own, for ``--val-data``) and one test folder per condition of ``conditions``,
+    every test folder at one frame rate so that the conditions share their poses."""
     folders = {"mapping": out / "mapping"}
     common = ["--world", world, "--format", "7scenes", "--width", str(width), "--quiet"]
-    if not (folders["mapping"] / "TrainSplit.txt").exists():
-        print(f"rendering {world}: mapping", flush=True)
-        assert synth([str(folders["mapping"]), *common, "--rate", str(rate_for(world, "mapping", mapping_frames)),
-                      "--splits", "mapping"]) == 0
+    counts = {"mapping": mapping_frames, **({"validation": VALIDATION_FRAMES} if validation else {})}
+    for split, frames in counts.items():
+        folders[split] = out / split
+        if not (folders[split] / "TrainSplit.txt").exists():
+            print(f"rendering {world}: {split}", flush=True)
+            assert synth([str(folders[split]), *common, "--rate", str(rate_for(world, split, frames)),
+                          "--splits", split]) == 0
     test_rate = str(rate_for(world, "test", test_frames))
     for condition in conditions:
         folders[condition] = test_folder(out, condition, test_frames)
@@ -118,6 +127,18 @@ def world_name(world: str, mapping_frames: int) -> str:
     """Where a world's renders, runs and section live: a mapping recording of another length than the default
     is another data set, kept apart (``WORLD_mN``)."""
     return world if mapping_frames == MAPPING_FRAMES else f"{world}_m{mapping_frames}"
+
+
+def held_out(validation: Path) -> str:
+    """What the trainer holds out of the mapping recording with ``--val-data`` (nothing), in words."""
+    frames = len(SevenScenesDataset(validation, "train"))
+    return (f"every one trained on; the validation route's {frames} frames validate and calibrate, half each, "
+            "as the trainer splits --val-data")
+
+
+def recipe_options(recipe: str, data: Path) -> Tuple[str, ...]:
+    """A recipe's trainer options, its validation recording named by where the world's renders ``data`` live."""
+    return tuple(str(data / "validation") if option == VALIDATION else option for option in RECIPES[recipe])
 
 
 def run_dir(out: Path, recipe: str, epochs: Optional[int], seed: int) -> Path:
@@ -371,12 +392,15 @@ def main() -> int:
     if not args.resume and out.exists():
         import shutil
         shutil.rmtree(out)
-    folders = render(args.world, out / "data", args.width, args.mapping_frames, args.test_frames)
+    validation = VALIDATION in RECIPES[args.recipe]
+    folders = render(args.world, out / "data", args.width, args.mapping_frames, args.test_frames,
+                     validation=validation)
     mapping = folders["mapping"]
     length = ("--epochs", str(args.epochs)) if args.epochs else ()
     alone = args.without_default or args.recipe == "default"
     recipes = [args.recipe] if alone else ["default", args.recipe]
-    timings = {r: [train(run_dir(out, r, args.epochs, seed), (str(mapping), *SETTINGS, *length, *RECIPES[r]),
+    options = {r: recipe_options(r, out / "data") for r in recipes}
+    timings = {r: [train(run_dir(out, r, args.epochs, seed), (str(mapping), *SETTINGS, *length, *options[r]),
                          "--seed", str(seed), reuse=args.resume) for seed in range(args.seeds)] for r in recipes}
     train_set = SevenScenesDataset(mapping, "train")
     tests = {c: SevenScenesDataset(folders[c], "test") for c in CONDITIONS}
@@ -395,16 +419,18 @@ def main() -> int:
         if "--uncertainty" in RECIPES[args.recipe] else None
     recipe_timings = timings[args.recipe]
     cpu = cpu_seconds(recipe_timings)
-    trainer = " ".join((*SETTINGS, *RECIPES[args.recipe]))
-    learned = learning_options((*SETTINGS, *length, *RECIPES[args.recipe]))
+    trainer = " ".join((*SETTINGS, *options[args.recipe]))
+    learned = learning_options((*SETTINGS, *length, *options[args.recipe]))
     name = world + ("" if args.recipe == "default" else f"_{args.recipe}") + length_tag
-    changed = " ".join(RECIPES[args.recipe])
+    changed = " ".join(options[args.recipe])
     title = "the default model" if args.recipe == "default" else f"`{changed}` against the default"
     body = "\n".join([
         f"## Camera-like world `{world}`: {title} per condition (`bench/camera_worlds.py`)", "",
         f"Machine: {machine()}  ", f"Command: `{command_line()}`  ",
-        f"{len(train_set)} mapping frames (the trainer holds out its validation frames), {len(tests['same'])} test "
-        f"frames of a route the mapping never took, per condition; rendered at {args.width} px wide; trainer "
+        f"{len(train_set)} mapping frames ("
+        f"{held_out(folders['validation']) if validation else 'the trainer holds out its validation frames'}), "
+        f"{len(tests['same'])} test frames of a route the mapping never took, per condition; rendered at "
+        f"{args.width} px wide; trainer "
         f"`{trainer}` with {'--epochs ' + str(args.epochs) if args.epochs else 'its default length'} "
         f"(mean {np.mean([t['epochs'] for t in recipe_timings]):.0f} epochs; light jitter "
         f"{learned['light_jitter']:g}, the default since 2026-12-23); "
@@ -433,7 +459,7 @@ def main() -> int:
     print(body)
     write_section(f"camera_world_{name}", body)
     save_json(f"camera_world_{name}", {
-        "epochs": args.epochs, "seeds": args.seeds, "recipe": list(RECIPES[args.recipe]), "cpu_s": cpu,
+        "epochs": args.epochs, "seeds": args.seeds, "recipe": list(options[args.recipe]), "cpu_s": cpu,
         "trainer": learned,
         "intervals": figures, "fusions": fusions, "sigma": sigmas,
         "frames": {c: {k: [np.round(e[k][axis], 4).tolist() for axis in (0, 1)] for k in (REFINED, REGRESSION)}

@@ -71,3 +71,21 @@ def test_test_recordings_of_another_length_are_rendered_apart_not_reused(tmp_pat
     assert rendered == [str(tmp_path / "same_t360"), str(tmp_path / "evening_t360")]
     assert set(folders) == {"mapping", "same", "evening"} and folders["evening"] == tmp_path / "evening_t360"
     assert camera_worlds.test_tag(360) == "_t360" and camera_worlds.test_tag(camera_worlds.TEST_FRAMES) == ""
+
+
+def test_a_validation_route_recipe_renders_the_route_and_trains_on_it(tmp_path, monkeypatch):
+    rendered = []
+    monkeypatch.setattr(camera_worlds, "synth", lambda argv: rendered.append(argv) or 0)
+    (tmp_path / "mapping").mkdir()
+    (tmp_path / "mapping" / "TrainSplit.txt").write_text("")
+    (tmp_path / "same").mkdir()
+    (tmp_path / "same" / "TestSplit.txt").write_text("")
+    folders = camera_worlds.render("room", tmp_path, 320, 300, camera_worlds.TEST_FRAMES, ("same",))
+    assert "validation" not in folders and rendered == []  # only a recipe that validates on it renders it
+    folders = camera_worlds.render("room", tmp_path, 320, 300, camera_worlds.TEST_FRAMES, ("same",), validation=True)
+    assert folders["validation"] == tmp_path / "validation" and len(rendered) == 1
+    argv = rendered[0]
+    assert argv[0] == str(tmp_path / "validation") and argv[argv.index("--splits") + 1] == "validation"
+    options = camera_worlds.recipe_options("uncertainty-val-route", tmp_path)
+    assert options[options.index("--val-data") + 1] == str(tmp_path / "validation")
+    assert camera_worlds.recipe_options("uncertainty", tmp_path) == ("--uncertainty",)

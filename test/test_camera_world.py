@@ -170,8 +170,10 @@ def test_unknown_world_condition_and_split_are_refused():
         RecordingSpec("room", "test", "fog")
     with pytest.raises(ValueError, match="mapping recording"):
         RecordingSpec("room", "mapping", "evening")
+    with pytest.raises(ValueError, match="validation recording"):
+        RecordingSpec("room", "validation", "people")
     with pytest.raises(ValueError, match="split must be"):
-        RecordingSpec("room", "validation")
+        RecordingSpec("room", "calibration")
     with pytest.raises(ValueError, match="frame rate"):
         RecordingSpec("room", rate_hz=100.0)
 
@@ -214,6 +216,23 @@ def test_a_world_7scenes_folder_has_depth_and_camera_info(tmp_path):
     assert seen.size > 0.9 * depth.size and 100 < np.median(seen) < 5000  # millimetres inside a 3 m room
     calibration = yaml.safe_load((out / "camera_info.yaml").read_text())
     assert calibration["image_width"] == 64 and calibration["distortion_model"] == "plumb_bob"
+
+
+def test_a_validation_route_is_a_training_split_of_its_own_for_val_data(tmp_path, capsys):
+    from eposenet_core.commands.synth import cli
+    from eposenet_core.data.datasets.seven_scenes import SevenScenesDataset
+
+    out = tmp_path / "validation"
+    assert cli([str(out), "--format", "7scenes", *WORLD_ARGS, "--splits", "validation"]) == 0
+    validation = SevenScenesDataset(out, "train")  # what --val-data reads
+    positions, _ = recording_poses(RecordingSpec("room", "validation", rate_hz=1.0))
+    assert len(validation) == 5 and np.allclose(validation.positions, positions[:5], atol=1e-6)
+    for other in ("mapping", "test"):  # the check can fail: the other routes walk elsewhere
+        others, _ = recording_poses(RecordingSpec("room", other, rate_hz=1.0))
+        assert not np.allclose(validation.positions, others[:5], atol=0.05)
+    assert cli([str(tmp_path / "both"), "--format", "7scenes", *WORLD_ARGS, "--splits", "mapping",
+                "validation"]) == 2
+    assert "folder of its own" in capsys.readouterr().err
 
 
 def test_synth_options_of_worlds_need_a_world(tmp_path, capsys):

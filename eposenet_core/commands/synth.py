@@ -3,7 +3,8 @@
 Without ``--world`` it writes the built-in synthetic room, the fast world of the unit tests, at 10 Hz.
 With ``--world room|apartment|corridor|hall`` it renders a camera-like world with pyrender through a
 camera model (lens distortion, auto-exposure, sensor noise, motion blur; docs/worlds.md): the mapping
-recording as the training split and the test route under ``--condition`` as the test split.
+recording as the training split and the test route under ``--condition`` as the test split; with
+``--splits validation``, a second walk through the mapped places to train with ``--val-data``.
 
 ``7scenes`` makes OUT a 7-Scenes scene folder (training recording in seq-01, test in seq-02; colour,
 depth in millimetres where the world has it, 4x4 camera-to-world pose) with ``camera_info.yaml`` beside
@@ -46,8 +47,11 @@ START_NS = 1_700_000_000 * 1_000_000_000
 CAMERA_FRAME = "camera_optical_frame"
 JPEG_QUALITY = 85
 # the output folder and bag of each recording
+# the validation recording is the training split of a folder of its own: --val-data reads OTHER's training split
 SPLIT_FOLDERS = {"mapping": ("seq-01", "sequence1", "TrainSplit.txt", "train"),
-                 "test": ("seq-02", "sequence2", "TestSplit.txt", "test")}
+                 "test": ("seq-02", "sequence2", "TestSplit.txt", "test"),
+                 "validation": ("seq-03", "sequence3", "TrainSplit.txt", "validation")}
+DEFAULT_SPLITS = ["mapping", "test"]
 
 
 @dataclass
@@ -107,10 +111,11 @@ def builtin_recordings(args: argparse.Namespace) -> List[Recording]:
 
 
 def world_recordings(args: argparse.Namespace) -> List[Recording]:
-    """The camera-like world's mapping recording and its test route under the condition."""
+    """The camera-like world's recordings of ``--splits``: the test route under the condition, the others on the
+    mapping day."""
     out = []
     for split in args.splits:
-        spec = RecordingSpec(args.world, split, "same" if split == "mapping" else args.condition, args.scene_seed,
+        spec = RecordingSpec(args.world, split, args.condition if split == "test" else "same", args.scene_seed,
                              args.rate, args.width, shadows=args.shadows, motion_blur=args.motion_blur)
         count = len(frame_times(spec))
         if args.max_frames:
@@ -180,8 +185,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     worlds.add_argument("--world", choices=WORLDS, help="render this world instead of the built-in room")
     worlds.add_argument("--condition", choices=CONDITIONS, default="same",
                         help="what differs on the test recording (default: same)")
-    worlds.add_argument("--splits", nargs="+", choices=SPLITS, default=list(SPLITS),
-                        help="which recordings to write (default: mapping and test)")
+    worlds.add_argument("--splits", nargs="+", choices=SPLITS, default=DEFAULT_SPLITS,
+                        help="which recordings to write (default: mapping and test; validation, a second walk on "
+                        "the mapping day for --val-data, goes to a 7-Scenes folder of its own)")
     worlds.add_argument("--rate", type=float, default=30.0, metavar="HZ", help="frame rate (default 30 Hz)")
     worlds.add_argument("--width", type=int, default=640,
                         help="image width; height and intrinsics scale with it (default 640x480)")
@@ -202,13 +208,16 @@ def main(argv: Optional[List[str]] = None) -> int:
     if args.max_frames < 0:
         raise ValueError("--max-frames must be >= 0")
     args.splits = list(dict.fromkeys(args.splits))
-    world_only = (args.condition != "same", args.compressed, sorted(args.splits) != sorted(SPLITS), args.rate != 30.0,
+    world_only = (args.condition != "same", args.compressed, sorted(args.splits) != DEFAULT_SPLITS, args.rate != 30.0,
                   args.width != 640, args.max_frames != 0, not args.shadows, not args.motion_blur, args.depth)
     if args.world is None and any(world_only):
         raise ValueError("--condition, --splits, --rate, --width, --max-frames, --compressed, --no-shadows, "
                          "--no-motion-blur and --depth need --world")
     if args.condition != "same" and "test" not in args.splits:
         raise ValueError(f"--condition {args.condition} names the test recording, which --splits leaves out")
+    if args.format == "7scenes" and {"mapping", "validation"} <= set(args.splits):
+        raise ValueError("a 7-Scenes folder holds one training split: write the validation recording to a folder of "
+                         "its own (--splits validation)")
     recordings = world_recordings(args) if args.world else builtin_recordings(args)
     if args.format == "7scenes":
         write_7scenes(args.out, recordings, args.quiet)

@@ -10,9 +10,11 @@ import numpy as np
 from ... import geometry
 from .camera import AutoExposure, CameraModel, develop
 from .renderer import WorldRenderer
-from .worlds import CONDITIONS, WORLDS, world_of
+from .routes import Route
+from .worlds import CONDITIONS, WORLDS, World, world_of
 
-SPLITS = ("mapping", "test")
+# in this order for the sensor noise's seed (a split's index), so that adding one changed no recording
+SPLITS = ("mapping", "test", "validation")
 START_NS = 1_700_000_000 * 1_000_000_000
 BLUR_STEP_PX = 3.0     # a sub-frame for each this many pixels the image moves during the shutter
 MAX_SUBFRAMES = 7      # odd counts only, so the middle sub-frame (the depth's) lies at the frame's time
@@ -21,8 +23,9 @@ NOMINAL_DEPTH_M = 1.5  # depth at which the camera's translation is converted to
 
 @dataclass(frozen=True)
 class RecordingSpec:
-    """Which recording: the world and its seed, ``mapping`` (always under the mapping day's light) or ``test``
-    under ``condition``, the frame rate and output width (the camera's height and intrinsics follow)."""
+    """Which recording: the world and its seed, ``mapping`` or ``validation`` (both under the mapping day's light)
+    or ``test`` under ``condition``, the frame rate and output width (the camera's height and intrinsics
+    follow)."""
 
     world: str
     split: str = "mapping"
@@ -40,8 +43,9 @@ class RecordingSpec:
             raise ValueError(f"split must be one of {', '.join(SPLITS)}, got '{self.split}'")
         if self.condition not in CONDITIONS:
             raise ValueError(f"unknown condition '{self.condition}' (choose from {', '.join(CONDITIONS)})")
-        if self.split == "mapping" and self.condition != "same":
-            raise ValueError("the mapping recording is made under the 'same' condition; conditions name test days")
+        if self.split != "test" and self.condition != "same":
+            raise ValueError(f"the {self.split} recording is made under the 'same' condition; conditions name test "
+                             "days")
         if not 0 < self.rate_hz <= 1.0 / CameraModel.max_shutter_s:
             raise ValueError(f"the frame rate must be in (0, {1.0 / CameraModel.max_shutter_s:g}] Hz (the longest "
                              f"shutter must fit in a frame), got {self.rate_hz}")
@@ -68,10 +72,15 @@ class Frame:
     subframes: int
 
 
+def routes_of(world: World, split: str) -> Tuple[Route, ...]:
+    """The routes a split walks."""
+    return {"mapping": world.mapping, "test": world.test, "validation": world.validation}[split]
+
+
 def frame_times(spec: RecordingSpec) -> List[Tuple[int, float, float]]:
     """(route index, time on that route, time since the recording began) of every frame."""
     world = world_of(spec.world, spec.seed)
-    routes = world.mapping if spec.split == "mapping" else world.test
+    routes = routes_of(world, spec.split)
     out, offset = [], 0.0
     for index, route in enumerate(routes):
         for t in np.arange(0.0, route.duration_s, 1.0 / spec.rate_hz):
@@ -83,7 +92,7 @@ def frame_times(spec: RecordingSpec) -> List[Tuple[int, float, float]]:
 def recording_poses(spec: RecordingSpec) -> Tuple[np.ndarray, np.ndarray]:
     """Ground-truth positions [N,3] and (w, x, y, z) quaternions [N,4] of a recording, without rendering."""
     world = world_of(spec.world, spec.seed)
-    routes = world.mapping if spec.split == "mapping" else world.test
+    routes = routes_of(world, spec.split)
     free_roll = world.stage(spec.condition).free_roll
     positions, rotations = [], []
     times = frame_times(spec)
@@ -113,7 +122,7 @@ def record(spec: RecordingSpec, limit: Optional[int] = None) -> Iterator[Frame]:
     """The frames of a recording in order (the first ``limit`` only, when given)."""
     world = world_of(spec.world, spec.seed)
     stage = world.stage(spec.condition)
-    routes = world.mapping if spec.split == "mapping" else world.test
+    routes = routes_of(world, spec.split)
     camera = spec.camera
     exposure = AutoExposure(camera)
     # the same sensor noise under every condition, so conditions differ only in what they name

@@ -2,7 +2,8 @@
 
 Worlds: ``room`` (7-Scenes-sized, 3.2 x 3.0 x 2.5 m, furniture), ``apartment`` (three rooms joined by
 doors), ``corridor`` (24 m of repeated doors and windows: places that look alike) and ``hall`` (36 m,
-Cambridge-like distances). Each has a mapping route and a test route the mapping never took.
+Cambridge-like distances). Each has a mapping route, a test route the mapping never took, and a validation
+route: a second walk through the mapped places, unlike both, for ``--val-data`` (docs/worlds.md).
 
 Conditions change what they name and nothing else: ``same`` (the mapping day's light), ``evening`` (other
 light positions, warm and dimmer), ``lights_off`` (one source only), ``moved`` (furniture displaced),
@@ -40,6 +41,7 @@ class World:
     test: Tuple[Route, ...]
     bounds: Tuple[Tuple[float, float, float], Tuple[float, float, float]]
     seed: int = 0
+    validation: Tuple[Route, ...] = ()
 
     def stage(self, condition: str) -> Stage:
         """The world as the named condition shows it."""
@@ -197,7 +199,10 @@ def build_room(seed: int) -> World:
                Route(ellipse(centre, (0.9, 0.75), start=2.0), height=1.5, speed=0.3, gaze_deg=70, phase=4.0))
     test = (Route(ellipse((1.5, 1.55), (0.62, 0.55), start=0.5, clockwise=True), height=1.45, speed=0.3,
                   gaze_deg=60, gaze_period_s=7.0, phase=1.0),)
-    return World("room", tuple(boxes), day, evening, single, walkers, mapping, test, ((0, 0, 0), size), seed)
+    validation = (Route(ellipse((1.7, 1.4), (0.7, 0.5), start=2.5), height=1.4, speed=0.3, gaze_deg=55,
+                        gaze_period_s=8.0, phase=3.0),)
+    return World("room", tuple(boxes), day, evening, single, walkers, mapping, test, ((0, 0, 0), size), seed,
+                 validation)
 
 
 def build_apartment(seed: int) -> World:
@@ -237,7 +242,11 @@ def build_apartment(seed: int) -> World:
                Route(tuple(reversed(through)), height=1.65, speed=0.4, closed=False, phase=2.5))
     test = (Route(((1.5, 1.2), (3.0, 1.8), (4.6, 2.0), (5.4, 2.0), (6.8, 1.9), (7.4, 2.0), (8.6, 2.0),
                    (10.2, 1.6), (10.8, 2.4)), height=1.5, speed=0.4, closed=False, gaze_deg=55, phase=1.2),)
-    return World("apartment", tuple(boxes), day, evening, single, walkers, mapping, test, ((0, 0, 0), size), seed)
+    validation = (Route(((1.2, 2.0), (2.6, 1.5), (4.0, 1.9), (4.6, 2.0), (5.4, 2.0), (6.2, 1.8), (7.4, 2.0),
+                         (8.6, 2.0), (9.8, 1.5), (11.0, 1.9)), height=1.55, speed=0.4, closed=False, gaze_deg=50,
+                        gaze_period_s=8.0, phase=2.0),)
+    return World("apartment", tuple(boxes), day, evening, single, walkers, mapping, test, ((0, 0, 0), size), seed,
+                 validation)
 
 
 def build_corridor(seed: int) -> World:
@@ -269,7 +278,10 @@ def build_corridor(seed: int) -> World:
                      closed=False, phase=3.0))
     test = (Route(((2.0, 0.8), (12.0, 1.2), (22.0, 0.8)), height=1.5, speed=0.5, gaze_deg=60, gaze_period_s=7.0,
                   closed=False, phase=1.7),)
-    return World("corridor", tuple(boxes), day, evening, single, walkers, mapping, test, ((0, 0, 0), size), seed)
+    validation = (Route(((1.5, 1.25), (9.0, 0.8), (17.0, 1.25), (22.5, 0.85)), height=1.45, speed=0.5, gaze_deg=55,
+                        gaze_period_s=8.0, closed=False, phase=0.6),)
+    return World("corridor", tuple(boxes), day, evening, single, walkers, mapping, test, ((0, 0, 0), size), seed,
+                 validation)
 
 
 def build_hall(seed: int) -> World:
@@ -300,7 +312,10 @@ def build_hall(seed: int) -> World:
     mapping = (Route(loop, height=1.5, speed=1.0, gaze_deg=55, gaze_period_s=12.0, closed=False),)
     test = (Route(((3.5, 3.3), (18.0, 3.0), (32.0, 3.5), (32.5, 10.5), (18.0, 10.8), (4.0, 10.5)), height=1.6,
                   speed=1.0, gaze_deg=50, gaze_period_s=10.0, closed=False, phase=2.2),)
-    return World("hall", tuple(boxes), day, evening, single, walkers, mapping, test, ((0, 0, 0), size), seed)
+    validation = (Route(((3.0, 2.9), (18.0, 3.2), (33.0, 2.9), (32.8, 8.0), (18.0, 7.6), (3.5, 8.0)), height=1.4,
+                        speed=1.0, gaze_deg=60, gaze_period_s=9.0, closed=False, phase=0.5),)
+    return World("hall", tuple(boxes), day, evening, single, walkers, mapping, test, ((0, 0, 0), size), seed,
+                 validation)
 
 
 BUILDERS: Dict[str, Callable[[int], World]] = {
