@@ -161,9 +161,7 @@ def binned_transfer(model: NamedOutputModel, run: Path, test_terms: Tuple[np.nda
     splits = load_splits(run_options(load_checkpoint(run)))
     if splits.calibration is None or len(splits.calibration) < SIGMA_BINS * frames_needed(DEFAULT_LEVEL):
         return None
-    # the database as it was when the export calibrated: the training frames alone
-    binned = calibrated_widening(shipped, *sigma_terms(model, database.first(len(splits.train)), splits.calibration),
-                                 bins=SIGMA_BINS)
+    binned = calibrated_widening(shipped, *sigma_terms(model, database, splits.calibration), bins=SIGMA_BINS)
     if not np.allclose([binned.position_factor, binned.orientation_factor],
                        [shipped.position_factor, shipped.orientation_factor], rtol=1e-6):
         raise RuntimeError(f"{run}: the calibration frames' terms do not give the factors the export fitted")
@@ -222,8 +220,10 @@ def fusion_text(fusions: List[Dict]) -> str:
 
 
 def splits_mode(run: Path) -> str:
-    """The run's --val-split as the trainer resolved it for this data."""
-    return run_options(load_checkpoint(run)).val_split
+    """Where the run's held-out frames came from: ``--val-data OTHER``, or its --val-split as the trainer
+    resolved it for this data."""
+    options = run_options(load_checkpoint(run))
+    return f"--val-data {options.val_data}" if options.val_data is not None else f"--val-split {options.val_split}"
 
 
 def main() -> int:
@@ -296,7 +296,7 @@ def main() -> int:
         f"{'' if world == args.world else f' --mapping-frames {args.mapping_frames}'}` (seeds "
         f"{list(range(args.seeds))}); {len(splits.train)} training, {len(splits.val)} validation and "
         f"{len(splits.calibration) if splits.calibration is not None else 0} calibration frames "
-        f"(`--val-split {splits_mode(runs[0])}`), "
+        f"(`{splits_mode(runs[0])}`), "
         f"{len(test)} test frames. A fusion fitted on the test route is fitted and scored on the same frames: "
         "the most any rule could give, not a figure a user can reach.", "",
         "Cells: median error on the test route, mean +/- std over seeds.", "", *lines, "",

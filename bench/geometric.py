@@ -88,7 +88,7 @@ def seed_answers(run: Path, tests: Dict[str, PoseDataset], intrinsics: Optional[
     stats = {"frames": len(splits.train), "keyframes": len(lmap), "points": len(lmap.points), "build_s": built_s,
              "bytes": size}
     refiner = GeometricRefiner(lmap)
-    report = calibrate_map(model, refiner, splits.calibrating, len(splits.train))
+    report = calibrate_map(model, refiner, splits.calibrating)
     print(f"{run.name}: map of {len(lmap)} keyframes, {len(lmap.points)} points; held-out frames {report}", flush=True)
     retrieved = GeometricRefiner(lmap, replace(refiner.settings, lookup_candidates=0))  # as maps of format 1
     errors, fallbacks = {}, {RETRIEVED: {}, WRONG: {}}

@@ -102,7 +102,7 @@ def main() -> int:
         f"Machine: {machine()}  ", f"Command: `{command_line()}`  ",
         f"The exported checkpoints of `bench/camera_worlds.py --world {args.world}` (seeds {list(range(args.seeds))}), "
         f"each with both databases; {len(splits.train)} training and {len(splits.val)} validation frames "
-        f"(`--val-split {splits_mode(runs[0])}`, where each database's fusion is fitted), "
+        f"(`{splits_mode(runs[0])}`, where each database's fusion is fitted), "
         f"{len(tests['same'])} test frames per condition.", "",
         "Cells: median error on the test route, mean +/- std over seeds; the 16x12 lookup does not depend on "
         "the seed.", "", *lines, "", "Fusion per seed (neighbours k, temperature T, the lookup's position / "

@@ -61,9 +61,9 @@ def test_a_calibration_split_keeps_the_weights_and_rescales_the_factors_on_its_o
     assert coverage(errors[:, 0], fitted.widened(sigma, spread)[:, 0], chi3_radius(0.95)) > 0.99  # not rescaled
 
 
-def test_export_calibrates_the_widening_on_the_calibration_frames_and_keys_them_last():
+def test_export_calibrates_the_widening_on_the_calibration_frames_and_keys_neither_held_out_set():
     """build_database with calibration frames: the weights are those the validation frames fit, the factors
-    those the calibration frames give, and the calibration frames join the database after the validation ones."""
+    those the calibration frames give, and the database holds the training frames alone, as every fit saw it."""
     from conftest import tiny_payload
 
     from eposenet_core.data.datasets.base import calibration_split, held_out_split
@@ -81,14 +81,13 @@ def test_export_calibrates_the_widening_on_the_calibration_frames_and_keys_them_
     train, calibration = calibration_split(train, 12)
     plain, _ = build_database(dense, train, val, rolled_rule=False)
     database, _ = build_database(dense, train, val, rolled_rule=False, calibration=calibration)
-    assert len(database) == len(train) + len(val) + len(calibration)
-    assert np.allclose(database.positions[-len(calibration):], calibration.positions)
+    assert len(database) == len(plain) == len(train) and np.allclose(database.positions, train.positions)
     assert database.widening.frames == len(calibration) and plain.widening.frames == len(val)
     assert database.widening.position_weight == plain.widening.position_weight
     regression, keys, phases = describe_dataset(dense, calibration, appearance_offsets=database.query_offsets_deg,
                                                 key_view=database.key_view)
     expected = calibrated_widening(plain.widening, regression.sigma,
-                                   *refined_terms(plain.first(len(train)), regression, keys, phases,
+                                   *refined_terms(plain, regression, keys, phases,
                                                   (calibration.positions, calibration.quaternions)))
     assert database.widening.position_factor == pytest.approx(expected.position_factor, rel=1e-6)
     assert database.widening.position_factor != pytest.approx(plain.widening.position_factor, rel=1e-3)
@@ -116,7 +115,7 @@ def test_export_calibrates_sigma_bins_on_the_calibration_frames_and_refuses_what
     regression, keys, phases = describe_dataset(dense, calibration, appearance_offsets=database.query_offsets_deg,
                                                 key_view=database.key_view)
     expected = calibrated_widening(database.widening, regression.sigma,
-                                   *refined_terms(database.first(len(train)), regression, keys, phases,
+                                   *refined_terms(database, regression, keys, phases,
                                                   (calibration.positions, calibration.quaternions)), bins=2)
     assert database.widening.bins is not None and database.widening.bins == expected.bins
     frames, smallest = len(calibration), len(calibration) // 3
@@ -181,12 +180,11 @@ def test_export_fits_the_widening_weights_on_plain_and_rolled_validation_frames(
                                                  "train"), 0.3)
     database, _ = build_database(dense, train, val)
     assert np.any(database.phases != 0)  # a head with a roll phase: the rolled frames are described
-    fitted_on = database.first(len(train))  # the database the fits saw: training frames, rules and floor
     regression, keys, phases = describe_dataset(dense, val, appearance_offsets=database.query_offsets_deg,
                                                 key_view=database.key_view)
-    rolled = RolledValidation.describe(dense, fitted_on, val)
-    plain_terms = refined_terms(fitted_on, regression, keys, phases, (val.positions, val.quaternions))
-    rolled_terms = refined_terms(fitted_on, rolled.regression, rolled.keys, rolled.phases,
+    rolled = RolledValidation.describe(dense, database, val)
+    plain_terms = refined_terms(database, regression, keys, phases, (val.positions, val.quaternions))
+    rolled_terms = refined_terms(database, rolled.regression, rolled.keys, rolled.phases,
                                  (val.positions, rolled.quaternions))
     weights = fit_widening(np.concatenate([regression.sigma, rolled.regression.sigma]),
                            *[np.concatenate(pair) for pair in zip(plain_terms, rolled_terms)])

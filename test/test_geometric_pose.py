@@ -392,20 +392,20 @@ def test_a_depth_topic_is_refused_without_a_map_or_a_bag(exported, tmp_path):
     assert not (tmp_path / "m.onnx").exists()
 
 
-def test_a_map_of_another_export_is_refused(tmp_path, world_map, exported):
+def test_a_map_of_another_export_is_refused(tmp_path, exported):
     import shutil
 
     from eposenet_ros.pose_estimator import PoseEstimator
 
     shutil.copy(exported, tmp_path / "model.onnx")
-    fewer = replace(world_map, frame_keyframes=world_map.frame_keyframes[:-3],
-                    frame_positions=world_map.frame_positions[:-3])
-    elsewhere = replace(world_map, frame_positions=world_map.frame_positions + 0.5)  # as many frames, other ones
+    own = LocalizationMap.load(map_path_for(exported))
+    fewer = replace(own, frame_keyframes=own.frame_keyframes[:-3], frame_positions=own.frame_positions[:-3])
+    elsewhere = replace(own, frame_positions=own.frame_positions + 0.5)  # as many frames, other ones
     for other in (fewer, elsewhere):
         other.save(tmp_path / "model.map.npz")
         with pytest.raises(MapError, match="export the model and its map together"):
             PoseEstimator(tmp_path / "model.onnx")
-    world_map.save(tmp_path / "model.map.npz")  # the same frames in the same order: accepted
+    own.save(tmp_path / "model.map.npz")  # the same frames in the same order: accepted
     assert PoseEstimator(tmp_path / "model.onnx").refiner is not None
 
 

@@ -475,9 +475,10 @@ def test_a_square_keyed_file_keys_the_frames_centred_square_and_refuses_a_batch_
     assert RetrievalDatabase.from_text(crop_database.to_text()).key_view == "crop"
 
 
-def test_the_built_database_holds_every_frame_at_its_own_phase():
-    """build_database as export runs it: training frames, then the validation frames at offset 0, each found
-    again by its own query keys at offset 0 with similarity 1."""
+def test_the_built_database_holds_the_training_frames_alone_at_their_own_phase():
+    """build_database as export runs it: the training frames, each found again by its own query keys at offset 0
+    with similarity 1; a validation frame is new to it, as every fit on it assumed (docs/retrieval.md, "The
+    database": held-out frames in it made the lookup worse on new routes)."""
     from eposenet_core.data.datasets.base import held_out_split
     from eposenet_core.data.datasets.synthetic import SyntheticDataset
     from eposenet_core.data.synthetic_scene import SyntheticSpec
@@ -490,13 +491,12 @@ def test_the_built_database_holds_every_frame_at_its_own_phase():
     train, val = held_out_split(SyntheticDataset(SyntheticSpec(seed=4, width=48, height=36, train_frames=24),
                                                  "train"), 0.25)
     database, report = build_database(dense, train, val)
-    assert database.keys == APPEARANCE and len(database) == len(train) + len(val)
+    assert database.keys == APPEARANCE and len(database) == len(train)
+    assert np.allclose(database.positions, train.positions)
     assert database.widening is None and set(report) >= {"fused_position_m", "regression_position_m"}
-    _, queries, phases = describe_dataset(dense, val, appearance_offsets=database.query_offsets_deg)
-    top, similarity, offsets = database.neighbours(queries, 1)
-    assert top[:, 0].tolist() == list(range(len(train), len(train) + len(val)))
-    assert np.all(offsets == 0) and similarity.min() > 0.999
-    assert np.allclose(database.positions[len(train):], val.positions)
+    _, queries, _ = describe_dataset(dense, val, appearance_offsets=database.query_offsets_deg)
+    _, similarity, _ = database.neighbours(queries, 1)
+    assert similarity.max() < 0.999  # no validation frame finds itself
     for view in KEY_VIEWS:  # training frames keyed as queries of their own view find themselves too
         keyed, _ = build_database(dense, train, val, key_view=view, rolled_rule=False)
         _, queries, _ = describe_dataset(dense, train, appearance_offsets=keyed.query_offsets_deg, key_view=view)
@@ -528,16 +528,17 @@ def test_export_fits_a_rule_for_rolled_queries_only_for_a_head_with_a_phase():
     dense = TorchPoseModel(model.export(), preprocessing, {})
     database, _ = build_database(dense, train, val)
     assert database.rolled_fusion is not None and database.rolled_fusion.neighbours >= 1
-    # the floor: the lower quartile of the validation frames' nearest similarity among the training frames alone
-    training_only = database.first(len(train))
+    # the floor: the lower quartile of the validation frames' nearest similarity among the training frames, the
+    # database's only frames
+    assert len(database) == len(train)
     regression, keys, phases = describe_dataset(dense, val, appearance_offsets=database.query_offsets_deg,
                                                 key_view=database.key_view)
-    nearest = training_only.neighbours(keys, 1)[1][:, 0].astype(np.float64)
+    nearest = database.neighbours(keys, 1)[1][:, 0].astype(np.float64)
     assert database.rolled_min_similarity == pytest.approx(np.quantile(nearest, 0.25))
     assert np.mean(nearest >= database.rolled_min_similarity) >= 0.75
     # --fusion-weights reaches the fit of the training roll's rule (independent: the default is correlated), and
     # --lookup-gate the database
-    independent = fit_fusion(training_only, regression, keys, phases, val.positions, val.quaternions,
+    independent = fit_fusion(database, regression, keys, phases, val.positions, val.quaternions,
                              weights=INDEPENDENT)[0]
     assert build_database(dense, train, val, fusion_weights=INDEPENDENT)[0].fusion == independent
     assert database.lookup_gate_deg == LOOKUP_GATE_DEG

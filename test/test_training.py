@@ -114,7 +114,7 @@ def test_export_cli_writes_an_onnx_model_that_runs_without_torch_and_matches(tmp
             "print(m.metadata['group_order'], m.metadata['format'], m.metadata['retrieval']['frames'])\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "8 eposenet-onnx 32"  # the database: all 32 training frames, validation too
+    assert out.stdout.strip() == "8 eposenet-onnx 28"  # the database: the 28 training frames, not validation's 4
     model, _ = model_from_checkpoint(load_checkpoint(uninterrupted))
     with torch.no_grad():
         t_ref, q_ref = model(torch.from_numpy(x))

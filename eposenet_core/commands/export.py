@@ -96,7 +96,7 @@ def localization_map(dense: TorchPoseModel, splits, intrinsics: Optional[List[fl
     database = dense.retrieval
     lmap = build_map(splits.train, database.positions, database.quaternions, camera, placement=placement)
     refiner = GeometricRefiner(lmap)
-    report = calibrate_map(dense, refiner, splits.calibrating, len(splits.train))
+    report = calibrate_map(dense, refiner, splits.calibrating)
     lmap.save(path)
     held_out = "validation" if splits.calibration is None else "calibration"
     measured = (f"{held_out}: {report['accepted']} of {report['frames']} frames localized geometrically"

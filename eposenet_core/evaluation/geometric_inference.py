@@ -3,7 +3,6 @@ validation frames: the sigma calibration of the geometric pose and how far it ma
 prior (docs/geometric.md, "Calibration")."""
 from __future__ import annotations
 
-import copy
 import logging
 from typing import Any, Dict, List, Optional, Tuple
 
@@ -79,15 +78,12 @@ def geometric_calibration(errors: np.ndarray, raw: np.ndarray, inliers: np.ndarr
             "level": DEFAULT_LEVEL, "frames": int(len(errors)), "inlier_cap": cap, "covariance": covariance.to_dict()}
 
 
-def calibrate_map(model: NamedOutputModel, refiner: GeometricRefiner, val: PoseDataset, training_frames: int,
+def calibrate_map(model: NamedOutputModel, refiner: GeometricRefiner, val: PoseDataset,
                   intrinsics: Optional[CameraIntrinsics] = None) -> Dict[str, float]:
     """Fit the map's calibration and prior limits on the held-out frames ``val`` (the run's calibration frames,
-    or its validation frames; in the map's metadata) with the database cut to the ``training_frames`` before
-    them, so that a held-out frame neither retrieves itself (its refined pose would err nothing) nor matches
-    itself; the report gives what was fitted and the held-out frames' medians."""
-    held_out = copy.copy(model)
-    held_out.retrieval = model.retrieval.first(training_frames)
-    variants, answers = geometric_dataset(held_out, refiner, val, intrinsics, check_prior=False)
+    or its validation frames; in the map's metadata), which the model's database (the training frames) does not
+    hold, so that none retrieves itself; the report gives what was fitted and the held-out frames' medians."""
+    variants, answers = geometric_dataset(model, refiner, val, intrinsics, check_prior=False)
     refined, truth = variants[REFINED], (val.positions, val.quaternions)
     shift = np.linalg.norm(refined.position - truth[0], axis=1)
     turn = orientation_error_deg(refined.quaternion, truth[1])

@@ -42,13 +42,14 @@ def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset
     at ``floor_quantile`` (None: none, as before the floor). Appearance keys are taken from ``key_view``
     (SQUARE_VIEW, the frame's centred square, or CROP_VIEW, the network's crop).
 
-    The fusion is fitted with the training frames alone in the database, so the validation frames are
-    new to it, as a deployment frame is; they join the database afterwards, keyed as training frames are
-    (appearance keys at their phase alone). The sigma widening's weights are fitted on the validation frames
-    too (and, for a head with a roll phase, on them rolled), its factors and covariance fit on the
-    ``calibration`` frames where given (which join the database last), so no frame that fitted a choice
-    calibrates it; with ``sigma_bins`` above 1 a factor per bin of the uncalibrated sigma (runtime/uncertainty.py,
-    SigmaBins), a ValueError for a model without sigma or too few frames. The plain rule's queries whose lookup
+    The database holds the training frames alone: the fusion is fitted with them, so the validation frames
+    are new to it, as a deployment frame is, and the database shipped is the one every rule was fitted on;
+    held-out frames, keyed at phases the network never trained on, made the lookup worse on new routes when
+    they joined it (docs/retrieval.md, "The database"). The sigma widening's weights are fitted on the
+    validation frames too (and, for a head with a roll phase, on them rolled), its factors and covariance fit
+    on the ``calibration`` frames where given, so no frame that fitted a choice calibrates it; with
+    ``sigma_bins`` above 1 a factor per bin of the uncalibrated sigma (runtime/uncertainty.py, SigmaBins), a
+    ValueError for a model without sigma or too few frames. The plain rule's queries whose lookup
     lies past ``lookup_gate_deg`` from their regression take the answer the rule trusts more alone, in the
     answers the sigma's widening is fitted and calibrated on as in the node's (NO_GATE_DEG: none).
     """
@@ -86,7 +87,6 @@ def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset
     if val_regression.sigma is not None:
         database.widening = fitted_widening(database, val_regression, val_keys, val_phases, val, rolled,
                                             1 if calibration is not None else sigma_bins)
-    held_out = [(val, val_keys, val_phases)]
     if calibration is not None:
         regression, calibration_keys, calibration_phases = describe_dataset(
             model, calibration, batch_size, appearance_offsets=database.query_offsets_deg if appearance else None,
@@ -98,14 +98,10 @@ def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset
             LOG.info("sigma of the refined pose calibrated on %d calibration frames: factors %.3g and %.3g%s",
                      len(calibration), database.widening.position_factor, database.widening.orientation_factor,
                      describe_bins(database.widening))
-        held_out.append((calibration, calibration_keys, calibration_phases))
     if sigma_bins > 1:
         loose = calibration_warning(database.widening.frames // sigma_bins)
         if loose:
             LOG.warning("each of the %d sigma bins: %s", sigma_bins, loose)
-    for frames, frame_keys, frame_phases in held_out:
-        at_phase = frame_keys[:, database.query_offsets_deg.index(0.0)] if appearance else frame_keys
-        database.add(at_phase, frame_phases, frames.positions, frames.quaternions)
     return database, report
 
 

@@ -230,12 +230,6 @@ class RetrievalDatabase:
         self.phases = np.concatenate([self.phases, np.asarray(phases, np.float32)])
         self.reindex()
 
-    def first(self, count: int) -> "RetrievalDatabase":
-        """A copy holding the first ``count`` frames under the same keys and rules (the training frames of an
-        export's database, for fits on the validation frames that follow them)."""
-        return replace(self, descriptors=self.descriptors[:count], positions=self.positions[:count],
-                       quaternions=self.quaternions[:count], phases=self.phases[:count])
-
     def __len__(self) -> int:
         return len(self.descriptors)
 
