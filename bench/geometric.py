@@ -161,12 +161,9 @@ def reasons(outcomes) -> Dict[str, int]:
 
 def baseline_answers(refiner: GeometricRefiner, splits, test: PoseDataset) -> Tuple[Dict, float]:
     """The hloc-like baseline and the 16x12 lookup on ``test``: candidates from the 16x12 lookup over the
-    database frames (training, validation, then calibration frames, as the model's), its nearest frame's pose
-    where PnP fails."""
-    held = [d for d in (splits.train, splits.val, splits.calibration) if d is not None]
-    database = np.concatenate([thumbnails(d) for d in held])
-    positions = np.concatenate([d.positions for d in held])
-    quaternions = np.concatenate([d.quaternions for d in held])
+    database frames (the training frames, as the model's), its nearest frame's pose where PnP fails."""
+    database = thumbnails(splits.train)
+    positions, quaternions = splits.train.positions, splits.train.quaternions
     queries = thumbnails(test)
     distances = (queries ** 2).sum(1)[:, None] - 2 * queries @ database.T + (database ** 2).sum(1)[None]
     order = np.argsort(distances, axis=1)[:, :refiner.settings.retrieved_frames]
