@@ -6,7 +6,8 @@
 mapping and 120 test frames. The trainer's defaults train on the mapping recording with the sizes a new
 user on 2 CPU cores takes (``--image-size 128 --crop-size 97 --width 0.5``) for ``--epochs`` (default: the
 trainer's default length). For each seed's run the export's answers are computed as ``eposenet-export``
-builds them (last.ckpt; fusion fitted on the validation frames held out of the mapping recording): the
+builds them (last.ckpt; fusion fitted on the validation frames held out of the mapping recording, or on
+``--val-data``'s for the val-route recipes): the
 retrieval-refined pose the node publishes, its regression, its lookups by learned and by thumbnail keys;
 beside them the 16x12 zero-mean unit-norm colour thumbnail lookup and the mean training pose.
 
@@ -66,6 +67,9 @@ RECIPES = {"default": (), "colour-jitter": ("--colour-jitter", "0.3"), "light-ji
            "uncertainty-val-route": ("--uncertainty", "--val-data", VALIDATION)}
 MAPPING_FRAMES = 300
 TEST_FRAMES = 120  # about this many frames per test recording; another count renders folders of its own
+# what the retrieval database holds since 2026-12-24 (docs/retrieval.md, "The database"): saved errors say it, so
+# that a recipe is not compared with a default measured on another database
+DATABASE = "training frames"
 VALIDATION_FRAMES = 2 * TEST_FRAMES  # the trainer calibrates on half of a --val-data recording, validates on the rest
 
 
@@ -178,6 +182,10 @@ def saved_default(world: str, seeds: int, trainer: Dict) -> Optional[Dict[str, D
     if section.get("trainer") != trainer:
         print(f"{path} was trained with other trainer defaults than today's: no comparison with the default "
               "(train it again with --recipe default)", flush=True)
+        return None
+    if section.get("database") != DATABASE:
+        print(f"{path} was measured with the held-out frames in the retrieval database: no comparison with the "
+              "default (measure it again: camera_worlds.py --recipe default --resume)", flush=True)
         return None
     return {c: {k: (np.array(p), np.array(o)) for k, (p, o) in answers.items()} for c, answers in saved.items()}
 
@@ -460,7 +468,7 @@ def main() -> int:
     write_section(f"camera_world_{name}", body)
     save_json(f"camera_world_{name}", {
         "epochs": args.epochs, "seeds": args.seeds, "recipe": list(options[args.recipe]), "cpu_s": cpu,
-        "trainer": learned,
+        "trainer": learned, "database": DATABASE,
         "intervals": figures, "fusions": fusions, "sigma": sigmas,
         "frames": {c: {k: [np.round(e[k][axis], 4).tolist() for axis in (0, 1)] for k in (REFINED, REGRESSION)}
                    for c, e in shown.items()},

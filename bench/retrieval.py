@@ -9,8 +9,8 @@ each kind of retrieval key (appearance: the input crop's thumbnail turned
 upright by the roll phase, the export default; learned: the network's own
 descriptor) the database and the fusion rule are built exactly as
 ``eposenet-export --retrieval`` builds them (training frames keyed by the
-run's last checkpoint, fusion fitted on its validation frames, which then
-join the database), and each test frame gets the regression and, per key
+run's last checkpoint, fusion fitted on its validation frames, which the
+database does not hold), and each test frame gets the regression and, per key
 kind, the lookup of the nearest frame and the refined pose. The test frames follow
 trajectories the training never took, with the training roll (+/-10 deg) and
 with +/-180 deg roll. The 16x12 thumbnail lookup and the mean pose are beside

@@ -92,22 +92,17 @@ def shape_figures(val: dict, test: dict) -> dict:
 def answerers(run: Path, checkpoint: str) -> Dict[str, Tuple[object, object, np.ndarray]]:
     """Per answer, (model for the held-out frames, model for the rest, calibration factors): the regression
     with the checkpoint's calibration, and the retrieval-refined pose (appearance keys) with its sigma widened
-    by the disagreement, built as ``eposenet-export --retrieval`` builds it; its held-out (calibration or
-    validation) frames are answered before they join the database, as the widening was calibrated."""
+    by the disagreement, built as ``eposenet-export --retrieval`` builds it (the database holds the training
+    frames alone, so a held-out frame is new to it, as when the widening was calibrated)."""
     calibration = load_checkpoint(run / checkpoint)["uncertainty_calibration"]
     regression = load_pose_model(run / checkpoint)
     refined = load_torch_model(run / checkpoint)
     splits = load_splits(run_options(load_checkpoint(run / checkpoint)))
     database, _ = build_database(refined, splits.train, splits.val, calibration=splits.calibration)
-    before = len(splits.train)
-    refined_val = load_torch_model(run / checkpoint)
-    refined_val.retrieval = dataclasses.replace(
-        database, descriptors=database.descriptors[:before], positions=database.positions[:before],
-        quaternions=database.quaternions[:before], phases=database.phases[:before])
     refined.retrieval = database
     widening = database.widening
     return {"regression": (regression, regression, np.array([calibration["position"], calibration["orientation"]])),
-            "refined": (refined_val, refined, np.array([widening.position_factor, widening.orientation_factor]))}
+            "refined": (refined, refined, np.array([widening.position_factor, widening.orientation_factor]))}
 
 
 def shift_figures(test: dict, shifted: dict, name: str) -> dict:

@@ -24,12 +24,16 @@ def test_saved_default_errors_are_refused_when_trained_with_other_defaults(tmp_p
     monkeypatch.setattr(camera_worlds, "RESULTS_JSON", tmp_path)
     frames = {"same": {"refined": [[[0.1, 0.2]], [[1.0, 2.0]]], "regression": [[[0.3, 0.4]], [[3.0, 4.0]]]}}
     today = learning_options(SETTINGS)
-    (tmp_path / "camera_world_w.json").write_text(json.dumps({"frames": frames, "trainer": today}))
+    section = {"frames": frames, "trainer": today, "database": camera_worlds.DATABASE}
+    (tmp_path / "camera_world_w.json").write_text(json.dumps(section))
     saved = camera_worlds.saved_default("w", 1, today)
     assert saved["same"]["regression"][0].tolist() == [[0.3, 0.4]]
     assert camera_worlds.saved_default("w", 2, today) is None  # other seeds
     assert camera_worlds.saved_default("w", 1, learning_options((*SETTINGS, "--light-jitter", "0"))) is None
     (tmp_path / "camera_world_w.json").write_text(json.dumps({"frames": frames}))  # saved before it said
+    assert camera_worlds.saved_default("w", 1, today) is None
+    # measured while the held-out frames joined the retrieval database: another database, no comparison
+    (tmp_path / "camera_world_w.json").write_text(json.dumps({"frames": frames, "trainer": today}))
     assert camera_worlds.saved_default("w", 1, today) is None
 
 

@@ -10,7 +10,7 @@ import pytest
 from eposenet_core import geometry
 from eposenet_core.data.camera_world import textures
 from eposenet_core.data.camera_world.camera import AutoExposure, CameraModel
-from eposenet_core.data.camera_world.recording import RecordingSpec, record, recording_poses
+from eposenet_core.data.camera_world.recording import SPLITS, RecordingSpec, record, recording_poses
 from eposenet_core.data.camera_world.renderer import WorldRenderer
 from eposenet_core.data.camera_world.scene import Box, Light, Stage, Surface
 from eposenet_core.data.camera_world.worlds import CONDITIONS, world_of
@@ -174,8 +174,20 @@ def test_unknown_world_condition_and_split_are_refused():
         RecordingSpec("room", "validation", "people")
     with pytest.raises(ValueError, match="split must be"):
         RecordingSpec("room", "calibration")
+    # the sensor noise is seeded by the split's index: the first two keep theirs, so no recording changed
+    assert SPLITS[:2] == ("mapping", "test")
     with pytest.raises(ValueError, match="frame rate"):
         RecordingSpec("room", rate_hz=100.0)
+
+
+def test_a_world_without_a_validation_route_refuses_to_record_one(monkeypatch):
+    from eposenet_core.data.camera_world import recording
+
+    bare = replace(world_of("room"), validation=())
+    monkeypatch.setattr(recording, "world_of", lambda name, seed=0: bare)
+    with pytest.raises(ValueError, match="has no validation route"):
+        RecordingSpec("room", "validation")
+    assert RecordingSpec("room", "test").split == "test"  # its other routes still record
 
 
 WORLD_ARGS = ["--world", "room", "--rate", "1", "--width", "64", "--max-frames", "5", "--quiet", "--no-shadows"]

@@ -392,7 +392,7 @@ def test_a_depth_topic_is_refused_without_a_map_or_a_bag(exported, tmp_path):
     assert not (tmp_path / "m.onnx").exists()
 
 
-def test_a_map_of_another_export_is_refused(tmp_path, exported):
+def test_a_map_of_another_export_is_refused(tmp_path, world_map, exported):
     import shutil
 
     from eposenet_ros.pose_estimator import PoseEstimator
@@ -401,7 +401,8 @@ def test_a_map_of_another_export_is_refused(tmp_path, exported):
     own = LocalizationMap.load(map_path_for(exported))
     fewer = replace(own, frame_keyframes=own.frame_keyframes[:-3], frame_positions=own.frame_positions[:-3])
     elsewhere = replace(own, frame_positions=own.frame_positions + 0.5)  # as many frames, other ones
-    for other in (fewer, elsewhere):
+    # an older export's map, whose frame table also covered the held-out frames then in the database
+    for other in (fewer, elsewhere, world_map):
         other.save(tmp_path / "model.map.npz")
         with pytest.raises(MapError, match="export the model and its map together"):
             PoseEstimator(tmp_path / "model.onnx")

@@ -6,12 +6,13 @@ camera model (lens distortion, auto-exposure, sensor noise, motion blur; docs/wo
 recording as the training split and the test route under ``--condition`` as the test split; with
 ``--splits validation``, a second walk through the mapped places to train with ``--val-data``.
 
-``7scenes`` makes OUT a 7-Scenes scene folder (training recording in seq-01, test in seq-02; colour,
-depth in millimetres where the world has it, 4x4 camera-to-world pose) with ``camera_info.yaml`` beside
-it. ``mcap`` writes the bag folders OUT/train and OUT/test, each with /camera/image_raw
-(sensor_msgs/Image, rgb8; with ``--compressed`` /camera/image_raw/compressed, JPEG CompressedImage),
-/camera/camera_info (CameraInfo) and /ground_truth/pose (PoseStamped in frame ``map``); with ``--depth``
-also the rendered depth registered to the colour image (16UC1 millimetres).
+``7scenes`` makes OUT a 7-Scenes scene folder (training recording in seq-01, test in seq-02, a validation
+walk in seq-03 as the training split of a folder of its own; colour, depth in millimetres where the world
+has it, 4x4 camera-to-world pose) with ``camera_info.yaml`` beside it. ``mcap`` writes the bag folders
+OUT/train, OUT/test (and OUT/validation), each with /camera/image_raw (sensor_msgs/Image, rgb8; with
+``--compressed`` /camera/image_raw/compressed, JPEG CompressedImage), /camera/camera_info (CameraInfo) and
+/ground_truth/pose (PoseStamped in frame ``map``); with ``--depth`` also the rendered depth registered to the
+colour image (16UC1 millimetres).
 """
 from __future__ import annotations
 
@@ -208,8 +209,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     if args.max_frames < 0:
         raise ValueError("--max-frames must be >= 0")
     args.splits = list(dict.fromkeys(args.splits))
-    world_only = (args.condition != "same", args.compressed, sorted(args.splits) != DEFAULT_SPLITS, args.rate != 30.0,
-                  args.width != 640, args.max_frames != 0, not args.shadows, not args.motion_blur, args.depth)
+    world_only = (args.condition != "same", args.compressed, sorted(args.splits) != sorted(DEFAULT_SPLITS),
+                  args.rate != 30.0, args.width != 640, args.max_frames != 0, not args.shadows, not args.motion_blur,
+                  args.depth)
     if args.world is None and any(world_only):
         raise ValueError("--condition, --splits, --rate, --width, --max-frames, --compressed, --no-shadows, "
                          "--no-motion-blur and --depth need --world")

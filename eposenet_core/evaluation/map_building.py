@@ -116,7 +116,7 @@ def build_map(train: PoseDataset, database_positions: np.ndarray, database_quate
               max_features: int = MAP_FEATURES, placement: str = "auto", contrast: float = CONTRAST
               ) -> LocalizationMap:
     """The map of the training frames ``train``: keyframes among them, and for every retrieval database frame
-    (the training frames, then whatever else the database holds, by pose) its nearest keyframe. The
+    (the training frames) its nearest keyframe by pose. The
     calibration and prior limits are left for :func:`geometric_inference.calibrate_map` to fit. ``placement``
     (PLACEMENTS) puts the features in 3-D through the depth images or by triangulation; 'auto': depth where
     the data has it registered to its colour images."""

@@ -1,6 +1,6 @@
-"""The retrieval database of a run: its training frames keyed through its own network, the fusion rules
-fitted on its held-out validation frames (as recorded, and rolled for the rule of rolled queries), then those
-frames added for lookup (see runtime/retrieval.py)."""
+"""The retrieval database of a run: its training frames keyed through its own network and the fusion rules
+fitted on its held-out validation frames (as recorded, and rolled for the rule of rolled queries), which the
+database never holds (see runtime/retrieval.py)."""
 from __future__ import annotations
 
 import logging
@@ -87,17 +87,16 @@ def build_database(model: NamedOutputModel, train: PoseDataset, val: PoseDataset
     if val_regression.sigma is not None:
         database.widening = fitted_widening(database, val_regression, val_keys, val_phases, val, rolled,
                                             1 if calibration is not None else sigma_bins)
-    if calibration is not None:
+    if calibration is not None and database.widening is not None:
         regression, calibration_keys, calibration_phases = describe_dataset(
             model, calibration, batch_size, appearance_offsets=database.query_offsets_deg if appearance else None,
             key_view=database.key_view)
-        if database.widening is not None:
-            terms = refined_terms(database, regression, calibration_keys, calibration_phases,
-                                  (calibration.positions, calibration.quaternions))
-            database.widening = calibrated_widening(database.widening, regression.sigma, *terms, bins=sigma_bins)
-            LOG.info("sigma of the refined pose calibrated on %d calibration frames: factors %.3g and %.3g%s",
-                     len(calibration), database.widening.position_factor, database.widening.orientation_factor,
-                     describe_bins(database.widening))
+        terms = refined_terms(database, regression, calibration_keys, calibration_phases,
+                              (calibration.positions, calibration.quaternions))
+        database.widening = calibrated_widening(database.widening, regression.sigma, *terms, bins=sigma_bins)
+        LOG.info("sigma of the refined pose calibrated on %d calibration frames: factors %.3g and %.3g%s",
+                 len(calibration), database.widening.position_factor, database.widening.orientation_factor,
+                 describe_bins(database.widening))
     if sigma_bins > 1:
         loose = calibration_warning(database.widening.frames // sigma_bins)
         if loose:
@@ -172,7 +171,7 @@ def fitted_rolled_fusion(database: RetrievalDatabase, rolled: RolledValidation,
 
 def fitted_widening(database: RetrievalDatabase, regression: Prediction, keys: np.ndarray, phases: np.ndarray,
                     val: PoseDataset, rolled: Optional[RolledValidation] = None, bins: int = 1) -> SigmaWidening:
-    """The sigma widening of the refined pose, fitted on the validation frames (not yet in the database):
+    """The sigma widening of the refined pose, fitted on the validation frames (not in the database):
     its weights on them and, where given, on them ``rolled`` too, so that a rolled camera's larger
     disagreement widens its sigma as much as it errs; its factors (per ``bins`` bins of the uncalibrated
     sigma) on the plain frames alone, the frames a calibration promises coverage for (docs/node.md, "The pose

@@ -43,6 +43,8 @@ class RecordingSpec:
             raise ValueError(f"split must be one of {', '.join(SPLITS)}, got '{self.split}'")
         if self.condition not in CONDITIONS:
             raise ValueError(f"unknown condition '{self.condition}' (choose from {', '.join(CONDITIONS)})")
+        if not routes_of(world_of(self.world, self.seed), self.split):
+            raise ValueError(f"world '{self.world}' has no {self.split} route")
         if self.split != "test" and self.condition != "same":
             raise ValueError(f"the {self.split} recording is made under the 'same' condition; conditions name test "
                              "days")
