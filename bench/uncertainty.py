@@ -89,8 +89,8 @@ def shape_figures(val: dict, test: dict) -> dict:
     return out
 
 
-def answerers(run: Path, checkpoint: str) -> Dict[str, Tuple[object, object, np.ndarray]]:
-    """Per answer, (model for the held-out frames, model for the rest, calibration factors): the regression
+def answerers(run: Path, checkpoint: str) -> Dict[str, Tuple[object, np.ndarray]]:
+    """Per answer, (model, calibration factors): the regression
     with the checkpoint's calibration, and the retrieval-refined pose (appearance keys) with its sigma widened
     by the disagreement, built as ``eposenet-export --retrieval`` builds it (the database holds the training
     frames alone, so a held-out frame is new to it, as when the widening was calibrated)."""
@@ -101,8 +101,8 @@ def answerers(run: Path, checkpoint: str) -> Dict[str, Tuple[object, object, np.
     database, _ = build_database(refined, splits.train, splits.val, calibration=splits.calibration)
     refined.retrieval = database
     widening = database.widening
-    return {"regression": (regression, regression, np.array([calibration["position"], calibration["orientation"]])),
-            "refined": (refined, refined, np.array([widening.position_factor, widening.orientation_factor]))}
+    return {"regression": (regression, np.array([calibration["position"], calibration["orientation"]])),
+            "refined": (refined, np.array([widening.position_factor, widening.orientation_factor]))}
 
 
 def shift_figures(test: dict, shifted: dict, name: str) -> dict:
@@ -152,9 +152,9 @@ def answer_figures(run: Path, checkpoint: str, tests: Dict[str, object]) -> Dict
     """Every figure of one seed's model, per answer."""
     out = {}
     splits = load_splits(run_options(load_checkpoint(run / checkpoint)))
-    for answer, (val_model, model, factors) in answerers(run, checkpoint).items():
+    for answer, (model, factors) in answerers(run, checkpoint).items():
         frames = {name: frame_figures(model, factors, dataset) for name, dataset in tests.items()}
-        val = frame_figures(val_model, factors, splits.calibrating)
+        val = frame_figures(model, factors, splits.calibrating)
         figures = {**seed_figures(val, frames["test"], frames["unseen"]), **shape_figures(val, frames["test"])}
         for name in SHIFTS:
             figures.update(shift_figures(frames["test"], frames[name], name))
