@@ -116,6 +116,11 @@ def render(world: str, out: Path, width: int, mapping_frames: int, test_frames: 
     return folders
 
 
+def length_title(epochs: Optional[int]) -> str:
+    """What a section's title adds for a training length other than the trainer's default."""
+    return f", {epochs} epochs" if epochs else ""
+
+
 def test_tag(test_frames: int) -> str:
     """What a test folder's and a section's name gain for test recordings of another length than the default."""
     return "" if test_frames == TEST_FRAMES else f"_t{test_frames}"
@@ -433,7 +438,8 @@ def main() -> int:
     changed = " ".join(options[args.recipe])
     title = "the default model" if args.recipe == "default" else f"`{changed}` against the default"
     body = "\n".join([
-        f"## Camera-like world `{world}`: {title} per condition (`bench/camera_worlds.py`)", "",
+        f"## Camera-like world `{world}`: {title} per condition{length_title(args.epochs)} (`bench/camera_worlds.py`)",
+        "",
         f"Machine: {machine()}  ", f"Command: `{command_line()}`  ",
         f"{len(train_set)} mapping frames ("
         f"{held_out(folders['validation']) if validation else 'the trainer holds out its validation frames'}), "

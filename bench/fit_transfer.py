@@ -25,7 +25,8 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from camera_worlds import MAPPING_FRAMES, RECIPES, ball_figures, ekf_figures, fit_terms, run_dir, world_name  # noqa: E402
+from camera_worlds import (MAPPING_FRAMES, RECIPES, ball_figures, ekf_figures, fit_terms, length_title,  # noqa: E402
+                           run_dir, world_name)
 from common import save_json  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
 from retrieval import stacked  # noqa: E402
@@ -288,8 +289,8 @@ def main() -> int:
             "calibration frames.)"])
     splits = load_splits(run_options(load_checkpoint(runs[0])))
     body = "\n".join([
-        f"## Do the export's choices transfer to a new route? World `{args.world}`, condition `{args.condition}`, "
-        f"recipe `{args.recipe}` (`bench/fit_transfer.py`)", "", f"Machine: {machine()}  ",
+        f"## Do the export's choices transfer to a new route? World `{world}`, condition `{args.condition}`, "
+        f"recipe `{args.recipe}`{length_title(args.epochs)} (`bench/fit_transfer.py`)", "", f"Machine: {machine()}  ",
         f"Command: `{command_line()}`  ",
         f"The runs of `bench/camera_worlds.py --world {args.world} --recipe {args.recipe}"
         f"{f' --epochs {args.epochs}' if args.epochs else ''}"
