@@ -31,7 +31,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from camera_worlds import (MAPPING_FRAMES, RECIPES, TEST_FRAMES, Published, add_sigma_figures,  # noqa: E402
-                           ekf_table, render, run_dir, sigma_table, test_tag, unseen_name, unseen_scene, world_name)
+                           ekf_table, length_title, render, run_dir, sigma_table, test_tag, unseen_name,
+                           unseen_scene, world_name)
 from common import save_json  # noqa: E402
 from results_md import command_line, machine, write_section  # noqa: E402
 from retrieval import exported_model  # noqa: E402
@@ -287,8 +288,7 @@ def main() -> int:
                               / np.maximum(np.median(stacked[c][GEOMETRIC][0], 1), 1e-9))) for c in conditions}
     over_better = {c: over_own_answers(stacked[c]) for c in conditions}
     forward = timings["network alone"]
-    recipe = ("" if args.recipe == "default" else f", recipe `{args.recipe}`") + (
-        f", {args.epochs} epochs" if args.epochs else "")
+    recipe = ("" if args.recipe == "default" else f", recipe `{args.recipe}`") + length_title(args.epochs)
     per_thousand = {k: float(np.mean([m[k] / m["frames"] * 1000 for m in maps])) for k in ("build_s", "bytes")}
     denser = f" (the route of the default {TEST_FRAMES}-frame recordings at another frame rate)"
     body = "\n".join([
